@@ -1,0 +1,12 @@
+"""Built-in motion cueing algorithms, installed as ``mcabench.algorithms``.
+
+Each family lives in its own subpackage. ``BUILTIN_ALGORITHMS`` maps an algorithm id to the
+``module:attribute`` of its class; the registry imports a class only when it is used.
+"""
+
+from __future__ import annotations
+
+BUILTIN_ALGORITHMS: dict[str, str] = {
+    "no-motion": "mcabench.algorithms.no_motion:NoMotion",
+    "classical-washout": "mcabench.algorithms.washout:ClassicalWashout",
+}

@@ -1,0 +1,296 @@
+"""The cueing interface: the types every algorithm, scenario and the runner share.
+
+All quantities are SI (m, s, rad, m/s^2, rad/s) on ISO 8855 axes (x forward, y left,
+z up; positive roll lowers the right side). See docs/metrics.md for the sign convention.
+
+Timing convention of one step ``k`` (the runner and every algorithm follow it):
+
+- the algorithm receives the platform state at ``t_k`` and the reference ``f_v[k]``,
+  ``omega_v[k]`` that the motion of this step should reproduce, plus ``preview`` rows for
+  ``k+1 .. k+n``;
+- it returns a :class:`PlatformCommand` held over ``[t_k, t_k + dt)``;
+- the platform integrates it, and the simulator's specific force of step ``k`` is
+  ``a_k + g sin(phi_{k+1})``, compared with ``f_v[k]``.
+
+So the reference of "now" is already the target one step ahead of the platform state: the
+seed paper's state vector holds ``f_v(t+1)`` for exactly this reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from mcabench.vestibular import VestibularModel
+
+GRAVITY = 9.81
+"""Standard gravity used throughout mcabench, m/s^2 (REFERENCE.md §1)."""
+
+DEFAULT_DT = 0.012
+"""The seed platform's control cycle, s."""
+
+PreviewMode = Literal["oracle", "hold", "none"]
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Motion limits of the platform. ``None`` means unbounded.
+
+    Attributes
+    ----------
+    y_max : float
+        Largest allowed |sway position|, m.
+    phi_max : float
+        Largest allowed |roll angle|, rad.
+    v_max, a_max, omega_max : float or None
+        Optional bounds on |sway velocity| (m/s), |sway acceleration| (m/s^2) and
+        |roll rate| (rad/s).
+    """
+
+    y_max: float = 1.2
+    phi_max: float = math.pi / 2
+    v_max: float | None = None
+    a_max: float | None = None
+    omega_max: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("y_max", "phi_max", "v_max", "a_max", "omega_max"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"Workspace.{name} must be a positive finite number, got {value!r}")
+
+    def breaches(self, state: PlatformState) -> tuple[str, ...]:
+        """Names of the limits that ``state`` exceeds (empty when inside)."""
+        out = []
+        if abs(state.y) > self.y_max:
+            out.append("y")
+        if abs(state.phi) > self.phi_max:
+            out.append("phi")
+        if self.v_max is not None and abs(state.v) > self.v_max:
+            out.append("v")
+        if self.a_max is not None and abs(state.a) > self.a_max:
+            out.append("a")
+        if self.omega_max is not None and abs(state.omega) > self.omega_max:
+            out.append("omega")
+        return tuple(out)
+
+
+@dataclass(frozen=True)
+class PlatformState:
+    """Measured platform state: sway y (m), v (m/s), a (m/s^2); roll phi (rad), omega (rad/s)."""
+
+    y: float = 0.0
+    v: float = 0.0
+    a: float = 0.0
+    phi: float = 0.0
+    omega: float = 0.0
+
+    def specific_force(self, g: float = GRAVITY) -> float:
+        """Lateral specific force at the head, ``a + g sin(phi)``, m/s^2."""
+        return self.a + g * math.sin(self.phi)
+
+
+NEUTRAL = PlatformState()
+"""The platform at rest in the middle of its workspace."""
+
+
+@dataclass(frozen=True)
+class PlatformCommand:
+    """What an algorithm asks of the platform for one step.
+
+    Attributes
+    ----------
+    a : float
+        Sway acceleration, m/s^2, held over the step.
+    omega : float
+        Roll rate, rad/s, held over the step.
+    """
+
+    a: float
+    omega: float
+
+
+@dataclass(frozen=True)
+class CueingSetup:
+    """Everything an algorithm may know before a run starts.
+
+    Attributes
+    ----------
+    dt : float
+        Step length, s.
+    workspace : Workspace
+        Platform limits.
+    vestibular : VestibularModel
+        The perception model the run is scored with (discretised at ``dt``).
+    g : float
+        Gravity, m/s^2.
+    preview_steps : int
+        Future reference rows granted in every :class:`CueingInput` (``preview`` has this many
+        rows).
+    preview_mode : {"oracle", "hold", "none"}
+        How the preview is filled: the true future, the present value held, or no preview.
+    seed : int
+        Seed for any randomness of the algorithm.
+    n_steps : int
+        Length of the run in steps (known in advance, as in an offline benchmark).
+    """
+
+    dt: float
+    workspace: Workspace
+    vestibular: VestibularModel
+    g: float = GRAVITY
+    preview_steps: int = 0
+    preview_mode: PreviewMode = "none"
+    seed: int = 0
+    n_steps: int = 0
+
+
+@dataclass(frozen=True)
+class CueingInput:
+    """One step's input to an algorithm.
+
+    Attributes
+    ----------
+    k : int
+        Step index, from 0.
+    f_v : float
+        Vehicle lateral specific force to reproduce at this step, m/s^2.
+    omega_v : float
+        Vehicle roll rate to reproduce at this step, rad/s.
+    preview : ndarray, shape (n, 2)
+        Future reference rows ``[f_v, omega_v]`` for steps ``k+1 .. k+n``
+        (n = ``CueingSetup.preview_steps``; 0 rows when no preview is granted).
+    platform : PlatformState
+        Measured platform state at the start of this step.
+    """
+
+    k: int
+    f_v: float
+    omega_v: float
+    preview: NDArray[np.float64]
+    platform: PlatformState
+
+
+class CueingAlgorithm(ABC):
+    """Base class for motion cueing algorithms.
+
+    Subclasses set :attr:`id` (a stable, unique name such as ``"classical-washout"``),
+    optionally :attr:`version` (bump it when results change) and :attr:`preview_steps`
+    (how many future reference rows they want), and implement :meth:`reset` and
+    :meth:`step`. A subclass must be constructible with no arguments (its default
+    configuration); settings go in a frozen dataclass passed as ``config=``.
+    """
+
+    id: ClassVar[str]
+    version: ClassVar[str] = "1"
+    preview_steps: int = 0
+
+    @abstractmethod
+    def reset(self, *, setup: CueingSetup) -> None:
+        """Prepare a new run: clear all internal state, build models for ``setup``."""
+
+    @abstractmethod
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        """Return the platform command for one step. Must not train, print or do I/O."""
+
+    def describe(self) -> dict[str, Any]:
+        """Configuration recorded with results (JSON-serialisable)."""
+        config = getattr(self, "config", None)
+        if config is None:
+            return {}
+        from dataclasses import asdict, is_dataclass
+
+        return asdict(config) if is_dataclass(config) and not isinstance(config, type) else {}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A reference motion to reproduce: the vehicle driver's lateral cues over time.
+
+    Attributes
+    ----------
+    name : str
+        Scenario id (a registry name or a file stem).
+    dt : float
+        Sample time, s.
+    f_v : ndarray, shape (n,)
+        Lateral specific force at the driver's head, m/s^2.
+    omega_v : ndarray, shape (n,)
+        Roll rate of the vehicle, rad/s.
+    seed : int or None
+        Seed that generated it (``None`` for deterministic and file scenarios).
+    provenance : dict
+        How it was made (generator, parameters, source file, resampling), JSON-serialisable.
+    """
+
+    name: str
+    dt: float
+    f_v: NDArray[np.float64]
+    omega_v: NDArray[np.float64]
+    seed: int | None = None
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        f_v = np.ascontiguousarray(self.f_v, dtype=np.float64)
+        omega_v = np.ascontiguousarray(self.omega_v, dtype=np.float64)
+        if f_v.ndim != 1 or omega_v.shape != f_v.shape:
+            raise ValueError(
+                f"scenario {self.name!r}: f_v and omega_v must be 1-D arrays of equal length, "
+                f"got shapes {f_v.shape} and {omega_v.shape}"
+            )
+        if len(f_v) < 2:
+            raise ValueError(f"scenario {self.name!r}: needs at least 2 samples")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"scenario {self.name!r}: dt must be positive, got {self.dt!r}")
+        if not (np.all(np.isfinite(f_v)) and np.all(np.isfinite(omega_v))):
+            raise ValueError(f"scenario {self.name!r}: signals must be finite")
+        f_v.setflags(write=False)
+        omega_v.setflags(write=False)
+        object.__setattr__(self, "f_v", f_v)
+        object.__setattr__(self, "omega_v", omega_v)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of samples."""
+        return len(self.f_v)
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Sample times from 0, s."""
+        return np.arange(self.n_steps) * self.dt
+
+    @property
+    def duration(self) -> float:
+        """Length of the run, s."""
+        return self.n_steps * self.dt
+
+    def content_hash(self) -> str:
+        """SHA-256 of dt and the signals: identifies the data, whatever its name."""
+        h = hashlib.sha256()
+        h.update(np.float64(self.dt).tobytes())
+        h.update(self.f_v.tobytes())
+        h.update(self.omega_v.tobytes())
+        return h.hexdigest()
+
+
+class ScenarioGenerator(ABC):
+    """A named source of scenarios, registered by id (built-in or through an entry point).
+
+    ``seeded`` says whether ``generate`` depends on ``seed``: the runner runs a deterministic
+    scenario once, whatever ``--seeds`` says.
+    """
+
+    id: ClassVar[str]
+    description: ClassVar[str] = ""
+    seeded: ClassVar[bool] = True
+
+    @abstractmethod
+    def generate(self, *, seed: int, dt: float) -> Scenario:
+        """Make the scenario sampled at ``dt`` seconds; same ``seed`` and ``dt``, same data."""

@@ -64,7 +64,9 @@ class Workspace:
         for name in ("y_max", "phi_max", "v_max", "a_max", "omega_max"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
-                raise ValueError(f"Workspace.{name} must be a positive finite number, got {value!r}")
+                raise ValueError(
+                    f"Workspace.{name} must be a positive finite number, got {value!r}"
+                )
 
     def breaches(self, state: PlatformState) -> tuple[str, ...]:
         """Names of the limits that ``state`` exceeds (empty when inside)."""

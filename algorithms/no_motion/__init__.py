@@ -1,0 +1,26 @@
+"""``no-motion``: the platform stays still. The floor of every board.
+
+Every other algorithm should beat it; its sensed errors are the sensed reference itself.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
+
+_STILL = PlatformCommand(a=0.0, omega=0.0)
+
+
+class NoMotion(CueingAlgorithm):
+    """Commands zero sway acceleration and zero roll rate at every step."""
+
+    id: ClassVar[str] = "no-motion"
+    version: ClassVar[str] = "1"
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        """Nothing to prepare."""
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        """Always the zero command."""
+        return _STILL

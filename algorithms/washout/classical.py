@@ -1,0 +1,242 @@
+"""Classical washout for sway and roll (Reid & Nahon 1985; Nahon & Reid 1990).
+
+Three channels, REFERENCE.md §4::
+
+    translational  k_hp f_v -> s^2/(s^2 + 2 zeta wn s + wn^2) [* s/(s + wb)] -> sway accel a
+    tilt           k_tilt f_v -> wLP^2/(s^2 + 2 zetaLP wLP s + wLP^2) -> asin(./g)
+                   -> rate limit (3 deg/s) -> tilt angle, applied as its rate
+    rotational     k_roll omega_v -> s/(s + wr) -> roll rate
+
+The command is ``a`` and ``omega = roll high-pass + tilt rate``. The third-order term makes a
+constant f_y wash sway position back to zero (with the second-order filter alone a step
+leaves an offset of k f / wn^2). Filters are discretised with the bilinear transform; the
+same coefficients drive the step-by-step algorithm and the vectorised :func:`commands`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.signal
+from numpy.typing import ArrayLike, NDArray
+
+from mcabench.types import (
+    GRAVITY,
+    CueingAlgorithm,
+    CueingInput,
+    CueingSetup,
+    PlatformCommand,
+)
+from mcabench.vestibular import ROLL_RATE_THRESHOLD
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class WashoutConfig:
+    """Parameters of the classical washout (SI: rad/s for frequencies).
+
+    The defaults keep the seed platform (|y| <= 1.2 m) inside its workspace on every built-in
+    scenario, with a margin (see tests/test_washout.py).
+
+    Attributes
+    ----------
+    k_hp : float
+        Scale of f_y into the translational channel, 0..1.
+    hp_wn, hp_zeta : float
+        Natural frequency (rad/s) and damping of the second-order high-pass.
+    hp_wb : float or None
+        Break frequency of the third-order term s/(s + wb), rad/s; ``None`` for a
+        second-order high-pass only.
+    k_tilt : float
+        Scale of f_y into tilt coordination, 0..1.
+    lp_wn, lp_zeta : float
+        Natural frequency (rad/s) and damping of the tilt low-pass.
+    tilt_rate_max : float
+        Largest tilt rate, rad/s (3 deg/s: the roll perception threshold).
+    k_roll : float
+        Scale of the vehicle roll rate into the rotational channel.
+    roll_wr : float
+        Break frequency of the roll-rate high-pass, rad/s.
+    f_limit : float or None
+        Limit of |scaled f_y| before the filters, m/s^2; ``None`` for no limit.
+    """
+
+    k_hp: float = 0.6
+    hp_wn: float = 2.0
+    hp_zeta: float = 1.0
+    hp_wb: float | None = 0.5
+    k_tilt: float = 0.6
+    lp_wn: float = 3.0
+    lp_zeta: float = 1.0
+    tilt_rate_max: float = ROLL_RATE_THRESHOLD
+    k_roll: float = 1.0
+    roll_wr: float = 1.0
+    f_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None and f.name in ("hp_wb", "f_limit"):
+                continue
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"WashoutConfig.{f.name} must be a finite number, got {value!r}")
+            if value < 0 or (value == 0 and f.name not in ("k_hp", "k_tilt", "k_roll")):
+                raise ValueError(f"WashoutConfig.{f.name} must be positive, got {value!r}")
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> WashoutConfig:
+        """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown WashoutConfig keys: {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class WashoutFilters:
+    """Discrete (b, a) coefficients of the three washout filters at one ``dt``."""
+
+    hp: tuple[FloatArray, FloatArray]
+    lp: tuple[FloatArray, FloatArray]
+    roll: tuple[FloatArray, FloatArray]
+
+
+def _bilinear(num: list[float], den: list[float], dt: float) -> tuple[FloatArray, FloatArray]:
+    b, a, _ = scipy.signal.cont2discrete((num, den), dt, method="bilinear")
+    b = np.atleast_1d(np.squeeze(b)).astype(np.float64)
+    a = np.asarray(a, dtype=np.float64)
+    return b / a[0], a / a[0]
+
+
+def design_filters(config: WashoutConfig, dt: float) -> WashoutFilters:
+    """Discretise the washout's filters of ``config`` at ``dt`` seconds."""
+    wn, z = config.hp_wn, config.hp_zeta
+    hp_num, hp_den = [1.0, 0.0, 0.0], [1.0, 2 * z * wn, wn * wn]
+    if config.hp_wb is not None:
+        hp_num = [*hp_num, 0.0]  # times s
+        hp_den = list(np.polymul(hp_den, [1.0, config.hp_wb]))  # times (s + wb)
+    wl, zl = config.lp_wn, config.lp_zeta
+    return WashoutFilters(
+        hp=_bilinear(hp_num, hp_den, dt),
+        lp=_bilinear([wl * wl], [1.0, 2 * zl * wl, wl * wl], dt),
+        roll=_bilinear([1.0, 0.0], [1.0, config.roll_wr], dt),
+    )
+
+
+class _Filter:
+    """Direct form II transposed on Python floats: a few ns per tap, no numpy per step."""
+
+    __slots__ = ("_a", "_b", "_n", "_z")
+
+    def __init__(self, ba: tuple[FloatArray, FloatArray]) -> None:
+        b, a = ba
+        n = max(len(a), len(b))
+        self._b = [float(x) for x in np.pad(b, (0, n - len(b)))]
+        self._a = [float(x) for x in np.pad(a, (0, n - len(a)))]
+        self._n = n - 1
+        self._z = [0.0] * self._n
+
+    def reset(self) -> None:
+        self._z = [0.0] * self._n
+
+    def step(self, x: float) -> float:
+        b, a, z, n = self._b, self._a, self._z, self._n
+        y = b[0] * x + z[0]
+        for i in range(n - 1):
+            z[i] = b[i + 1] * x - a[i + 1] * y + z[i + 1]
+        z[n - 1] = b[n] * x - a[n] * y
+        return y
+
+
+def _limit(x: float, limit: float | None) -> float:
+    if limit is None:
+        return x
+    return max(-limit, min(limit, x))
+
+
+class ClassicalWashout(CueingAlgorithm):
+    """Classical washout with tilt coordination, sway and roll (REFERENCE.md §4).
+
+    Parameters
+    ----------
+    config : WashoutConfig, optional
+        Filter parameters; the defaults suit the seed platform.
+    """
+
+    id: ClassVar[str] = "classical-washout"
+    version: ClassVar[str] = "1"
+
+    def __init__(self, config: WashoutConfig | None = None) -> None:
+        self.config = config or WashoutConfig()
+        self._dt = 0.0
+        self._g = GRAVITY
+        self._hp: _Filter | None = None
+        self._lp: _Filter | None = None
+        self._roll: _Filter | None = None
+        self._phi_tilt = 0.0
+
+    def describe(self) -> dict[str, Any]:
+        """The configuration, as recorded in results."""
+        return asdict(self.config)
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        """Design the filters for ``setup.dt`` and start from rest."""
+        filters = design_filters(self.config, setup.dt)
+        self._dt, self._g = setup.dt, setup.g
+        self._hp = _Filter(filters.hp)
+        self._lp = _Filter(filters.lp)
+        self._roll = _Filter(filters.roll)
+        self._phi_tilt = 0.0
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        """One step of the three channels."""
+        if self._hp is None or self._lp is None or self._roll is None:
+            raise RuntimeError("call reset(setup=...) before step()")
+        c = self.config
+        a = self._hp.step(_limit(c.k_hp * inp.f_v, c.f_limit))
+        f_lp = self._lp.step(_limit(c.k_tilt * inp.f_v, c.f_limit))
+        phi_target = math.asin(max(-1.0, min(1.0, f_lp / self._g)))
+        max_step = c.tilt_rate_max * self._dt
+        d_phi = max(-max_step, min(max_step, phi_target - self._phi_tilt))
+        self._phi_tilt += d_phi
+        omega = self._roll.step(c.k_roll * inp.omega_v) + d_phi / self._dt
+        return PlatformCommand(a=a, omega=omega)
+
+
+def commands(
+    config: WashoutConfig,
+    f_v: ArrayLike,
+    omega_v: ArrayLike,
+    dt: float,
+    g: float = GRAVITY,
+) -> tuple[FloatArray, FloatArray]:
+    """The washout's whole command sequence at once (for tuning): ``(a, omega)``, shape (n,).
+
+    Same filters and the same arithmetic as stepping :class:`ClassicalWashout`, with the
+    linear filters run by ``scipy.signal.lfilter``; only the rate limiter loops.
+    """
+    f = np.asarray(f_v, dtype=np.float64)
+    w = np.asarray(omega_v, dtype=np.float64)
+    filters = design_filters(config, dt)
+    lim = config.f_limit
+    f_hp = np.clip(config.k_hp * f, -lim, lim) if lim is not None else config.k_hp * f
+    f_tilt = np.clip(config.k_tilt * f, -lim, lim) if lim is not None else config.k_tilt * f
+    a = scipy.signal.lfilter(*filters.hp, f_hp)
+    f_lp = scipy.signal.lfilter(*filters.lp, f_tilt)
+    phi_target = np.arcsin(np.clip(f_lp / g, -1.0, 1.0))
+    max_step = config.tilt_rate_max * dt
+    d_phi = np.empty_like(phi_target)
+    phi = 0.0
+    for k, target in enumerate(phi_target.tolist()):
+        d = max(-max_step, min(max_step, target - phi))
+        phi += d
+        d_phi[k] = d
+    omega = scipy.signal.lfilter(*filters.roll, config.k_roll * w) + d_phi / dt
+    return np.asarray(a), np.asarray(omega)

@@ -1,0 +1,244 @@
+"""The ``mcabench`` command: run a board, list what is registered, check an algorithm, plot.
+
+Exit status: 0 success; 1 a board with failed rows, or a failed check; 2 a usage error
+(unknown id, bad scenario file, bad option), with one line on stderr and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from mcabench import __version__
+from mcabench.types import DEFAULT_DT, PreviewMode, Scenario
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A mistake on the command line: reported in one line, exit status 2."""
+
+
+def _csv(value: str) -> list[str]:
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("expected a comma-separated list")
+    return items
+
+
+def _previews(value: str) -> list[PreviewMode]:
+    modes = _csv(value)
+    for m in modes:
+        if m not in ("oracle", "hold"):
+            raise argparse.ArgumentTypeError(f"preview must be oracle or hold, got {m!r}")
+    return modes  # type: ignore[return-value]
+
+
+def _positive_int(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return n
+
+
+def _positive_float(value: str) -> float:
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value!r}") from None
+    if not x > 0 or x == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value!r}")
+    return x
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    from mcabench.vestibular import DEFAULT_PRESET, PRESETS
+
+    parser = argparse.ArgumentParser(
+        prog="mcabench", description="Benchmark motion cueing algorithms on equal terms."
+    )
+    parser.add_argument("--version", action="version", version=f"mcabench {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run a leaderboard and write results")
+    p.add_argument("--algorithms", type=_csv, help="comma-separated ids (default: all built-ins)")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--scenarios", type=_csv, help="comma-separated ids (default: all built-ins)")
+    src.add_argument(
+        "--scenario-file",
+        action="append",
+        metavar="F.csv",
+        help="a CSV with columns t,f_y,omega_x in SI units (repeatable)",
+    )
+    p.add_argument(
+        "--seeds", type=_positive_int, default=1, help="seeds per seeded scenario (default 1)"
+    )
+    p.add_argument(
+        "--preview",
+        type=_previews,
+        default=["oracle", "hold"],
+        help="oracle, hold or oracle,hold: the future reference given to algorithms that ask "
+        "for it (default: oracle,hold, one row each)",
+    )
+    p.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    p.add_argument("--jobs", type=_positive_int, default=1, help="parallel worker processes")
+    p.add_argument("--dt", type=_positive_float, default=DEFAULT_DT, help="step length, s")
+    p.add_argument(
+        "--vestibular",
+        choices=sorted(PRESETS),
+        default=DEFAULT_PRESET,
+        help=f"vestibular model preset (default {DEFAULT_PRESET})",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+    sub.add_parser("list", help="list registered algorithms and scenarios")
+
+    p = sub.add_parser("check", help="run the conformance checks on an algorithm")
+    p.add_argument("id", help="algorithm id")
+
+    p = sub.add_parser("plot", help="redraw the figures of a board folder")
+    p.add_argument("dir", type=Path, help="folder holding results.json")
+    return parser
+
+
+def _require_known(kind: str, ids: Sequence[str], known: Sequence[str]) -> None:
+    unknown = [i for i in ids if i not in known]
+    if unknown:
+        raise UsageError(
+            f"unknown {kind} {', '.join(map(repr, unknown))}; registered: {', '.join(known)} "
+            "(see `mcabench list`)"
+        )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``mcabench run``."""
+    from mcabench import registry
+    from mcabench.board import build_matrix, run_matrix
+    from mcabench.results import format_table, write_board
+    from mcabench.runner import RunConfig, RunResult
+    from mcabench.scenario_file import ScenarioFileError, load_scenario_file
+
+    algorithms_known = registry.algorithm_entries()
+    scenarios_known = registry.scenario_entries()
+    algorithms = args.algorithms or [e.id for e in algorithms_known.values() if e.builtin]
+    _require_known("algorithm", algorithms, list(algorithms_known))
+    scenarios: list[str | Scenario]
+    if args.scenario_file:
+        scenarios = []
+        for path in args.scenario_file:
+            try:
+                sc = load_scenario_file(path, dt=args.dt)
+            except ScenarioFileError as exc:
+                raise UsageError(str(exc)) from None
+            if sc.provenance.get("note"):
+                print(f"{path}: {sc.provenance['note']}", file=sys.stderr)
+            scenarios.append(sc)
+    else:
+        ids = args.scenarios or [e.id for e in scenarios_known.values() if e.builtin]
+        _require_known("scenario", ids, list(scenarios_known))
+        scenarios = list(ids)
+
+    config = RunConfig(dt=args.dt, vestibular=args.vestibular)
+    tasks = build_matrix(
+        algorithms, scenarios, seeds=args.seeds, previews=args.preview, config=config
+    )
+    start = time.perf_counter()
+    done = 0
+
+    def progress(row: RunResult) -> None:
+        nonlocal done
+        done += 1
+        j = f", J {row.metrics['tuning_cost']:.4f}" if row.metrics else ""
+        print(
+            f"[{done}/{len(tasks)}] {row.algorithm} on {row.scenario} seed {row.seed} "
+            f"preview {row.preview}: {row.status}{j}",
+            file=sys.stderr,
+        )
+
+    rows = run_matrix(tasks, jobs=args.jobs, on_result=progress)
+    write_board(args.out, rows, config)
+    print(format_table(rows))
+    if not args.no_plots:
+        from mcabench.plotting import plot_board
+
+        plot_board(args.out)
+    elapsed = time.perf_counter() - start
+    print(f"\nwrote {args.out / 'results.json'} and leaderboard.md in {elapsed:.1f} s")
+    failed = [r for r in rows if r.status == "failed"]
+    if failed:
+        print(f"{len(failed)} of {len(rows)} runs failed", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    """``mcabench list``."""
+    from mcabench import registry
+
+    for title, entries in (
+        ("algorithms", registry.algorithm_entries()),
+        ("scenarios", registry.scenario_entries()),
+    ):
+        print(f"{title}:")
+        width = max((len(e) for e in entries), default=0)
+        for entry in entries.values():
+            status, text = registry.entry_status(entry)
+            mark = "" if status == "ok" else "BROKEN: "
+            print(f"  {entry.id:<{width}}  [{entry.origin}]  {mark}{text}")
+    return EXIT_OK
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """``mcabench check ID``."""
+    from mcabench import registry
+    from mcabench.checks import check_algorithm
+
+    _require_known("algorithm", [args.id], list(registry.algorithm_entries()))
+    try:
+        cls = registry.algorithm_class(args.id)
+    except registry.RegistryError as exc:
+        raise UsageError(str(exc)) from None
+    results = check_algorithm(cls)
+    for r in results:
+        print(f"  {'PASS' if r.passed else 'FAIL'}  {r.name}: {r.message}")
+    failed = sum(not r.passed for r in results)
+    print(f"{args.id}: {len(results) - failed} passed, {failed} failed")
+    return EXIT_OK if failed == 0 else EXIT_FAILED
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``mcabench plot DIR``."""
+    from mcabench.plotting import plot_board
+
+    if not (args.dir / "results.json").is_file():
+        raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
+    for path in plot_board(args.dir):
+        print(path)
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``mcabench`` command; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except UsageError as exc:
+        print(f"mcabench: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("mcabench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

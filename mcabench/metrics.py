@@ -1,0 +1,183 @@
+"""Scoring: the same metrics for every row, computed from a whole run.
+
+Names and units (docs/metrics.md explains each):
+
+=============================  ==========================================================
+sensed_f_rmse                  RMS of sensed simulator minus sensed vehicle f_y, m/s^2
+sensed_omega_rmse_deg_s        the same for roll rate, deg/s
+sensed_f_pearson               Pearson r of the two sensed f_y signals (null if constant)
+sensed_omega_pearson           Pearson r of the two sensed roll rates (null if constant)
+raw_f_rmse, raw_omega_rmse_deg_s, raw_f_pearson, raw_omega_pearson
+                               the same on the signals before the vestibular model
+tuning_cost                    1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega in rad/s), the
+                               seed paper's optimisation cost J (the board's primary score)
+false_cue_fraction             share of steps where the sensed simulator force is
+                               perceptible (> 0.17 m/s^2) and does not point the way the
+                               sensed vehicle force does (opposite, or vehicle imperceptible)
+over_threshold_fraction        share of steps where |sensed f error| > 0.17 m/s^2 or
+                               |sensed roll-rate error| > 3 deg/s
+max_abs_y, max_abs_v, max_abs_a, max_abs_phi_deg, max_abs_omega_deg_s
+                               peak platform motion (m, m/s, m/s^2, deg, deg/s)
+workspace_violations           steps whose state is outside the workspace
+step_latency_us                {"p50", "p99", "max"} of step() wall time after warm-up, us
+deadline_misses                timed steps whose step() took longer than dt
+=============================  ==========================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.platform import breach_mask
+from mcabench.trajectory import Trajectory
+from mcabench.types import Workspace
+from mcabench.vestibular import ROLL_RATE_THRESHOLD, SF_THRESHOLD, VestibularModel
+
+FloatArray = NDArray[np.float64]
+
+W_F = 1.0
+"""Weight of the sensed specific-force MSE in the tuning cost (seed paper)."""
+W_OMEGA = 20.0
+"""Weight of the sensed roll-rate MSE (rad/s) in the tuning cost (seed paper)."""
+
+METRIC_NAMES: tuple[str, ...] = (
+    "tuning_cost",
+    "sensed_f_rmse",
+    "sensed_omega_rmse_deg_s",
+    "sensed_f_pearson",
+    "sensed_omega_pearson",
+    "raw_f_rmse",
+    "raw_omega_rmse_deg_s",
+    "raw_f_pearson",
+    "raw_omega_pearson",
+    "false_cue_fraction",
+    "over_threshold_fraction",
+    "max_abs_y",
+    "max_abs_v",
+    "max_abs_a",
+    "max_abs_phi_deg",
+    "max_abs_omega_deg_s",
+    "workspace_violations",
+    "step_latency_us",
+    "deadline_misses",
+)
+
+
+@dataclass(frozen=True)
+class SensedSignals:
+    """Vestibular outputs of a run, shape (n,): vehicle (``_v``) and simulator (``_m``)."""
+
+    f_v: FloatArray
+    omega_v: FloatArray
+    f_m: FloatArray
+    omega_m: FloatArray
+
+    @property
+    def f_error(self) -> FloatArray:
+        """Sensed simulator minus sensed vehicle specific force, m/s^2."""
+        return self.f_m - self.f_v
+
+    @property
+    def omega_error(self) -> FloatArray:
+        """Sensed simulator minus sensed vehicle roll rate, rad/s."""
+        return self.omega_m - self.omega_v
+
+
+def sense(traj: Trajectory, vestibular: VestibularModel) -> SensedSignals:
+    """Pass reference and simulator motion of ``traj`` through the same vestibular model."""
+    if abs(vestibular.dt - traj.dt) > 1e-12:
+        raise ValueError(
+            f"vestibular model is discretised at dt={vestibular.dt}, run has {traj.dt}"
+        )
+    f_v, omega_v = vestibular.sense(traj.f_v, traj.omega_v)
+    f_m, omega_m = vestibular.sense(traj.f_m, traj.omega_m)
+    return SensedSignals(f_v=f_v, omega_v=omega_v, f_m=f_m, omega_m=omega_m)
+
+
+def rms(x: FloatArray) -> float:
+    """Root mean square."""
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def _spread(x: FloatArray) -> tuple[FloatArray, float]:
+    """Centred signal and its norm; the norm is 0.0 for a signal constant up to rounding."""
+    xc = x - x.mean()
+    norm = float(np.sqrt(np.dot(xc, xc)))
+    # Relative to the signal's own size: a constant's centred values are rounding noise.
+    scale = max(1.0, float(np.abs(x).max())) * np.sqrt(len(x))
+    return xc, (norm if norm > 1e-12 * scale else 0.0)
+
+
+def pearson(x: FloatArray, y: FloatArray) -> float | None:
+    """Pearson correlation, or ``None`` when either signal is constant (r is undefined)."""
+    xc, sx = _spread(x)
+    yc, sy = _spread(y)
+    if sx == 0.0 or sy == 0.0:
+        return None
+    return float(np.clip(np.dot(xc, yc) / (sx * sy), -1.0, 1.0))
+
+
+def tuning_cost(sensed: SensedSignals) -> float:
+    """The seed paper's cost J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s)."""
+    return W_F * float(np.mean(sensed.f_error**2)) + W_OMEGA * float(np.mean(sensed.omega_error**2))
+
+
+def false_cue_mask(
+    f_m: FloatArray, f_v: FloatArray, threshold: float = SF_THRESHOLD
+) -> NDArray[np.bool_]:
+    """True where the simulator cue is perceptible and not in the vehicle cue's direction."""
+    dir_m = np.where(np.abs(f_m) > threshold, np.sign(f_m), 0.0)
+    dir_v = np.where(np.abs(f_v) > threshold, np.sign(f_v), 0.0)
+    return (dir_m != 0.0) & (dir_m != dir_v)
+
+
+def latency_stats(traj: Trajectory) -> tuple[dict[str, float | None], int]:
+    """``({"p50", "p99", "max"} in us, deadline misses)`` over the timed steps."""
+    timed = traj.latency_ns[traj.warmup_steps :]
+    if len(timed) == 0:
+        return {"p50": None, "p99": None, "max": None}, 0
+    us = timed.astype(np.float64) / 1e3
+    stats: dict[str, float | None] = {
+        "p50": round(float(np.percentile(us, 50)), 3),
+        "p99": round(float(np.percentile(us, 99)), 3),
+        "max": round(float(us.max()), 3),
+    }
+    misses = int(np.count_nonzero(timed > traj.dt * 1e9))
+    return stats, misses
+
+
+def compute_metrics(
+    traj: Trajectory, vestibular: VestibularModel, workspace: Workspace
+) -> dict[str, Any]:
+    """Every metric of :data:`METRIC_NAMES` for one run (JSON-serialisable values)."""
+    s = sense(traj, vestibular)
+    p = traj.platform
+    latency, misses = latency_stats(traj)
+    over = (np.abs(s.f_error) > SF_THRESHOLD) | (np.abs(s.omega_error) > ROLL_RATE_THRESHOLD)
+    out: dict[str, Any] = {
+        "tuning_cost": tuning_cost(s),
+        "sensed_f_rmse": rms(s.f_error),
+        "sensed_omega_rmse_deg_s": float(np.rad2deg(rms(s.omega_error))),
+        "sensed_f_pearson": pearson(s.f_m, s.f_v),
+        "sensed_omega_pearson": pearson(s.omega_m, s.omega_v),
+        "raw_f_rmse": rms(traj.f_m - traj.f_v),
+        "raw_omega_rmse_deg_s": float(np.rad2deg(rms(traj.omega_m - traj.omega_v))),
+        "raw_f_pearson": pearson(traj.f_m, traj.f_v),
+        "raw_omega_pearson": pearson(traj.omega_m, traj.omega_v),
+        "false_cue_fraction": float(np.mean(false_cue_mask(s.f_m, s.f_v))),
+        "over_threshold_fraction": float(np.mean(over)),
+        "max_abs_y": float(np.max(np.abs(p.y))),
+        "max_abs_v": float(np.max(np.abs(p.v))),
+        "max_abs_a": float(np.max(np.abs(p.a))),
+        "max_abs_phi_deg": float(np.rad2deg(np.max(np.abs(p.phi)))),
+        "max_abs_omega_deg_s": float(np.rad2deg(np.max(np.abs(p.omega)))),
+        "workspace_violations": int(np.count_nonzero(breach_mask(p, workspace))),
+        "step_latency_us": latency,
+        "deadline_misses": misses,
+    }
+    assert tuple(out) == METRIC_NAMES
+    return out

@@ -1,0 +1,106 @@
+"""The shared 2-DOF platform model: sway and roll integrators inside a workspace.
+
+One step of length ``dt`` with command (a, omega) held over the step::
+
+    v'   = v + a dt
+    y'   = y + v dt + a dt^2 / 2
+    phi' = phi + omega dt
+
+The model never clips: a state outside the :class:`~mcabench.types.Workspace` is kept as it
+is and reported as a breach, so every algorithm's real motion is what gets scored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mcabench.types import NEUTRAL, PlatformCommand, PlatformState, Workspace
+
+FloatArray = NDArray[np.float64]
+
+
+class Platform:
+    """Step-by-step platform simulation.
+
+    Parameters
+    ----------
+    dt : float
+        Step length, s.
+    """
+
+    def __init__(self, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt!r}")
+        self.dt = float(dt)
+        self.state = NEUTRAL
+
+    def reset(self, state: PlatformState = NEUTRAL) -> None:
+        """Put the platform at ``state`` (neutral by default)."""
+        self.state = state
+
+    def apply(self, command: PlatformCommand) -> PlatformState:
+        """Integrate one step of ``command``; returns (and keeps) the new state."""
+        s, dt, a, w = self.state, self.dt, command.a, command.omega
+        self.state = PlatformState(
+            y=s.y + s.v * dt + 0.5 * a * dt * dt,
+            v=s.v + a * dt,
+            a=a,
+            phi=s.phi + w * dt,
+            omega=w,
+        )
+        return self.state
+
+
+@dataclass(frozen=True)
+class PlatformTrajectory:
+    """Platform states after each step of a command sequence, arrays of shape (n,)."""
+
+    y: FloatArray
+    v: FloatArray
+    a: FloatArray
+    phi: FloatArray
+    omega: FloatArray
+
+
+def integrate(
+    a: ArrayLike, omega: ArrayLike, dt: float, initial: PlatformState = NEUTRAL
+) -> PlatformTrajectory:
+    """Vectorised :class:`Platform` over a whole command sequence.
+
+    Parameters
+    ----------
+    a, omega : array_like, shape (n,)
+        Sway acceleration (m/s^2) and roll rate (rad/s) commands, one per step.
+    dt : float
+        Step length, s.
+    initial : PlatformState
+        State before the first step.
+
+    Returns
+    -------
+    PlatformTrajectory
+        State after step k at index k (the same numbers as stepping :class:`Platform`,
+        up to floating-point summation order).
+    """
+    a = np.asarray(a, dtype=np.float64)
+    omega = np.asarray(omega, dtype=np.float64)
+    v = initial.v + dt * np.cumsum(a)
+    v_before = np.concatenate(([initial.v], v[:-1]))
+    y = initial.y + np.cumsum(v_before * dt + 0.5 * a * dt * dt)
+    phi = initial.phi + dt * np.cumsum(omega)
+    return PlatformTrajectory(y=y, v=v, a=a.copy(), phi=phi, omega=omega.copy())
+
+
+def breach_mask(traj: PlatformTrajectory, workspace: Workspace) -> NDArray[np.bool_]:
+    """Boolean array, True at every step whose state is outside ``workspace``."""
+    mask = (np.abs(traj.y) > workspace.y_max) | (np.abs(traj.phi) > workspace.phi_max)
+    if workspace.v_max is not None:
+        mask |= np.abs(traj.v) > workspace.v_max
+    if workspace.a_max is not None:
+        mask |= np.abs(traj.a) > workspace.a_max
+    if workspace.omega_max is not None:
+        mask |= np.abs(traj.omega) > workspace.omega_max
+    return mask

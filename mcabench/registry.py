@@ -1,0 +1,187 @@
+"""Where algorithms and scenarios come from: built-ins and entry-point plugins.
+
+Built-ins are listed by the ``mcabench.algorithms`` and ``mcabench.scenarios`` packages
+(``BUILTIN_ALGORITHMS`` / ``BUILTIN_SCENARIOS``: id -> ``"module:attribute"``). Third-party
+packages add entries to the entry-point groups of the same names. Nothing is imported until
+an entry is used; the entry-point table is read once, on first use, never at import of
+mcabench. A plugin that fails to load is reported as broken (with a warning) and never takes
+the rest of the registry down with it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from importlib.metadata import entry_points
+from typing import Any, Literal
+
+from mcabench.types import CueingAlgorithm, ScenarioGenerator
+
+ALGORITHM_GROUP = "mcabench.algorithms"
+SCENARIO_GROUP = "mcabench.scenarios"
+
+Kind = Literal["algorithm", "scenario"]
+
+
+class RegistryError(LookupError):
+    """An id is unknown, or its entry cannot be loaded (the message says why)."""
+
+
+class PluginWarning(UserWarning):
+    """A plugin could not be loaded; the rest of mcabench goes on without it."""
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One registered algorithm or scenario, before it is loaded.
+
+    Attributes
+    ----------
+    id : str
+        The name used on the command line and in results.
+    target : str
+        ``"module:attribute"`` of the class (algorithms) or generator instance (scenarios).
+    origin : str
+        ``"built-in"`` or ``"plugin <distribution> <version>"``.
+    """
+
+    id: str
+    target: str
+    origin: str
+    kind: Kind
+
+    @property
+    def builtin(self) -> bool:
+        """Whether mcabench itself ships this entry."""
+        return self.origin == "built-in"
+
+
+def _import_target(target: str) -> Any:
+    module_name, _, attr = target.partition(":")
+    obj: Any = importlib.import_module(module_name)
+    for part in attr.split(".") if attr else ():
+        obj = getattr(obj, part)
+    return obj
+
+
+def _plugin_entries(group: str, kind: Kind) -> dict[str, Entry]:
+    out: dict[str, Entry] = {}
+    for ep in entry_points(group=group):
+        dist = getattr(ep, "dist", None)
+        origin = f"plugin {dist.name} {dist.version}" if dist is not None else "plugin"
+        out.setdefault(ep.name, Entry(ep.name, ep.value, origin, kind))
+    return out
+
+
+@cache
+def _entries(kind: Kind) -> dict[str, Entry]:
+    if kind == "algorithm":
+        from mcabench.algorithms import BUILTIN_ALGORITHMS as builtin
+
+        group = ALGORITHM_GROUP
+    else:
+        from mcabench.scenarios import BUILTIN_SCENARIOS as builtin
+
+        group = SCENARIO_GROUP
+    entries = {name: Entry(name, target, "built-in", kind) for name, target in builtin.items()}
+    for name, entry in _plugin_entries(group, kind).items():
+        if name in entries:
+            warnings.warn(
+                f"{entry.origin} registers {kind} {name!r}, which is built in; the plugin is ignored",
+                PluginWarning,
+                stacklevel=3,
+            )
+            continue
+        entries[name] = entry
+    return entries
+
+
+def algorithm_entries() -> dict[str, Entry]:
+    """All registered algorithms by id (built-ins first, then plugins), unloaded."""
+    return dict(_entries("algorithm"))
+
+
+def scenario_entries() -> dict[str, Entry]:
+    """All registered scenario generators by id (built-ins first, then plugins), unloaded."""
+    return dict(_entries("scenario"))
+
+
+def refresh() -> None:
+    """Forget the cached entry-point table and loaded entries (after installing a plugin)."""
+    _entries.cache_clear()
+    _load.cache_clear()
+
+
+def _check_algorithm(entry: Entry, obj: Any) -> type[CueingAlgorithm]:
+    if not (isinstance(obj, type) and issubclass(obj, CueingAlgorithm)):
+        raise TypeError(f"{entry.target} is not a CueingAlgorithm subclass")
+    cls_id = getattr(obj, "id", None)
+    if cls_id != entry.id:
+        raise TypeError(f"{entry.target} has id {cls_id!r}, but is registered as {entry.id!r}")
+    return obj
+
+
+def _check_scenario(entry: Entry, obj: Any) -> ScenarioGenerator:
+    if isinstance(obj, type) and issubclass(obj, ScenarioGenerator):
+        obj = obj()
+    if not isinstance(obj, ScenarioGenerator):
+        raise TypeError(f"{entry.target} is not a ScenarioGenerator (class or instance)")
+    if obj.id != entry.id:
+        raise TypeError(f"{entry.target} has id {obj.id!r}, but is registered as {entry.id!r}")
+    return obj
+
+
+@cache
+def _load(kind: Kind, name: str) -> Any:
+    entries = _entries(kind)
+    if name not in entries:
+        known = ", ".join(entries) or "none"
+        raise RegistryError(f"unknown {kind} {name!r}; registered: {known}")
+    entry = entries[name]
+    check: Callable[[Entry, Any], Any] = (
+        _check_algorithm if kind == "algorithm" else _check_scenario
+    )
+    try:
+        return check(entry, _import_target(entry.target))
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        if not entry.builtin:
+            warnings.warn(
+                f"{kind} plugin {name!r} ({entry.origin}) is broken: {reason}",
+                PluginWarning,
+                stacklevel=3,
+            )
+        raise RegistryError(f"{kind} {name!r} cannot be loaded: {reason}") from exc
+
+
+def algorithm_class(name: str) -> type[CueingAlgorithm]:
+    """The class registered as ``name``. Raises :class:`RegistryError` when unknown or broken."""
+    cls: type[CueingAlgorithm] = _load("algorithm", name)
+    return cls
+
+
+def make_algorithm(name: str) -> CueingAlgorithm:
+    """A new instance of algorithm ``name`` with its default configuration."""
+    return algorithm_class(name)()
+
+
+def scenario_generator(name: str) -> ScenarioGenerator:
+    """The generator registered as ``name``. Raises :class:`RegistryError` when unknown or broken."""
+    gen: ScenarioGenerator = _load("scenario", name)
+    return gen
+
+
+def entry_status(entry: Entry) -> tuple[str, str]:
+    """``("ok", description)`` or ``("broken", reason)`` for ``mcabench list``; loads the entry."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PluginWarning)
+            obj = _load(entry.kind, entry.id)
+    except RegistryError as exc:
+        cause = exc.__cause__
+        return "broken", f"{type(cause).__name__}: {cause}" if cause else str(exc)
+    doc = (getattr(obj, "description", "") or (obj.__doc__ or "")).strip()
+    return "ok", doc.splitlines()[0] if doc else ""

@@ -1,0 +1,257 @@
+"""Writing a board: results.json (schema 1), leaderboard.md, trajectories; all atomic.
+
+A file is written to a temporary name in the same folder and renamed over the target, so a
+crash or a signal never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import subprocess
+import tempfile
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import mcabench
+from mcabench.runner import RunConfig, RunResult
+
+SCHEMA = 1
+
+# Columns of the printed table: (metric, header, format).
+TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("tuning_cost", "J", "{:.4f}"),
+    ("sensed_f_rmse", "f RMSE m/s2", "{:.3f}"),
+    ("sensed_omega_rmse_deg_s", "w RMSE deg/s", "{:.3f}"),
+    ("sensed_f_pearson", "f r", "{:.3f}"),
+    ("sensed_omega_pearson", "w r", "{:.3f}"),
+    ("false_cue_fraction", "false cues", "{:.3f}"),
+    ("max_abs_y", "max|y| m", "{:.3f}"),
+    ("workspace_violations", "viol.", "{:d}"),
+)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers see the old file or the new one, never half."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Text version of :func:`atomic_write_bytes` (UTF-8)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def git_sha() -> str | None:
+    """Commit of the mcabench source tree, when it is a git checkout."""
+    root = Path(mcabench.__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    sha = out.stdout.strip()
+    return sha if out.returncode == 0 and sha else None
+
+
+def machine_info() -> dict[str, Any]:
+    """What the latency numbers were measured on."""
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "system": platform.system(),
+        "machine": platform.machine(),
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
+
+
+def run_config_json(config: RunConfig) -> dict[str, Any]:
+    """The board settings as recorded in results.json."""
+    ws = config.workspace
+    return {
+        "dt": config.dt,
+        "g": config.g,
+        "vestibular": config.vestibular,
+        "warmup_steps": config.warmup_steps,
+        "workspace": {
+            "y_max": ws.y_max,
+            "phi_max": ws.phi_max,
+            "v_max": ws.v_max,
+            "a_max": ws.a_max,
+            "omega_max": ws.omega_max,
+        },
+    }
+
+
+def results_document(rows: Sequence[RunResult], config: RunConfig) -> dict[str, Any]:
+    """The whole results.json content."""
+    return {
+        "schema": SCHEMA,
+        "mcabench_version": mcabench.__version__,
+        "git_sha": git_sha(),
+        "machine": machine_info(),
+        "settings": run_config_json(config),
+        "runs": [r.to_json() for r in rows],
+    }
+
+
+def _clean(value: Any) -> Any:
+    # JSON has no NaN/inf: write them as null rather than invalid JSON.
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def trajectory_filename(row: RunResult) -> str:
+    """File name of a row's saved trajectory, unique within a board."""
+    return f"{row.algorithm}__{row.scenario}__seed{row.seed}__{row.preview}.npz"
+
+
+def rank(rows: Iterable[RunResult]) -> list[RunResult]:
+    """Rows by scenario, then the primary score J (lower is better); failed rows last."""
+
+    def key(r: RunResult) -> tuple[str, int, float, str, int]:
+        j = r.metrics["tuning_cost"] if r.metrics else math.inf
+        return (r.scenario, 0 if r.metrics else 1, j, r.algorithm, r.seed)
+
+    return sorted(rows, key=key)
+
+
+def _cell(row: RunResult, metric: str, fmt: str) -> str:
+    if row.metrics is None:
+        return "-"
+    value = row.metrics.get(metric)
+    return "null" if value is None else fmt.format(value)
+
+
+def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
+    """The leaderboard as a text table (or a Markdown table)."""
+    headers = ["scenario", "algorithm", "preview", "seed", "status"]
+    headers += [h for _, h, _ in TABLE_COLUMNS] + ["p99 us"]
+    body = []
+    for r in rank(rows):
+        p99 = r.metrics["step_latency_us"]["p99"] if r.metrics else None
+        body.append(
+            [r.scenario, r.algorithm, r.preview, str(r.seed), r.status]
+            + [_cell(r, m, f) for m, _, f in TABLE_COLUMNS]
+            + ["-" if p99 is None else f"{p99:.1f}"]
+        )
+    if markdown:
+        lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+        lines += ["| " + " | ".join(b) + " |" for b in body]
+        return "\n".join(lines)
+    widths = [
+        max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(headers)
+    ]
+    fmt_row = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines = [fmt_row.format(*headers), fmt_row.format(*("-" * w for w in widths))]
+    lines += [fmt_row.format(*b) for b in body]
+    errors = [
+        f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {r.error}" for r in rank(rows) if r.error
+    ]
+    if errors:
+        lines += ["", "notes:", *errors]
+    return "\n".join(lines)
+
+
+def leaderboard_markdown(rows: Sequence[RunResult], config: RunConfig) -> str:
+    """leaderboard.md: the ranked table, every metric, the settings and the machine."""
+    info = machine_info()
+    parts = [
+        "# mcabench leaderboard",
+        "",
+        f"mcabench {mcabench.__version__}, commit {git_sha() or 'unknown'}; "
+        f"dt {config.dt} s, vestibular model `{config.vestibular}`, "
+        f"workspace |y| <= {config.workspace.y_max} m, |phi| <= {config.workspace.phi_max:.4f} rad.",
+        f"Machine: {info['cpu'] or info['machine']}, {info['cores']} cores, Python {info['python']}.",
+        "",
+        "Ranked per scenario by J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s) "
+        "(lower is better). Columns are explained in docs/metrics.md.",
+        "",
+        format_table(rows, markdown=True),
+        "",
+        "## All metrics",
+        "",
+    ]
+    for r in rank(rows):
+        parts.append(f"### {r.algorithm} · {r.scenario} · seed {r.seed} · preview {r.preview}")
+        parts.append("")
+        parts.append(f"status: {r.status}" + (f" ({r.error})" if r.error else ""))
+        parts.append("")
+        if r.metrics:
+            parts.append("| metric | value |")
+            parts.append("|---|---|")
+            for name, value in r.metrics.items():
+                if isinstance(value, dict):
+                    value = ", ".join(f"{k} {v}" for k, v in value.items())
+                elif isinstance(value, float):
+                    value = f"{value:.6g}"
+                parts.append(f"| {name} | {value} |")
+            parts.append("")
+    return "\n".join(parts) + "\n"
+
+
+def write_board(out: str | Path, rows: Sequence[RunResult], config: RunConfig) -> Path:
+    """Write results.json, leaderboard.md and every row's trajectory under ``out``."""
+    out = Path(out)
+    traj_dir = out / "trajectories"
+    for r in rows:
+        if r.trajectory is not None:
+            traj_dir.mkdir(parents=True, exist_ok=True)
+            target = traj_dir / trajectory_filename(r)
+            fd, tmp = tempfile.mkstemp(dir=traj_dir, suffix=".npz")
+            os.close(fd)
+            try:
+                r.trajectory.save(tmp)
+                os.replace(tmp, target)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+    doc = _clean(results_document(rows, config))
+    atomic_write_text(out / "results.json", json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(out / "leaderboard.md", leaderboard_markdown(rows, config))
+    return out / "results.json"
+
+
+def read_results(path: str | Path) -> dict[str, Any]:
+    """Load a results.json (or the one inside a folder) and check its schema."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "results.json"
+    doc: dict[str, Any] = json.loads(path.read_text())
+    if doc.get("schema") != SCHEMA:
+        raise ValueError(f"{path}: schema {doc.get('schema')!r}, this mcabench reads {SCHEMA}")
+    return doc

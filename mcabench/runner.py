@@ -1,0 +1,256 @@
+"""Closed-loop simulation of one algorithm on one scenario, the same way for every row.
+
+The runner steps the algorithm one ``dt`` at a time, gives it the reference of the step and
+its preview (oracle: the true future; hold: the present value held), times ``step()`` alone
+with ``perf_counter_ns``, checks the command, applies it to the shared platform model and,
+at the end, scores the run with the shared vestibular model and metrics.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.metrics import compute_metrics
+from mcabench.platform import Platform, PlatformTrajectory, breach_mask
+from mcabench.trajectory import Trajectory
+from mcabench.types import (
+    DEFAULT_DT,
+    GRAVITY,
+    CueingAlgorithm,
+    CueingInput,
+    CueingSetup,
+    PlatformCommand,
+    PreviewMode,
+    Scenario,
+    Workspace,
+)
+from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
+
+Status = Literal["ok", "violated", "failed"]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Settings shared by every row of a board.
+
+    Attributes
+    ----------
+    dt : float
+        Step length, s (scenarios are generated or resampled at it).
+    workspace : Workspace
+        Platform limits.
+    vestibular : str
+        Vestibular preset name (see :mod:`mcabench.vestibular`).
+    g : float
+        Gravity, m/s^2.
+    warmup_steps : int
+        Leading steps left out of the latency statistics (first calls pay for caches).
+    """
+
+    dt: float = DEFAULT_DT
+    workspace: Workspace = field(default_factory=Workspace)
+    vestibular: str = DEFAULT_PRESET
+    g: float = GRAVITY
+    warmup_steps: int = 10
+
+
+class StepError(RuntimeError):
+    """An algorithm misbehaved at step ``k`` (raised, or returned an invalid command)."""
+
+    def __init__(self, k: int, message: str) -> None:
+        super().__init__(f"step {k}: {message}")
+        self.k = k
+
+
+def _preview_mode(algorithm: CueingAlgorithm, requested: PreviewMode) -> tuple[int, PreviewMode]:
+    n = algorithm.preview_steps
+    if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+        raise ValueError(f"{type(algorithm).__name__}.preview_steps must be an int >= 0, got {n!r}")
+    if n == 0:
+        return 0, "none"
+    if requested == "none":
+        raise ValueError(f"{algorithm.id} wants {n} preview steps: choose preview oracle or hold")
+    return n, requested
+
+
+def _as_float(value: object, name: str, k: int) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise StepError(k, f"command.{name} must be a real number, got {type(value).__name__}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise StepError(k, f"command.{name} is {x}")
+    return x
+
+
+def make_setup(
+    algorithm: CueingAlgorithm,
+    scenario: Scenario,
+    *,
+    preview: PreviewMode = "oracle",
+    config: RunConfig | None = None,
+    seed: int = 0,
+    vestibular: VestibularModel | None = None,
+) -> CueingSetup:
+    """The :class:`CueingSetup` the runner gives ``algorithm`` for ``scenario``."""
+    config = config or RunConfig()
+    if abs(scenario.dt - config.dt) > 1e-12:
+        raise ValueError(
+            f"scenario {scenario.name!r} has dt={scenario.dt}, the run needs {config.dt}"
+        )
+    n, mode = _preview_mode(algorithm, preview)
+    return CueingSetup(
+        dt=config.dt,
+        workspace=config.workspace,
+        vestibular=vestibular or VestibularModel(config.vestibular, config.dt),
+        g=config.g,
+        preview_steps=n,
+        preview_mode=mode,
+        seed=seed,
+        n_steps=scenario.n_steps,
+    )
+
+
+def simulate(
+    algorithm: CueingAlgorithm, scenario: Scenario, setup: CueingSetup, *, warmup_steps: int = 0
+) -> Trajectory:
+    """Run ``algorithm`` through ``scenario`` in closed loop with the platform.
+
+    Raises
+    ------
+    StepError
+        If ``step`` raises or returns something that is not a finite
+        :class:`PlatformCommand`; the error names the step.
+    """
+    n, dt = scenario.n_steps, setup.dt
+    ref = np.column_stack((scenario.f_v, scenario.omega_v))
+    m = setup.preview_steps
+    if setup.preview_mode == "oracle":
+        # Past the end of the scenario the last value is held.
+        padded = np.vstack((ref, np.repeat(ref[-1:], m, axis=0)))
+        padded.setflags(write=False)
+    empty = np.zeros((0, 2))
+    empty.setflags(write=False)
+
+    f_list = scenario.f_v.tolist()
+    w_list = scenario.omega_v.tolist()
+    out = np.empty((5, n))  # y, v, a, phi, omega after each step
+    latency = np.empty(n, dtype=np.int64)
+    platform = Platform(dt)
+    algorithm.reset(setup=setup)
+    clock = time.perf_counter_ns
+    for k in range(n):
+        if m == 0:
+            preview: NDArray[np.float64] = empty
+        elif setup.preview_mode == "oracle":
+            preview = padded[k + 1 : k + 1 + m]
+        else:
+            preview = np.broadcast_to(ref[k], (m, 2))
+        inp = CueingInput(
+            k=k, f_v=f_list[k], omega_v=w_list[k], preview=preview, platform=platform.state
+        )
+        t0 = clock()
+        try:
+            cmd = algorithm.step(inp)
+        except Exception as exc:  # the algorithm's fault: report it with its step
+            raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
+        latency[k] = clock() - t0
+        if not isinstance(cmd, PlatformCommand):
+            raise StepError(k, f"step() must return a PlatformCommand, got {type(cmd).__name__}")
+        s = platform.apply(
+            PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
+        )
+        out[:, k] = (s.y, s.v, s.a, s.phi, s.omega)
+    return Trajectory(
+        dt=dt,
+        f_v=np.array(scenario.f_v),
+        omega_v=np.array(scenario.omega_v),
+        platform=PlatformTrajectory(y=out[0], v=out[1], a=out[2], phi=out[3], omega=out[4]),
+        latency_ns=latency,
+        warmup_steps=min(warmup_steps, n),
+        g=setup.g,
+    )
+
+
+@dataclass
+class RunResult:
+    """One row of a board: what ran, how it ended, its metrics and (in memory) its trajectory."""
+
+    algorithm: str
+    algorithm_version: str
+    scenario: str
+    scenario_hash: str
+    seed: int
+    preview: PreviewMode
+    status: Status
+    error: str | None = None
+    metrics: dict[str, Any] | None = None
+    config: dict[str, Any] = field(default_factory=dict)
+    trajectory: Trajectory | None = None
+    traceback: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The results.json ``runs`` entry (schema 1)."""
+        return {
+            "algorithm": self.algorithm,
+            "algorithm_version": self.algorithm_version,
+            "config": self.config,
+            "scenario": self.scenario,
+            "scenario_hash": self.scenario_hash,
+            "seed": self.seed,
+            "preview": self.preview,
+            "status": self.status,
+            "error": self.error,
+            "metrics": self.metrics,
+        }
+
+
+def run(
+    algorithm: CueingAlgorithm,
+    scenario: Scenario,
+    *,
+    preview: PreviewMode = "oracle",
+    config: RunConfig | None = None,
+    seed: int = 0,
+) -> RunResult:
+    """Simulate and score one (algorithm, scenario, seed, preview) row.
+
+    An algorithm that raises or returns an invalid command gives a ``failed`` row with the
+    step and the reason; one that leaves the workspace gives a ``violated`` row, still scored.
+    """
+    config = config or RunConfig()
+    vestibular = VestibularModel(config.vestibular, config.dt)
+    setup = make_setup(
+        algorithm, scenario, preview=preview, config=config, seed=seed, vestibular=vestibular
+    )
+    row = RunResult(
+        algorithm=algorithm.id,
+        algorithm_version=str(getattr(algorithm, "version", "1")),
+        scenario=scenario.name,
+        scenario_hash=scenario.content_hash(),
+        seed=seed,
+        preview=setup.preview_mode,
+        status="ok",
+        config=algorithm.describe(),
+    )
+    try:
+        traj = simulate(algorithm, scenario, setup, warmup_steps=config.warmup_steps)
+    except StepError as exc:
+        row.status, row.error = "failed", str(exc)
+        row.traceback = traceback.format_exc()
+        return row
+    row.trajectory = traj
+    row.metrics = compute_metrics(traj, vestibular, config.workspace)
+    violations = row.metrics["workspace_violations"]
+    if violations:
+        row.status = "violated"
+        first = int(np.argmax(breach_mask(traj.platform, config.workspace)))
+        row.error = f"left the workspace at step {first} ({violations} steps outside)"
+    return row

@@ -1,0 +1,213 @@
+"""Vestibular models: how a driver perceives lateral specific force and roll rate.
+
+Each preset is defined once as a pair of continuous python-control transfer functions
+(otolith: specific force -> sensed specific force; semicircular canal: roll rate -> sensed
+roll rate), see REFERENCE.md §2. A :class:`VestibularModel` discretises them once at its
+``dt`` with a first-order hold, which is exact for piecewise-linear inputs (the assumption of
+``scipy.signal.lsim``), and that one discrete model serves
+
+- batch scoring of whole runs (:meth:`VestibularModel.sense`),
+- step-by-step use (:meth:`VestibularModel.stepper`),
+- a state-space export (:meth:`VestibularModel.state_space`) for MPC and RL.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.signal
+from numpy.typing import ArrayLike, NDArray
+
+from mcabench.types import DEFAULT_DT
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class VestibularPreset:
+    """A named pair of continuous transfer functions with its source."""
+
+    name: str
+    otolith: control.TransferFunction
+    canal: control.TransferFunction
+    source: str
+
+
+def _telban2005() -> VestibularPreset:
+    # Telban & Cardullo 2005 (NASA CR-2005-213747), the model the seed paper cites.
+    s = control.tf("s")
+    otolith = 0.4 * (10 * s + 1) / ((5 * s + 1) * (0.016 * s + 1))
+    canal = 5.73 * 80 * s**2 / ((5.73 * s + 1) * (80 * s + 1))
+    return VestibularPreset(
+        "telban2005", otolith, canal, "Telban & Cardullo 2005, NASA CR-2005-213747"
+    )
+
+
+def _scheidel2024_printed() -> VestibularPreset:
+    # The forms as printed in the seed paper: otolith lead and lag swapped, canal with a
+    # single s in the numerator (correct only for an angular-acceleration input).
+    s = control.tf("s")
+    otolith = 0.4 * (5 * s + 1) / ((0.016 * s + 1) * (10 * s + 1))
+    canal = 5.73 * 80 * s / ((5.73 * s + 1) * (80 * s + 1))
+    return VestibularPreset(
+        "scheidel2024-printed", otolith, canal, "Scheidel et al. 2024, as printed"
+    )
+
+
+def _reid_nahon() -> VestibularPreset:
+    # Reid & Nahon 1985 (UTIAS), per-axis parameters for sway and roll.
+    s = control.tf("s")
+    k, tau_a, tau_l, tau_s = 0.4, 13.2, 5.33, 0.66
+    otolith = k * (tau_a * s + 1) / ((tau_l * s + 1) * (tau_s * s + 1))
+    c_l, c_s, c_a = 6.1, 0.1, 30.0
+    canal = c_a * c_l * s**2 / ((c_a * s + 1) * (c_l * s + 1) * (c_s * s + 1))
+    return VestibularPreset("reid-nahon", otolith, canal, "Reid & Nahon 1985, UTIAS reports")
+
+
+PRESETS: dict[str, Callable[[], VestibularPreset]] = {
+    "telban2005": _telban2005,
+    "scheidel2024-printed": _scheidel2024_printed,
+    "reid-nahon": _reid_nahon,
+}
+"""Preset name -> constructor. ``telban2005`` is the default everywhere."""
+
+DEFAULT_PRESET = "telban2005"
+
+
+@dataclass(frozen=True)
+class DiscreteStateSpace:
+    """x[k+1] = A x[k] + B u[k],  y[k] = C x[k] + D u[k], sampled at ``dt`` seconds.
+
+    Inputs ``u = [f_y (m/s^2), omega_x (rad/s)]``, outputs the sensed ``[f_y, omega_x]``;
+    ``n_otolith`` leading states belong to the otolith, the rest to the canal.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+    dt: float
+    n_otolith: int
+
+
+def _ss_matrices(sys: control.StateSpace) -> tuple[FloatArray, ...]:
+    return tuple(np.asarray(m, dtype=np.float64) for m in (sys.A, sys.B, sys.C, sys.D))
+
+
+class VestibularModel:
+    """Otolith and canal model of one preset, discretised at ``dt``.
+
+    Parameters
+    ----------
+    preset : str
+        One of :data:`PRESETS`.
+    dt : float
+        Sample time of the signals it will process, s.
+    """
+
+    def __init__(self, preset: str = DEFAULT_PRESET, dt: float = DEFAULT_DT) -> None:
+        if preset not in PRESETS:
+            raise ValueError(
+                f"unknown vestibular preset {preset!r}; choose one of {', '.join(PRESETS)}"
+            )
+        if not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt!r}")
+        self.preset = PRESETS[preset]()
+        self.dt = float(dt)
+        self._discrete: dict[float, DiscreteStateSpace] = {}
+        ss = self.state_space(self.dt)
+        n = ss.n_otolith
+        # Scalar-transfer-function form of the same discrete model, for scipy.signal.lfilter.
+        self._oto_ba = scipy.signal.ss2tf(ss.A[:n, :n], ss.B[:n, :1], ss.C[:1, :n], ss.D[:1, :1])
+        self._scc_ba = scipy.signal.ss2tf(ss.A[n:, n:], ss.B[n:, 1:], ss.C[1:, n:], ss.D[1:, 1:])
+
+    @property
+    def name(self) -> str:
+        """Preset name."""
+        return self.preset.name
+
+    def __repr__(self) -> str:
+        return f"VestibularModel({self.name!r}, dt={self.dt})"
+
+    # -- continuous and discrete forms -------------------------------------------------
+
+    def continuous_state_space(self) -> control.StateSpace:
+        """Block-diagonal continuous model, inputs [f_y, omega_x], outputs sensed [f_y, omega_x]."""
+        oto = control.tf2ss(self.preset.otolith)
+        scc = control.tf2ss(self.preset.canal)
+        return control.append(oto, scc)
+
+    def state_space(self, dt: float | None = None) -> DiscreteStateSpace:
+        """Discrete state space (first-order hold) at ``dt`` (default: the model's ``dt``)."""
+        dt = self.dt if dt is None else float(dt)
+        cached = self._discrete.get(dt)
+        if cached is not None:
+            return cached
+        oto = control.sample_system(control.tf2ss(self.preset.otolith), dt, method="foh")
+        scc = control.sample_system(control.tf2ss(self.preset.canal), dt, method="foh")
+        a1, b1, c1, d1 = _ss_matrices(oto)
+        a2, b2, c2, d2 = _ss_matrices(scc)
+        n1, n2 = a1.shape[0], a2.shape[0]
+        A = np.zeros((n1 + n2, n1 + n2))
+        A[:n1, :n1], A[n1:, n1:] = a1, a2
+        B = np.zeros((n1 + n2, 2))
+        B[:n1, :1], B[n1:, 1:] = b1, b2
+        C = np.zeros((2, n1 + n2))
+        C[:1, :n1], C[1:, n1:] = c1, c2
+        D = np.diag([d1[0, 0], d2[0, 0]])
+        for m in (A, B, C, D):
+            m.setflags(write=False)
+        out = DiscreteStateSpace(A, B, C, D, dt, n1)
+        self._discrete[dt] = out
+        return out
+
+    # -- batch -------------------------------------------------------------------------
+
+    def sense_f(self, f: ArrayLike) -> FloatArray:
+        """Sensed specific force of a whole signal sampled at ``dt`` (from rest), m/s^2."""
+        b, a = self._oto_ba
+        return np.asarray(scipy.signal.lfilter(b[0], a, np.asarray(f, dtype=np.float64)))
+
+    def sense_omega(self, omega: ArrayLike) -> FloatArray:
+        """Sensed roll rate of a whole signal sampled at ``dt`` (from rest), rad/s."""
+        b, a = self._scc_ba
+        return np.asarray(scipy.signal.lfilter(b[0], a, np.asarray(omega, dtype=np.float64)))
+
+    def sense(self, f: ArrayLike, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Sensed ``(f_y, omega_x)`` of whole signals, starting from rest."""
+        return self.sense_f(f), self.sense_omega(omega)
+
+    # -- step by step ------------------------------------------------------------------
+
+    def stepper(self) -> VestibularStepper:
+        """A fresh step-by-step filter over the same discrete model, starting from rest."""
+        return VestibularStepper(self.state_space())
+
+
+class VestibularStepper:
+    """Step-by-step evaluation of a :class:`DiscreteStateSpace`, one sample per call."""
+
+    def __init__(self, ss: DiscreteStateSpace) -> None:
+        self._ss = ss
+        self.x = np.zeros(ss.A.shape[0])
+
+    def reset(self) -> None:
+        """Back to rest."""
+        self.x[:] = 0.0
+
+    def step(self, f: float, omega: float) -> tuple[float, float]:
+        """Feed one sample ``(f_y, omega_x)``; returns the sensed pair for that sample."""
+        u = np.array([f, omega])
+        y = self._ss.C @ self.x + self._ss.D @ u
+        self.x = self._ss.A @ self.x + self._ss.B @ u
+        return float(y[0]), float(y[1])
+
+
+SF_THRESHOLD = 0.17
+"""Lateral specific-force perception threshold, m/s^2 (Reid & Nahon 1985)."""
+
+ROLL_RATE_THRESHOLD = float(np.deg2rad(3.0))
+"""Roll-rate perception threshold, rad/s (3 deg/s, Reid & Nahon 1985)."""

@@ -1,0 +1,172 @@
+"""The runner: timing convention, preview, command validation, statuses."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import pytest
+
+from mcabench import (
+    CueingAlgorithm,
+    CueingInput,
+    CueingSetup,
+    PlatformCommand,
+    Scenario,
+)
+from mcabench.runner import RunConfig, run
+
+DT = 0.012
+
+
+def _ramp(n: int = 50) -> Scenario:
+    return Scenario("ramp", DT, np.arange(n, dtype=float), -np.arange(n, dtype=float) / 1000)
+
+
+class Recorder(CueingAlgorithm):
+    """Remembers what it was given; commands the reference as sway acceleration."""
+
+    id: ClassVar[str] = "recorder"
+    preview_steps = 3
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        self.setup = setup
+        self.inputs: list[CueingInput] = []
+        self.previews: list[np.ndarray] = []
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        self.inputs.append(inp)
+        self.previews.append(np.array(inp.preview))
+        return PlatformCommand(a=inp.f_v * 1e-3, omega=0.0)
+
+
+def test_oracle_preview_is_the_true_future_held_at_the_end() -> None:
+    alg = Recorder()
+    row = run(alg, _ramp(), preview="oracle")
+    assert row.status == "ok" and row.preview == "oracle"
+    assert alg.setup.preview_steps == 3 and alg.setup.preview_mode == "oracle"
+    np.testing.assert_array_equal(alg.previews[10][:, 0], [11, 12, 13])
+    np.testing.assert_array_equal(alg.previews[10][:, 1], [-0.011, -0.012, -0.013])
+    np.testing.assert_array_equal(alg.previews[48][:, 0], [49, 49, 49])
+    assert not alg.inputs[10].preview.flags.writeable
+
+
+def test_hold_preview_repeats_the_present_value() -> None:
+    alg = Recorder()
+    row = run(alg, _ramp(), preview="hold")
+    assert row.preview == "hold"
+    np.testing.assert_array_equal(alg.previews[10], [[10, -0.01]] * 3)
+
+
+def test_input_holds_the_state_before_the_step() -> None:
+    alg = Recorder()
+    row = run(alg, _ramp())
+    assert row.trajectory is not None
+    p = row.trajectory.platform
+    # Input k carries the state after step k-1; the trajectory stores states after step k.
+    for k in (1, 20, 49):
+        assert alg.inputs[k].platform.y == p.y[k - 1]
+        assert alg.inputs[k].platform.a == p.a[k - 1]
+    assert alg.inputs[0].platform.y == 0.0
+    assert [i.k for i in alg.inputs] == list(range(50))
+
+
+class NoPreview(CueingAlgorithm):
+    id: ClassVar[str] = "no-preview"
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        self.shapes: list[tuple[int, ...]] = []
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        self.shapes.append(inp.preview.shape)
+        return PlatformCommand(0.0, 0.0)
+
+
+def test_algorithms_without_preview_get_an_empty_one_and_rows_say_none() -> None:
+    alg = NoPreview()
+    row = run(alg, _ramp(), preview="oracle")
+    assert row.preview == "none"
+    assert set(alg.shapes) == {(0, 2)}
+
+
+class Faulty(CueingAlgorithm):
+    id: ClassVar[str] = "faulty"
+
+    def __init__(self, mode: str = "raise") -> None:
+        self.mode = mode
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        pass
+
+    def step(self, inp: CueingInput) -> Any:
+        if inp.k < 20:
+            return PlatformCommand(0.0, 0.0)
+        if self.mode == "raise":
+            raise ZeroDivisionError("boom")
+        if self.mode == "nan":
+            return PlatformCommand(float("nan"), 0.0)
+        if self.mode == "string":
+            return "left"
+        if self.mode == "str-field":
+            return PlatformCommand("1.0", 0.0)  # type: ignore[arg-type]
+        if self.mode == "numpy":
+            return PlatformCommand(np.float32(0.5), np.int64(0))  # type: ignore[arg-type]
+        raise AssertionError(self.mode)
+
+
+@pytest.mark.parametrize(
+    ("mode", "message"),
+    [
+        ("raise", "step 20: ZeroDivisionError: boom"),
+        ("nan", "step 20: command.a is nan"),
+        ("string", "step 20: step() must return a PlatformCommand, got str"),
+        ("str-field", "step 20: command.a must be a real number, got str"),
+    ],
+)
+def test_bad_steps_fail_the_row_with_the_step_and_reason(mode: str, message: str) -> None:
+    row = run(Faulty(mode), _ramp())
+    assert row.status == "failed"
+    assert row.error == message
+    assert row.metrics is None
+    assert row.traceback is not None
+
+
+def test_numpy_scalars_are_accepted_as_numbers() -> None:
+    row = run(Faulty("numpy"), _ramp())
+    assert row.status == "ok"
+    assert row.trajectory is not None
+    assert row.trajectory.platform.a[-1] == 0.5
+
+
+class Runaway(CueingAlgorithm):
+    id: ClassVar[str] = "runaway"
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        pass
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        return PlatformCommand(a=5.0, omega=0.0)
+
+
+def test_leaving_the_workspace_marks_the_row_violated_and_still_scores_it() -> None:
+    sc = Scenario("long", DT, np.zeros(200), np.zeros(200))
+    row = run(Runaway(), sc)
+    assert row.status == "violated"
+    assert row.metrics is not None
+    # y = 5/2 t^2 passes 1.2 m after sqrt(0.48) s = 57.7 steps: step index 57.
+    assert row.error is not None and row.error.startswith("left the workspace at step 57")
+    assert row.metrics["workspace_violations"] == 200 - 57
+    assert row.metrics["max_abs_y"] == pytest.approx(0.5 * 5.0 * (200 * DT) ** 2)
+
+
+def test_run_config_dt_must_match_the_scenario() -> None:
+    with pytest.raises(ValueError, match="dt"):
+        run(NoPreview(), _ramp(), config=RunConfig(dt=0.01))
+
+
+def test_latency_is_recorded_for_every_step() -> None:
+    row = run(NoPreview(), _ramp())
+    assert row.trajectory is not None
+    assert row.trajectory.latency_ns.shape == (50,)
+    assert np.all(row.trajectory.latency_ns > 0)
+    assert row.metrics is not None and row.metrics["step_latency_us"]["p50"] > 0

@@ -13,7 +13,7 @@ import numpy as np
 
 from mcabench.runner import RunConfig, StepError, make_setup, simulate
 from mcabench.trajectory import Trajectory
-from mcabench.types import CueingAlgorithm, Scenario
+from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
 
 ZERO_MOTION_TOL = 1e-12
 """Largest |motion| accepted as "no motion" for a zero input (m, rad, m/s^2, rad/s)."""
@@ -39,7 +39,7 @@ def probe_scenario(dt: float, n_steps: int = 600) -> Scenario:
 def _simulate(
     algorithm: CueingAlgorithm, scenario: Scenario, config: RunConfig, seed: int
 ) -> Trajectory:
-    mode = "oracle" if algorithm.preview_steps > 0 else "none"
+    mode: PreviewMode = "oracle" if algorithm.preview_steps > 0 else "none"
     setup = make_setup(algorithm, scenario, preview=mode, config=config, seed=seed)
     return simulate(algorithm, scenario, setup)
 

@@ -14,13 +14,13 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")  # files only: no display on CI or servers
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from mcabench.metrics import SensedSignals, sense  # noqa: E402
-from mcabench.results import atomic_write_bytes, read_results  # noqa: E402
-from mcabench.trajectory import Trajectory  # noqa: E402
-from mcabench.vestibular import (  # noqa: E402
+from mcabench.metrics import SensedSignals, sense
+from mcabench.results import atomic_write_bytes, read_results
+from mcabench.trajectory import Trajectory
+from mcabench.vestibular import (
     ROLL_RATE_THRESHOLD,
     SF_THRESHOLD,
     VestibularModel,

@@ -90,7 +90,8 @@ def _entries(kind: Kind) -> dict[str, Entry]:
     for name, entry in _plugin_entries(group, kind).items():
         if name in entries:
             warnings.warn(
-                f"{entry.origin} registers {kind} {name!r}, which is built in; the plugin is ignored",
+                f"{entry.origin} registers {kind} {name!r}, which is built in; "
+                "the plugin's entry is ignored",
                 PluginWarning,
                 stacklevel=3,
             )
@@ -169,7 +170,7 @@ def make_algorithm(name: str) -> CueingAlgorithm:
 
 
 def scenario_generator(name: str) -> ScenarioGenerator:
-    """The generator registered as ``name``. Raises :class:`RegistryError` when unknown or broken."""
+    """The generator registered as ``name``; :class:`RegistryError` when unknown or broken."""
     gen: ScenarioGenerator = _load("scenario", name)
     return gen
 

@@ -195,8 +195,10 @@ def leaderboard_markdown(rows: Sequence[RunResult], config: RunConfig) -> str:
         "",
         f"mcabench {mcabench.__version__}, commit {git_sha() or 'unknown'}; "
         f"dt {config.dt} s, vestibular model `{config.vestibular}`, "
-        f"workspace |y| <= {config.workspace.y_max} m, |phi| <= {config.workspace.phi_max:.4f} rad.",
-        f"Machine: {info['cpu'] or info['machine']}, {info['cores']} cores, Python {info['python']}.",
+        f"workspace |y| <= {config.workspace.y_max} m, "
+        f"|phi| <= {config.workspace.phi_max:.4f} rad.",
+        f"Machine: {info['cpu'] or info['machine']}, {info['cores']} cores, "
+        f"Python {info['python']}.",
         "",
         "Ranked per scenario by J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s) "
         "(lower is better). Columns are explained in docs/metrics.md.",

@@ -54,7 +54,7 @@ class Trajectory:
     @property
     def t(self) -> FloatArray:
         """Time of each sample, s."""
-        return np.arange(self.n_steps) * self.dt
+        return np.asarray(np.arange(self.n_steps) * self.dt, dtype=np.float64)
 
     @property
     def f_m(self) -> FloatArray:
@@ -91,7 +91,9 @@ class Trajectory:
     def save(self, path: str | Path) -> None:
         """Write the run to a compressed ``.npz`` file (signals in float32, enough for plots)."""
         cols = self.columns()
-        arrays = {k: v.astype(np.float32) for k, v in cols.items() if k not in ("t", "latency_ns")}
+        arrays: dict[str, Any] = {
+            k: v.astype(np.float32) for k, v in cols.items() if k not in ("t", "latency_ns")
+        }
         np.savez_compressed(
             path, dt=np.float64(self.dt), g=np.float64(self.g),
             warmup_steps=np.int64(self.warmup_steps), latency_ns=self.latency_ns, **arrays,

@@ -266,7 +266,7 @@ class Scenario:
     @property
     def t(self) -> NDArray[np.float64]:
         """Sample times from 0, s."""
-        return np.arange(self.n_steps) * self.dt
+        return np.asarray(np.arange(self.n_steps) * self.dt, dtype=np.float64)
 
     @property
     def duration(self) -> float:

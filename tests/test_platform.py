@@ -32,7 +32,9 @@ def test_vectorised_integration_equals_stepping() -> None:
     stepped = np.array(
         [
             (s.y, s.v, s.phi)
-            for s in (p.apply(PlatformCommand(float(x), float(z))) for x, z in zip(a, w, strict=True))
+            for s in (
+                p.apply(PlatformCommand(float(x), float(z))) for x, z in zip(a, w, strict=True)
+            )
         ]
     )
     tr = integrate(a, w, DT, start)

@@ -94,7 +94,8 @@ class WashoutConfig:
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(
-                f"unknown WashoutConfig keys: {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+                f"unknown WashoutConfig keys: {', '.join(unknown)}; "
+                f"known: {', '.join(sorted(known))}"
             )
         return cls(**values)
 

@@ -1,0 +1,484 @@
+"""Load a user's scenario from a CSV file (``t,f_y,omega_x`` in SI units).
+
+The format is deliberately strict, so that a file either means exactly one thing or is
+refused with a message naming the file, the line and the fix (docs/scenario-files.md):
+
+- UTF-8 text (a UTF-8 byte-order mark is tolerated), ``\\n`` or ``\\r\\n`` line endings;
+- line 1 is the header: exactly the three names ``t``, ``f_y``, ``omega_x`` in any order,
+  spaces or tabs around a name tolerated, names case-sensitive;
+- then one row per sample, three plain decimal numbers (``0.25``, ``-1.5e-3``) separated
+  by commas; no quotes, no comments, no blank lines except at the end of the file;
+- ``t`` in s, strictly increasing and uniformly spaced; ``f_y`` the lateral specific force
+  at the driver's head in m/s^2; ``omega_x`` the roll rate in rad/s; all finite.
+"""
+
+from __future__ import annotations
+
+import codecs
+import hashlib
+import math
+import os
+import re
+import stat
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.types import DEFAULT_DT, Scenario
+
+__all__ = [
+    "COLUMNS",
+    "F_Y_MAX",
+    "MAX_SAMPLES",
+    "OMEGA_X_MAX",
+    "T_STEP_MAX",
+    "ScenarioFileError",
+    "load_scenario_file",
+]
+
+COLUMNS: tuple[str, str, str] = ("t", "f_y", "omega_x")
+"""The header names a scenario file must have (any order)."""
+
+OMEGA_X_MAX = 5.0
+"""Largest plausible |roll rate| of a car, rad/s; above it the data is taken for deg/s."""
+
+F_Y_MAX = 30.0
+"""Largest plausible |lateral specific force| of a car, m/s^2 (about 3 g)."""
+
+T_STEP_MAX = 1.0
+"""Largest accepted t spacing, s. Below 1 Hz no vehicle manoeuvre is represented, and a
+spacing this coarse usually means t was written in milliseconds."""
+
+MAX_SAMPLES = 10_000_000
+"""Largest scenario (after resampling) the loader builds: 33 h at 12 ms. The bound turns a
+long file asked for at a tiny dt into a message instead of an out-of-memory crash."""
+
+_SPACING_RTOL = 1e-6
+"""Relative tolerance on each t step against the file's spacing."""
+
+_SAME_DT_RTOL = 1e-9
+"""File dt within this relative tolerance of the requested dt is used as is."""
+
+_NUMBER = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+# One C-level match per row is what makes 100k rows cheap; the per-cell diagnosis below
+# only runs on the row that fails it.
+_ROW = re.compile(rf"[ \t]*{_NUMBER}[ \t]*,[ \t]*{_NUMBER}[ \t]*,[ \t]*{_NUMBER}[ \t]*")
+_CELL = re.compile(_NUMBER)
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_BLANK = " \t"
+
+
+class ScenarioFileError(ValueError):
+    """A scenario file that cannot be used as it is.
+
+    ``str(err)`` is one line, ``"<path>: line <n>: <reason>; <fix>"``, or
+    ``"<path>: <reason>; <fix>"`` when the problem is not tied to one line.
+
+    Attributes
+    ----------
+    path : str
+        The file, as the caller gave it.
+    line : int or None
+        1-based line number in the file (the header is line 1), or ``None``.
+    reason : str
+        What is wrong.
+    fix : str
+        What to do about it.
+    """
+
+    def __init__(self, path: str, reason: str, fix: str, line: int | None = None) -> None:
+        self.path = path
+        self.line = line
+        self.reason = reason
+        self.fix = fix
+        where = "" if line is None else f"line {line}: "
+        message = f"{_display(path)}: {where}{reason}; {fix}"
+        # Everything interpolated from the file is repr'd already; this is the last guard
+        # for the one-line promise the CLI relies on.
+        super().__init__(" ".join(message.splitlines()))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Process pools pickle exceptions; the default would call __init__ with one arg.
+        return (type(self), (self.path, self.reason, self.fix, self.line))
+
+
+def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) -> Scenario:
+    """Read a scenario from a ``t,f_y,omega_x`` CSV file.
+
+    The header must name exactly the columns ``t`` (s), ``f_y`` (lateral specific force,
+    m/s^2) and ``omega_x`` (roll rate, rad/s), in any order; spaces or tabs around a name
+    are ignored. ``t`` sets only the spacing: it must increase strictly and uniformly
+    (each step within 1e-6 relative of the file's spacing) and may start anywhere.
+
+    When the file's spacing differs from ``dt`` by more than 1e-9 relative, both signals
+    are linearly interpolated (``numpy.interp``, no anti-alias filter) onto
+    ``t0 + k * dt`` for every ``k`` that stays within the file's time span.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+    dt : float, optional
+        Sample time of the returned scenario, s (default: the seed platform's 0.012 s).
+
+    Returns
+    -------
+    Scenario
+        Named after the file stem, ``seed=None``. ``provenance`` holds ``source`` (the
+        path as given), ``sha256`` (of the file bytes), ``file_dt`` (s), ``t0`` (first t,
+        s), ``rows`` (data rows read), ``resampled`` (bool) and ``note`` (a one-line message
+        saying what resampling did, or ``None``).
+
+    Raises
+    ------
+    ScenarioFileError
+        The file is missing or unreadable, not UTF-8 text, has the wrong header, a bad
+        row, non-finite values, fewer than two rows, uneven or non-increasing ``t``, values
+        that look like the wrong unit, or too short a span for ``dt``.
+    ValueError
+        ``dt`` is not a positive finite number.
+    """
+    try:
+        step = float(dt)
+    except (TypeError, ValueError):
+        step = math.nan
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    dt = step
+    source = os.fspath(path)
+    raw = _read_bytes(source)
+    lines = _text_lines(source, raw)
+    order = _parse_header(source, lines[0])
+    data = _parse_rows(source, lines, order)
+    t, f_y, omega_x = data[:, 0], data[:, 1], data[:, 2]
+    file_dt = _check_time(source, t)
+    _check_units(source, f_y, omega_x)
+
+    resampled = not math.isclose(file_dt, dt, rel_tol=_SAME_DT_RTOL, abs_tol=0.0)
+    note: str | None = None
+    if resampled:
+        grid = _resample_grid(source, t, file_dt, dt)
+        f_y = np.interp(grid, t, f_y)
+        omega_x = np.interp(grid, t, omega_x)
+        note = (
+            f"resampled from dt={file_dt:.6g} s to dt={dt:.6g} s "
+            f"(linear interpolation, {len(t)} -> {len(grid)} samples)"
+        )
+    provenance: dict[str, Any] = {
+        "source": source,
+        "sha256": hashlib.sha256(raw).hexdigest(),
+        "file_dt": file_dt,
+        "t0": float(t[0]),
+        "rows": len(t),
+        "resampled": resampled,
+        "note": note,
+    }
+    return Scenario(
+        name=Path(source).stem,
+        dt=dt,
+        f_v=np.array(f_y, dtype=np.float64),
+        omega_v=np.array(omega_x, dtype=np.float64),
+        seed=None,
+        provenance=provenance,
+    )
+
+
+def _display(path: str) -> str:
+    """The path as printed in messages: repr'd when it holds control characters."""
+    return path if path.isprintable() else repr(path)
+
+
+def _show(cell: str, limit: int = 40) -> str:
+    """A cell's text for a message: quoted, escaped, shortened."""
+    return repr(cell if len(cell) <= limit else cell[:limit] + "...")
+
+
+def _read_bytes(source: str) -> bytes:
+    try:
+        st = os.stat(source)
+    except FileNotFoundError:
+        raise ScenarioFileError(
+            source,
+            "no such file",
+            "check the path (a relative path starts at the current directory)",
+        ) from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+        raise ScenarioFileError(source, f"cannot be read ({exc})", "check the path") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ScenarioFileError(
+            source, "is a directory, not a file", "give the path of the .csv file itself"
+        )
+    if not stat.S_ISREG(st.st_mode):
+        # A FIFO or device could block forever or never end.
+        raise ScenarioFileError(
+            source, "is not a regular file", "save the data to a .csv file and give its path"
+        )
+    try:
+        with open(source, "rb") as fh:
+            return fh.read()
+    except OSError as exc:
+        raise ScenarioFileError(
+            source,
+            f"cannot be read ({exc.strerror or exc})",
+            "check that the file exists and that you may read it",
+        ) from None
+
+
+def _line_of(raw: bytes, index: int) -> int:
+    return raw.count(b"\n", 0, index) + 1
+
+
+def _text_lines(source: str, raw: bytes) -> list[str]:
+    """Decode the file and split it into lines, trailing blank lines dropped."""
+    if raw.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise ScenarioFileError(
+            source, "is UTF-16 text", "save it as UTF-8 (plain ASCII numbers are enough)", 1
+        )
+    nul = raw.find(b"\x00")
+    if nul >= 0:
+        raise ScenarioFileError(
+            source,
+            "holds NUL bytes: this is a binary file, not CSV text",
+            "export the data as comma-separated UTF-8 text (see docs/scenario-files.md)",
+            _line_of(raw, nul),
+        )
+    body = raw[len(codecs.BOM_UTF8) :] if raw.startswith(codecs.BOM_UTF8) else raw
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line_start = body.rfind(b"\n", 0, exc.start) + 1
+        raise ScenarioFileError(
+            source,
+            f"byte 0x{body[exc.start]:02x} at column {exc.start - line_start + 1} is not UTF-8",
+            "save the file as UTF-8 text (plain ASCII numbers are enough)",
+            _line_of(body, exc.start),
+        ) from None
+    # Universal newlines, as open() would do, so that line numbers match an editor's.
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    while lines and not lines[-1].strip(_BLANK):
+        lines.pop()
+    if not lines:
+        raise ScenarioFileError(
+            source, "is empty", "write the header t,f_y,omega_x and one row per sample"
+        )
+    return lines
+
+
+def _parse_header(source: str, header: str) -> tuple[int, int, int]:
+    """Column index of t, f_y and omega_x in the file."""
+    expected = "the header must name exactly t, f_y, omega_x (any order), e.g. t,f_y,omega_x"
+    names = [name.strip(_BLANK) for name in header.split(",")]
+    if not header.strip(_BLANK):
+        raise ScenarioFileError(source, "line 1 is blank, not the header", expected, 1)
+    if all(_CELL.fullmatch(name) for name in names):
+        raise ScenarioFileError(
+            source,
+            "the first line holds numbers, not the header",
+            "add the line t,f_y,omega_x above the data",
+            1,
+        )
+    duplicates = sorted({name for name in names if names.count(name) > 1})
+    if duplicates:
+        raise ScenarioFileError(
+            source,
+            f"the header repeats column {_names(duplicates)}",
+            "name each of t, f_y, omega_x exactly once",
+            1,
+        )
+    missing = [name for name in COLUMNS if name not in names]
+    extra = [name for name in names if name not in COLUMNS]
+    if missing or extra:
+        parts = []
+        if missing:
+            parts.append(f"lacks column {_names(missing)}")
+        if extra:
+            parts.append(f"has unexpected column {_names(extra)}")
+        raise ScenarioFileError(
+            source, "the header " + " and ".join(parts), expected + _header_hint(extra), 1
+        )
+    return (names.index("t"), names.index("f_y"), names.index("omega_x"))
+
+
+def _names(names: list[str]) -> str:
+    return ", ".join(_show(name) for name in names)
+
+
+def _header_hint(extra: list[str]) -> str:
+    for name in extra:
+        if not name:
+            return " (an empty name: a stray comma?)"
+        if name.lower() in COLUMNS:
+            return " (names are case-sensitive)"
+        if any(name.startswith(col) and len(name) > len(col) for col in COLUMNS[1:]) or (
+            name.startswith("t ") or name.startswith("t[") or name.startswith("t(")
+        ):
+            return " (write the bare name: units are fixed, SI)"
+    return ""
+
+
+def _parse_rows(source: str, lines: list[str], order: tuple[int, int, int]) -> NDArray[np.float64]:
+    """The data rows as an (n, 3) array in the order t, f_y, omega_x."""
+    rows = lines[1:]
+    for offset, line in enumerate(rows):
+        if _ROW.fullmatch(line) is None:
+            _diagnose_row(source, line, offset + 2, order)
+    if len(rows) < 2:
+        raise ScenarioFileError(
+            source,
+            f"has {len(rows)} data row{'s' if len(rows) != 1 else ''}",
+            "a scenario needs at least 2 rows (samples) below the header",
+        )
+    # float() per cell is the fastest exact parse without pandas; the rows are valid syntax.
+    cells = ",".join(rows).split(",")
+    values = np.array([float(cell) for cell in cells], dtype=np.float64).reshape(-1, 3)
+    finite = np.isfinite(values)
+    if not finite.all():
+        # Only an overflowing literal (1e999) gets here: nan/inf text fails the row match.
+        row, col = (int(i) for i in np.argwhere(~finite)[0])
+        text = cells[3 * row + col].strip(_BLANK)
+        raise ScenarioFileError(
+            source,
+            f"column {_column_name(order, col)} holds {_show(text)}, too large for a float",
+            "check the value (every value must be finite)",
+            row + 2,
+        )
+    return values[:, list(order)]
+
+
+def _column_name(order: tuple[int, int, int], position: int) -> str:
+    return COLUMNS[order.index(position)]
+
+
+def _diagnose_row(source: str, line: str, lineno: int, order: tuple[int, int, int]) -> None:
+    """Raise the precise error for a row that failed the fast syntax check."""
+    if not line.strip(_BLANK):
+        raise ScenarioFileError(
+            source,
+            "blank line inside the data",
+            "remove it (only trailing blank lines are allowed)",
+            lineno,
+        )
+    cells = line.split(",")
+    if len(cells) != 3:
+        raise ScenarioFileError(
+            source,
+            f"row has {len(cells)} cell{'s' if len(cells) != 1 else ''}, the header has 3",
+            "write exactly three comma-separated numbers per row (no trailing comma)",
+            lineno,
+        )
+    for position, raw_cell in enumerate(cells):
+        cell = raw_cell.strip(_BLANK)
+        if _CELL.fullmatch(cell):
+            continue
+        raise _bad_cell(source, cell, _column_name(order, position), lineno)
+    # The row regex and the per-cell regex agree, so this is unreachable; fail loudly.
+    raise AssertionError(f"row {lineno} failed the row check but every cell parses")
+
+
+def _bad_cell(source: str, cell: str, column: str, lineno: int) -> ScenarioFileError:
+    where = f"column {column}"
+    if _NON_FINITE.fullmatch(cell):
+        return ScenarioFileError(
+            source,
+            f"{where} is {cell}: values must be finite",
+            "fill the gap or cut the file to the span with valid data",
+            lineno,
+        )
+    if not cell:
+        return ScenarioFileError(
+            source, f"{where} is empty", "write a number in every cell", lineno
+        )
+    return ScenarioFileError(
+        source,
+        f"{where} holds {_show(cell)}, not a number",
+        "write plain decimal numbers such as 0.25 or -1.5e-3 (no quotes, units or commas)",
+        lineno,
+    )
+
+
+def _check_time(source: str, t: NDArray[np.float64]) -> float:
+    """Check t is strictly increasing and uniform; return its spacing, s."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.diff(t)
+    not_increasing = np.flatnonzero(~(steps > 0))
+    if not_increasing.size:
+        i = int(not_increasing[0])
+        if steps[i] == 0:
+            what = f"t repeats {t[i]:.9g} s from line {i + 2}"
+        else:
+            what = f"t goes back from {t[i]:.9g} s (line {i + 2}) to {t[i + 1]:.9g} s"
+        raise ScenarioFileError(
+            source,
+            what,
+            "t must increase strictly, one row per sample (remove duplicate rows, sort by t)",
+            i + 3,
+        )
+    spacing = float(np.median(steps))
+    if not spacing <= T_STEP_MAX:
+        raise ScenarioFileError(
+            source,
+            f"t steps by {spacing:.6g} s, more than {T_STEP_MAX:g} s",
+            "t must be in seconds (from milliseconds divide by 1000)",
+        )
+    off = np.flatnonzero(np.abs(steps - spacing) > _SPACING_RTOL * spacing)
+    if off.size:
+        i = int(off[0])
+        hint = ""
+        if float(np.max(np.abs(t))) / spacing > 1e9:
+            hint = "; t is so large that float rounding alone makes it uneven: start t at 0"
+        raise ScenarioFileError(
+            source,
+            f"t steps by {steps[i]:.9g} s from line {i + 2} to {i + 3}, "
+            f"but the file's spacing is {spacing:.9g} s",
+            f"t must be uniformly spaced (a missing or extra row? resample the data){hint}",
+            i + 3,
+        )
+    # The mean over the span is the most accurate estimate once every step is known uniform.
+    return float((t[-1] - t[0]) / (len(t) - 1))
+
+
+def _check_units(source: str, f_y: NDArray[np.float64], omega_x: NDArray[np.float64]) -> None:
+    fast = np.flatnonzero(np.abs(omega_x) > OMEGA_X_MAX)
+    if fast.size:
+        i = int(fast[0])
+        raise ScenarioFileError(
+            source,
+            f"|omega_x| = {abs(omega_x[i]):.6g} is above {OMEGA_X_MAX:g} rad/s, "
+            "faster than any car rolls",
+            "it looks like deg/s: convert to rad/s (multiply by pi/180)",
+            i + 2,
+        )
+    strong = np.flatnonzero(np.abs(f_y) > F_Y_MAX)
+    if strong.size:
+        i = int(strong[0])
+        raise ScenarioFileError(
+            source,
+            f"|f_y| = {abs(f_y[i]):.6g} is above {F_Y_MAX:g} m/s^2 (about 3 g): not a car",
+            "is it in the right unit / axis? f_y is the lateral specific force in m/s^2",
+            i + 2,
+        )
+
+
+def _resample_grid(
+    source: str, t: NDArray[np.float64], file_dt: float, dt: float
+) -> NDArray[np.float64]:
+    """Times ``t0 + k dt`` that stay within the file's span."""
+    span = float(t[-1] - t[0])
+    # The 1e-9 lets a span that is a whole number of steps keep its last sample.
+    steps = span / dt * (1.0 + _SAME_DT_RTOL)
+    if not steps < MAX_SAMPLES:
+        raise ScenarioFileError(
+            source,
+            f"resampling {span:.6g} s to dt={dt:.6g} s would make more than {MAX_SAMPLES} samples",
+            "check the t column or cut the file into shorter scenarios",
+        )
+    n = math.floor(steps) + 1
+    if n < 2:
+        raise ScenarioFileError(
+            source,
+            f"spans {span:.6g} s (dt={file_dt:.6g} s), less than one step of dt={dt:.6g} s",
+            "the file must cover at least two samples at the requested dt",
+        )
+    return t[0] + np.arange(n, dtype=np.float64) * dt

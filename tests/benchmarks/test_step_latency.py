@@ -1,0 +1,38 @@
+"""Timing of one ``step()`` of every registered algorithm on a fixed input.
+
+Run the timings with ``pytest tests/benchmarks --benchmark-enable``; in the normal test run
+(benchmarks disabled) each case still runs once and checks the command it returns.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mcabench import CueingInput, PlatformCommand, PlatformState, Scenario
+from mcabench.registry import algorithm_entries, make_algorithm
+from mcabench.runner import RunConfig, make_setup
+
+IDS = [e.id for e in algorithm_entries().values() if e.builtin]
+
+
+@pytest.mark.parametrize("alg_id", IDS)
+def test_step(benchmark: Any, alg_id: str) -> None:
+    alg = make_algorithm(alg_id)
+    n = 1000
+    scenario = Scenario("bench", 0.012, np.full(n, 1.0), np.full(n, 0.01))
+    mode = "oracle" if alg.preview_steps > 0 else "none"
+    setup = make_setup(alg, scenario, preview=mode, config=RunConfig())
+    alg.reset(setup=setup)
+    preview = np.tile([1.0, 0.01], (setup.preview_steps, 1))
+    preview.setflags(write=False)
+    inp = CueingInput(
+        k=10, f_v=1.0, omega_v=0.01, preview=preview,
+        platform=PlatformState(y=0.1, v=0.05, a=0.2, phi=0.02, omega=0.001),
+    )  # fmt: skip
+    cmd = benchmark(alg.step, inp)
+    assert isinstance(cmd, PlatformCommand)
+    assert math.isfinite(cmd.a) and math.isfinite(cmd.omega)

@@ -1,0 +1,534 @@
+"""Tests of the user-CSV scenario loader (mcabench.scenario_file, docs/scenario-files.md)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mcabench import DEFAULT_DT, Scenario, scenario_file
+from mcabench.scenario_file import F_Y_MAX, OMEGA_X_MAX, ScenarioFileError, load_scenario_file
+
+HEADER = "t,f_y,omega_x\n"
+
+
+def write(path: Path, text: str | bytes) -> Path:
+    """Write ``text`` verbatim (no newline translation) and return the path."""
+    path.write_bytes(text.encode("utf-8") if isinstance(text, str) else text)
+    return path
+
+
+def csv_text(t: np.ndarray, f_y: np.ndarray, omega_x: np.ndarray, header: str = HEADER) -> str:
+    """A scenario file whose numbers round-trip exactly (repr of each float)."""
+    columns = zip(t.tolist(), f_y.tolist(), omega_x.tolist(), strict=True)
+    rows = (f"{a!r},{b!r},{c!r}\n" for a, b, c in columns)
+    return header + "".join(rows)
+
+
+def refused(path: Path, line: int | None, *fix_words: str) -> ScenarioFileError:
+    """Load ``path``, expect a ScenarioFileError at ``line`` whose message has the fix words."""
+    with pytest.raises(ScenarioFileError) as info:
+        load_scenario_file(path)
+    err = info.value
+    message = str(err)
+    assert err.line == line
+    assert err.path == str(path)
+    assert message.startswith(f"{path}: " + ("" if line is None else f"line {line}: "))
+    assert len(message.splitlines()) == 1
+    assert message == f"{path}: " + ("" if line is None else f"line {line}: ") + (
+        f"{err.reason}; {err.fix}"
+    )
+    for words in fix_words:
+        assert words in message
+    return err
+
+
+@pytest.fixture
+def good(tmp_path: Path) -> tuple[Path, np.ndarray, np.ndarray, np.ndarray]:
+    """A valid 12 ms file with distinct, exactly representable-by-repr values."""
+    n = 50
+    t = np.arange(n) * DEFAULT_DT
+    f_y = 2.5 * np.sin(np.linspace(0.0, 3.0, n))
+    omega_x = -0.1 * np.cos(np.linspace(0.0, 2.0, n))
+    return write(tmp_path / "lane_change.csv", csv_text(t, f_y, omega_x)), t, f_y, omega_x
+
+
+# -- good files ------------------------------------------------------------------------------
+
+
+def test_round_trip_values_and_provenance(good: tuple[Path, np.ndarray, np.ndarray, np.ndarray]):
+    path, _, f_y, omega_x = good
+    scenario = load_scenario_file(path)
+    assert isinstance(scenario, Scenario)
+    assert scenario.name == "lane_change"
+    assert scenario.seed is None
+    assert scenario.dt == DEFAULT_DT
+    np.testing.assert_array_equal(scenario.f_v, f_y)
+    np.testing.assert_array_equal(scenario.omega_v, omega_x)
+    prov = scenario.provenance
+    assert prov["source"] == str(path)
+    assert prov["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert prov["file_dt"] == pytest.approx(DEFAULT_DT, rel=1e-12)
+    assert prov["resampled"] is False
+    assert prov["note"] is None
+    assert prov["t0"] == 0.0
+    assert prov["rows"] == 50
+
+
+def test_source_is_the_path_as_given(
+    good: tuple[Path, np.ndarray, np.ndarray, np.ndarray], monkeypatch: pytest.MonkeyPatch
+):
+    path, *_ = good
+    monkeypatch.chdir(path.parent)
+    scenario = load_scenario_file("lane_change.csv")
+    assert scenario.provenance["source"] == "lane_change.csv"
+
+
+@pytest.mark.parametrize("header", ["omega_x,t,f_y", "f_y,omega_x,t", " t ,\tf_y\t,  omega_x"])
+def test_any_column_order_and_padded_names(tmp_path: Path, header: str):
+    columns = {"t": ["0", "0.012", "0.024"], "f_y": ["1.5", "-2", "3e-1"],
+               "omega_x": ["0.1", "-.2", "0"]}  # fmt: skip
+    names = [name.strip() for name in header.split(",")]
+    rows = [",".join(columns[name][i] for name in names) for i in range(3)]
+    path = write(tmp_path / "order.csv", header + "\n" + "\n".join(rows) + "\n")
+    scenario = load_scenario_file(path)
+    np.testing.assert_array_equal(scenario.f_v, [1.5, -2.0, 0.3])
+    np.testing.assert_array_equal(scenario.omega_v, [0.1, -0.2, 0.0])
+
+
+def test_bom_crlf_padding_and_trailing_blank_lines(tmp_path: Path):
+    text = "\ufefft,f_y,omega_x\r\n0, 1.0 ,0.5\r\n0.012,\t2.0,0.25\r\n\r\n  \n\n"
+    scenario = load_scenario_file(write(tmp_path / "bom.csv", text))
+    np.testing.assert_array_equal(scenario.f_v, [1.0, 2.0])
+    np.testing.assert_array_equal(scenario.omega_v, [0.5, 0.25])
+
+
+def test_no_final_newline(tmp_path: Path):
+    scenario = load_scenario_file(write(tmp_path / "x.csv", HEADER + "0,1,0\n0.012,2,0"))
+    np.testing.assert_array_equal(scenario.f_v, [1.0, 2.0])
+
+
+def test_t_offset_is_kept_in_provenance(tmp_path: Path):
+    t = 12.5 + np.arange(10) * DEFAULT_DT
+    f_y = np.linspace(-1.0, 1.0, 10)
+    scenario = load_scenario_file(write(tmp_path / "late.csv", csv_text(t, f_y, 0 * f_y)))
+    assert scenario.provenance["t0"] == 12.5
+    assert scenario.provenance["resampled"] is False
+    np.testing.assert_array_equal(scenario.f_v, f_y)
+
+
+def test_values_at_the_unit_bounds_are_accepted(tmp_path: Path):
+    f_y = np.array([F_Y_MAX, -F_Y_MAX])
+    omega_x = np.array([-OMEGA_X_MAX, OMEGA_X_MAX])
+    path = write(tmp_path / "edge.csv", csv_text(np.array([0.0, 0.012]), f_y, omega_x))
+    scenario = load_scenario_file(path)
+    np.testing.assert_array_equal(scenario.f_v, f_y)
+    np.testing.assert_array_equal(scenario.omega_v, omega_x)
+
+
+def test_the_example_in_the_docs_loads(tmp_path: Path):
+    doc = (Path(__file__).parents[1] / "docs" / "scenario-files.md").read_text(encoding="utf-8")
+    example = doc.split("```csv\n", 1)[1].split("```", 1)[0]
+    scenario = load_scenario_file(write(tmp_path / "example.csv", example))
+    assert scenario.provenance["resampled"] is False
+    np.testing.assert_array_equal(scenario.f_v, [0.0, 0.15, 0.31, 0.46])
+    np.testing.assert_array_equal(scenario.omega_v, [0.0, 0.002, 0.004, 0.006])
+
+
+# -- resampling ------------------------------------------------------------------------------
+
+
+def test_10ms_file_resampled_to_12ms_equals_numpy_interp(tmp_path: Path):
+    t = np.arange(101) * 0.01  # 1 s
+    f_y = 3.0 * np.sin(2 * np.pi * 0.7 * t)
+    omega_x = 0.2 * np.cos(2 * np.pi * 0.4 * t)
+    path = write(tmp_path / "ten_ms.csv", csv_text(t, f_y, omega_x))
+    scenario = load_scenario_file(path, dt=0.012)
+    grid = np.arange(84) * 0.012  # 0 .. 0.996 s, the last step inside 1 s
+    assert scenario.dt == 0.012
+    np.testing.assert_array_equal(scenario.f_v, np.interp(grid, t, f_y))
+    np.testing.assert_array_equal(scenario.omega_v, np.interp(grid, t, omega_x))
+    prov = scenario.provenance
+    assert prov["resampled"] is True
+    assert prov["file_dt"] == pytest.approx(0.01, rel=1e-12)
+    assert prov["note"].startswith("resampled from dt=0.01 s to dt=0.012 s (linear interpolation")
+    assert len(prov["note"].splitlines()) == 1
+
+
+def test_resampling_keeps_the_last_sample_of_a_whole_span(tmp_path: Path):
+    t = np.arange(121) * 0.01  # 1.2 s = 100 steps of 12 ms
+    f_y = t.copy()
+    scenario = load_scenario_file(write(tmp_path / "span.csv", csv_text(t, f_y, 0 * t)), dt=0.012)
+    assert scenario.n_steps == 101
+    assert scenario.f_v[-1] == pytest.approx(1.2, rel=1e-12)
+
+
+def test_resampling_starts_at_t0(tmp_path: Path):
+    t = 3.0 + np.arange(11) * 0.01
+    f_y = np.arange(11.0)
+    scenario = load_scenario_file(write(tmp_path / "t0.csv", csv_text(t, f_y, 0 * t)), dt=0.02)
+    np.testing.assert_allclose(scenario.f_v, [0, 2, 4, 6, 8, 10], rtol=0, atol=1e-9)
+
+
+def test_dt_within_1e9_is_not_resampled(tmp_path: Path):
+    t = np.arange(5) * (DEFAULT_DT * (1 + 1e-11))
+    scenario = load_scenario_file(write(tmp_path / "near.csv", csv_text(t, t, 0 * t)))
+    assert scenario.provenance["resampled"] is False
+    assert scenario.dt == DEFAULT_DT
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, math.nan, math.inf, "0.012x"])
+def test_bad_requested_dt_is_a_plain_value_error(
+    good: tuple[Path, np.ndarray, np.ndarray, np.ndarray], dt: object
+):
+    path, *_ = good
+    with pytest.raises(ValueError, match="dt must be a positive") as info:
+        load_scenario_file(path, dt=dt)  # type: ignore[arg-type]
+    assert not isinstance(info.value, ScenarioFileError)
+
+
+# -- refusals: the file itself ---------------------------------------------------------------
+
+
+def test_missing_file(tmp_path: Path):
+    refused(tmp_path / "nope.csv", None, "no such file", "check the path")
+
+
+def test_directory(tmp_path: Path):
+    refused(tmp_path, None, "is a directory", "path of the .csv file")
+
+
+def test_unreadable_file(
+    good: tuple[Path, np.ndarray, np.ndarray, np.ndarray], monkeypatch: pytest.MonkeyPatch
+):
+    # chmod 0 does not stop root (CI containers), so the refusal of open() is simulated.
+    def denied(*args: object, **kwargs: object) -> None:
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(scenario_file, "open", denied, raising=False)
+    path, *_ = good
+    err = refused(path, None, "cannot be read", "that you may read it")
+    assert "Permission denied" in err.reason
+
+
+def test_binary_nul_bytes(tmp_path: Path):
+    path = write(tmp_path / "bin.csv", b"t,f_y,omega_x\n0,0,0\n\x00\x01\x02")
+    refused(path, 3, "binary file", "export the data as comma-separated UTF-8 text")
+
+
+def test_not_utf8(tmp_path: Path):
+    path = write(
+        tmp_path / "latin1.csv", "t,f_y,omega_x\n0,0,0\n0.012,0,0 \xb0\n".encode("latin-1")
+    )
+    err = refused(path, 3, "is not UTF-8", "save the file as UTF-8")
+    assert "0xb0" in str(err)
+
+
+def test_utf16(tmp_path: Path):
+    path = write(tmp_path / "u16.csv", (HEADER + "0,0,0\n0.012,0,0\n").encode("utf-16"))
+    refused(path, 1, "UTF-16", "save it as UTF-8")
+
+
+@pytest.mark.parametrize("content", [b"", b"\n\n  \n", b"\xef\xbb\xbf"])
+def test_empty_file(tmp_path: Path, content: bytes):
+    refused(write(tmp_path / "empty.csv", content), None, "is empty", "write the header")
+
+
+# -- refusals: the header --------------------------------------------------------------------
+
+
+def test_missing_column_is_named(tmp_path: Path):
+    err = refused(write(tmp_path / "m.csv", "t,f_y\n0,0\n0.012,0\n"), 1, "must name exactly")
+    assert "lacks column 'omega_x'" in err.reason
+
+
+def test_extra_column_is_named(tmp_path: Path):
+    path = write(tmp_path / "x.csv", "t,f_y,omega_x,a_z\n0,0,0,0\n0.012,0,0,0\n")
+    err = refused(path, 1, "must name exactly t, f_y, omega_x")
+    assert "unexpected column 'a_z'" in err.reason
+
+
+def test_renamed_column_names_both(tmp_path: Path):
+    path = write(tmp_path / "r.csv", "time,f_y,omega_x\n0,0,0\n0.012,0,0\n")
+    err = refused(path, 1, "must name exactly")
+    assert "lacks column 't'" in err.reason
+    assert "unexpected column 'time'" in err.reason
+
+
+@pytest.mark.parametrize(
+    ("header", "hint"),
+    [
+        ("T,f_y,omega_x", "case-sensitive"),
+        ("t,f_y [m/s^2],omega_x", "bare name"),
+        ("t,f_y,omega_x,", "stray comma"),
+    ],
+)
+def test_header_hints(tmp_path: Path, header: str, hint: str):
+    refused(write(tmp_path / "h.csv", header + "\n0,0,0\n0.012,0,0\n"), 1, hint)
+
+
+def test_duplicate_column(tmp_path: Path):
+    path = write(tmp_path / "d.csv", "t,f_y,f_y,omega_x\n0,0,0,0\n0.012,0,0,0\n")
+    err = refused(path, 1, "exactly once")
+    assert "repeats column 'f_y'" in err.reason
+
+
+def test_data_without_header(tmp_path: Path):
+    refused(write(tmp_path / "n.csv", "0,0,0\n0.012,0,0\n"), 1, "add the line t,f_y,omega_x")
+
+
+def test_blank_first_line(tmp_path: Path):
+    refused(write(tmp_path / "b.csv", "\n" + HEADER + "0,0,0\n0.012,0,0\n"), 1, "blank")
+
+
+# -- refusals: the rows ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("row", ["0.024,0", "0.024,0,0,", "0.024,0,0,0", "0.024"])
+def test_wrong_number_of_cells(tmp_path: Path, row: str):
+    path = write(tmp_path / "c.csv", HEADER + f"0,0,0\n0.012,0,0\n{row}\n0.036,0,0\n")
+    refused(path, 4, "exactly three comma-separated numbers")
+
+
+@pytest.mark.parametrize("cell", ["abc", '"0.5"', "0.5g", "1,5e", "1_000", "٣", "0x10", "1.2.3"])
+def test_non_numeric_cell_names_column_and_line(tmp_path: Path, cell: str):
+    # f_y is the second column of the file; the cell may hold a comma (then the row splits).
+    path = write(tmp_path / "nn.csv", HEADER + f"0,0,0\n0.012,0,0\n0.024,{cell},0\n")
+    err = refused(path, 4)
+    if "," not in cell:
+        assert "column f_y holds" in err.reason
+        assert "plain decimal numbers" in err.fix
+
+
+def test_non_numeric_cell_column_follows_header_order(tmp_path: Path):
+    path = write(tmp_path / "o.csv", "omega_x,t,f_y\n0,0,0\n0,0.012,x\n")
+    err = refused(path, 3)
+    assert "column f_y holds 'x'" in err.reason
+
+
+def test_empty_cell(tmp_path: Path):
+    path = write(tmp_path / "e.csv", HEADER + "0,0,0\n0.012,,0\n")
+    err = refused(path, 3, "write a number in every cell")
+    assert "column f_y is empty" in err.reason
+
+
+@pytest.mark.parametrize("cell", ["nan", "NaN", "inf", "-inf", "+Infinity"])
+def test_non_finite(tmp_path: Path, cell: str):
+    path = write(tmp_path / "nf.csv", HEADER + f"0,0,0\n0.012,0,{cell}\n")
+    err = refused(path, 3, "values must be finite", "fill the gap")
+    assert "column omega_x" in err.reason
+
+
+def test_overflowing_literal(tmp_path: Path):
+    path = write(tmp_path / "big.csv", HEADER + "0,0,0\n0.012,1e999,0\n")
+    err = refused(path, 3, "too large for a float", "must be finite")
+    assert "column f_y" in err.reason
+
+
+def test_blank_line_inside_the_data(tmp_path: Path):
+    path = write(tmp_path / "gap.csv", HEADER + "0,0,0\n\n0.012,0,0\n")
+    refused(path, 3, "blank line inside the data", "only trailing blank lines")
+
+
+@pytest.mark.parametrize("rows", ["", "0,0,0\n"])
+def test_fewer_than_two_rows(tmp_path: Path, rows: str):
+    refused(write(tmp_path / "short.csv", HEADER + rows), None, "at least 2 rows")
+
+
+# -- refusals: time --------------------------------------------------------------------------
+
+
+def test_t_decreasing(tmp_path: Path):
+    path = write(tmp_path / "dec.csv", HEADER + "0,0,0\n0.012,0,0\n0.024,0,0\n0.012,0,0\n")
+    err = refused(path, 5, "increase strictly", "sort by t")
+    assert "goes back from 0.024 s" in err.reason
+
+
+def test_t_repeated(tmp_path: Path):
+    path = write(tmp_path / "rep.csv", HEADER + "0,0,0\n0.012,0,0\n0.012,1,0\n0.024,0,0\n")
+    err = refused(path, 4, "increase strictly", "remove duplicate rows")
+    assert "repeats 0.012 s" in err.reason
+
+
+def test_t_non_uniform_says_where_and_what(tmp_path: Path):
+    t = np.arange(20) * 0.01
+    t = np.delete(t, 7)  # a dropped sample: the step from line 8 to line 9 is 0.02 s
+    path = write(tmp_path / "uneven.csv", csv_text(t, 0 * t, 0 * t))
+    err = refused(path, 9, "uniformly spaced")
+    assert "steps by 0.02 s from line 8 to 9" in err.reason
+    assert "spacing is 0.01 s" in err.reason
+
+
+def test_t_too_large_for_its_spacing_gets_a_hint(tmp_path: Path):
+    t = 1e9 + np.arange(10) * 1e-3  # epoch-like seconds: float rounding alone is 1e-4 of dt
+    with pytest.raises(ScenarioFileError, match="start t at 0") as info:
+        load_scenario_file(write(tmp_path / "epoch.csv", csv_text(t, 0 * t, 0 * t)))
+    assert info.value.line is not None  # which step rounds worst depends on the float grid
+
+
+def test_t_jitter_within_tolerance_is_accepted(tmp_path: Path):
+    t = np.arange(10) * 0.01
+    t[5] += 0.01 * 1e-7
+    scenario = load_scenario_file(write(tmp_path / "jit.csv", csv_text(t, t, 0 * t)), dt=0.01)
+    assert scenario.provenance["resampled"] is False
+
+
+def test_t_in_milliseconds(tmp_path: Path):
+    path = write(tmp_path / "ms.csv", HEADER + "0,0,0\n12,0,0\n24,0,0\n")
+    refused(path, None, "must be in seconds", "divide by 1000")
+
+
+def test_span_shorter_than_one_requested_step(tmp_path: Path):
+    path = write(tmp_path / "tiny.csv", HEADER + "0,0,0\n0.001,0,0\n0.002,0,0\n")
+    refused(path, None, "less than one step of dt=0.012 s", "at least two samples")
+
+
+def test_resampling_to_too_many_samples(tmp_path: Path):
+    path = write(tmp_path / "long.csv", HEADER + "0,0,0\n1,0,0\n")
+    with pytest.raises(ScenarioFileError, match="shorter scenarios"):
+        load_scenario_file(path, dt=1e-8)
+
+
+# -- refusals: units -------------------------------------------------------------------------
+
+
+def test_omega_in_degrees_per_second(tmp_path: Path):
+    path = write(tmp_path / "deg.csv", HEADER + "0,0,0.5\n0.012,0,-12.0\n0.024,0,20\n")
+    err = refused(path, 3, "looks like deg/s: convert to rad/s")
+    assert "|omega_x| = 12" in err.reason
+
+
+def test_f_y_not_a_car(tmp_path: Path):
+    path = write(tmp_path / "g.csv", HEADER + "0,0,0\n0.012,0,0\n0.024,-32.2,0\n")
+    err = refused(path, 4, "not a car", "is it in the right unit / axis?")
+    assert "|f_y| = 32.2" in err.reason
+
+
+# -- the error object ------------------------------------------------------------------------
+
+
+def test_error_pickles_and_is_a_value_error(tmp_path: Path):
+    err = refused(write(tmp_path / "p.csv", HEADER + "0,0,0\n0.012,x,0\n"), 3)
+    copy = pickle.loads(pickle.dumps(err))
+    assert isinstance(copy, ScenarioFileError)
+    assert isinstance(copy, ValueError)
+    assert (copy.path, copy.line, copy.reason, copy.fix) == (err.path, 3, err.reason, err.fix)
+    assert str(copy) == str(err)
+
+
+def test_message_stays_one_line_with_control_characters(tmp_path: Path):
+    path = write(tmp_path / "ctl.csv", HEADER + "0,0,0\n0.012,\x0b1\u2028,0\n")
+    err = refused(path, 3)
+    assert "\\x0b1\\u2028" in err.reason
+
+
+# -- properties ------------------------------------------------------------------------------
+
+
+def _assert_loads_or_refuses(path: Path) -> None:
+    try:
+        scenario = load_scenario_file(path)
+    except ScenarioFileError as err:
+        assert len(str(err).splitlines()) == 1
+        assert str(err).startswith(str(path))
+        assert err.line is None or err.line >= 1
+        return
+    assert scenario.n_steps >= 2
+    assert np.all(np.isfinite(scenario.f_v))
+    assert np.all(np.isfinite(scenario.omega_v))
+    assert np.all(np.abs(scenario.f_v) <= F_Y_MAX)
+    assert np.all(np.abs(scenario.omega_v) <= OMEGA_X_MAX)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(content=st.binary(max_size=400))
+def test_arbitrary_bytes_load_or_refuse(tmp_path_factory: pytest.TempPathFactory, content: bytes):
+    path = tmp_path_factory.mktemp("bytes") / "fuzz.csv"
+    _assert_loads_or_refuses(write(path, content))
+
+
+_JUNK = st.lists(
+    st.sampled_from([*'0123456789.,-+eE \t\r\n_x"', "nan", "inf", "\ufeff"]), max_size=6
+).map("".join)
+_BAD_CELLS = st.one_of(
+    st.floats().map(repr),  # nan, inf, 1e308 and friends
+    st.sampled_from(["", "1e400", "5.0000001", "-30.5", "1_0", "0x1"]),
+    _JUNK,
+)
+_GOOD_CELLS = st.one_of(
+    st.floats(-4.0, 4.0).map(repr), st.sampled_from(["0", "-0", "5", "-30", " 1 ", "1.", ".5"])
+)
+
+
+@st.composite
+def csv_like_text(draw: st.DrawFn) -> str:
+    """Mostly well-formed scenario files with a few faults, to reach every check."""
+    good_header = [HEADER, "f_y,t,omega_x\n", "\ufeff" + HEADER]
+    header = draw(st.sampled_from([*good_header * 5, "", "t,f_y\n", "t,t,f_y\n"]))
+    step = draw(st.sampled_from([0.01, 0.012, 1e-3, 0.5, 3.0, 1e-300]))
+    t0 = draw(st.sampled_from([0.0, 0.0, 0.0, -2.0, 1e9, 1e308]))
+    n = draw(st.integers(0, 12))
+
+    def cell() -> str:
+        return draw(_BAD_CELLS if draw(st.integers(0, 40)) == 0 else _GOOD_CELLS)
+
+    lines = []
+    for i in range(n):
+        # Mostly a uniform t, so that the files get past the time checks often.
+        t = repr(t0 + i * step) if draw(st.integers(0, 19)) else cell()
+        cells = [cell(), t, cell()] if header.startswith("f_y") else [t, cell(), cell()]
+        if draw(st.integers(0, 40)) == 0:
+            cells = [*cells[: draw(st.integers(0, 3))], cell()]
+        if draw(st.integers(0, 40)) == 0:
+            cells = [" "]
+        lines.append(",".join(cells))
+    ending = draw(st.sampled_from(["\n", "\r\n", "\r"]))
+    return header + ending.join(lines) + draw(st.sampled_from(["", ending, ending * 3 + " "]))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(text=csv_like_text())
+def test_csv_like_text_loads_or_refuses(tmp_path_factory: pytest.TempPathFactory, text: str):
+    # Arbitrary bytes rarely get past the header; this reaches the row, time and unit checks.
+    path = tmp_path_factory.mktemp("text") / "fuzz.csv"
+    _assert_loads_or_refuses(write(path, text))
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    data=st.data(),
+    n=st.integers(min_value=2, max_value=60),
+    dt=st.floats(min_value=1e-3, max_value=0.1),
+    t0=st.floats(min_value=-100.0, max_value=100.0),
+    order=st.permutations(["t", "f_y", "omega_x"]),
+)
+def test_valid_csv_round_trips(
+    tmp_path_factory: pytest.TempPathFactory,
+    data: st.DataObject,
+    n: int,
+    dt: float,
+    t0: float,
+    order: list[str],
+):
+    f_y = data.draw(st.lists(st.floats(-F_Y_MAX, F_Y_MAX), min_size=n, max_size=n))
+    omega_x = data.draw(st.lists(st.floats(-OMEGA_X_MAX, OMEGA_X_MAX), min_size=n, max_size=n))
+    t = (t0 + np.arange(n) * dt).tolist()
+    columns = {"t": t, "f_y": f_y, "omega_x": omega_x}
+    lines = [",".join(order)] + [
+        ",".join(repr(float(columns[name][i])) for name in order) for i in range(n)
+    ]
+    path = tmp_path_factory.mktemp("valid") / "gen.csv"
+    write(path, "\n".join(lines) + "\n")
+    file_dt = (t[-1] - t[0]) / (n - 1)
+    scenario = load_scenario_file(path, dt=file_dt)
+    assert scenario.provenance["resampled"] is False
+    assert scenario.provenance["t0"] == t[0]
+    assert scenario.provenance["file_dt"] == pytest.approx(dt, rel=1e-6)
+    np.testing.assert_array_equal(scenario.f_v, f_y)
+    np.testing.assert_array_equal(scenario.omega_v, omega_x)

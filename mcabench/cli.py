@@ -17,6 +17,11 @@ from mcabench.types import DEFAULT_DT, PreviewMode, Scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
+OFFLINE_STEPS = {
+    "tune": "optimise an algorithm's parameters offline",
+    "train": "train an algorithm's policy offline",
+}
+
 
 class UsageError(Exception):
     """A mistake on the command line: reported in one line, exit status 2."""
@@ -105,6 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plot", help="redraw the figures of a board folder")
     p.add_argument("dir", type=Path, help="folder holding results.json")
+
+    for name, what in OFFLINE_STEPS.items():
+        p = sub.add_parser(name, help=f"{what} (for algorithms that have this step)")
+        p.add_argument("id", help="algorithm id")
+        p.add_argument("args", nargs=argparse.REMAINDER, help=f"options of the {name} step")
     return parser
 
 
@@ -224,7 +234,33 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "list": cmd_list, "check": cmd_check, "plot": cmd_plot}
+def cmd_offline(args: argparse.Namespace) -> int:
+    """``mcabench tune ID ...`` / ``mcabench train ID ...``: the algorithm's own offline step.
+
+    An algorithm class offers one by defining a static or class method ``tune_main(argv)`` or
+    ``train_main(argv)`` that parses ``argv`` itself and returns an exit status.
+    """
+    from mcabench import registry
+
+    _require_known("algorithm", [args.id], list(registry.algorithm_entries()))
+    try:
+        cls = registry.algorithm_class(args.id)
+    except registry.RegistryError as exc:
+        raise UsageError(str(exc)) from None
+    hook = getattr(cls, f"{args.command}_main", None)
+    if hook is None:
+        raise UsageError(f"algorithm {args.id!r} has no {args.command} step")
+    return int(hook(list(args.args)))
+
+
+COMMANDS = {
+    "run": cmd_run,
+    "list": cmd_list,
+    "check": cmd_check,
+    "plot": cmd_plot,
+    "tune": cmd_offline,
+    "train": cmd_offline,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,153 @@
+"""The `mcabench` command end to end, including the foundation's acceptance board."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mcabench.cli import main
+
+ACCEPTANCE = ["classical-washout", "no-motion"]
+SCENARIOS = ["iso3888-1-dlc", "lane-change-random"]
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    out = tmp_path_factory.mktemp("board")
+    status = main(
+        ["run", "--algorithms", ",".join(ACCEPTANCE), "--scenarios", ",".join(SCENARIOS),
+         "--out", str(out)]
+    )  # fmt: skip
+    assert status == 0
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_acceptance_board_rows(board: tuple[Path, dict[str, Any]]) -> None:
+    _, doc = board
+    assert doc["schema"] == 1
+    assert {"mcabench_version", "git_sha", "machine", "runs"} <= set(doc)
+    rows = {(r["algorithm"], r["scenario"]): r for r in doc["runs"]}
+    assert set(rows) == {(a, s) for a in ACCEPTANCE for s in SCENARIOS}
+    for (alg, sc), r in rows.items():
+        assert r["status"] == "ok", (alg, sc, r["error"])
+        assert r["preview"] == "none" and r["seed"] == 0
+        assert len(r["scenario_hash"]) == 64
+    for sc in SCENARIOS:
+        washout = rows["classical-washout", sc]["metrics"]
+        still = rows["no-motion", sc]["metrics"]
+        assert washout["workspace_violations"] == 0
+        assert washout["tuning_cost"] < still["tuning_cost"], sc
+        assert washout["sensed_f_rmse"] < still["sensed_f_rmse"], sc
+        assert still["sensed_f_pearson"] is None  # constant zero: undefined, not NaN
+        assert washout["step_latency_us"]["p99"] is not None
+
+
+def test_board_files_are_written(board: tuple[Path, dict[str, Any]]) -> None:
+    out, _ = board
+    md = (out / "leaderboard.md").read_text()
+    assert "| scenario | algorithm |" in md and "classical-washout" in md
+    for sc in SCENARIOS:
+        for kind in ("sensed", "errors", "motion"):
+            png = out / "plots" / f"{sc}-{kind}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(list((out / "trajectories").glob("*.npz"))) == 4
+    assert not list(out.rglob("*.tmp"))  # atomic writes leave no temporaries
+
+
+def test_plot_redraws_a_board(board: tuple[Path, dict[str, Any]], capsys: Any) -> None:
+    out, _ = board
+    png = out / "plots" / "iso3888-1-dlc-sensed.png"
+    png.unlink()
+    assert main(["plot", str(out)]) == 0
+    assert png.exists()
+    assert str(png) in capsys.readouterr().out
+
+
+def test_same_command_twice_gives_the_same_metrics(tmp_path: Path) -> None:
+    docs = []
+    for name in ("a", "b"):
+        assert main(["run", "--algorithms", "classical-washout", "--scenarios",
+                     "lane-change-random", "--seeds", "2", "--out", str(tmp_path / name),
+                     "--no-plots"]) == 0  # fmt: skip
+        docs.append(json.loads((tmp_path / name / "results.json").read_text()))
+    for r in (*docs[0]["runs"], *docs[1]["runs"]):
+        r["metrics"].pop("step_latency_us")
+        r["metrics"].pop("deadline_misses")
+    assert docs[0]["runs"] == docs[1]["runs"]
+    assert [r["seed"] for r in docs[0]["runs"]] == [0, 1]
+    assert docs[0]["runs"][0]["scenario_hash"] != docs[0]["runs"][1]["scenario_hash"]
+
+
+def test_scenario_file_runs_and_resampling_is_announced(tmp_path: Path, capsys: Any) -> None:
+    t = np.arange(0, 10, 0.01)
+    f = 1.5 * np.sin(2 * np.pi * 0.3 * t)
+    path = tmp_path / "drive.csv"
+    rows = "\n".join(f"{a:.6f},{b:.6f},0" for a, b in zip(t, f, strict=True))
+    path.write_text("t,f_y,omega_x\n" + rows + "\n")
+    status = main(["run", "--algorithms", "classical-washout", "--scenario-file", str(path),
+                   "--out", str(tmp_path / "out"), "--no-plots"])  # fmt: skip
+    assert status == 0
+    err = capsys.readouterr().err
+    assert "drive.csv" in err and "resampled" in err
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert doc["runs"][0]["scenario"] == "drive" and doc["runs"][0]["status"] == "ok"
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        ("t,f_y,omega_x\n0,1,0\n0.012,nan,0\n", "line 3"),
+        ("t,f_y\n0,1\n0.012,1\n", "omega_x"),
+        ("t,f_y,omega_x\n0,1,10\n0.012,1,0\n", "deg/s"),
+    ],
+)
+def test_bad_scenario_file_exits_2_with_one_line(
+    tmp_path: Path, capsys: Any, content: str, words: str
+) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    assert main(["run", "--scenario-file", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "bad.csv" in err and words in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_file_from_the_shell_has_no_traceback(tmp_path: Path) -> None:
+    path = tmp_path / "binary.csv"
+    path.write_bytes(b"\x00\x01\x02garbage\xff")
+    out = subprocess.run(
+        [sys.executable, "-m", "mcabench", "run", "--scenario-file", str(path)],
+        capture_output=True, text=True, cwd=tmp_path, check=False, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "binary.csv" in out.stderr
+
+
+def test_unknown_ids_are_usage_errors(capsys: Any) -> None:
+    assert main(["run", "--algorithms", "nope"]) == 2
+    assert "unknown algorithm 'nope'" in capsys.readouterr().err
+    assert main(["run", "--scenarios", "nowhere"]) == 2
+    assert "unknown scenario 'nowhere'" in capsys.readouterr().err
+
+
+def test_list_shows_builtins(capsys: Any) -> None:
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in (*ACCEPTANCE, *SCENARIOS):
+        assert name in out
+    assert "BROKEN" not in out
+
+
+def test_offline_steps_are_refused_for_algorithms_without_them(capsys: Any) -> None:
+    assert main(["tune", "classical-washout"]) == 2
+    assert "has no tune step" in capsys.readouterr().err
+    assert main(["train", "no-motion", "--timesteps", "10"]) == 2
+    assert "has no train step" in capsys.readouterr().err

@@ -115,6 +115,8 @@ def make_setup(
         preview_mode=mode,
         seed=seed,
         n_steps=scenario.n_steps,
+        scenario=scenario.name,
+        scenario_hash=scenario.content_hash(),
     )
 
 

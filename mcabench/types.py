@@ -142,6 +142,12 @@ class CueingSetup:
         Seed for any randomness of the algorithm.
     n_steps : int
         Length of the run in steps (known in advance, as in an offline benchmark).
+    scenario : str
+        Name of the scenario being run.
+    scenario_hash : str
+        Its :meth:`Scenario.content_hash`, for algorithms whose offline artefacts are made
+        for one particular run (an optimised washout tuned on its test drive, say); such an
+        algorithm must say so in its row.
     """
 
     dt: float
@@ -152,6 +158,8 @@ class CueingSetup:
     preview_mode: PreviewMode = "none"
     seed: int = 0
     n_steps: int = 0
+    scenario: str = ""
+    scenario_hash: str = ""
 
 
 @dataclass(frozen=True)

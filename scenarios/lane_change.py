@@ -1,0 +1,292 @@
+"""Randomised single lane changes: the seed paper's training distribution.
+
+The seed paper (Scheidel et al. 2024, REFERENCE.md §3) records one lane change, 2.84 m to
+the left at 8 m/s (``f_y`` between -1.80 and +1.79 m/s^2), and varies it stochastically in
+amplitude, direction and start time; an episode is 5 sections of 20.004 s (1,667 steps of
+12 ms), each holding one lane change. mcabench makes its own template with the vehicle and
+driver models of :mod:`mcabench.scenarios.vehicle` and :mod:`mcabench.scenarios.driver`:
+
+- **template**: the car drives at 8 m/s along a path that moves 2.84 m to the left along a
+  quintic smoothstep of :data:`TEMPLATE_PATH_LENGTH` = 20.8 m, a length chosen so that the
+  driver's ``f_y`` peaks at +1.80 / -1.80 m/s^2 like the recorded manoeuvre. Time 0 of the
+  template is the first instant the driver steers (``f_y`` and roll rate are exactly 0
+  there); it lasts :data:`TEMPLATE_DURATION` = 8.5 s, by which the signals have decayed
+  below 1e-4 m/s^2 and 1e-5 rad/s.
+- **a section** (:func:`lane_change_section`): ``round(20.004 / dt)`` steps of zeros with
+  the template, scaled by ``amplitude`` and signed by ``direction``, placed at ``start_step``.
+  Because the model is linear in the small-angle range, a scaled template is (to within
+  the small nonlinearity of ``sin(phi)`` and the driver's geometry) the lane change of
+  ``amplitude * 2.84`` m.
+- **the distribution** (:class:`LaneChangeRandom`), drawn with
+  ``numpy.random.default_rng(seed)``, independently per section and in this order:
+  amplitude ``~ Uniform(0.3, 1.0)``; direction left (+1) or right (-1) with probability
+  0.5 each; start time ``~ Uniform(0, (n_section - n_template) dt)`` seconds, rounded to the
+  nearest step, so the whole manoeuvre fits in its section. Drawing the start in seconds
+  keeps one seed's episode physically the same at any ``dt``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench import Scenario, ScenarioGenerator
+
+from .driver import INTERNAL_STEP, DriverParams, ReferencePath, drive, smoothstep
+from .vehicle import VehicleParams, VehicleTrajectory
+
+__all__ = [
+    "AMPLITUDE_RANGE",
+    "LANE_CHANGE_RANDOM",
+    "N_SECTIONS",
+    "SECTION_DURATION",
+    "TEMPLATE_DURATION",
+    "TEMPLATE_PATH_LENGTH",
+    "LaneChangeRandom",
+    "LaneChangeSection",
+    "lane_change_section",
+    "lane_change_template",
+    "lane_change_trajectory",
+    "sample_section",
+    "section_steps",
+]
+
+TEMPLATE_SPEED = 8.0
+"""Speed of the template lane change, m/s."""
+
+TEMPLATE_DISPLACEMENT = 2.84
+"""Lateral displacement of the template, m, to the left."""
+
+TEMPLATE_PATH_LENGTH = 20.8
+"""Longitudinal length of the template's smoothstep path, m (sets the peak f_y)."""
+
+TEMPLATE_DURATION = 8.5
+"""Length of the template from the driver's first steering input, s."""
+
+SECTION_DURATION = 20.004
+"""Nominal length of one section, s (1,667 steps of 12 ms)."""
+
+N_SECTIONS = 5
+"""Sections per episode."""
+
+AMPLITUDE_RANGE = (0.3, 1.0)
+"""Bounds of the uniform amplitude scale factor."""
+
+
+def lane_change_trajectory(
+    vehicle: VehicleParams | None = None, driver: DriverParams | None = None
+) -> VehicleTrajectory:
+    """The template lane change on the 1 ms internal grid (cached).
+
+    The car starts one look-ahead distance before the path begins to bend, so the driver
+    first steers at ``t = 0``; it ends :data:`TEMPLATE_DURATION` later, 2.84 m to the left.
+    """
+    vp = vehicle if vehicle is not None else VehicleParams()
+    dp = driver if driver is not None else DriverParams()
+    return _lane_change_trajectory(vp, dp)
+
+
+# Cached on the resolved arguments (defaults filled in), one simulation per car and driver.
+@functools.lru_cache(maxsize=4)
+def _lane_change_trajectory(vp: VehicleParams, dp: DriverParams) -> VehicleTrajectory:
+    ld = dp.look_ahead(TEMPLATE_SPEED)
+    x = np.arange(-ld - 5.0, TEMPLATE_DURATION * TEMPLATE_SPEED + ld + 10.0, 0.05)
+    y = TEMPLATE_DISPLACEMENT * smoothstep(x / TEMPLATE_PATH_LENGTH)
+    return drive(
+        ReferencePath(x, y),
+        speed=TEMPLATE_SPEED,
+        duration=TEMPLATE_DURATION,
+        vehicle=vp,
+        driver=dp,
+        x0=-ld,
+        y0=0.0,
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def lane_change_template(dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The template (left lane change, amplitude 1) sampled every ``dt`` seconds (cached).
+
+    Returns
+    -------
+    f_y : ndarray, shape (n,)
+        Lateral specific force at the driver's head, m/s^2; ``n = floor(8.5 / dt) + 1``.
+    omega_x : ndarray, shape (n,)
+        Roll rate, rad/s.
+
+    Both arrays are read-only (they are shared through the cache).
+    """
+    sampled = lane_change_trajectory().sample(dt)
+    f, w = sampled["f_y"], sampled["omega_x"]
+    f.setflags(write=False)
+    w.setflags(write=False)
+    return f, w
+
+
+def section_steps(dt: float) -> int:
+    """Steps in one section at ``dt``: ``round(20.004 / dt)`` (1,667 at 12 ms)."""
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be positive, got {dt!r}")
+    return round(SECTION_DURATION / dt)
+
+
+@dataclass(frozen=True)
+class LaneChangeSection:
+    """How one section varies the template.
+
+    Attributes
+    ----------
+    amplitude : float
+        Scale factor on the template's signals (1 is the 2.84 m lane change).
+    direction : {1, -1}
+        +1 to the left (as recorded), -1 to the right (signals negated).
+    start_step : int
+        Index of the section sample where the template's first sample goes.
+    start_time : float
+        The drawn start time, s (``start_step`` is it rounded to the step).
+    """
+
+    amplitude: float
+    direction: Literal[1, -1]
+    start_step: int
+    start_time: float
+
+    def to_dict(self) -> dict[str, float | int | str]:
+        """JSON-serialisable record, with the direction also as "left"/"right"."""
+        return {**asdict(self), "side": "left" if self.direction == 1 else "right"}
+
+
+def lane_change_section(
+    *,
+    dt: float,
+    amplitude: float,
+    direction: int,
+    start_step: int,
+    n_steps: int | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One section: zeros with the scaled, signed template placed at ``start_step``.
+
+    Parameters
+    ----------
+    dt : float
+        Step, s.
+    amplitude : float
+        Scale factor on the template (>= 0).
+    direction : {1, -1}
+        +1 left, -1 right.
+    start_step : int
+        Where the template starts, in steps from the section start.
+    n_steps : int, optional
+        Section length in steps (default :func:`section_steps`).
+
+    Returns
+    -------
+    f_y : ndarray, shape (n_steps,)
+        m/s^2.
+    omega_x : ndarray, shape (n_steps,)
+        rad/s.
+
+    Raises
+    ------
+    ValueError
+        If the template does not fit between ``start_step`` and the section end.
+    """
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be +1 (left) or -1 (right), got {direction!r}")
+    if not (math.isfinite(amplitude) and amplitude >= 0):
+        raise ValueError(f"amplitude must be >= 0, got {amplitude!r}")
+    n = section_steps(dt) if n_steps is None else n_steps
+    tf, tw = lane_change_template(dt)
+    if start_step < 0 or start_step + len(tf) > n:
+        raise ValueError(
+            f"template of {len(tf)} steps does not fit at step {start_step} of a {n}-step section"
+        )
+    f = np.zeros(n)
+    w = np.zeros(n)
+    gain = direction * amplitude
+    f[start_step : start_step + len(tf)] = gain * tf
+    w[start_step : start_step + len(tw)] = gain * tw
+    return f, w
+
+
+def sample_section(rng: np.random.Generator, dt: float) -> LaneChangeSection:
+    """Draw one section's parameters (the distribution of the module docstring).
+
+    Consumes exactly three draws of ``rng``: amplitude, direction, start time.
+    """
+    n = section_steps(dt)
+    n_tpl = len(lane_change_template(dt)[0])
+    if n_tpl > n:
+        raise ValueError(f"dt={dt!r}: the template ({n_tpl} steps) is longer than a section")
+    amplitude = float(rng.uniform(*AMPLITUDE_RANGE))
+    direction: Literal[1, -1] = 1 if rng.random() < 0.5 else -1
+    start_time = float(rng.uniform(0.0, (n - n_tpl) * dt))
+    start_step = min(round(start_time / dt), n - n_tpl)
+    return LaneChangeSection(amplitude, direction, start_step, start_time)
+
+
+class LaneChangeRandom(ScenarioGenerator):
+    """Five sections of 20.004 s, each one randomly scaled, signed and shifted lane change."""
+
+    id = "lane-change-random"
+    description = (
+        "seed paper's training distribution: 5 sections of 20.004 s, each one lane change "
+        "(template 2.84 m at 8 m/s) with amplitude ~ U(0.3, 1), random side and start time"
+    )
+    seeded = True
+
+    def generate(self, *, seed: int, dt: float) -> Scenario:
+        """An episode of ``5 * round(20.004 / dt)`` steps drawn with ``default_rng(seed)``."""
+        rng = np.random.default_rng(seed)
+        sections = [sample_section(rng, dt) for _ in range(N_SECTIONS)]
+        parts = [
+            lane_change_section(
+                dt=dt, amplitude=s.amplitude, direction=s.direction, start_step=s.start_step
+            )
+            for s in sections
+        ]
+        f_tpl = lane_change_template(dt)[0]
+        return Scenario(
+            name=self.id,
+            dt=dt,
+            f_v=np.concatenate([p[0] for p in parts]),
+            omega_v=np.concatenate([p[1] for p in parts]),
+            seed=seed,
+            provenance={
+                "generator": "mcabench.scenarios.lane_change:LANE_CHANGE_RANDOM",
+                "n_sections": N_SECTIONS,
+                "section_steps": section_steps(dt),
+                "template": {
+                    "displacement_m": TEMPLATE_DISPLACEMENT,
+                    "side": "left",
+                    "speed_m_s": TEMPLATE_SPEED,
+                    "path": "quintic smoothstep",
+                    "path_length_m": TEMPLATE_PATH_LENGTH,
+                    "duration_s": TEMPLATE_DURATION,
+                    "template_steps": len(f_tpl),
+                    "f_y_max_m_s2": float(np.max(f_tpl)),
+                    "f_y_min_m_s2": float(np.min(f_tpl)),
+                    "vehicle": VehicleParams().to_dict(),
+                    "driver": {"model": "pure pursuit", **DriverParams().to_dict()},
+                    "internal_step_s": INTERNAL_STEP,
+                },
+                "distribution": {
+                    "amplitude": f"uniform({AMPLITUDE_RANGE[0]}, {AMPLITUDE_RANGE[1]})",
+                    "direction": "left (+1) or right (-1), p = 0.5 each",
+                    "start_time": "uniform(0, (section_steps - template_steps) * dt) s, "
+                    "rounded to the step",
+                    "rng": "numpy.random.default_rng(seed); per section: amplitude, "
+                    "direction, start",
+                },
+                "sections": [s.to_dict() for s in sections],
+            },
+        )
+
+
+LANE_CHANGE_RANDOM = LaneChangeRandom()
+"""The registered instance (``mcabench.scenarios:BUILTIN_SCENARIOS["lane-change-random"]``)."""

@@ -6,9 +6,9 @@ import warnings
 
 import numpy as np
 import pytest
-from mcabench.algorithms.no_motion import NoMotion
 
 from mcabench import Scenario, Workspace
+from mcabench.algorithms.no_motion import NoMotion
 from mcabench.metrics import METRIC_NAMES, false_cue_mask, pearson, sense
 from mcabench.platform import integrate
 from mcabench.runner import run

@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+
+from mcabench import GRAVITY, Scenario, ScenarioGenerator
 from mcabench.scenarios import BUILTIN_SCENARIOS
 from mcabench.scenarios.driver import DriverParams, ReferencePath, drive
 from mcabench.scenarios.iso3888 import (
@@ -26,8 +28,6 @@ from mcabench.scenarios.lane_change import (
     section_steps,
 )
 from mcabench.scenarios.vehicle import SingleTrackRollModel, VehicleParams
-
-from mcabench import GRAVITY, Scenario, ScenarioGenerator
 
 P = VehicleParams()
 

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 import scipy.signal
-from mcabench.algorithms.washout import ClassicalWashout, WashoutConfig, commands, design_filters
 
 from mcabench import Scenario
+from mcabench.algorithms.washout import ClassicalWashout, WashoutConfig, commands, design_filters
 from mcabench.runner import run
 
 DT = 0.012

@@ -39,8 +39,9 @@ FloatArray = NDArray[np.float64]
 class WashoutConfig:
     """Parameters of the classical washout (SI: rad/s for frequencies).
 
-    The defaults keep the seed platform (|y| <= 1.2 m) inside its workspace on every built-in
-    scenario, with a margin (see tests/test_washout.py).
+    The defaults are typical car-simulator values (REFERENCE.md §4) chosen by hand on a coarse
+    grid: they keep the seed platform (|y| <= 1.2 m) inside its workspace on every built-in
+    scenario with a wide margin (peak |y| 0.44 m on the DLC) and halve no-motion's J there.
 
     Attributes
     ----------
@@ -66,15 +67,15 @@ class WashoutConfig:
     """
 
     k_hp: float = 0.6
-    hp_wn: float = 2.0
+    hp_wn: float = 1.0
     hp_zeta: float = 1.0
-    hp_wb: float | None = 0.5
-    k_tilt: float = 0.6
-    lp_wn: float = 3.0
+    hp_wb: float | None = 0.2
+    k_tilt: float = 0.3
+    lp_wn: float = 4.0
     lp_zeta: float = 1.0
     tilt_rate_max: float = ROLL_RATE_THRESHOLD
     k_roll: float = 1.0
-    roll_wr: float = 1.0
+    roll_wr: float = 0.5
     f_limit: float | None = None
 
     def __post_init__(self) -> None:

@@ -13,6 +13,7 @@ is and reported as a breach, so every algorithm's real motion is what gets score
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,6 +21,26 @@ from numpy.typing import ArrayLike, NDArray
 from mcabench.types import NEUTRAL, PlatformCommand, PlatformState, Workspace
 
 FloatArray = NDArray[np.float64]
+T = TypeVar("T", float, FloatArray)
+
+
+def advance(y: T, v: T, phi: T, a: T, omega: T, dt: float) -> tuple[T, T, T]:
+    """One step of the integrator on floats or on numpy arrays (batched environments).
+
+    Returns the new ``(y, v, phi)``; the new acceleration and roll rate are the command's.
+    """
+    return y + v * dt + 0.5 * a * dt * dt, v + a * dt, phi + omega * dt
+
+
+def discrete_model(dt: float) -> tuple[FloatArray, FloatArray]:
+    """``(A, B)`` of the integrator as a linear system, for model-based controllers.
+
+    State ``x = [y, v, phi]``, input ``u = [a, omega]``: ``x[k+1] = A x[k] + B u[k]``, the
+    same arithmetic as :func:`advance`.
+    """
+    A = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    B = np.array([[0.5 * dt * dt, 0.0], [dt, 0.0], [0.0, dt]])
+    return A, B
 
 
 class Platform:
@@ -43,14 +64,9 @@ class Platform:
 
     def apply(self, command: PlatformCommand) -> PlatformState:
         """Integrate one step of ``command``; returns (and keeps) the new state."""
-        s, dt, a, w = self.state, self.dt, command.a, command.omega
-        self.state = PlatformState(
-            y=s.y + s.v * dt + 0.5 * a * dt * dt,
-            v=s.v + a * dt,
-            a=a,
-            phi=s.phi + w * dt,
-            omega=w,
-        )
+        s, a, w = self.state, command.a, command.omega
+        y, v, phi = advance(s.y, s.v, s.phi, a, w, self.dt)
+        self.state = PlatformState(y=y, v=v, a=a, phi=phi, omega=w)
         return self.state
 
 

@@ -63,3 +63,18 @@ def test_specific_force_sign_convention() -> None:
 def test_workspace_refuses_bad_limits(bad: float) -> None:
     with pytest.raises(ValueError, match="y_max"):
         Workspace(y_max=bad)
+
+
+def test_batched_advance_and_linear_model_are_the_same_integrator() -> None:
+    from mcabench.platform import advance, discrete_model
+
+    rng = np.random.default_rng(8)
+    y, v, phi, a, w = (rng.normal(size=16) for _ in range(5))
+    y1, v1, phi1 = advance(y, v, phi, a, w, DT)
+    A, B = discrete_model(DT)
+    x1 = A @ np.vstack((y, v, phi)) + B @ np.vstack((a, w))
+    np.testing.assert_allclose(x1, np.vstack((y1, v1, phi1)), atol=1e-15)
+    p = Platform(DT)
+    p.reset(PlatformState(y=float(y[3]), v=float(v[3]), phi=float(phi[3])))
+    s = p.apply(PlatformCommand(float(a[3]), float(w[3])))
+    assert (s.y, s.v, s.phi) == (y1[3], v1[3], phi1[3])

@@ -250,6 +250,12 @@ def run(
         return row
     row.trajectory = traj
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
+    for name, value in algorithm.run_metrics().items():
+        if name in row.metrics:
+            raise ValueError(f"{algorithm.id}.run_metrics() redefines the metric {name!r}")
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(f"{algorithm.id}.run_metrics()[{name!r}] must be a number")
+        row.metrics[name] = value
     violations = row.metrics["workspace_violations"]
     if violations:
         row.status = "violated"

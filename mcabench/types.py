@@ -210,6 +210,11 @@ class CueingAlgorithm(ABC):
     def step(self, inp: CueingInput) -> PlatformCommand:
         """Return the platform command for one step. Must not train, print or do I/O."""
 
+    def run_metrics(self) -> dict[str, float | int]:
+        """Counters of the run just finished that only this algorithm knows (solver failures,
+        say), added to the row's metrics. Names must not clash with mcabench's own."""
+        return {}
+
     def describe(self) -> dict[str, Any]:
         """Configuration recorded with results (JSON-serialisable)."""
         config = getattr(self, "config", None)

@@ -170,3 +170,15 @@ def test_latency_is_recorded_for_every_step() -> None:
     assert row.trajectory.latency_ns.shape == (50,)
     assert np.all(row.trajectory.latency_ns > 0)
     assert row.metrics is not None and row.metrics["step_latency_us"]["p50"] > 0
+
+
+class Counting(NoPreview):
+    id: ClassVar[str] = "counting"
+
+    def run_metrics(self) -> dict[str, float | int]:
+        return {"solver_failures": len(self.shapes) % 7}
+
+
+def test_algorithm_counters_join_the_row_metrics() -> None:
+    row = run(Counting(), _ramp())
+    assert row.metrics is not None and row.metrics["solver_failures"] == 50 % 7

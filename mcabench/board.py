@@ -1,19 +1,31 @@
-"""The run matrix of a board: algorithms x scenarios x seeds x previews, run locally.
+"""The run matrix of a board: algorithms x scenarios x seeds x previews.
 
-Each cell is a :class:`RunTask`, small and picklable, so a process pool can run them; the
-worker resolves ids through the registry itself. Rows come back in the order of the tasks.
+Each cell is a :class:`RunTask`, small and picklable; :func:`execute` runs one in the
+current process and never raises. :func:`run_matrix` runs a whole matrix, by default each
+row isolated in a supervised worker process (:mod:`mcabench.workers`).
+
+Every row has a key: a hash of the algorithm id, version and configuration, the scenario's
+content, the seed, the preview and the board settings. A board folder that already holds
+a finished row with the same key reuses it instead of running it again (resume).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import traceback
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from mcabench.registry import RegistryError, make_algorithm, scenario_generator
+from mcabench.registry import RegistryError, algorithm_class, make_algorithm, scenario_generator
+from mcabench.results import run_config_json, run_name, save_trajectory
 from mcabench.runner import RunConfig, RunResult, run
-from mcabench.types import PreviewMode, Scenario
+from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
+
+if TYPE_CHECKING:
+    from mcabench.workers import Limits
 
 
 @dataclass(frozen=True)
@@ -32,6 +44,18 @@ class RunTask:
         return self.scenario if isinstance(self.scenario, str) else self.scenario.name
 
 
+@dataclass(frozen=True)
+class CachedRow:
+    """What :func:`execute` returns for a task whose finished row can be reused."""
+
+    key: str
+
+
+def row_filename(task: RunTask) -> str:
+    """Stem of the task's files (trajectory, log) in a board folder."""
+    return run_name(task.algorithm, task.scenario_name, task.seed, task.preview)
+
+
 def resolve_scenario(task: RunTask) -> Scenario:
     """The task's scenario data, generated at the board's dt when it is an id."""
     if isinstance(task.scenario, Scenario):
@@ -39,7 +63,23 @@ def resolve_scenario(task: RunTask) -> Scenario:
     return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
 
 
-def _failed(task: RunTask, message: str, tb: str | None = None) -> RunResult:
+def row_key(algorithm: CueingAlgorithm, scenario: Scenario, task: RunTask) -> str:
+    """Identity of a row's result: same key, same numbers (latency aside)."""
+    ident = {
+        "algorithm": algorithm.id,
+        "version": str(getattr(algorithm, "version", "1")),
+        "config": algorithm.describe(),
+        "scenario": scenario.content_hash(),
+        "seed": task.seed,
+        "preview": task.preview,
+        "settings": run_config_json(task.config),
+    }
+    blob = json.dumps(ident, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:32]
+
+
+def failed_row(task: RunTask, message: str, tb: str | None = None) -> RunResult:
+    """A ``failed`` row for ``task`` that never produced a result of its own."""
     return RunResult(
         algorithm=task.algorithm,
         algorithm_version="unknown",
@@ -53,24 +93,46 @@ def _failed(task: RunTask, message: str, tb: str | None = None) -> RunResult:
     )
 
 
-def execute(task: RunTask) -> RunResult:
-    """Run one task; any failure becomes a ``failed`` row, never an exception."""
+def execute(
+    task: RunTask, *, progress: Any = None, cached: frozenset[str] = frozenset()
+) -> RunResult | CachedRow:
+    """Run one task in this process; any failure becomes a ``failed`` row, never an exception.
+
+    Returns :class:`CachedRow` instead when the row's key is in ``cached``.
+    """
     try:
         algorithm = make_algorithm(task.algorithm)
     except RegistryError as exc:
-        return _failed(task, str(exc))
+        return failed_row(task, str(exc))
     except Exception as exc:  # a plugin's constructor
-        return _failed(
-            task, f"constructing it raised {type(exc).__name__}: {exc}", traceback.format_exc()
-        )
+        msg = f"constructing it raised {type(exc).__name__}: {exc}"
+        return failed_row(task, msg, traceback.format_exc())
     try:
         scenario = resolve_scenario(task)
     except Exception as exc:
-        return _failed(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
+        return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
     try:
-        return run(algorithm, scenario, preview=task.preview, config=task.config, seed=task.seed)
-    except Exception as exc:  # set-up errors outside step(): reset(), metrics on odd data
-        return _failed(task, f"{type(exc).__name__}: {exc}", traceback.format_exc())
+        key = row_key(algorithm, scenario, task)
+    except Exception as exc:  # describe() of a plugin
+        return failed_row(task, f"describe() raised {type(exc).__name__}: {exc}")
+    if key in cached:
+        return CachedRow(key)
+    try:
+        row = run(
+            algorithm,
+            scenario,
+            preview=task.preview,
+            config=task.config,
+            seed=task.seed,
+            progress=progress,
+        )
+    except Exception as exc:  # set-up errors outside step(): reset(), metrics of odd data
+        where = "" if progress is None else f" (step {int(progress.value)})"
+        row = failed_row(task, f"{type(exc).__name__}: {exc}{where}", traceback.format_exc())
+        if progress is not None and progress.value == -1:
+            row.error = f"reset() raised {type(exc).__name__}: {exc}"
+    row.key = key
+    return row
 
 
 def build_matrix(
@@ -86,8 +148,6 @@ def build_matrix(
     A deterministic scenario (a file, or a generator with ``seeded = False``) runs once, as
     seed 0. An algorithm that wants no preview runs once, whatever ``previews`` says.
     """
-    from mcabench.registry import algorithm_class
-
     tasks = []
     for alg in algorithms:
         try:
@@ -114,19 +174,33 @@ def run_matrix(
     tasks: Sequence[RunTask],
     *,
     jobs: int = 1,
-    on_result: Callable[[RunResult], None] | None = None,
+    isolate: bool = True,
+    limits: Limits | None = None,
+    out: str | Path | None = None,
+    cached: dict[str, RunResult] | None = None,
+    on_result: Callable[[int, RunResult], None] | None = None,
 ) -> list[RunResult]:
-    """Run ``tasks`` (in a pool of ``jobs`` processes when > 1); rows in task order."""
+    """Run ``tasks``; rows come back in task order.
+
+    ``isolate`` (the default, and what the CLI does) runs each row in a supervised worker
+    process with ``limits``; without it rows run one after the other in this process (no
+    protection against hangs or crashes; for tests and notebooks). Rows' trajectories are
+    written under ``out`` as they finish; ``cached`` rows (by key) are reused, not rerun.
+    """
+    if isolate:
+        from mcabench.workers import run_isolated
+
+        return run_isolated(
+            tasks, jobs=jobs, limits=limits, out=out, cached=cached, on_result=on_result
+        )
+    cached = cached or {}
     rows: list[RunResult] = []
-    if jobs <= 1 or len(tasks) <= 1:
-        for task in tasks:
-            rows.append(execute(task))
-            if on_result:
-                on_result(rows[-1])
-        return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for row in pool.map(execute, tasks):
-            rows.append(row)
-            if on_result:
-                on_result(row)
+    for index, task in enumerate(tasks):
+        got = execute(task, cached=frozenset(cached))
+        row = cached[got.key] if isinstance(got, CachedRow) else got
+        if out is not None and row.trajectory is not None:
+            save_trajectory(out, row)
+        rows.append(row)
+        if on_result:
+            on_result(index, row)
     return rows

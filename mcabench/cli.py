@@ -7,12 +7,15 @@ Exit status: 0 success; 1 a board with failed rows, or a failed check; 2 a usage
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from mcabench import __version__
+from mcabench.runner import RunResult
 from mcabench.types import DEFAULT_DT, PreviewMode, Scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -102,6 +105,23 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"vestibular model preset (default {DEFAULT_PRESET})",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--run-timeout",
+        type=_positive_float,
+        default=300.0,
+        metavar="SECONDS",
+        help="wall time one row may take before it is stopped and marked failed (default 300)",
+    )
+    p.add_argument(
+        "--run-memory",
+        type=_positive_float,
+        default=4096.0,
+        metavar="MIB",
+        help="resident memory one row may use before it is stopped (default 4096)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="rerun rows that the --out folder already holds"
+    )
 
     sub.add_parser("list", help="list registered algorithms and scenarios")
 
@@ -131,9 +151,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``mcabench run``."""
     from mcabench import registry
     from mcabench.board import build_matrix, run_matrix
-    from mcabench.results import format_table, write_board
-    from mcabench.runner import RunConfig, RunResult
+    from mcabench.results import format_table, write_board, write_results
+    from mcabench.runner import RunConfig
     from mcabench.scenario_file import ScenarioFileError, load_scenario_file
+    from mcabench.workers import Limits
 
     algorithms_known = registry.algorithm_entries()
     scenarios_known = registry.scenario_entries()
@@ -159,20 +180,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     tasks = build_matrix(
         algorithms, scenarios, seeds=args.seeds, previews=args.preview, config=config
     )
+    cached = {} if args.force else _finished_rows(args.out)
     start = time.perf_counter()
-    done = 0
+    finished: dict[int, RunResult] = {}
 
-    def progress(row: RunResult) -> None:
-        nonlocal done
-        done += 1
+    def record(index: int, row: RunResult) -> None:
+        finished[index] = row
+        reused = " (reused)" if row.key in cached and cached[row.key] is row else ""
         j = f", J {row.metrics['tuning_cost']:.4f}" if row.metrics else ""
         print(
-            f"[{done}/{len(tasks)}] {row.algorithm} on {row.scenario} seed {row.seed} "
-            f"preview {row.preview}: {row.status}{j}",
+            f"[{len(finished)}/{len(tasks)}] {row.algorithm} on {row.scenario} seed {row.seed} "
+            f"preview {row.preview}: {row.status}{j}{reused}",
             file=sys.stderr,
         )
+        # Incremental: whatever happens next, the finished rows are on disk.
+        write_results(args.out, [finished[i] for i in sorted(finished)], config, complete=False)
 
-    rows = run_matrix(tasks, jobs=args.jobs, on_result=progress)
+    limits = Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory)
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        with _signals_as_interrupts():
+            rows = run_matrix(
+                tasks, jobs=args.jobs, limits=limits, out=args.out, cached=cached,
+                on_result=record,
+            )  # fmt: skip
+    except BoardInterrupted as exc:
+        done = [finished[i] for i in sorted(finished)]
+        write_board(args.out, done, config, complete=False, interrupted=exc.name)
+        print(
+            f"mcabench: interrupted by {exc.name}: {len(done)} of {len(tasks)} rows saved in "
+            f"{args.out / 'results.json'}; run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 128 + exc.signum
     write_board(args.out, rows, config)
     print(format_table(rows))
     if not args.no_plots:
@@ -180,12 +220,59 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         plot_board(args.out)
     elapsed = time.perf_counter() - start
-    print(f"\nwrote {args.out / 'results.json'} and leaderboard.md in {elapsed:.1f} s")
+    reused = sum(1 for r in rows if r.key in cached)
+    print(
+        f"\nwrote {args.out / 'results.json'} and leaderboard.md in {elapsed:.1f} s"
+        + (f" ({reused} finished rows reused; --force reruns them)" if reused else "")
+    )
     failed = [r for r in rows if r.status == "failed"]
     if failed:
-        print(f"{len(failed)} of {len(rows)} runs failed", file=sys.stderr)
+        logs = sorted({str(args.out / r.log) for r in failed if r.log})
+        print(
+            f"{len(failed)} of {len(rows)} runs failed"
+            + (f"; logs: {', '.join(logs)}" if logs else ""),
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     return EXIT_OK
+
+
+class BoardInterrupted(Exception):
+    """SIGINT or SIGTERM arrived while a board was running."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+
+
+@contextlib.contextmanager
+def _signals_as_interrupts() -> Iterator[None]:
+    def handler(signum: int, frame: object) -> None:
+        raise BoardInterrupted(signum)
+
+    saved = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+
+
+def _finished_rows(out: Path) -> dict[str, RunResult]:
+    """Rows of an earlier board in ``out`` that can be reused: finished, keyed, with data."""
+    from mcabench.results import read_results, trajectory_path
+
+    try:
+        doc = read_results(out)
+    except (OSError, ValueError):
+        return {}
+    rows = {}
+    for run in doc.get("runs", []):
+        row = RunResult.from_json(run)
+        if row.key and row.status in ("ok", "violated") and trajectory_path(out, row).exists():
+            rows[row.key] = row
+    return rows
 
 
 def cmd_list(args: argparse.Namespace) -> int:

@@ -18,7 +18,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from mcabench.metrics import SensedSignals, sense
-from mcabench.results import atomic_write_bytes, read_results
+from mcabench.results import atomic_write_bytes, read_results, trajectory_path
+from mcabench.runner import RunResult
 from mcabench.trajectory import Trajectory
 from mcabench.vestibular import (
     ROLL_RATE_THRESHOLD,
@@ -34,9 +35,6 @@ def _label(run: dict[str, Any]) -> str:
 
 
 def _runs_by_scenario(doc: dict[str, Any], folder: Path) -> dict[str, list[tuple[str, Trajectory]]]:
-    from mcabench.results import trajectory_filename
-    from mcabench.runner import RunResult
-
     lowest: dict[str, int] = {}
     for run in doc["runs"]:
         lowest[run["scenario"]] = min(run["seed"], lowest.get(run["scenario"], run["seed"]))
@@ -44,16 +42,7 @@ def _runs_by_scenario(doc: dict[str, Any], folder: Path) -> dict[str, list[tuple
     for run in doc["runs"]:
         if run["status"] == "failed" or run["seed"] != lowest[run["scenario"]]:
             continue
-        row = RunResult(
-            algorithm=run["algorithm"],
-            algorithm_version=run["algorithm_version"],
-            scenario=run["scenario"],
-            scenario_hash=run.get("scenario_hash", ""),
-            seed=run["seed"],
-            preview=run["preview"],
-            status=run["status"],
-        )
-        path = folder / "trajectories" / trajectory_filename(row)
+        path = trajectory_path(folder, RunResult.from_json(run))
         if path.exists():
             out[run["scenario"]].append((_label(run), Trajectory.load(path)))
     return out

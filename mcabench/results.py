@@ -135,9 +135,32 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def trajectory_filename(row: RunResult) -> str:
-    """File name of a row's saved trajectory, unique within a board."""
-    return f"{row.algorithm}__{row.scenario}__seed{row.seed}__{row.preview}.npz"
+def run_name(algorithm: str, scenario: str, seed: int, preview: str) -> str:
+    """Name of a row's files (trajectory, log), unique within a board."""
+    return f"{algorithm}__{scenario}__seed{seed}__{preview}"
+
+
+def trajectory_path(out: str | Path, row: RunResult) -> Path:
+    """Where a row's trajectory lives in a board folder."""
+    name = run_name(row.algorithm, row.scenario, row.seed, row.preview)
+    return Path(out) / "trajectories" / f"{name}.npz"
+
+
+def save_trajectory(out: str | Path, row: RunResult) -> Path:
+    """Write ``row.trajectory`` into the board folder ``out``, atomically."""
+    if row.trajectory is None:
+        raise ValueError(f"row {row.algorithm} on {row.scenario} has no trajectory")
+    target = trajectory_path(out, row)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=".npz")
+    os.close(fd)
+    try:
+        row.trajectory.save(tmp)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
 
 
 def rank(rows: Iterable[RunResult]) -> list[RunResult]:
@@ -226,26 +249,36 @@ def leaderboard_markdown(rows: Sequence[RunResult], config: RunConfig) -> str:
     return "\n".join(parts) + "\n"
 
 
-def write_board(out: str | Path, rows: Sequence[RunResult], config: RunConfig) -> Path:
-    """Write results.json, leaderboard.md and every row's trajectory under ``out``."""
-    out = Path(out)
-    traj_dir = out / "trajectories"
-    for r in rows:
-        if r.trajectory is not None:
-            traj_dir.mkdir(parents=True, exist_ok=True)
-            target = traj_dir / trajectory_filename(r)
-            fd, tmp = tempfile.mkstemp(dir=traj_dir, suffix=".npz")
-            os.close(fd)
-            try:
-                r.trajectory.save(tmp)
-                os.replace(tmp, target)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
-    doc = _clean(results_document(rows, config))
-    atomic_write_text(out / "results.json", json.dumps(doc, indent=2) + "\n")
-    atomic_write_text(out / "leaderboard.md", leaderboard_markdown(rows, config))
-    return out / "results.json"
+def write_results(
+    out: str | Path,
+    rows: Sequence[RunResult],
+    config: RunConfig,
+    *,
+    complete: bool = True,
+    interrupted: str | None = None,
+) -> Path:
+    """Write results.json (atomically) with ``rows``; ``complete`` False for a partial board."""
+    doc = results_document(rows, config)
+    doc["complete"] = complete
+    doc["interrupted"] = interrupted
+    path = Path(out) / "results.json"
+    atomic_write_text(path, json.dumps(_clean(doc), indent=2) + "\n")
+    return path
+
+
+def write_board(
+    out: str | Path,
+    rows: Sequence[RunResult],
+    config: RunConfig,
+    *,
+    complete: bool = True,
+    interrupted: str | None = None,
+) -> Path:
+    """Write results.json and leaderboard.md under ``out``; rows' trajectories are saved
+    as the rows finish (:func:`save_trajectory`)."""
+    path = write_results(out, rows, config, complete=complete, interrupted=interrupted)
+    atomic_write_text(Path(out) / "leaderboard.md", leaderboard_markdown(rows, config))
+    return path
 
 
 def read_results(path: str | Path) -> dict[str, Any]:

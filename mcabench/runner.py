@@ -83,7 +83,9 @@ def _preview_mode(algorithm: CueingAlgorithm, requested: PreviewMode) -> tuple[i
 
 def _as_float(value: object, name: str, k: int) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise StepError(k, f"command.{name} must be a real number, got {type(value).__name__}")
+        shape = getattr(value, "shape", None)
+        what = type(value).__name__ + (f" of shape {shape}" if shape is not None else "")
+        raise StepError(k, f"command.{name} must be a real number, got {what}")
     x = float(value)
     if not math.isfinite(x):
         raise StepError(k, f"command.{name} is {x}")
@@ -121,9 +123,17 @@ def make_setup(
 
 
 def simulate(
-    algorithm: CueingAlgorithm, scenario: Scenario, setup: CueingSetup, *, warmup_steps: int = 0
+    algorithm: CueingAlgorithm,
+    scenario: Scenario,
+    setup: CueingSetup,
+    *,
+    warmup_steps: int = 0,
+    progress: Any = None,
 ) -> Trajectory:
     """Run ``algorithm`` through ``scenario`` in closed loop with the platform.
+
+    ``progress``, when given, is an object whose ``value`` is set to the index of the step
+    about to run (a shared-memory integer lets a supervisor name the step of a hang).
 
     Raises
     ------
@@ -146,6 +156,8 @@ def simulate(
     out = np.empty((5, n))  # y, v, a, phi, omega after each step
     latency = np.empty(n, dtype=np.int64)
     platform = Platform(dt)
+    if progress is not None:
+        progress.value = -1  # -1: in reset()
     algorithm.reset(setup=setup)
     clock = time.perf_counter_ns
     for k in range(n):
@@ -158,6 +170,8 @@ def simulate(
         inp = CueingInput(
             k=k, f_v=f_list[k], omega_v=w_list[k], preview=preview, platform=platform.state
         )
+        if progress is not None:
+            progress.value = k
         t0 = clock()
         try:
             cmd = algorithm.step(inp)
@@ -197,6 +211,8 @@ class RunResult:
     config: dict[str, Any] = field(default_factory=dict)
     trajectory: Trajectory | None = None
     traceback: str | None = None
+    key: str | None = None
+    log: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The results.json ``runs`` entry (schema 1)."""
@@ -211,7 +227,27 @@ class RunResult:
             "status": self.status,
             "error": self.error,
             "metrics": self.metrics,
+            "key": self.key,
+            "log": self.log,
         }
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> RunResult:
+        """A row read back from results.json (no trajectory)."""
+        return cls(
+            algorithm=doc["algorithm"],
+            algorithm_version=doc["algorithm_version"],
+            scenario=doc["scenario"],
+            scenario_hash=doc.get("scenario_hash", ""),
+            seed=doc["seed"],
+            preview=doc["preview"],
+            status=doc["status"],
+            error=doc.get("error"),
+            metrics=doc.get("metrics"),
+            config=doc.get("config") or {},
+            key=doc.get("key"),
+            log=doc.get("log"),
+        )
 
 
 def run(
@@ -221,6 +257,7 @@ def run(
     preview: PreviewMode = "oracle",
     config: RunConfig | None = None,
     seed: int = 0,
+    progress: Any = None,
 ) -> RunResult:
     """Simulate and score one (algorithm, scenario, seed, preview) row.
 
@@ -243,7 +280,9 @@ def run(
         config=algorithm.describe(),
     )
     try:
-        traj = simulate(algorithm, scenario, setup, warmup_steps=config.warmup_steps)
+        traj = simulate(
+            algorithm, scenario, setup, warmup_steps=config.warmup_steps, progress=progress
+        )
     except StepError as exc:
         row.status, row.error = "failed", str(exc)
         row.traceback = traceback.format_exc()
@@ -259,6 +298,32 @@ def run(
     violations = row.metrics["workspace_violations"]
     if violations:
         row.status = "violated"
-        first = int(np.argmax(breach_mask(traj.platform, config.workspace)))
-        row.error = f"left the workspace at step {first} ({violations} steps outside)"
+        row.error = describe_breach(traj, config.workspace)
     return row
+
+
+def describe_breach(traj: Trajectory, workspace: Workspace) -> str:
+    """One line: the first step outside the workspace, which limit, and the worst excess."""
+    mask = breach_mask(traj.platform, workspace)
+    first = int(np.argmax(mask))
+    p = traj.platform
+    limits = [
+        ("y", p.y, workspace.y_max, "m"),
+        ("phi", p.phi, workspace.phi_max, "rad"),
+        ("v", p.v, workspace.v_max, "m/s"),
+        ("a", p.a, workspace.a_max, "m/s^2"),
+        ("omega", p.omega, workspace.omega_max, "rad/s"),
+    ]
+    parts, worst = [], []
+    for name, signal, limit, unit in limits:
+        if limit is None:
+            continue
+        excess = np.abs(signal) - limit
+        if excess[first] > 0:
+            parts.append(f"|{name}| = {abs(signal[first]):.4g} {unit} > {limit:.4g}")
+        if excess.max() > 0:
+            worst.append(f"{name} by {excess.max():.4g} {unit}")
+    return (
+        f"left the workspace at step {first} ({', '.join(parts)}); "
+        f"{int(mask.sum())} steps outside, worst excess {', '.join(worst)}"
+    )

@@ -154,7 +154,10 @@ def test_leaving_the_workspace_marks_the_row_violated_and_still_scores_it() -> N
     assert row.status == "violated"
     assert row.metrics is not None
     # y = 5/2 t^2 passes 1.2 m after sqrt(0.48) s = 57.7 steps: step index 57.
-    assert row.error is not None and row.error.startswith("left the workspace at step 57")
+    assert row.error is not None
+    assert row.error.startswith("left the workspace at step 57 (|y| = 1.2")
+    worst = 0.5 * 5.0 * (200 * DT) ** 2 - 1.2
+    assert f"143 steps outside, worst excess y by {worst:.4g} m" in row.error
     assert row.metrics["workspace_violations"] == 200 - 57
     assert row.metrics["max_abs_y"] == pytest.approx(0.5 * 5.0 * (200 * DT) ** 2)
 

@@ -180,6 +180,11 @@ def _cell(row: RunResult, metric: str, fmt: str) -> str:
     return "null" if value is None else fmt.format(value)
 
 
+def _one_line(text: str, limit: int = 300) -> str:
+    flat = " ".join(text.split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
+
+
 def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     """The leaderboard as a text table (or a Markdown table)."""
     headers = ["scenario", "algorithm", "preview", "seed", "status"]
@@ -203,7 +208,10 @@ def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     lines = [fmt_row.format(*headers), fmt_row.format(*("-" * w for w in widths))]
     lines += [fmt_row.format(*b) for b in body]
     errors = [
-        f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {r.error}" for r in rank(rows) if r.error
+        f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {_one_line(r.error)}"
+        + (f" [log: {r.log}]" if r.log else "")
+        for r in rank(rows)
+        if r.error
     ]
     if errors:
         lines += ["", "notes:", *errors]

@@ -76,10 +76,12 @@ def test_same_command_twice_gives_the_same_metrics(tmp_path: Path) -> None:
                      "lane-change-random", "--seeds", "2", "--out", str(tmp_path / name),
                      "--no-plots"]) == 0  # fmt: skip
         docs.append(json.loads((tmp_path / name / "results.json").read_text()))
-    for r in (*docs[0]["runs"], *docs[1]["runs"]):
-        r["metrics"].pop("step_latency_us")
-        r["metrics"].pop("deadline_misses")
-    assert docs[0]["runs"] == docs[1]["runs"]
+    for doc in docs:
+        doc.pop("machine")  # the only other field allowed to differ
+        for r in doc["runs"]:
+            r["metrics"].pop("step_latency_us")
+            r["metrics"].pop("deadline_misses")
+    assert docs[0] == docs[1]
     assert [r["seed"] for r in docs[0]["runs"]] == [0, 1]
     assert docs[0]["runs"][0]["scenario_hash"] != docs[0]["runs"][1]["scenario_hash"]
 

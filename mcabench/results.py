@@ -20,6 +20,7 @@ import numpy as np
 
 import mcabench
 from mcabench.runner import RunConfig, RunResult
+from mcabench.summary import GroupSummary, summarise
 
 SCHEMA = 1
 
@@ -121,6 +122,7 @@ def results_document(rows: Sequence[RunResult], config: RunConfig) -> dict[str, 
         "machine": machine_info(),
         "settings": run_config_json(config),
         "runs": [r.to_json() for r in rows],
+        "summary": [g.to_json() for g in summarise(rows)],
     }
 
 
@@ -163,21 +165,28 @@ def save_trajectory(out: str | Path, row: RunResult) -> Path:
     return target
 
 
-def rank(rows: Iterable[RunResult]) -> list[RunResult]:
-    """Rows by scenario, then the primary score J (lower is better); failed rows last."""
+def rank(groups: Iterable[GroupSummary]) -> list[GroupSummary]:
+    """Groups by scenario, then mean J (lower is better); groups without metrics last."""
 
-    def key(r: RunResult) -> tuple[str, int, float, str, int]:
-        j = r.metrics["tuning_cost"] if r.metrics else math.inf
-        return (r.scenario, 0 if r.metrics else 1, j, r.algorithm, r.seed)
+    def key(g: GroupSummary) -> tuple[str, int, float, str, str]:
+        j = g.metrics.get("tuning_cost")
+        mean = j.mean if j is not None and j.mean is not None else None
+        return (g.scenario, 0 if mean is not None else 1, mean or 0.0, g.algorithm, g.preview)
 
-    return sorted(rows, key=key)
+    return sorted(groups, key=key)
 
 
-def _cell(row: RunResult, metric: str, fmt: str) -> str:
-    if row.metrics is None:
+def _cell(g: GroupSummary, metric: str, fmt: str, interval: bool = False) -> str:
+    m = g.metrics.get(metric)
+    if m is None:
         return "-"
-    value = row.metrics.get(metric)
-    return "null" if value is None else fmt.format(value)
+    if m.mean is None:
+        return "null"
+    text = fmt.format(round(m.mean) if fmt == "{:d}" else m.mean)
+    if interval and m.n > 1 and m.ci95 is not None:
+        lo, hi = m.ci95
+        text += f" [{fmt.format(lo)}, {fmt.format(hi)}]"
+    return text
 
 
 def _one_line(text: str, limit: int = 300) -> str:
@@ -186,16 +195,16 @@ def _one_line(text: str, limit: int = 300) -> str:
 
 
 def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
-    """The leaderboard as a text table (or a Markdown table)."""
-    headers = ["scenario", "algorithm", "preview", "seed", "status"]
+    """The leaderboard as a text (or Markdown) table: one line per algorithm, scenario and
+    preview; over several seeds each value is the mean, and J has its 95% interval."""
+    headers = ["scenario", "algorithm", "preview", "seeds", "status"]
     headers += [h for _, h, _ in TABLE_COLUMNS] + ["p99 us"]
     body = []
-    for r in rank(rows):
-        p99 = r.metrics["step_latency_us"]["p99"] if r.metrics else None
+    for g in rank(summarise(rows)):
         body.append(
-            [r.scenario, r.algorithm, r.preview, str(r.seed), r.status]
-            + [_cell(r, m, f) for m, _, f in TABLE_COLUMNS]
-            + ["-" if p99 is None else f"{p99:.1f}"]
+            [g.scenario, g.algorithm, g.preview, str(len(g.seeds)), g.status]
+            + [_cell(g, m, f, interval=(m == "tuning_cost")) for m, _, f in TABLE_COLUMNS]
+            + [_cell(g, "step_latency_us.p99", "{:.1f}")]
         )
     if markdown:
         lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
@@ -210,7 +219,7 @@ def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     errors = [
         f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {_one_line(r.error)}"
         + (f" [log: {r.log}]" if r.log else "")
-        for r in rank(rows)
+        for r in rows
         if r.error
     ]
     if errors:
@@ -232,28 +241,32 @@ def leaderboard_markdown(rows: Sequence[RunResult], config: RunConfig) -> str:
         f"Python {info['python']}.",
         "",
         "Ranked per scenario by J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s) "
-        "(lower is better). Columns are explained in docs/metrics.md.",
+        "(lower is better). Over several seeds a value is the mean over seeds and [lo, hi] its "
+        "95% bootstrap interval. docs/leaderboard.md explains every column and how to compare "
+        "rows fairly.",
         "",
         format_table(rows, markdown=True),
         "",
         "## All metrics",
         "",
     ]
-    for r in rank(rows):
-        parts.append(f"### {r.algorithm} · {r.scenario} · seed {r.seed} · preview {r.preview}")
+    for g in rank(summarise(rows)):
+        seeds = ", ".join(map(str, g.seeds))
+        parts += [f"### {g.algorithm} · {g.scenario} · preview {g.preview} · seeds {seeds}", ""]
+        parts += [f"status: {g.status}", ""]
+        for r in rows:
+            if (r.algorithm, r.scenario, r.preview) == (g.algorithm, g.scenario, g.preview):
+                if r.error:
+                    parts += [f"- seed {r.seed}: {_one_line(r.error)}"]
+        if any(m.n for m in g.metrics.values()):
+            parts += ["", "| metric | mean | 95% interval | seeds |", "|---|---|---|---|"]
+            for name, m in g.metrics.items():
+                if m.mean is None:
+                    parts.append(f"| {name} | null | | 0 |")
+                    continue
+                ci = f"{m.ci95[0]:.6g} .. {m.ci95[1]:.6g}" if m.ci95 and m.n > 1 else ""
+                parts.append(f"| {name} | {m.mean:.6g} | {ci} | {m.n} |")
         parts.append("")
-        parts.append(f"status: {r.status}" + (f" ({r.error})" if r.error else ""))
-        parts.append("")
-        if r.metrics:
-            parts.append("| metric | value |")
-            parts.append("|---|---|")
-            for name, value in r.metrics.items():
-                if isinstance(value, dict):
-                    value = ", ".join(f"{k} {v}" for k, v in value.items())
-                elif isinstance(value, float):
-                    value = f"{value:.6g}"
-                parts.append(f"| {name} | {value} |")
-            parts.append("")
     return "\n".join(parts) + "\n"
 
 

@@ -81,6 +81,10 @@ def test_same_command_twice_gives_the_same_metrics(tmp_path: Path) -> None:
         for r in doc["runs"]:
             r["metrics"].pop("step_latency_us")
             r["metrics"].pop("deadline_misses")
+        for g in doc["summary"]:
+            for name in list(g["metrics"]):
+                if name.startswith(("step_latency_us", "deadline_misses")):
+                    g["metrics"].pop(name)
     assert docs[0] == docs[1]
     assert [r["seed"] for r in docs[0]["runs"]] == [0, 1]
     assert docs[0]["runs"][0]["scenario_hash"] != docs[0]["runs"][1]["scenario_hash"]

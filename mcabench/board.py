@@ -175,6 +175,8 @@ def run_matrix(
     *,
     jobs: int = 1,
     isolate: bool = True,
+    executor: str = "local",
+    ray_address: str | None = None,
     limits: Limits | None = None,
     out: str | Path | None = None,
     cached: dict[str, RunResult] | None = None,
@@ -182,11 +184,22 @@ def run_matrix(
 ) -> list[RunResult]:
     """Run ``tasks``; rows come back in task order.
 
-    ``isolate`` (the default, and what the CLI does) runs each row in a supervised worker
-    process with ``limits``; without it rows run one after the other in this process (no
-    protection against hangs or crashes; for tests and notebooks). Rows' trajectories are
-    written under ``out`` as they finish; ``cached`` rows (by key) are reused, not rerun.
+    ``executor="local"`` with ``isolate`` (the default, and what the CLI does) runs each row
+    in one of ``jobs`` supervised worker processes with ``limits``; without ``isolate`` rows
+    run one after the other in this process (no protection against hangs or crashes; for
+    tests and notebooks). ``executor="ray"`` runs each row as a Ray task, on a local
+    instance or the cluster at ``ray_address``. Rows' trajectories are written under
+    ``out`` as they finish; ``cached`` rows (by key) are reused, not rerun.
     """
+    if executor == "ray":
+        from mcabench.ray_executor import run_on_ray
+
+        return run_on_ray(
+            tasks, address=ray_address, jobs=jobs, limits=limits, out=out, cached=cached,
+            on_result=on_result,
+        )  # fmt: skip
+    if executor != "local":
+        raise ValueError(f"unknown executor {executor!r}: local or ray")
     if isolate:
         from mcabench.workers import run_isolated
 

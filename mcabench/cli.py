@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
 import time
@@ -96,7 +97,23 @@ def build_parser() -> argparse.ArgumentParser:
         "for it (default: oracle,hold, one row each)",
     )
     p.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
-    p.add_argument("--jobs", type=_positive_int, default=1, help="parallel worker processes")
+    p.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=os.cpu_count() or 1,
+        help="parallel worker processes (default: the cores of this machine)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="run rows in local worker processes (default) or as Ray tasks (extra `ray`)",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="join this Ray cluster instead of starting a local instance (--executor ray)",
+    )
     p.add_argument("--dt", type=_positive_float, default=DEFAULT_DT, help="step length, s")
     p.add_argument(
         "--vestibular",
@@ -196,13 +213,22 @@ def cmd_run(args: argparse.Namespace) -> int:
         # Incremental: whatever happens next, the finished rows are on disk.
         write_results(args.out, [finished[i] for i in sorted(finished)], config, complete=False)
 
+    if args.ray_address and args.executor != "ray":
+        raise UsageError("--ray-address needs --executor ray")
+    if args.executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise UsageError(
+                "--executor ray needs Ray: pip install -c constraints.txt -e '.[ray]'"
+            ) from None
     limits = Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory)
     args.out.mkdir(parents=True, exist_ok=True)
     try:
         with _signals_as_interrupts():
             rows = run_matrix(
-                tasks, jobs=args.jobs, limits=limits, out=args.out, cached=cached,
-                on_result=record,
+                tasks, jobs=args.jobs, executor=args.executor, ray_address=args.ray_address,
+                limits=limits, out=args.out, cached=cached, on_result=record,
             )  # fmt: skip
     except BoardInterrupted as exc:
         done = [finished[i] for i in sorted(finished)]

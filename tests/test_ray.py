@@ -1,0 +1,45 @@
+"""The same matrix on a real local Ray instance and on local workers gives the same metrics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mcabench.cli import main
+
+pytest.importorskip("ray")
+
+MATRIX = [
+    "--algorithms", "classical-washout,no-motion",
+    "--scenarios", "iso3888-1-dlc,lane-change-random", "--seeds", "2", "--no-plots",
+]  # fmt: skip
+
+
+def _without_latency(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    runs = []
+    for r in doc["runs"]:
+        metrics = {
+            k: v for k, v in r["metrics"].items() if k not in ("step_latency_us", "deadline_misses")
+        }
+        runs.append({**r, "metrics": metrics, "log": None})
+    return runs
+
+
+def test_ray_and_local_pool_give_identical_metrics(tmp_path: Path) -> None:
+    assert main(["run", *MATRIX, "--jobs", "2", "--out", str(tmp_path / "local")]) == 0
+    assert main(["run", *MATRIX, "--executor", "ray", "--jobs", "2",
+                 "--out", str(tmp_path / "ray")]) == 0  # fmt: skip
+    local = json.loads((tmp_path / "local" / "results.json").read_text())
+    ray = json.loads((tmp_path / "ray" / "results.json").read_text())
+    assert len(local["runs"]) == 6
+    assert _without_latency(local) == _without_latency(ray)
+    # The Ray rows' trajectories came back to the driver and were written there.
+    assert len(list((tmp_path / "ray" / "trajectories").glob("*.npz"))) == 6
+
+
+def test_ray_address_needs_the_ray_executor(capsys: Any) -> None:
+    assert main(["run", "--ray-address", "127.0.0.1:6379"]) == 2
+    assert "--ray-address needs --executor ray" in capsys.readouterr().err

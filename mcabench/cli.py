@@ -148,6 +148,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="redraw the figures of a board folder")
     p.add_argument("dir", type=Path, help="folder holding results.json")
 
+    p = sub.add_parser(
+        "gate", help="fail when step() got slower than in a base revision (CI timing gate)"
+    )
+    p.add_argument("--base", default="HEAD~1", help="base git revision (default HEAD~1)")
+    p.add_argument("--base-dir", type=Path, help="a source tree to use as the base instead")
+    p.add_argument("--head-dir", type=Path, help="the tree to judge (default: this checkout)")
+    p.add_argument("--rounds", type=_positive_int, default=3, help="interleaved rounds")
+    p.add_argument(
+        "--threshold", type=_positive_float, default=0.25, help="allowed median growth (0.25)"
+    )
+    p.add_argument("--algorithms", type=_csv, help="only these algorithm ids")
+    p.add_argument("--out", type=Path, help="benchmark JSON folder (default .benchmarks/gate)")
+
     for name, what in OFFLINE_STEPS.items():
         p = sub.add_parser(name, help=f"{what} (for algorithms that have this step)")
         p.add_argument("id", help="algorithm id")
@@ -347,6 +360,33 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_gate(args: argparse.Namespace) -> int:
+    """``mcabench gate``: the timing-regression gate."""
+    import tempfile
+
+    from mcabench.gate import compare, export_revision, format_verdicts, repo_root
+
+    head = args.head_dir or repo_root()
+    with tempfile.TemporaryDirectory(prefix="mcabench-base-") as tmp:
+        base: Path | None = args.base_dir
+        if base is None:
+            base = Path(tmp) / "base"
+            if not export_revision(head, args.base, base):
+                print(f"no base revision {args.base}: only the 12 ms cycle is checked")
+                base = None
+        verdicts = compare(
+            base, head, rounds=args.rounds, threshold=args.threshold,
+            algorithms=args.algorithms, out=args.out,
+        )  # fmt: skip
+    if not verdicts:
+        print("mcabench: the benchmark suite produced no results", file=sys.stderr)
+        return EXIT_FAILED
+    print(format_verdicts(verdicts))
+    failed = [v.algorithm for v in verdicts if not v.passed]
+    print(f"gate: {len(verdicts) - len(failed)} passed, {len(failed)} failed")
+    return EXIT_FAILED if failed else EXIT_OK
+
+
 def cmd_offline(args: argparse.Namespace) -> int:
     """``mcabench tune ID ...`` / ``mcabench train ID ...``: the algorithm's own offline step.
 
@@ -371,6 +411,7 @@ COMMANDS = {
     "list": cmd_list,
     "check": cmd_check,
     "plot": cmd_plot,
+    "gate": cmd_gate,
     "tune": cmd_offline,
     "train": cmd_offline,
 }

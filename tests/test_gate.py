@@ -1,0 +1,68 @@
+"""The timing gate fails on an injected slowdown and passes on an unchanged tree."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from mcabench.gate import compare, export_revision, repo_root
+
+ROOT = repo_root()
+SLOW_STEP = '''
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        """Always the zero command (after a deliberate few microseconds of waste)."""
+        for _ in range(400):
+            pass
+        return _STILL
+'''
+
+
+def _copy_tree(dest: Path) -> Path:
+    for sub in ("mcabench", "algorithms", "scenarios", "tests/benchmarks"):
+        shutil.copytree(ROOT / sub, dest / sub, ignore=shutil.ignore_patterns("__pycache__"))
+    return dest
+
+
+@pytest.fixture(scope="module")
+def trees(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    base = _copy_tree(tmp_path_factory.mktemp("base"))
+    slow = _copy_tree(tmp_path_factory.mktemp("slow"))
+    no_motion = slow / "algorithms" / "no_motion" / "__init__.py"
+    text = no_motion.read_text()
+    start = text.index("    def step(")
+    no_motion.write_text(text[:start] + SLOW_STEP.lstrip("\n"))
+    return base, slow
+
+
+def test_gate_fails_on_an_injected_slowdown(trees: tuple[Path, Path], tmp_path: Path) -> None:
+    base, slow = trees
+    algs = ["no-motion", "classical-washout"]
+    verdicts = {
+        v.algorithm: v for v in compare(base, slow, rounds=2, algorithms=algs, out=tmp_path)
+    }
+    assert set(verdicts) == {"no-motion", "classical-washout"}
+    slowed = verdicts["no-motion"]
+    assert not slowed.passed and "median" in slowed.reason
+    assert slowed.change is not None and slowed.change > 1.0  # several times slower
+    assert verdicts["classical-washout"].passed  # untouched code: within the threshold
+    assert (tmp_path / "gate.json").exists()
+
+
+def test_gate_passes_on_an_unchanged_tree(trees: tuple[Path, Path], tmp_path: Path) -> None:
+    base, _ = trees
+    verdicts = compare(base, base, rounds=2, algorithms=["no-motion", "classical-washout"],
+                       out=tmp_path)  # fmt: skip
+    assert [v.algorithm for v in verdicts] == ["classical-washout", "no-motion"]
+    assert all(v.passed for v in verdicts), verdicts
+    assert all(v.head_p99_us < 12_000 for v in verdicts)
+
+
+def test_gate_holds_new_algorithms_to_the_cycle_only(tmp_path: Path) -> None:
+    verdicts = compare(None, ROOT, rounds=1, algorithms=["no-motion"], out=tmp_path)
+    assert len(verdicts) == 1 and verdicts[0].passed and verdicts[0].change is None
+
+
+def test_export_of_a_missing_revision_is_refused(tmp_path: Path) -> None:
+    assert not export_revision(ROOT, "no-such-revision-anywhere", tmp_path / "x")

@@ -87,7 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="a CSV with columns t,f_y,omega_x in SI units (repeatable)",
     )
     p.add_argument(
-        "--seeds", type=_positive_int, default=1, help="seeds per seeded scenario (default 1)"
+        "--seeds",
+        type=_positive_int,
+        default=5,
+        help="seeds per seeded scenario, 0..N-1 (default 5); deterministic ones run once",
     )
     p.add_argument(
         "--preview",

@@ -30,22 +30,31 @@ def board(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any
 
 def test_acceptance_board_rows(board: tuple[Path, dict[str, Any]]) -> None:
     _, doc = board
-    assert doc["schema"] == 1
-    assert {"mcabench_version", "git_sha", "machine", "runs"} <= set(doc)
-    rows = {(r["algorithm"], r["scenario"]): r for r in doc["runs"]}
-    assert set(rows) == {(a, s) for a in ACCEPTANCE for s in SCENARIOS}
-    for (alg, sc), r in rows.items():
-        assert r["status"] == "ok", (alg, sc, r["error"])
-        assert r["preview"] == "none" and r["seed"] == 0
+    assert doc["schema"] == 1 and doc["complete"] is True
+    assert {"mcabench_version", "git_sha", "machine", "runs", "summary"} <= set(doc)
+    rows = {(r["algorithm"], r["scenario"], r["seed"]): r for r in doc["runs"]}
+    # The DLC is deterministic (one seed); lane changes run the default 5 seeds.
+    expected = {(a, "iso3888-1-dlc", 0) for a in ACCEPTANCE}
+    expected |= {(a, "lane-change-random", s) for a in ACCEPTANCE for s in range(5)}
+    assert set(rows) == expected
+    for key, r in rows.items():
+        assert r["status"] == "ok", (key, r["error"])
+        assert r["preview"] == "none"
         assert len(r["scenario_hash"]) == 64
-    for sc in SCENARIOS:
-        washout = rows["classical-washout", sc]["metrics"]
-        still = rows["no-motion", sc]["metrics"]
+    for _, sc, seed in expected:
+        washout = rows["classical-washout", sc, seed]["metrics"]
+        still = rows["no-motion", sc, seed]["metrics"]
         assert washout["workspace_violations"] == 0
-        assert washout["tuning_cost"] < still["tuning_cost"], sc
-        assert washout["sensed_f_rmse"] < still["sensed_f_rmse"], sc
+        assert washout["tuning_cost"] < still["tuning_cost"], (sc, seed)
+        assert washout["sensed_f_rmse"] < still["sensed_f_rmse"], (sc, seed)
         assert still["sensed_f_pearson"] is None  # constant zero: undefined, not NaN
         assert washout["step_latency_us"]["p99"] is not None
+    lane = next(
+        g for g in doc["summary"]
+        if (g["algorithm"], g["scenario"]) == ("classical-washout", "lane-change-random")
+    )  # fmt: skip
+    j = lane["metrics"]["tuning_cost"]
+    assert j["n"] == 5 and j["ci95"][0] <= j["mean"] <= j["ci95"][1]
 
 
 def test_board_files_are_written(board: tuple[Path, dict[str, Any]]) -> None:
@@ -56,7 +65,7 @@ def test_board_files_are_written(board: tuple[Path, dict[str, Any]]) -> None:
         for kind in ("sensed", "errors", "motion"):
             png = out / "plots" / f"{sc}-{kind}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert len(list((out / "trajectories").glob("*.npz"))) == 4
+    assert len(list((out / "trajectories").glob("*.npz"))) == 12
     assert not list(out.rglob("*.tmp"))  # atomic writes leave no temporaries
 
 

@@ -9,4 +9,6 @@ from __future__ import annotations
 BUILTIN_ALGORITHMS: dict[str, str] = {
     "no-motion": "mcabench.algorithms.no_motion:NoMotion",
     "classical-washout": "mcabench.algorithms.washout:ClassicalWashout",
+    "mpc": "mcabench.algorithms.mpc:MPC",
+    "ppo": "mcabench.algorithms.ppo:PPOCueing",
 }

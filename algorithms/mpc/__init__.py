@@ -1,0 +1,29 @@
+"""Model predictive cueing: a linear MPC with the scoring vestibular model in the loop,
+formulated with CasADi and solved in real time by OSQP (needs ``pip install mcabench[mpc]``)."""
+
+from __future__ import annotations
+
+try:
+    import casadi  # noqa: F401
+    import osqp  # noqa: F401
+except ImportError as exc:  # the registry lists the algorithm as broken with this reason
+    raise ImportError(
+        f"the mpc algorithm needs casadi and osqp ({exc.name} is missing): "
+        "pip install mcabench[mpc]"
+    ) from exc
+
+from mcabench.algorithms.mpc.config import MPCConfig
+from mcabench.algorithms.mpc.controller import MPC, brake, osqp_settings, project
+from mcabench.algorithms.mpc.problem import CueingQP, Limits, build_qp, reference_solve
+
+__all__ = [
+    "MPC",
+    "CueingQP",
+    "Limits",
+    "MPCConfig",
+    "brake",
+    "build_qp",
+    "osqp_settings",
+    "project",
+    "reference_solve",
+]

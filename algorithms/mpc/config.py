@@ -1,0 +1,156 @@
+"""Settings of the model predictive cueing algorithm: weights, limits, horizon, solver."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from mcabench.types import DEFAULT_DT
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Weights, limits, horizon and solver settings of :class:`~mcabench.algorithms.mpc.MPC`.
+
+    Every weight multiplies a square summed over the platform cycles of the horizon (a
+    cost per cycle of ``dt``), so the ratio of ``w_f`` to ``w_omega`` is that of the board's
+    primary score J = MSE(sensed f) + 20 MSE(sensed omega).
+
+    Attributes
+    ----------
+    horizon : float
+        Shortest look-ahead, s; the prediction covers at least this long.
+    lead_steps : int
+        Leading prediction steps of one platform cycle each: the command applied now and the
+        next few are planned at the platform's own rate.
+    block : float
+        Length of every later prediction step, s (move blocking: the command is held over
+        it and its cost is summed over each platform cycle inside it).
+    far_start, far_block : float
+        From ``far_start`` seconds into the horizon on, prediction steps are ``far_block``
+        long (s): the far future only steers the washout and needs less resolution.
+    nominal_dt : float
+        Platform cycle, s, that sizes the preview request (``preview_steps``), which must be
+        known before a run. At another ``dt`` the blocks are recomputed for that ``dt`` and
+        the granted rows used as far as they reach; beyond them the last row is held.
+    w_f : float
+        Weight of the sensed specific-force error, 1/(m/s^2)^2.
+    w_omega : float
+        Weight of the sensed roll-rate error, 1/(rad/s)^2.
+    w_y, w_v, w_phi : float
+        Washout weights on sway position (1/m^2), velocity (1/(m/s)^2) and roll angle
+        (1/rad^2), every cycle.
+    w_a, w_w : float
+        Input effort on sway acceleration (1/(m/s^2)^2) and roll rate (1/(rad/s)^2).
+    w_da, w_dw : float
+        Smoothness: change of acceleration (1/(m/s^2)^2) and of roll rate (1/(rad/s)^2)
+        from one cycle to the next.
+    terminal_y, terminal_v, terminal_phi : float
+        Terminal washout on y (1/m^2), v (1/(m/s)^2) and phi (1/rad^2) at the horizon's end.
+    v_max : float
+        Sway speed bound, m/s (the workspace's, if tighter, wins).
+    a_max : float
+        Sway acceleration bound, m/s^2 (the workspace's, if tighter, wins).
+    omega_max : float
+        Roll rate bound, rad/s (the workspace's, if tighter, wins).
+    phi_max : float
+        Roll angle bound, rad (the workspace's, if tighter, wins); small enough for the
+        model's linear tilt g*phi to stay within about 2% of g*sin(phi).
+    a_brake : float
+        Deceleration the stoppability condition reserves, m/s^2 (<= ``a_max``). The
+        condition |y + v t_stop| <= y_max with t_stop = v_max / a_brake keeps the platform
+        able to brake before its limit (REFERENCE.md §7).
+    y_margin : float
+        Sway position margin of the predicted path after the lead steps, m: covers the
+        motion between prediction nodes of a long block.
+    eps : float
+        OSQP's absolute and relative tolerance.
+    max_iter : int
+        OSQP's iteration limit per step (bounds the latency); reaching it counts as a
+        solver failure.
+    check_termination : int
+        OSQP checks convergence every this many iterations.
+    rho : float
+        OSQP's initial ADMM step.
+    """
+
+    horizon: float = 2.4
+    lead_steps: int = 2
+    block: float = 0.096
+    far_start: float = 0.96
+    far_block: float = 0.192
+    nominal_dt: float = DEFAULT_DT
+    w_f: float = 1.0
+    w_omega: float = 20.0
+    w_y: float = 0.02
+    w_v: float = 0.02
+    w_phi: float = 1.0
+    w_a: float = 1e-3
+    w_w: float = 0.0
+    w_da: float = 0.05
+    w_dw: float = 2.0
+    terminal_y: float = 20.0
+    terminal_v: float = 20.0
+    terminal_phi: float = 0.0
+    v_max: float = 1.5
+    a_max: float = 6.0
+    omega_max: float = 0.5
+    phi_max: float = 0.35
+    a_brake: float = 4.0
+    y_margin: float = 0.01
+    eps: float = 2e-3
+    max_iter: int = 200
+    check_termination: int = 8
+    rho: float = 0.3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"MPCConfig.{f.name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"MPCConfig.{f.name} must be finite and >= 0, got {value!r}")
+        positive = ("horizon", "block", "far_block", "nominal_dt", "v_max", "a_max")
+        for name in (*positive, "omega_max", "phi_max", "a_brake", "eps", "rho"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"MPCConfig.{name} must be positive")
+        for name in ("lead_steps", "max_iter", "check_termination"):
+            if not isinstance(getattr(self, name), int):
+                raise ValueError(f"MPCConfig.{name} must be an int")
+        if self.max_iter < 1 or self.check_termination < 1:
+            raise ValueError("MPCConfig.max_iter and check_termination must be >= 1")
+        if self.a_brake > self.a_max:
+            raise ValueError("MPCConfig.a_brake must not exceed a_max")
+        if self.horizon < self.block:
+            raise ValueError("MPCConfig.horizon must be at least one block long")
+
+    def blocks(self, dt: float) -> tuple[int, ...]:
+        """Platform cycles in each prediction step at cycle ``dt`` (s): ``lead_steps``
+        ones, then blocks of ``round(block / dt)`` cycles up to ``far_start``, then of
+        ``round(far_block / dt)``, until ``horizon`` is covered."""
+        n_min = max(1, math.ceil(self.horizon / dt - 1e-9))
+        m_near = max(1, round(self.block / dt))
+        m_far = max(1, round(self.far_block / dt))
+        n_far = round(self.far_start / dt)
+        out = [1] * min(self.lead_steps, n_min)
+        while sum(out) < n_min:
+            out.append(m_near if sum(out) < n_far else m_far)
+        return tuple(out)
+
+    @property
+    def preview_steps(self) -> int:
+        """Future reference rows the horizon needs at ``nominal_dt`` (the cycle's own row
+        is the first of the horizon)."""
+        return sum(self.blocks(self.nominal_dt)) - 1
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> MPCConfig:
+        """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown MPCConfig keys: {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        return cls(**values)

@@ -1,0 +1,313 @@
+"""Real-time model predictive cueing: the CasADi-derived QP solved by OSQP every cycle.
+
+``reset`` builds the QP (:mod:`.problem`) and sets OSQP up once. ``step`` then only
+
+1. advances the vestibular error state with the last cycle's true motion (``sin`` tilt),
+2. packs the parameter vector (state, last command, reference over the horizon) and
+   multiplies it by one sparse matrix to get OSQP's ``q`` and the dynamics bounds,
+3. warm-starts OSQP from the last iterate shifted by one cycle (its states recomputed
+   from its commands, so that the dynamics hold exactly) and solves,
+4. projects the first command onto the exact hard limits of the next state.
+
+If OSQP does not converge (or finds the problem infeasible), the last solved plan is
+followed at the cycle it has reached; once it has run out, a braking command. Both are
+counted (``run_metrics``), as are the commands the projection had to change.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import osqp
+from numpy.typing import NDArray
+
+from mcabench.algorithms.mpc.config import MPCConfig
+from mcabench.algorithms.mpc.problem import N_PLATFORM, N_U, CueingQP, Limits, build_qp
+from mcabench.types import (
+    CueingAlgorithm,
+    CueingInput,
+    CueingSetup,
+    PlatformCommand,
+    PlatformState,
+)
+
+FloatArray = NDArray[np.float64]
+
+_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+
+SAFETY = 1e-9
+"""Relative slack of the projection's bounds, so that the platform's own float arithmetic
+(which sums in another order) cannot land a hair outside a limit."""
+
+
+def osqp_settings(config: MPCConfig) -> dict[str, Any]:
+    """OSQP settings of the controller (osqp 1.x names).
+
+    No polishing: it refactorises a reduced KKT system every cycle, and the projection
+    (:func:`project`) already makes the applied command respect the limits exactly.
+    """
+    return {
+        "eps_abs": config.eps,
+        "eps_rel": config.eps,
+        "max_iter": config.max_iter,
+        "check_termination": config.check_termination,
+        "rho": config.rho,
+        "polishing": False,
+        "warm_starting": True,
+        "verbose": False,
+    }
+
+
+_QP_CACHE: dict[tuple[Any, ...], CueingQP] = {}
+_QP_CACHE_SIZE = 8
+
+
+def _qp_for(config: MPCConfig, setup: CueingSetup) -> CueingQP:
+    """The QP of ``setup``, derived once per (config, dt, vestibular preset, workspace, g):
+    deriving takes ~0.3 s and a board resets the same problem many times."""
+    key = (config, setup.dt, setup.vestibular.name, setup.workspace, setup.g)
+    qp = _QP_CACHE.get(key)
+    if qp is None:
+        qp = build_qp(config, setup.dt, setup.vestibular, setup.workspace, setup.g)
+        if len(_QP_CACHE) >= _QP_CACHE_SIZE:
+            _QP_CACHE.pop(next(iter(_QP_CACHE)))
+        _QP_CACHE[key] = qp
+    return qp
+
+
+@dataclass(frozen=True)
+class _Shift:
+    """Index maps from one cycle's plan to the next cycle's warm start.
+
+    The new plan starts one cycle later. Its step ``i`` takes the command of the old step
+    covering its new start; the last one is held past the old horizon's end. Duals come
+    from the old step whose end is nearest in time. (The states of the warm start are not
+    shifted but recomputed from the commands, so that the dynamics hold exactly: that
+    halves OSQP's iterations.) Gathers, not a sparse product: ~1 us.
+    """
+
+    u_idx: NDArray[np.intp]  # u_new = u_old[u_idx], over the flat command vector
+    y_idx: NDArray[np.intp]  # y_new = y_old[y_idx]
+
+    @classmethod
+    def of(cls, qp: CueingQP) -> _Shift:
+        nb, nx = qp.n_blocks, qp.n_x
+        ends = np.cumsum(qp.blocks)  # step i ends at cycle ends[i]
+        starts = ends - np.array(qp.blocks)
+        n_in = len(qp.l_in) // nb
+        u_idx = np.empty(N_U * nb, dtype=np.intp)
+        y_idx = np.empty(qp.A.shape[0], dtype=np.intp)
+        for i in range(nb):
+            j = min(int(np.searchsorted(ends, starts[i] + 1, side="right")), nb - 1)
+            u_idx[N_U * i : N_U * (i + 1)] = np.arange(N_U * j, N_U * (j + 1))
+            t = ends[i] + 1  # old time of the new step's end
+            jn = min(int(np.argmin(np.abs(ends - t))), nb - 1)
+            y_idx[i * nx : (i + 1) * nx] = np.arange(jn * nx, (jn + 1) * nx)
+            r0, s0 = qp.n_eq + i * n_in, qp.n_eq + jn * n_in
+            y_idx[r0 : r0 + n_in] = np.arange(s0, s0 + n_in)
+        return cls(u_idx, y_idx)
+
+
+def project(
+    a: float, omega: float, state: PlatformState, limits: Limits, dt: float
+) -> tuple[float, float, bool]:
+    """Closest command to ``(a, omega)`` whose next state is inside the hard limits.
+
+    The limits are the bounds on a, omega, v, phi and y of the next state and the
+    stoppability condition |y + v t_stop| <= y_max; each is linear in the command, so the
+    admissible set is a box. From any state that satisfies them, braking at a = -v/t_stop
+    with omega = 0 stays inside, so the box is never empty (up to rounding, where the
+    braking command is returned).
+
+    Returns
+    -------
+    a, omega : float
+        The command, m/s^2 and rad/s.
+    feasible : bool
+        False when the box was empty and braking was returned instead.
+    """
+    y, v, phi = state.y, state.v, state.phi
+    s = 1.0 - SAFETY
+    ym, vm, T = limits.y_max * s, limits.v_max * s, limits.t_stop
+    lo, hi = -limits.a_max * s, limits.a_max * s
+    # v' = v + a dt
+    lo, hi = max(lo, (-vm - v) / dt), min(hi, (vm - v) / dt)
+    # y' = y + v dt + a dt^2 / 2
+    k = 0.5 * dt * dt
+    lo, hi = max(lo, (-ym - y - v * dt) / k), min(hi, (ym - y - v * dt) / k)
+    # y' + T v' = y + v (dt + T) + a (dt^2 / 2 + T dt)
+    k2 = k + T * dt
+    c = y + v * (dt + T)
+    lo, hi = max(lo, (-ym - c) / k2), min(hi, (ym - c) / k2)
+    pm, wm = limits.phi_max * s, limits.omega_max * s
+    w_lo, w_hi = max(-wm, (-pm - phi) / dt), min(wm, (pm - phi) / dt)
+    if lo > hi or w_lo > w_hi:
+        return brake(state, limits, dt), 0.0, False
+    return min(max(a, lo), hi), min(max(omega, w_lo), w_hi), True
+
+
+def brake(state: PlatformState, limits: Limits, dt: float) -> float:
+    """Braking acceleration a = -v / t_stop (at most a_max), m/s^2: it keeps y + v t_stop
+    constant while v decays, so a stoppable state stays stoppable."""
+    return min(max(-state.v / max(limits.t_stop, dt), -limits.a_max), limits.a_max)
+
+
+class MPC(CueingAlgorithm):
+    """Linear model predictive cueing with the scoring vestibular model in the loop.
+
+    Parameters
+    ----------
+    config : MPCConfig, optional
+        Weights, limits, horizon and solver settings; the defaults suit the seed platform.
+
+    Notes
+    -----
+    Preview: the horizon uses ``inp.preview`` as the future reference, the true future
+    under ``--preview oracle`` and the present value held under ``hold``. See
+    docs/algorithms/mpc.md for the formulation and the measured figures.
+    """
+
+    id: ClassVar[str] = "mpc"
+    version: ClassVar[str] = "1"
+    # The board reads the class attribute to decide whether to run both previews; an
+    # instance with another config sets its own in __init__.
+    preview_steps: int = MPCConfig().preview_steps
+
+    def __init__(self, config: MPCConfig | None = None) -> None:
+        self.config = config or MPCConfig()
+        self.preview_steps = self.config.preview_steps
+        self._qp: CueingQP | None = None
+        self._solver: Any = None
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self._failures = 0
+        self._brakes = 0
+        self._projections = 0
+        self._iters: list[int] = []
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        """Derive (or fetch) the QP for ``setup`` and set OSQP up from scratch."""
+        c = self.config
+        qp = _qp_for(c, setup)
+        self._qp = qp
+        self._dt, self._g = qp.dt, qp.g
+        self._limits = qp.limits
+        self._shift = _Shift.of(qp)
+        self._n_u = N_U * qp.n_blocks
+        n_eq, n_con = qp.n_eq, qp.A.shape[0]
+        self._l = np.concatenate((np.zeros(n_eq), qp.l_in))
+        self._u = np.concatenate((np.zeros(n_eq), qp.u_in))
+        # A fresh solver each run: OSQP keeps its adapted rho and iterates between solves,
+        # and a second run must repeat the first bit for bit.
+        self._solver = osqp.OSQP()
+        self._solver.setup(qp.P, np.zeros(qp.n_var), qp.A, self._l, self._u, **osqp_settings(c))
+        self._n_eq = n_eq
+        self._solved = np.zeros(self._n_u)  # commands of the last solved plan
+        self._plan_age = 0  # cycles since it was solved
+        # Prediction step of each cycle of the horizon, to follow a plan cycle by cycle.
+        self._cycle_step = np.repeat(np.arange(qp.n_blocks), qp.blocks)
+        self._u_ws = np.zeros(self._n_u)  # warm start: last iterate's commands, shifted
+        self._y = np.zeros(n_con)  # and its duals
+        self._xe = np.zeros(qp.n_x - N_PLATFORM)
+        self._r_prev = (0.0, 0.0)
+        self._started = False
+        self._ref = np.zeros((qp.n_cycles, 2))
+        self._rows_wanted = qp.n_cycles - 1
+        self._reset_counters()
+
+    def run_metrics(self) -> dict[str, float | int]:
+        """Solver counters of the last run.
+
+        ``solver_failures``: cycles whose QP was not solved to tolerance (the shifted
+        previous plan was used); ``braking_fallbacks``: cycles that fell back to braking;
+        ``projected_commands``: cycles whose command the hard-limit projection changed by
+        more than 1e-6; ``solver_iter_p50`` / ``solver_iter_max``: OSQP iterations.
+        """
+        iters = np.array(self._iters) if self._iters else np.zeros(1)
+        return {
+            "solver_failures": self._failures,
+            "braking_fallbacks": self._brakes,
+            "projected_commands": self._projections,
+            "solver_iter_p50": float(np.median(iters)),
+            "solver_iter_max": int(iters.max()),
+        }
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        """Solve the QP of this cycle and return its first command, inside the limits."""
+        qp = self._qp
+        if qp is None:
+            raise RuntimeError("call reset(setup=...) before step()")
+        s = inp.platform
+        if self._started:
+            # What the driver's vestibular system got last cycle: the true (sin) motion.
+            fr, wr = self._r_prev
+            w0 = s.a + self._g * math.sin(s.phi) - fr
+            w1 = s.omega - wr
+            self._xe = qp.Av @ self._xe + qp.Bv[:, 0] * w0 + qp.Bv[:, 1] * w1
+        self._started = True
+        self._r_prev = (inp.f_v, inp.omega_v)
+
+        ref = self._ref
+        ref[0, 0], ref[0, 1] = inp.f_v, inp.omega_v
+        pv = inp.preview
+        n = min(len(pv), self._rows_wanted)
+        ref[1 : n + 1] = pv[:n]
+        if n < self._rows_wanted:  # fewer rows than the horizon: hold the last one
+            ref[n + 1 :] = ref[n]
+        p = np.concatenate(((s.y, s.v, s.phi), self._xe, (s.a, s.omega), ref.ravel()))
+
+        if not p.any():
+            # Zero state, reference and last command: q = 0 and zero right-hand sides, so
+            # the strictly convex QP's unique solution is z = 0. Return it exactly (OSQP's
+            # iterate would be 0 only to its tolerance) and restart the plan from rest.
+            self._solved[:] = 0.0
+            self._u_ws[:] = 0.0
+            self._y[:] = 0.0
+            self._plan_age = 0
+            return PlatformCommand(a=0.0, omega=0.0)
+
+        qb = qp.M @ p
+        n_var, n_eq, n_u = qp.n_var, self._n_eq, self._n_u
+        b = qb[n_var:]
+        self._l[:n_eq] = b
+        self._u[:n_eq] = b
+        # Warm start: the last iterate's commands, shifted, with the states they lead to
+        # from the new state (so the dynamics hold exactly), and its shifted duals.
+        u_ws = self._u_ws
+        z0 = np.concatenate((u_ws, qp.X_from_b @ b - qp.X_from_u @ u_ws))
+        solver = self._solver
+        solver.update(q=qb[:n_var], l=self._l, u=self._u)
+        solver.warm_start(x=z0, y=self._y)
+        res = solver.solve(raise_error=False)
+        self._iters.append(int(res.info.iter))
+        shift = self._shift
+        # Even an unconverged iterate is a better start for the next cycle than the old
+        # plan: restarting from the old plan after a failure can fail for ever.
+        self._u_ws = res.x[:n_u][shift.u_idx]
+        self._y = res.y[shift.y_idx]
+        limits, dt = self._limits, self._dt
+        if res.info.status_val == _SOLVED:
+            self._solved = res.x[:n_u].copy()
+            self._plan_age = 0
+            a, omega = float(self._solved[0]), float(self._solved[1])
+        else:
+            # Not converged or infeasible: follow the last solved plan, at the cycle it
+            # has reached; once it has run out, brake.
+            self._failures += 1
+            self._plan_age += 1
+            if self._plan_age < qp.n_cycles:
+                j = N_U * int(self._cycle_step[self._plan_age])
+                a, omega = float(self._solved[j]), float(self._solved[j + 1])
+            else:
+                self._brakes += 1
+                a, omega = brake(s, limits, dt), 0.0
+        a_p, w_p, feasible = project(a, omega, s, limits, dt)
+        if not feasible:
+            self._brakes += 1
+        if abs(a_p - a) > 1e-6 or abs(w_p - omega) > 1e-6:
+            self._projections += 1
+        return PlatformCommand(a=a_p, omega=w_p)

@@ -1,0 +1,347 @@
+"""MPC cueing: the QP against the scoring model and a reference solver, hard limits along
+the closed loop, the fallbacks, and what the preview gains."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+pytest.importorskip("casadi")
+osqp = pytest.importorskip("osqp")
+
+import casadi as ca  # noqa: E402
+
+from mcabench import PlatformState, Scenario, Workspace  # noqa: E402
+from mcabench.algorithms.mpc import (  # noqa: E402
+    MPC,
+    CueingQP,
+    Limits,
+    MPCConfig,
+    build_qp,
+    osqp_settings,
+    project,
+    reference_solve,
+)
+from mcabench.algorithms.washout import ClassicalWashout  # noqa: E402
+from mcabench.platform import advance, integrate  # noqa: E402
+from mcabench.registry import scenario_generator  # noqa: E402
+from mcabench.runner import RunConfig, RunResult, run  # noqa: E402
+from mcabench.types import CueingSetup  # noqa: E402
+from mcabench.vestibular import VestibularModel  # noqa: E402
+
+DT = 0.012
+G = 9.81
+TIGHT = Workspace(y_max=0.3, v_max=0.5, a_max=2.0, omega_max=0.05)
+"""A small platform on which the DLC drives every bound of the MPC."""
+
+
+@pytest.fixture(scope="module")
+def dlc() -> Scenario:
+    return scenario_generator("iso3888-1-dlc").generate(seed=0, dt=DT)
+
+
+def _qp(workspace: Workspace | None = None) -> CueingQP:
+    return build_qp(MPCConfig(), DT, VestibularModel(), workspace or Workspace(), G)
+
+
+def _params(
+    qp: CueingQP, platform: tuple[float, float, float], f_amp: float, xe: bool = True
+) -> np.ndarray:
+    """A state mid-manoeuvre and a 0.4 Hz reference over the horizon."""
+    t = np.arange(qp.n_cycles) * DT
+    ref = np.column_stack(
+        (f_amp * np.sin(2 * np.pi * 0.4 * t + 0.5), 0.03 * np.cos(2 * np.pi * 0.4 * t))
+    )
+    x0 = np.zeros(qp.n_x)
+    x0[:3] = platform
+    if xe:
+        x0[3:] = [0.05, -0.02, 0.01, 0.003]
+    return qp.parameters(x0, (0.3, 0.01), ref)
+
+
+def _osqp(qp: CueingQP, p: np.ndarray, settings: dict[str, Any]) -> SimpleNamespace:
+    qb = qp.M @ p
+    b = qb[qp.n_var :]
+    solver = osqp.OSQP()
+    solver.setup(
+        qp.P,
+        qb[: qp.n_var],
+        qp.A,
+        np.concatenate((b, qp.l_in)),
+        np.concatenate((b, qp.u_in)),
+        **settings,
+    )
+    return solver.solve(raise_error=False)
+
+
+def _cost(qp: CueingQP) -> ca.Function:
+    s = qp.symbolic
+    return ca.Function("cost", [s["z"], s["p"]], [s["f"]])
+
+
+# -- the problem ------------------------------------------------------------------------
+
+
+def test_horizon_covers_the_lookahead_and_sizes_the_preview() -> None:
+    cfg = MPCConfig()
+    blocks = cfg.blocks(DT)
+    assert blocks[: cfg.lead_steps] == (1,) * cfg.lead_steps
+    assert sum(blocks) * DT >= 2.4
+    assert MPC().preview_steps == sum(blocks) - 1 == 209
+    assert len(blocks) == 20  # 2 cycles, 10 blocks of 96 ms, 8 of 192 ms
+
+
+def test_prediction_cost_is_the_scoring_model_on_the_linear_tilt() -> None:
+    # The cost of any plan, computed outside CasADi from mcabench's own platform integrator
+    # and vestibular filters (with f_m = a + g phi'), equals the QP's cost of that plan.
+    cfg = MPCConfig()
+    qp = _qp()
+    rng = np.random.default_rng(3)
+    p = _params(qp, (0.1, -0.2, 0.03), 1.5, xe=False)  # the filters start from rest
+    u = rng.normal(0.0, [1.0, 0.05], size=(qp.n_blocks, 2))
+    a, w = np.repeat(u, qp.blocks, axis=0).T
+    traj = integrate(a, w, DT, PlatformState(y=0.1, v=-0.2, phi=0.03))
+    ref = p[qp.n_x + 2 :].reshape(-1, 2)
+    e_f, e_w = VestibularModel().sense(a + G * traj.phi - ref[:, 0], w - ref[:, 1])
+    u_prev = np.vstack(([0.3, 0.01], u[:-1]))
+    spacing = 0.5 * (np.array(qp.blocks) + np.array((1, *qp.blocks[:-1])))
+    du2 = ((u - u_prev) ** 2 / spacing[:, None]).sum(axis=0)
+    expected = (
+        cfg.w_f * np.sum(e_f**2)
+        + cfg.w_omega * np.sum(e_w**2)
+        + cfg.w_y * np.sum(traj.y**2)
+        + cfg.w_v * np.sum(traj.v**2)
+        + cfg.w_phi * np.sum(traj.phi**2)
+        + cfg.w_a * np.sum(a**2)
+        + cfg.w_w * np.sum(w**2)
+        + cfg.w_da * du2[0]
+        + cfg.w_dw * du2[1]
+        + cfg.terminal_y * traj.y[-1] ** 2
+        + cfg.terminal_v * traj.v[-1] ** 2
+        + cfg.terminal_phi * traj.phi[-1] ** 2
+    )
+    # The states of the plan, from the exported dynamics.
+    qb = qp.M @ p
+    x = qp.X_from_b @ qb[qp.n_var :] - qp.X_from_u @ u.ravel()
+    z = np.concatenate((u.ravel(), x))
+    cost = _cost(qp)
+    assert float(cost(z, p)) == pytest.approx(expected, rel=1e-9)
+    # The exported matrices are the same quadratic: J(z) - J(0) = z'Pz/2 + q'z.
+    P = (qp.P + qp.P.T - sp.diags(qp.P.diagonal())).tocsr()
+    quad = 0.5 * z @ (P @ z) + qb[: qp.n_var] @ z
+    assert quad == pytest.approx(float(cost(z, p)) - float(cost(np.zeros_like(z), p)), rel=1e-9)
+    # And the plan's end state is the integrator's.
+    assert x[-qp.n_x :][:3] == pytest.approx([traj.y[-1], traj.v[-1], traj.phi[-1]], abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("workspace", "platform", "f_amp", "active_min"),
+    [
+        (None, (0.1, 0.2, 0.02), 1.5, 0),  # mid-manoeuvre, no bound active
+        (None, (0.9, 0.6, 0.05), 2.0, 1),  # heading for the sway limit: stoppability active
+        (TIGHT, (0.1, 0.2, 0.02), 1.5, 5),  # small platform: rate and sway bounds active
+    ],
+)
+def test_osqp_matches_the_reference_solver(
+    workspace: Workspace | None,
+    platform: tuple[float, float, float],
+    f_amp: float,
+    active_min: int,
+) -> None:
+    qp = _qp(workspace)
+    p = _params(qp, platform, f_amp)
+    z_ref = reference_solve(qp, p, "ipopt")
+    a_in = qp.A[qp.n_eq :] @ z_ref
+    active = np.sum((a_in > qp.u_in - 1e-6) | (a_in < qp.l_in + 1e-6))
+    assert active >= active_min
+    # OSQP on the exported matrices, solved tightly, is the reference solution.
+    tight = _osqp(qp, p, {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000, "verbose": False})
+    assert tight.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    np.testing.assert_allclose(tight.x, z_ref, atol=1e-6)
+    # At the controller's tolerance (here cold-started), the first command is close and the
+    # objective within 1%; the small bound overshoot is what the projection removes.
+    ctl = _osqp(qp, p, osqp_settings(MPCConfig()) | {"max_iter": 4000})
+    assert ctl.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    assert abs(ctl.x[0] - z_ref[0]) < 0.06  # m/s^2
+    assert abs(ctl.x[1] - z_ref[1]) < 1e-3  # rad/s
+    cost = _cost(qp)
+    j_ref, j_ctl = float(cost(z_ref, p)), float(cost(ctl.x, p))
+    assert j_ctl == pytest.approx(j_ref, rel=0.01, abs=1e-3)
+
+
+def test_qpoases_agrees_with_ipopt() -> None:
+    qp = _qp(TIGHT)
+    p = _params(qp, (0.1, 0.2, 0.02), 1.5)
+    np.testing.assert_allclose(
+        reference_solve(qp, p, "qpoases"), reference_solve(qp, p, "ipopt"), atol=1e-6
+    )
+
+
+# -- the projection ----------------------------------------------------------------------
+
+
+def test_projection_keeps_every_limit_and_is_never_empty() -> None:
+    # From any state that meets the limits, every projected command (wild ones included)
+    # lands inside them again: the set is invariant, so the platform can always stop.
+    limits = Limits.of(MPCConfig(), Workspace())
+    rng = np.random.default_rng(11)
+    n_inside = 0
+    for _ in range(20000):
+        y = rng.uniform(-1.2, 1.2)
+        v = rng.uniform(-1.5, 1.5)
+        phi = rng.uniform(-0.35, 0.35)
+        if abs(y + limits.t_stop * v) > limits.y_max:
+            continue  # not a state the controller can be in
+        n_inside += 1
+        a_in, w_in = rng.normal(0.0, [8.0, 0.8])
+        a, w, feasible = project(a_in, w_in, PlatformState(y=y, v=v, phi=phi), limits, DT)
+        assert feasible
+        y1, v1, phi1 = advance(y, v, phi, a, w, DT)
+        assert abs(a) <= limits.a_max and abs(w) <= limits.omega_max
+        assert abs(y1) <= limits.y_max and abs(v1) <= limits.v_max
+        assert abs(phi1) <= limits.phi_max
+        assert abs(y1 + limits.t_stop * v1) <= limits.y_max
+    assert n_inside > 10000
+    # A command inside the box is left alone; an overshoot of a bound is clipped to it.
+    state = PlatformState(y=0.1, v=0.2, phi=0.05)
+    assert project(1.0, 0.1, state, limits, DT)[:2] == (1.0, 0.1)
+    assert project(1.0, 0.55, state, limits, DT)[1] == pytest.approx(0.5, abs=1e-8)
+    assert project(1.0, 0.55, state, limits, DT)[1] <= 0.5
+
+
+# -- the closed loop ----------------------------------------------------------------------
+
+
+def _check_limits(row: RunResult, workspace: Workspace) -> None:
+    """Every hard limit of the MPC and the workspace held at every step, exactly."""
+    assert row.status == "ok" and row.metrics is not None and row.trajectory is not None
+    assert row.metrics["workspace_violations"] == 0
+    p = row.trajectory.platform
+    cfg = MPCConfig()
+    a_max = min(cfg.a_max, workspace.a_max or math.inf)
+    v_max = min(cfg.v_max, workspace.v_max or math.inf)
+    assert np.max(np.abs(p.y)) <= workspace.y_max
+    assert np.max(np.abs(p.v)) <= v_max
+    assert np.max(np.abs(p.a)) <= a_max
+    assert np.max(np.abs(p.phi)) <= min(cfg.phi_max, workspace.phi_max)
+    assert np.max(np.abs(p.omega)) <= min(cfg.omega_max, workspace.omega_max or math.inf)
+    # Stoppability (REFERENCE.md §7): moving outwards, braking at a_brake stops in time.
+    a_brake = min(cfg.a_brake, a_max)
+    outward = np.sign(p.v) == np.sign(p.y)
+    room = workspace.y_max - np.abs(p.y)
+    assert np.all(p.v[outward] ** 2 <= 2 * a_brake * room[outward] + 1e-12)
+
+
+@pytest.mark.parametrize("preview", ["oracle", "hold"])
+def test_hard_limits_hold_exactly_on_a_small_platform(dlc: Scenario, preview: str) -> None:
+    row = run(MPC(), dlc, preview=preview, config=RunConfig(workspace=TIGHT))
+    _check_limits(row, TIGHT)
+    assert row.metrics is not None
+    # The roll-rate bound is reached, and OSQP's solution overshot the bounds often enough
+    # that the projection had work to do.
+    assert np.max(np.abs(row.trajectory.platform.omega)) > 0.999 * 0.05
+    assert row.metrics["projected_commands"] > 10
+
+
+@pytest.mark.parametrize("preview", ["oracle", "hold"])
+def test_an_impossible_reference_stays_inside(preview: str) -> None:
+    # 5 m/s^2 for 30 s: beyond tilt (g sin 0.35 = 3.4 m/s^2) and beyond any sway.
+    n = round(31.0 / DT)
+    t = np.arange(n) * DT
+    scenario = Scenario("impossible", DT, np.where(t >= 1.0, 5.0, 0.0), np.zeros(n))
+    row = run(MPC(), scenario, preview=preview)
+    _check_limits(row, Workspace())
+    p = row.trajectory.platform
+    # The sustained part is held by the largest tilt allowed, the sway washes back.
+    assert p.phi[-1] == pytest.approx(MPCConfig().phi_max, abs=1e-3)
+    assert abs(p.y[-1]) < 0.2 and abs(p.v[-1]) < 1e-3
+    # OSQP may miss its tolerance at the onset; those cycles are counted and followed the plan.
+    assert 0 <= row.metrics["solver_failures"] <= 5
+
+
+class _FailsAfter:
+    """An OSQP stand-in that reports every solve after the first ``n_ok`` as unconverged."""
+
+    def __init__(self, solver: Any, n_ok: int) -> None:
+        self._solver, self._n_ok, self.calls = solver, n_ok, 0
+
+    def update(self, **kwargs: Any) -> None:
+        self._solver.update(**kwargs)
+
+    def warm_start(self, **kwargs: Any) -> None:
+        self._solver.warm_start(**kwargs)
+
+    def solve(self, raise_error: bool = False) -> Any:
+        res = self._solver.solve(raise_error=raise_error)
+        self.calls += 1
+        if self.calls > self._n_ok:
+            res.info.status_val = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+        return res
+
+
+class _FailingMPC(MPC):
+    def reset(self, *, setup: CueingSetup) -> None:
+        super().reset(setup=setup)
+        self._solver = self.stub = _FailsAfter(self._solver, n_ok=300)
+
+
+def test_solver_failures_follow_the_last_plan_then_brake(dlc: Scenario) -> None:
+    alg = _FailingMPC()
+    row = run(alg, dlc, preview="oracle")
+    _check_limits(row, Workspace())
+    m = row.metrics
+    assert m is not None
+    failures = alg.stub.calls - 300
+    assert m["solver_failures"] == failures > 1000
+    # The last plan covers 210 cycles; from the 210th failure on, the platform brakes.
+    n_cycles = sum(MPCConfig().blocks(DT))
+    assert m["braking_fallbacks"] == failures - (n_cycles - 1)
+    assert abs(row.trajectory.platform.v[-1]) < 1e-3
+
+
+def test_zero_reference_gives_exactly_zero_motion() -> None:
+    zeros = np.zeros(300)
+    row = run(MPC(), Scenario("zero", DT, zeros, zeros), preview="oracle")
+    p = row.trajectory.platform
+    for signal in (p.y, p.v, p.a, p.phi, p.omega):
+        assert np.all(signal == 0.0)
+    assert row.metrics["solver_failures"] == 0
+
+
+def test_oracle_preview_beats_the_washout_and_the_held_preview(dlc: Scenario) -> None:
+    oracle = run(MPC(), dlc, preview="oracle").metrics
+    hold = run(MPC(), dlc, preview="hold").metrics
+    washout = run(ClassicalWashout(), dlc, preview="none").metrics
+    assert oracle is not None and hold is not None and washout is not None
+    assert oracle["sensed_f_rmse"] < 0.2 * washout["sensed_f_rmse"]
+    assert oracle["sensed_f_rmse"] < 0.5 * hold["sensed_f_rmse"]
+    assert oracle["tuning_cost"] < hold["tuning_cost"] < washout["tuning_cost"]
+    assert oracle["solver_failures"] == hold["solver_failures"] == 0
+
+
+# -- configuration and packaging ----------------------------------------------------------
+
+
+def test_config_rejects_unknown_keys_and_bad_values() -> None:
+    with pytest.raises(ValueError, match="unknown MPCConfig keys: w_ff"):
+        MPCConfig.from_dict({"w_ff": 1.0})
+    with pytest.raises(ValueError, match="a_brake"):
+        MPCConfig(a_brake=8.0, a_max=6.0)
+    with pytest.raises(ValueError, match="lead_steps"):
+        MPCConfig(lead_steps=1.5)
+    assert MPCConfig.from_dict({"w_y": 0.1}).w_y == 0.1
+
+
+def test_missing_extra_names_the_install_command(monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in [m for m in sys.modules if m.startswith("mcabench.algorithms.mpc")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "osqp", None)  # what a missing package looks like
+    with pytest.raises(ImportError, match=r"osqp is missing.*pip install mcabench\[mpc\]"):
+        importlib.import_module("mcabench.algorithms.mpc")

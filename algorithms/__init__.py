@@ -9,6 +9,9 @@ from __future__ import annotations
 BUILTIN_ALGORITHMS: dict[str, str] = {
     "no-motion": "mcabench.algorithms.no_motion:NoMotion",
     "classical-washout": "mcabench.algorithms.washout:ClassicalWashout",
+    "optimised-washout": "mcabench.algorithms.washout:OptimisedWashout",
+    "optimised-washout-train": "mcabench.algorithms.washout:OptimisedWashoutTrain",
     "mpc": "mcabench.algorithms.mpc:MPC",
     "ppo": "mcabench.algorithms.ppo:PPOCueing",
+    "ppo-sensed": "mcabench.algorithms.ppo:PPOSensedCueing",
 }

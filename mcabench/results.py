@@ -166,12 +166,15 @@ def save_trajectory(out: str | Path, row: RunResult) -> Path:
 
 
 def rank(groups: Iterable[GroupSummary]) -> list[GroupSummary]:
-    """Groups by scenario, then mean J (lower is better); groups without metrics last."""
+    """Groups by scenario, then mean J (lower is better); groups with a violated row come
+    after those without, groups without metrics last."""
 
     def key(g: GroupSummary) -> tuple[str, int, float, str, str]:
         j = g.metrics.get("tuning_cost")
         mean = j.mean if j is not None and j.mean is not None else None
-        return (g.scenario, 0 if mean is not None else 1, mean or 0.0, g.algorithm, g.preview)
+        # A score bought by leaving the workspace does not outrank one that stayed inside.
+        tier = 2 if mean is None else (1 if g.statuses.get("violated") else 0)
+        return (g.scenario, tier, mean or 0.0, g.algorithm, g.preview)
 
     return sorted(groups, key=key)
 

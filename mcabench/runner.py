@@ -288,6 +288,7 @@ def run(
         row.traceback = traceback.format_exc()
         return row
     row.trajectory = traj
+    row.config = algorithm.describe()  # after reset(): what the run actually used
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
     for name, value in algorithm.run_metrics().items():
         if name in row.metrics:

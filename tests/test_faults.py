@@ -227,4 +227,6 @@ def test_signal_mid_board_keeps_finished_rows_and_resume_completes(
     assert again.stderr.count("(reused)") == done
     final = json.loads(results.read_text())
     assert final["complete"] is True and [r["seed"] for r in final["runs"]] == [0, 1, 2]
-    assert final["runs"][:done] == doc["runs"]
+    # Workers finish rows in any order: the reused rows are the interrupted board's, unchanged.
+    by_seed = {r["seed"]: r for r in final["runs"]}
+    assert all(by_seed[r["seed"]] == r for r in doc["runs"])

@@ -9,5 +9,14 @@ from mcabench.algorithms.washout.classical import (
     commands,
     design_filters,
 )
+from mcabench.algorithms.washout.optimised import OptimisedWashout, OptimisedWashoutTrain
 
-__all__ = ["ClassicalWashout", "WashoutConfig", "WashoutFilters", "commands", "design_filters"]
+__all__ = [
+    "ClassicalWashout",
+    "OptimisedWashout",
+    "OptimisedWashoutTrain",
+    "WashoutConfig",
+    "WashoutFilters",
+    "commands",
+    "design_filters",
+]

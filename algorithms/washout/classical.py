@@ -151,8 +151,9 @@ class _Filter:
     def step(self, x: float) -> float:
         b, a, z, n = self._b, self._a, self._z, self._n
         y = b[0] * x + z[0]
+        # Same operation order as scipy.signal.lfilter, so tuning and replay agree bit for bit.
         for i in range(n - 1):
-            z[i] = b[i + 1] * x - a[i + 1] * y + z[i + 1]
+            z[i] = z[i + 1] + b[i + 1] * x - a[i + 1] * y
         z[n - 1] = b[n] * x - a[n] * y
         return y
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from mcabench import CueingInput, PlatformCommand, PlatformState, Scenario
-from mcabench.registry import algorithm_entries, make_algorithm
+from mcabench.checks import instance_for_checks
+from mcabench.registry import algorithm_class, algorithm_entries
 from mcabench.runner import RunConfig, make_setup
 
 IDS = [e.id for e in algorithm_entries().values() if e.builtin]
@@ -21,7 +22,7 @@ IDS = [e.id for e in algorithm_entries().values() if e.builtin]
 
 @pytest.mark.parametrize("alg_id", IDS)
 def test_step(benchmark: Any, alg_id: str) -> None:
-    alg = make_algorithm(alg_id)
+    alg = instance_for_checks(algorithm_class(alg_id))
     n = 1000
     scenario = Scenario("bench", 0.012, np.full(n, 1.0), np.full(n, 0.01))
     mode = "oracle" if alg.preview_steps > 0 else "none"

@@ -1,0 +1,28 @@
+"""The seed paper's deep-RL motion cueing (Scheidel et al. 2024): PPO on a Gymnasium MDP.
+
+- :class:`PPOCueing` (id ``ppo``): the shipped policy, run in numpy (no torch needed);
+- :mod:`.env`: the MDP as the Gymnasium env ``mcabench/LateralCueing-v0``, registered here
+  when gymnasium is installed (the ``rl`` extra);
+- :mod:`.vecenv`: the batched SB3 VecEnv used for training;
+- :mod:`.train`: ``mcabench train ppo``.
+
+See docs/algorithms/ppo.md.
+"""
+
+from __future__ import annotations
+
+from mcabench.algorithms.ppo.config import MDPConfig
+from mcabench.algorithms.ppo.cueing import PPOConfig, PPOCueing, PPOSensedCueing
+from mcabench.algorithms.ppo.policy import NumpyPolicy
+
+__all__ = ["ENV_ID", "MDPConfig", "NumpyPolicy", "PPOConfig", "PPOCueing", "PPOSensedCueing"]
+
+ENV_ID = "mcabench/LateralCueing-v0"
+
+try:  # the board needs no gymnasium; training and the env do
+    import gymnasium as _gymnasium
+except ImportError:  # pragma: no cover - depends on the installed extras
+    pass
+else:
+    if ENV_ID not in _gymnasium.registry:
+        _gymnasium.register(id=ENV_ID, entry_point="mcabench.algorithms.ppo.env:LateralCueingEnv")

@@ -1,0 +1,135 @@
+"""Settings of the seed paper's MDP (Scheidel et al. 2024, REFERENCE.md §3).
+
+One frozen dataclass, :class:`MDPConfig`, holds everything that defines the environment:
+the reward weights (the paper's as defaults), the action scales and the observation
+normalisation (which the paper does not give: mcabench's choice, documented in
+docs/algorithms/ppo.md). The same object is saved with a trained policy so that the board
+builds exactly the observation and action the policy was trained on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.types import DEFAULT_DT, GRAVITY
+from mcabench.vestibular import DEFAULT_PRESET, ROLL_RATE_THRESHOLD, SF_THRESHOLD
+
+OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omega_v")
+"""The eight entries of the state S_t, in the paper's order."""
+
+
+@dataclass(frozen=True)
+class MDPConfig:
+    """The lateral cueing MDP: reward, action scaling, observation normalisation, episodes.
+
+    Attributes
+    ----------
+    w_f : float
+        Weight of |f_m - f_v| (per m/s^2), paper 0.33.
+    w_omega : float
+        Weight of |omega_m - omega_v| beyond the tolerance (per rad/s), paper 18.91.
+    omega_tolerance : float
+        Penalty-free roll-rate error, rad/s: the roll perception threshold 3 deg/s.
+    w_direction : float
+        Penalty when the two specific forces disagree in direction, paper 0.67.
+    direction_tolerance : float
+        |f| below which a specific force counts as "zero" for the direction test, m/s^2
+        (the paper says "within a tolerance"; mcabench uses the 0.17 m/s^2 perception
+        threshold, the same as the board's false-cue metric).
+    w_y : float
+        Weight of |y| (per m), paper 0.1.
+    w_ws_y, w_ws_phi : float
+        Penalties for reaching the sway and roll limits, paper 10,000 each.
+    y_max : float
+        Sway limit, m (|y| >= y_max ends the episode), paper 1.2.
+    phi_max : float
+        Roll limit, rad (|phi| >= phi_max ends the episode), paper pi/2.
+    da_max : float
+        Change of sway acceleration per step at action +1, m/s^2 (8.3 m/s^3 at 12 ms): about
+        twice the steepest slope of the training lane change's f_y (0.046 m/s^2 per step).
+    domega_max : float
+        Change of roll rate per step at action +1, rad/s (0.42 rad/s^2 at 12 ms): reaches the
+        3 deg/s tilt rate in 11 steps.
+    obs_scale : tuple of 8 floats
+        Divisors of ``[y, v, a, f_m, phi, omega, f_v, omega_v]`` (SI units) giving the
+        normalised state: the sway limit, 1 m/s, 2 m/s^2 (about the peak training f_y,
+        1.8 m/s^2) for the three forces, 0.2 rad (asin(2 / g), the tilt that holds 2 m/s^2),
+        0.1 rad/s (three times the peak vehicle roll rate).
+    dt : float
+        Step, s (the seed platform's 12 ms).
+    g : float
+        Gravity, m/s^2.
+    n_sections : int
+        Lane-change sections per episode (paper 5, each 20.004 s).
+    sensed_reward : bool
+        Compute r_f, r_omega and r_F on vestibular-sensed signals (simulator and vehicle
+        through the same model) instead of the raw ones: the paper's stated future work.
+    vestibular : str
+        Vestibular preset for ``sensed_reward``.
+    """
+
+    w_f: float = 0.33
+    w_omega: float = 18.91
+    omega_tolerance: float = ROLL_RATE_THRESHOLD
+    w_direction: float = 0.67
+    direction_tolerance: float = SF_THRESHOLD
+    w_y: float = 0.1
+    w_ws_y: float = 10_000.0
+    w_ws_phi: float = 10_000.0
+    y_max: float = 1.2
+    phi_max: float = math.pi / 2
+    da_max: float = 0.1
+    domega_max: float = 0.005
+    obs_scale: tuple[float, ...] = (1.2, 1.0, 2.0, 2.0, 0.2, 0.1, 2.0, 0.1)
+    dt: float = DEFAULT_DT
+    g: float = GRAVITY
+    n_sections: int = 5
+    sensed_reward: bool = False
+    vestibular: str = DEFAULT_PRESET
+
+    def __post_init__(self) -> None:
+        if len(self.obs_scale) != len(OBS_NAMES):
+            raise ValueError(f"MDPConfig.obs_scale needs {len(OBS_NAMES)} entries")
+        object.__setattr__(self, "obs_scale", tuple(float(x) for x in self.obs_scale))
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("sensed_reward", "vestibular"):
+                continue
+            values = value if isinstance(value, tuple) else (value,)
+            for x in values:
+                if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+                    raise ValueError(f"MDPConfig.{f.name} must be finite, got {value!r}")
+                if x < 0 or (x == 0 and f.name in ("y_max", "phi_max", "dt", "obs_scale")):
+                    raise ValueError(f"MDPConfig.{f.name} must be positive, got {value!r}")
+        if not isinstance(self.n_sections, int) or self.n_sections < 1:
+            raise ValueError(f"MDPConfig.n_sections must be an int >= 1, got {self.n_sections!r}")
+
+    @property
+    def obs_divisor(self) -> NDArray[np.float64]:
+        """``obs_scale`` as an array, shape (8,)."""
+        return np.asarray(self.obs_scale, dtype=np.float64)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable record (saved with every policy)."""
+        d = asdict(self)
+        d["obs_scale"] = list(self.obs_scale)
+        return d
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
+        """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown MDPConfig keys: {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        values = dict(values)
+        if "obs_scale" in values:
+            values["obs_scale"] = tuple(values["obs_scale"])
+        return cls(**values)

@@ -1,0 +1,212 @@
+"""The ``ppo`` algorithm: the trained policy of the seed paper's MDP, run in numpy.
+
+Each step builds the MDP's state from the measured platform and the step's reference
+(:mod:`.mdp`), evaluates the actor, and adds the scaled action to the previous command
+(``inp.platform.a``, ``inp.platform.omega``): the same system the policy was trained on.
+No torch, no SB3: only the ``.npz`` weights (:mod:`.policy`).
+
+Zero reference, zero motion. The trained network's mean at the neutral state is not zero
+(the shipped policy's is ``[0.32, 2.19]`` before clipping), and since the action is a rate it
+integrates: with a zero reference the policy as learnt leaves neutral and settles in a small
+limit cycle around y = -0.47 m. ``zero_mode`` chooses what to do about it:
+
+- ``"odd"`` (default): the odd part of the mean, ``(pi(s) - pi(-s)) / 2``. The MDP is
+  mirror-symmetric (negate every signal: dynamics, reward and lane-change distribution are
+  unchanged), so the optimal policy is odd; the odd part is exactly zero at the zero state
+  and removes the asymmetry the network learnt. It costs fidelity against the policy as
+  trained (docs/algorithms/ppo.md has the figures) but is the only mode that both passes
+  the zero check and keeps the shipped policy inside the workspace on the unseen DLC.
+- ``"rest"``: a dead band at rest. While the platform is at neutral and the reference is
+  zero (every entry within ``rest_tolerance``) the command is zero; otherwise the learnt
+  policy acts unchanged. Once a cue has arrived it is the raw policy, but starting the DLC
+  from neutral instead of from the raw policy's drifted state takes the shipped policy past
+  the sway limit there.
+- ``"offset"``: subtract ``pi(0)``; it breaks the learnt feedback and leaves the workspace.
+- ``"raw"``: the mean as it is (fails ``mcabench check``'s zero test).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
+
+from .policy import DEFAULT_POLICY, POLICY_DIR, NumpyPolicy
+
+ZeroMode = Literal["rest", "odd", "offset", "raw"]
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Settings of the ``ppo`` algorithm.
+
+    Attributes
+    ----------
+    policy : str
+        Policy file: a name in algorithms/ppo/policy/ or a path.
+    zero_mode : {"rest", "odd", "offset", "raw"}
+        How a zero state is made to give a zero action (module docstring).
+    rest_tolerance : float
+        For ``"rest"``: largest |entry| of the platform state (SI) and of the reference
+        (m/s^2, rad/s) that still counts as "at rest, nothing to cue".
+    """
+
+    policy: str = DEFAULT_POLICY.name
+    zero_mode: ZeroMode = "odd"
+    rest_tolerance: float = 1e-9
+
+    def __post_init__(self) -> None:
+        if self.zero_mode not in ("rest", "odd", "offset", "raw"):
+            raise ValueError(
+                f"PPOConfig.zero_mode must be rest, odd, offset or raw, not {self.zero_mode!r}"
+            )
+        if not (math.isfinite(self.rest_tolerance) and self.rest_tolerance >= 0):
+            raise ValueError(f"PPOConfig.rest_tolerance must be >= 0, got {self.rest_tolerance!r}")
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> PPOConfig:
+        """Build from a mapping; unknown keys raise."""
+        unknown = sorted(set(values) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown PPOConfig keys: {', '.join(unknown)}")
+        return cls(**values)
+
+    def policy_path(self) -> Path:
+        """The policy file this config names."""
+        p = Path(self.policy)
+        return p if p.is_absolute() or p.exists() else POLICY_DIR / p
+
+
+class PPOCueing(CueingAlgorithm):
+    """Deep-RL motion cueing (Scheidel et al. 2024): a PPO actor, sway and roll.
+
+    Parameters
+    ----------
+    config : PPOConfig, optional
+        Which policy file, and how the zero state is handled.
+    """
+
+    id: ClassVar[str] = "ppo"
+    version: ClassVar[str] = "1"
+    preview_steps = 0  # the state already holds the step's reference, the paper's f_v(t+1)
+
+    def __init__(self, config: PPOConfig | None = None) -> None:
+        self.config = config or PPOConfig()
+        self.policy = NumpyPolicy.load(self.config.policy_path())
+        mdp = self.policy.mdp
+        self._inv_scale = 1.0 / mdp.obs_divisor
+        layers: tuple[tuple[np.ndarray, np.ndarray], ...] = self.policy._layers  # type: ignore[attr-defined]
+        if len(layers) != 3:
+            raise ValueError(f"expected a 2-hidden-layer actor, got {len(layers) - 1} layers")
+        (w0, self._b0), (self._w1, self._b1), (self._w2, self._b2) = layers
+        # The observation scaling folded into the first layer: one product less per step.
+        self._w0 = np.ascontiguousarray(w0 * self._inv_scale[:, None])
+        self._hidden = np.empty((2, len(self._b0)))
+        self._offset = (0.0, 0.0)
+        if self.config.zero_mode == "offset":
+            off = np.clip(self.policy.mean(np.zeros(8)), -1.0, 1.0)
+            self._offset = (float(off[0]), float(off[1]))
+        self._odd = self.config.zero_mode == "odd"
+        self._rest = self.config.zero_mode == "rest"
+        self._rest_tol = self.config.rest_tolerance
+        self._da, self._dw = mdp.da_max, mdp.domega_max
+        self._g = mdp.g
+
+    @staticmethod
+    def train_main(argv: list[str]) -> int:
+        """``mcabench train ppo ARGS`` (see :mod:`.train`)."""
+        from .train import train_main
+
+        return train_main(argv)
+
+    def describe(self) -> dict[str, Any]:
+        """Configuration and the policy's training record, as recorded in results."""
+        meta = self.policy.meta
+        keys = ("command", "seed", "timesteps", "sensed_reward")
+        return {
+            **asdict(self.config),
+            "training": {k: meta[k] for k in keys if k in meta},
+            "sensed_reward": self.policy.mdp.sensed_reward,
+        }
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        """Check the run's step matches the policy's; the policy itself has no state."""
+        if abs(setup.dt - self.policy.mdp.dt) > 1e-12:
+            raise ValueError(
+                f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "
+                f"dt={setup.dt} s"
+            )
+
+    def action(self, obs: np.ndarray) -> np.ndarray:
+        """The normalised action in [-1, 1]^2 for normalised observations, shape (..., 8)."""
+        if self.config.zero_mode == "odd":
+            both = np.clip(self.policy.mean(np.stack((obs, -obs))), -1.0, 1.0)
+            return np.asarray(0.5 * (both[0] - both[1]))
+        act = np.clip(self.policy.mean(obs), -1.0, 1.0) - np.asarray(self._offset)
+        if self._rest:
+            # obs is normalised; the tolerance is in SI units
+            at_rest = np.all(np.abs(obs) * self.policy.mdp.obs_divisor <= self._rest_tol, axis=-1)
+            act = np.where(np.asarray(at_rest)[..., None], 0.0, act)
+        return np.asarray(act)
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        """Observation -> actor -> ``a += da``, ``omega += domega``.
+
+        The same arithmetic as :meth:`action`, arranged for a ~10 us step: the first layer is
+        linear in the observation, so ``W0 (-s) = -(W0 s)`` and the odd part's second pass
+        costs no extra product there; clipping is done on Python floats.
+        """
+        p = inp.platform
+        if self._rest:
+            tol = self._rest_tol
+            if (
+                abs(p.y) <= tol
+                and abs(p.v) <= tol
+                and abs(p.a) <= tol
+                and abs(p.phi) <= tol
+                and abs(p.omega) <= tol
+                and abs(inp.f_v) <= tol
+                and abs(inp.omega_v) <= tol
+            ):
+                return PlatformCommand(a=p.a, omega=p.omega)  # hold still: nothing to cue
+        x = np.array(
+            (p.y, p.v, p.a, p.a + self._g * math.sin(p.phi), p.phi, p.omega, inp.f_v, inp.omega_v)
+        )
+        z = x @ self._w0
+        if self._odd:
+            h = self._hidden
+            np.add(self._b0, z, out=h[0])
+            np.subtract(self._b0, z, out=h[1])
+        else:
+            h = z + self._b0
+        np.maximum(h, 0.0, out=h)
+        h = h @ self._w1
+        h += self._b1
+        np.maximum(h, 0.0, out=h)
+        out = (h @ self._w2 + self._b2).tolist()
+        if self._odd:
+            pos, neg = out
+            da = 0.5 * (min(1.0, max(-1.0, pos[0])) - min(1.0, max(-1.0, neg[0])))
+            dw = 0.5 * (min(1.0, max(-1.0, pos[1])) - min(1.0, max(-1.0, neg[1])))
+        else:
+            da = min(1.0, max(-1.0, out[0])) - self._offset[0]
+            dw = min(1.0, max(-1.0, out[1])) - self._offset[1]
+        return PlatformCommand(a=p.a + self._da * da, omega=p.omega + self._dw * dw)
+
+
+SENSED_POLICY = POLICY_DIR / "ppo-lateral-sensed-seed0.npz"
+"""The policy trained with the reward on vestibular-sensed signals (the paper's future work)."""
+
+
+class PPOSensedCueing(PPOCueing):
+    """:class:`PPOCueing` with the policy trained on the sensed reward (``--sensed-reward``)."""
+
+    id: ClassVar[str] = "ppo-sensed"
+
+    def __init__(self, config: PPOConfig | None = None) -> None:
+        super().__init__(config or PPOConfig(policy=SENSED_POLICY.name))

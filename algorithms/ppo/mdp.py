@@ -1,0 +1,185 @@
+"""The seed paper's MDP as pure numpy functions, shared by every consumer.
+
+The Gymnasium env (:mod:`.env`, one platform), the batched SB3 VecEnv (:mod:`.vecenv`, N
+platforms in arrays) and the board algorithm (:mod:`.cueing`) all build the state, apply
+the action and score the reward with these functions, and integrate the platform with
+:func:`mcabench.platform.advance`; so training and the board are the same system.
+
+Timing (the convention of :mod:`mcabench.types`): at step ``k`` the state holds the platform
+at ``t_k`` (``a``, ``omega``: the previous command; ``f_m = a + g sin(phi)``) and the
+reference ``f_v[k]``, ``omega_v[k]`` that this step's motion should produce, the paper's
+``f_v(t+1)``. The action changes the command, ``a += da_max * A_0``,
+``omega += domega_max * A_1``, the platform integrates it over ``dt``, and the reward
+compares the step's ``f_m = a + g sin(phi_{k+1})`` and ``omega`` with ``f_v[k]`` and
+``omega_v[k]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.scenarios.lane_change import lane_change_section, sample_section, section_steps
+from mcabench.vestibular import DiscreteStateSpace, VestibularModel
+
+from .config import MDPConfig
+
+FloatArray = NDArray[np.float64]
+T = TypeVar("T", float, FloatArray)
+
+
+def observation(
+    y: T, v: T, a: T, phi: T, omega: T, f_v: T, omega_v: T, config: MDPConfig
+) -> FloatArray:
+    """The normalised state S_t.
+
+    Parameters
+    ----------
+    y, v, a, phi, omega : float or ndarray, shape (n,)
+        Platform state at ``t_k``: m, m/s, m/s^2, rad, rad/s.
+    f_v, omega_v : float or ndarray, shape (n,)
+        Reference of this step, m/s^2 and rad/s.
+    config : MDPConfig
+        Supplies ``g`` and the divisors ``obs_scale``.
+
+    Returns
+    -------
+    ndarray, shape (8,) or (n, 8)
+        ``[y, v, a, f_m, phi, omega, f_v, omega_v] / obs_scale``, float64.
+    """
+    f_m = a + config.g * np.sin(phi)
+    raw = np.stack(np.broadcast_arrays(y, v, a, f_m, phi, omega, f_v, omega_v), axis=-1)
+    return np.asarray(raw / config.obs_divisor, dtype=np.float64)
+
+
+def apply_action(a: T, omega: T, action: FloatArray, config: MDPConfig) -> tuple[T, T]:
+    """The new command ``(a, omega)`` after action ``[delta a, delta omega]`` in [-1, 1].
+
+    ``action`` has shape (2,) or (n, 2); it is clipped to [-1, 1] first (SB3 clips too).
+    """
+    act = np.clip(action, -1.0, 1.0)
+    da, dw = config.da_max * act[..., 0], config.domega_max * act[..., 1]
+    return a + da, omega + dw  # type: ignore[return-value]
+
+
+def direction(f: T, tolerance: float) -> T:
+    """-1, 0 or +1: the sign of ``f``, 0 where ``|f| <= tolerance``."""
+    return np.where(np.abs(f) > tolerance, np.sign(f), 0.0)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class RewardTerms:
+    """The six penalties of one step (arrays of shape (n,) or floats), before summing."""
+
+    r_f: FloatArray
+    r_omega: FloatArray
+    r_direction: FloatArray
+    r_y: FloatArray
+    r_ws_y: FloatArray
+    r_ws_phi: FloatArray
+
+    @property
+    def total(self) -> FloatArray:
+        """``R = 1 - r_f - r_omega - r_F - r_x - r_ws,x - r_ws,phi``."""
+        penalties = self.r_f + self.r_omega + self.r_direction + self.r_y
+        return np.asarray(1.0 - penalties - self.r_ws_y - self.r_ws_phi)
+
+
+def reward_terms(
+    f_m: T, omega_m: T, f_v: T, omega_v: T, y: T, phi: T, config: MDPConfig
+) -> RewardTerms:
+    """The paper's reward terms for one step.
+
+    Parameters
+    ----------
+    f_m, omega_m : float or ndarray
+        Simulator specific force (m/s^2) and roll rate (rad/s) of the step (raw or sensed).
+    f_v, omega_v : float or ndarray
+        Vehicle reference of the step, same kind (raw or sensed).
+    y, phi : float or ndarray
+        Platform sway (m) and roll (rad) after the step.
+    config : MDPConfig
+        Weights, tolerances and limits.
+    """
+    c = config
+    e_w = np.abs(np.subtract(omega_m, omega_v))
+    disagree = direction(f_m, c.direction_tolerance) != direction(f_v, c.direction_tolerance)
+    return RewardTerms(
+        r_f=np.asarray(c.w_f * np.abs(np.subtract(f_m, f_v))),
+        r_omega=np.where(e_w > c.omega_tolerance, c.w_omega * e_w, 0.0),
+        r_direction=np.where(disagree, c.w_direction, 0.0),
+        r_y=np.asarray(c.w_y * np.abs(y)),
+        r_ws_y=np.where(np.abs(y) >= c.y_max, c.w_ws_y, 0.0),
+        r_ws_phi=np.where(np.abs(phi) >= c.phi_max, c.w_ws_phi, 0.0),
+    )
+
+
+def at_limit(y: T, phi: T, config: MDPConfig) -> T:
+    """True where the platform has reached a workspace limit (the episode ends)."""
+    return (np.abs(y) >= config.y_max) | (np.abs(phi) >= config.phi_max)  # type: ignore[return-value]
+
+
+def episode_steps(config: MDPConfig) -> int:
+    """Steps per episode: ``n_sections * round(20.004 / dt)`` (8,335 at 12 ms)."""
+    return config.n_sections * section_steps(config.dt)
+
+
+def episode_reference(rng: np.random.Generator, config: MDPConfig) -> tuple[FloatArray, FloatArray]:
+    """Draw one episode's reference: ``n_sections`` random lane-change sections.
+
+    The sections are drawn with :func:`mcabench.scenarios.lane_change.sample_section` (three
+    draws of ``rng`` each) and built with ``lane_change_section``: the distribution of the
+    ``lane-change-random`` scenario.
+
+    Returns
+    -------
+    f_v, omega_v : ndarray, shape (episode_steps,)
+        m/s^2 and rad/s.
+    """
+    parts = []
+    for _ in range(config.n_sections):
+        s = sample_section(rng, config.dt)
+        parts.append(
+            lane_change_section(
+                dt=config.dt, amplitude=s.amplitude, direction=s.direction, start_step=s.start_step
+            )
+        )
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def vestibular_model(config: MDPConfig) -> DiscreteStateSpace:
+    """The discrete vestibular model of ``config`` (for ``sensed_reward``)."""
+    return VestibularModel(config.vestibular, config.dt).state_space()
+
+
+def sense_reference(
+    f_v: FloatArray, omega_v: FloatArray, config: MDPConfig
+) -> tuple[FloatArray, FloatArray]:
+    """Sensed reference of a whole episode, from rest (same model as :func:`sense_step`)."""
+    return VestibularModel(config.vestibular, config.dt).sense(f_v, omega_v)
+
+
+def sense_step(
+    x: FloatArray, f: T, omega: T, ss: DiscreteStateSpace
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One sample of the vestibular model on one state or a batch.
+
+    Parameters
+    ----------
+    x : ndarray, shape (nx,) or (n, nx)
+        Vestibular state before the sample.
+    f, omega : float or ndarray, shape (n,)
+        Specific force (m/s^2) and roll rate (rad/s) of the sample.
+    ss : DiscreteStateSpace
+        The model.
+
+    Returns
+    -------
+    sensed_f, sensed_omega, x_next
+    """
+    u = np.stack(np.broadcast_arrays(f, omega), axis=-1)
+    out = x @ ss.C.T + u @ ss.D.T
+    return out[..., 0], out[..., 1], x @ ss.A.T + u @ ss.B.T

@@ -1,0 +1,133 @@
+"""The trained actor in plain numpy: loading, inference and export from SB3.
+
+A policy file is a small ``.npz`` holding the actor's weights (the deterministic mean of
+SB3's Gaussian policy: ``obs -> 64 ReLU -> 64 ReLU -> 2``), the :class:`~.config.MDPConfig`
+it was trained on (as JSON: observation scales, action scales, dt) and the training record
+(command, seed, steps, wall time). Reading it needs numpy only, so the board runs the PPO
+policy without torch or SB3 installed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .config import MDPConfig
+
+if TYPE_CHECKING:
+    from stable_baselines3 import PPO
+
+FloatArray = NDArray[np.float64]
+
+POLICY_DIR = Path(__file__).parent / "policy"
+"""Where the shipped policies live."""
+
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-seed0.npz"
+"""The policy the ``ppo`` algorithm loads by default."""
+
+
+@dataclass(frozen=True)
+class NumpyPolicy:
+    """A ReLU MLP actor with its MDP.
+
+    Attributes
+    ----------
+    weights : tuple of ndarray
+        ``(W_i, b_i)`` per layer, ``W_i`` of shape (out, in) as in torch.
+    mdp : MDPConfig
+        The environment the policy was trained in.
+    meta : dict
+        Training record (command, seed, timesteps, wall time, ...).
+    """
+
+    weights: tuple[tuple[FloatArray, FloatArray], ...]
+    mdp: MDPConfig
+    meta: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        # Transposed, contiguous copies: x @ W.T is the layer, written once here.
+        object.__setattr__(
+            self,
+            "_layers",
+            tuple((np.ascontiguousarray(w.T), np.array(b)) for w, b in self.weights),
+        )
+
+    def mean(self, obs: FloatArray) -> FloatArray:
+        """The Gaussian policy's mean (deterministic action before clipping).
+
+        Parameters
+        ----------
+        obs : ndarray, shape (8,) or (n, 8)
+            Normalised observations.
+
+        Returns
+        -------
+        ndarray, shape (2,) or (n, 2)
+        """
+        layers: tuple[tuple[FloatArray, FloatArray], ...] = self._layers  # type: ignore[attr-defined]
+        h = obs
+        for w, b in layers[:-1]:
+            h = h @ w + b
+            np.maximum(h, 0.0, out=h)
+        w, b = layers[-1]
+        return np.asarray(h @ w + b)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the ``.npz`` (weights, MDP and record as JSON)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, Any] = {}
+        for i, (w, b) in enumerate(self.weights):
+            arrays[f"w{i}"] = np.asarray(w, dtype=np.float32)
+            arrays[f"b{i}"] = np.asarray(b, dtype=np.float32)
+        arrays["mdp_json"] = np.array(json.dumps(self.mdp.to_dict()))
+        arrays["meta_json"] = np.array(json.dumps(self.meta))
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> NumpyPolicy:
+        """Read a policy file written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"{path}: no PPO policy here; train one with `mcabench train ppo` "
+                "(needs the rl extra) and export it"
+            )
+        with np.load(path, allow_pickle=False) as data:
+            n = sum(1 for k in data.files if k.startswith("w"))
+            weights = tuple(
+                (data[f"w{i}"].astype(np.float64), data[f"b{i}"].astype(np.float64))
+                for i in range(n)
+            )
+            mdp = MDPConfig.from_dict(json.loads(str(data["mdp_json"])))
+            meta = json.loads(str(data["meta_json"]))
+        return cls(weights, mdp, meta)
+
+    @classmethod
+    def from_sb3(cls, model: PPO, mdp: MDPConfig, meta: dict[str, Any]) -> NumpyPolicy:
+        """Extract the actor of an SB3 PPO ``MlpPolicy`` (separate actor and critic nets).
+
+        The weights are stored as float32 (what SB3 trained); :meth:`mean` computes in
+        float64, which agrees with torch's float32 forward to ~1e-7.
+        """
+        import torch
+
+        net = model.policy.mlp_extractor.policy_net
+        linears: list[Any] = [m for m in net if isinstance(m, torch.nn.Linear)]
+        linears.append(model.policy.action_net)
+        weights = tuple(
+            (
+                m.weight.detach().cpu().numpy().astype(np.float32).astype(np.float64),
+                m.bias.detach().cpu().numpy().astype(np.float32).astype(np.float64),
+            )
+            for m in linears
+        )
+        return cls(weights, mdp, meta)

@@ -1,0 +1,428 @@
+"""``mcabench train ppo``: SB3 PPO on the batched lateral cueing env, with the paper's settings.
+
+Scheidel et al. 2024 (REFERENCE.md §3): ``MlpPolicy`` with separate actor and critic MLPs of
+2 x 64 ReLU, ``n_steps * n_envs = 2^18``, ``batch_size = 2^11``, ``gamma = 0.999``, every
+other hyperparameter SB3's default (lr 3e-4, 10 epochs, GAE 0.95, clip 0.2, ent 0, vf 0.5,
+max grad norm 0.5), 57 million steps.
+
+Output folder (``--out``)::
+
+    progress.csv       one row per PPO update: steps, wall time, throughput, episode reward
+    learning_curve.png mean episode reward against steps
+    checkpoints/       ppo_<steps>.zip every --checkpoint-every steps (SB3 format, resumable)
+    final.zip          the model at the end
+    policy.npz         the actor exported for numpy inference (what the ``ppo`` algorithm
+                       loads; copy it to algorithms/ppo/policy/ to ship it)
+
+Needs the ``rl`` extra (torch, gymnasium, stable-baselines3, tqdm).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import MDPConfig
+
+PAPER_BATCH = 2**18
+"""Samples per PPO update (n_steps * n_envs), the paper's "batch size"."""
+
+PAPER_MINIBATCH = 2**11
+"""SB3 ``batch_size`` (the paper's "mini-batch size")."""
+
+PAPER_GAMMA = 0.999
+
+PAPER_TIMESTEPS = 57_000_000
+
+CSV_FIELDS = (
+    "timesteps",
+    "wall_s",
+    "steps_per_s",
+    "rollout_s",
+    "update_s",
+    "ep_rew_mean",
+    "ep_len_mean",
+    "episodes",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The options of ``mcabench train ppo``."""
+    p = argparse.ArgumentParser(
+        prog="mcabench train ppo",
+        description="Train the seed paper's PPO cueing policy (SB3) and export it for numpy.",
+    )
+    p.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="total env steps")
+    p.add_argument("--seed", type=int, default=0, help="seed of PPO and the environments")
+    p.add_argument("--out", type=Path, default=Path("out/ppo-train"), help="output folder")
+    p.add_argument("--n-envs", type=int, default=256, help="batched environments")
+    p.add_argument(
+        "--n-steps", type=int, default=None, help="steps per env per update (default 2^18/n-envs)"
+    )
+    p.add_argument("--batch-size", type=int, default=PAPER_MINIBATCH, help="SB3 minibatch")
+    p.add_argument("--gamma", type=float, default=PAPER_GAMMA)
+    p.add_argument(
+        "--checkpoint-every", type=int, default=4_000_000, help="steps between checkpoints"
+    )
+    p.add_argument("--resume", type=Path, default=None, help="checkpoint .zip to continue from")
+    p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument(
+        "--norm-reward",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="scale rewards for the learner by a running std of the return (SB3 VecNormalize)",
+    )
+    p.add_argument(
+        "--log-std-init", type=float, default=0.0, help="initial log std of the action noise"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        metavar="CHECKPOINT",
+        help="only export CHECKPOINT (.zip) to OUT/policy.npz and exit",
+    )
+    return p
+
+
+def _callbacks(out: Path, checkpoint_every: int, progress: bool, total: int) -> Any:
+    """Callback: CSV log, learning curve, checkpoints and a tqdm bar (built lazily: SB3)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TrainingLog(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rows: list[dict[str, float]] = []
+            self._t_start = time.perf_counter()
+            self._t_rollout_start = self._t_start
+            self._t_rollout_end: float | None = None
+            self._steps_start = 0
+            self._next_checkpoint = 0
+            self._bar: Any = None
+            self._update_s = 0.0
+
+        def _on_training_start(self) -> None:
+            self._t_start = time.perf_counter()
+            self._steps_start = self.model.num_timesteps
+            self._next_checkpoint = (self._steps_start // checkpoint_every + 1) * checkpoint_every
+            (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+            path = out / "progress.csv"
+            if path.is_file():  # resuming: keep the rows of the earlier run
+                self.rows = [r for r in _read_csv(path) if r["timesteps"] <= self._steps_start]
+            if progress:
+                from tqdm import tqdm
+
+                self._bar = tqdm(
+                    total=total, initial=self._steps_start, unit="step", unit_scale=True
+                )
+
+        def _on_rollout_start(self) -> None:
+            now = time.perf_counter()
+            if self._t_rollout_end is not None:
+                self._update_s = now - self._t_rollout_end
+                self._write_row(now)
+            self._t_rollout_start = now
+
+        def _on_rollout_end(self) -> None:
+            self._rollout_s = time.perf_counter() - self._t_rollout_start
+            self._t_rollout_end = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _write_row(self, now: float) -> None:
+            ep = list(self.model.ep_info_buffer or [])
+            steps = self.model.num_timesteps
+            wall = now - self._t_start
+            row = {
+                "timesteps": steps,
+                "wall_s": round(wall, 3),
+                "steps_per_s": round((steps - self._steps_start) / max(wall, 1e-9), 1),
+                "rollout_s": round(self._rollout_s, 3),
+                "update_s": round(self._update_s, 3),
+                "ep_rew_mean": float(np.mean([e["r"] for e in ep])) if ep else float("nan"),
+                "ep_len_mean": float(np.mean([e["l"] for e in ep])) if ep else float("nan"),
+                "episodes": len(ep),
+            }
+            self.rows.append(row)
+            _write_csv(out / "progress.csv", self.rows)
+            if self._bar is not None:
+                self._bar.update(steps - self._bar.n)
+                self._bar.set_postfix(rew=f"{row['ep_rew_mean']:.0f}", sps=row["steps_per_s"])
+            if steps >= self._next_checkpoint:
+                ckpt = out / "checkpoints" / f"ppo_{steps}.zip"
+                self.model.save(ckpt)
+                vn = self.model.get_vec_normalize_env()
+                if vn is not None:  # the reward scale, for --resume
+                    vn.save(str(ckpt.with_suffix(".vecnormalize.pkl")))
+                self._next_checkpoint += checkpoint_every
+                plot_learning_curve(self.rows, out / "learning_curve.png")
+
+        def _on_training_end(self) -> None:
+            now = time.perf_counter()
+            if self._t_rollout_end is not None:
+                self._update_s = now - self._t_rollout_end
+            self._write_row(now)  # the last update has no next rollout
+            plot_learning_curve(self.rows, out / "learning_curve.png")
+            if self._bar is not None:
+                self._bar.close()
+
+    return TrainingLog()
+
+
+def _read_csv(path: Path) -> list[dict[str, float]]:
+    """The rows of a ``progress.csv`` (counts as ints, the rest as floats)."""
+    with path.open() as fh:
+        return [
+            {k: int(v) if k in ("timesteps", "episodes") else float(v) for k, v in r.items()}
+            for r in csv.DictReader(fh)
+        ]
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def plot_learning_curve(rows: list[dict[str, float]], path: Path) -> None:
+    """Mean episode reward (last 100 episodes) against environment steps, as a small PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["timesteps"] for r in rows], dtype=float)
+    rew = np.array([r["ep_rew_mean"] for r in rows], dtype=float)
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=80)
+    ax.plot(steps / 1e6, rew, lw=1.2)
+    ax.set_xlabel("environment steps (millions)")
+    ax.set_ylabel("mean episode reward")
+    ax.set_yscale("symlog", linthresh=1000)
+    ax.grid(alpha=0.3)
+    ax.set_title("PPO on mcabench/LateralCueing-v0")
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def make_model(
+    venv: Any, *, n_steps: int, batch_size: int, gamma: float, seed: int, log_std_init: float = 0.0
+) -> Any:
+    """SB3 PPO with the paper's network and hyperparameters on ``venv``."""
+    import torch
+    from stable_baselines3 import PPO
+
+    return PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=batch_size,
+        gamma=gamma,
+        policy_kwargs={
+            "net_arch": {"pi": [64, 64], "vf": [64, 64]},
+            "activation_fn": torch.nn.ReLU,
+            "log_std_init": log_std_init,
+        },
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
+    """Run the training of ``args``; returns the record saved with the policy."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from .policy import NumpyPolicy
+    from .vecenv import BatchedLateralCueing
+
+    torch.set_num_threads(args.threads)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    mdp = MDPConfig(sensed_reward=args.sensed_reward)
+    n_steps = args.n_steps or max(1, PAPER_BATCH // args.n_envs)
+    venv_seed = args.seed
+
+    def make_venv(seed: int) -> Any:
+        venv = BatchedLateralCueing(args.n_envs, mdp, seed=seed)
+        if args.norm_reward:
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            # Rewards only: the observation scaling is fixed (MDPConfig.obs_scale) so that
+            # numpy inference needs no running statistics.
+            return VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=args.gamma)
+        return venv
+
+    if args.resume is not None:
+        model = PPO.load(args.resume, device="cpu")
+        # Fresh episodes after a resume (the generators' states are not in the checkpoint).
+        venv_seed = args.seed + 1_000_003 * (model.num_timesteps // (n_steps * args.n_envs))
+        venv = make_venv(venv_seed)
+        stats = args.resume.with_suffix(".vecnormalize.pkl")
+        if args.norm_reward and stats.is_file():
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            venv = VecNormalize.load(str(stats), venv.venv)
+        model.set_env(venv)
+        model.set_random_seed(venv_seed)
+    else:
+        model = make_model(
+            make_venv(venv_seed),
+            n_steps=n_steps,
+            batch_size=args.batch_size,
+            gamma=args.gamma,
+            seed=args.seed,
+            log_std_init=args.log_std_init,
+        )
+    remaining = max(0, args.timesteps - model.num_timesteps)
+    start = {
+        "command": "mcabench train ppo " + shlex.join(argv),
+        "seed": args.seed,
+        "mdp": mdp.to_dict(),
+        "norm_reward": args.norm_reward,
+        "log_std_init": args.log_std_init,
+    }
+    (out / "train.json").write_text(json.dumps(start, indent=2) + "\n")
+    log = _callbacks(out, args.checkpoint_every, not args.no_progress, args.timesteps)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=remaining, callback=log, reset_num_timesteps=False)
+    wall = time.perf_counter() - t0
+    model.save(out / "final.zip")
+    rows = log.rows
+    done = model.num_timesteps
+    record = {
+        **start,
+        "timesteps": int(done),
+        "target_timesteps": int(args.timesteps),
+        "wall_s_this_run": round(wall, 1),
+        "wall_s_total": round(sum(r["update_s"] + r["rollout_s"] for r in rows), 1),
+        "steps_per_s_this_run": round(remaining / max(wall, 1e-9), 1) if remaining else None,
+        "resumed_from": str(args.resume) if args.resume else None,
+        "n_envs": args.n_envs,
+        "n_steps": model.n_steps,
+        "batch_size": model.batch_size,
+        "gamma": model.gamma,
+        "torch_threads": args.threads,
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "ep_rew_mean_final": rows[-1]["ep_rew_mean"] if rows else None,
+        "reward_curve": _curve_summary(rows),
+    }
+    NumpyPolicy.from_sb3(model, mdp, record).save(out / "policy.npz")
+    (out / "policy.json").write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def export_checkpoint(checkpoint: Path, out: Path, argv: list[str]) -> dict[str, Any]:
+    """Write ``out/policy.npz`` (+ ``policy.json``) from an SB3 checkpoint of this training.
+
+    The record takes the training command from ``out/policy.json`` or ``out/train.json``
+    when present and the curve from ``out/progress.csv``.
+    """
+    from stable_baselines3 import PPO
+
+    from .policy import NumpyPolicy
+
+    model = PPO.load(checkpoint, device="cpu")
+    record: dict[str, Any] = {}
+    for name in ("train.json", "policy.json"):
+        if (out / name).is_file():
+            record.update(json.loads((out / name).read_text()))
+    rows: list[dict[str, float]] = []
+    if (out / "progress.csv").is_file():
+        rows = [r for r in _read_csv(out / "progress.csv") if r["timesteps"] <= model.num_timesteps]
+    mdp = MDPConfig.from_dict(record["mdp"]) if "mdp" in record else MDPConfig()
+    record.update(
+        {
+            "exported_from": checkpoint.name,
+            "export_command": "mcabench train ppo " + shlex.join(argv),
+            "timesteps": int(model.num_timesteps),
+            "wall_s_total": round(rows[-1]["wall_s"], 1) if rows else None,
+            "ep_rew_mean_final": rows[-1]["ep_rew_mean"] if rows else None,
+            "reward_curve": _curve_summary(rows),
+        }
+    )
+    NumpyPolicy.from_sb3(model, mdp, record).save(out / "policy.npz")
+    (out / "policy.json").write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def _curve_summary(rows: list[dict[str, float]], points: int = 12) -> list[list[float]]:
+    """A dozen (steps, mean episode reward) pairs spread over the run."""
+    if not rows:
+        return []
+    idx = np.unique(np.linspace(0, len(rows) - 1, points).round().astype(int))
+    return [[int(rows[i]["timesteps"]), round(rows[i]["ep_rew_mean"], 1)] for i in idx]
+
+
+def train_main(argv: list[str]) -> int:
+    """Entry point of ``mcabench train ppo ARGS``; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help
+        return int(exc.code or 0)
+    if args.timesteps < 1 or args.n_envs < 1 or args.checkpoint_every < 1 or args.threads < 1:
+        parser.print_usage(sys.stderr)
+        print("mcabench train ppo: counts must be positive", file=sys.stderr)
+        return 2
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        print("mcabench train ppo needs the rl extra: pip install 'mcabench[rl]'", file=sys.stderr)
+        return 2
+    if args.export is not None:
+        record = export_checkpoint(args.export, args.out, argv)
+        print(f"exported {record['timesteps']} steps to {args.out / 'policy.npz'}")
+        return 0
+    record = train(args, argv)
+    print(
+        f"trained {record['timesteps']} steps in {record['wall_s_this_run']} s "
+        f"({record['steps_per_s_this_run']} steps/s); policy: {args.out / 'policy.npz'}"
+    )
+    return 0
+
+
+def evaluate(
+    act: Any, *, n_envs: int = 8, seed: int = 10_000, mdp: MDPConfig | None = None
+) -> float:
+    """Mean reward of the first episode of ``n_envs`` seeded environments (paper units).
+
+    Parameters
+    ----------
+    act : callable
+        Maps normalised observations, shape (n_envs, 8), to actions in [-1, 1], (n_envs, 2).
+    n_envs, seed : int
+        Environment ``i`` is seeded ``seed + i``: the same episodes for every policy.
+    mdp : MDPConfig, optional
+        The MDP (the paper's by default).
+    """
+    from .vecenv import BatchedLateralCueing
+
+    venv = BatchedLateralCueing(n_envs, mdp, seed=seed)
+    obs = venv.reset()
+    returns = np.full(n_envs, np.nan)
+    while np.isnan(returns).any():
+        obs, _, done, infos = venv.step(np.asarray(act(obs)))
+        for i in np.flatnonzero(done & np.isnan(returns)).tolist():
+            returns[i] = infos[i]["episode"]["r"]
+    return float(returns.mean())

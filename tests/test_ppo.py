@@ -1,0 +1,346 @@
+"""PPO cueing: the MDP, its Gymnasium env and batched VecEnv, training, numpy inference."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcabench import CueingSetup, Scenario
+from mcabench.algorithms.ppo.config import MDPConfig
+from mcabench.algorithms.ppo.mdp import observation, reward_terms
+from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, NumpyPolicy
+from mcabench.runner import RunConfig, make_setup, run, simulate
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("stable_baselines3")
+
+from mcabench.algorithms.ppo import ENV_ID, PPOConfig, PPOCueing  # noqa: E402
+from mcabench.algorithms.ppo.cueing import ZeroMode  # noqa: E402
+from mcabench.algorithms.ppo.env import LateralCueingEnv  # noqa: E402
+from mcabench.algorithms.ppo.vecenv import BatchedLateralCueing  # noqa: E402
+
+G = 9.81
+
+
+# -- the MDP ------------------------------------------------------------------------------
+
+
+def test_reward_terms_match_the_paper() -> None:
+    c = MDPConfig()
+    # f error 0.5 -> 0.165; roll-rate error 0.1 rad/s > 3 deg/s -> 1.891; directions agree;
+    # |y| 0.4 -> 0.04.
+    t = reward_terms(1.0, 0.1, 1.5, 0.0, 0.4, 0.0, c)
+    assert float(t.total) == pytest.approx(1 - 0.165 - 1.891 - 0.04, abs=1e-12)
+    # Roll-rate error inside the 3 deg/s tolerance is free; opposite forces cost 0.67.
+    t = reward_terms(0.5, 0.05, -0.5, 0.0, 0.0, 0.0, c)
+    assert float(t.r_omega) == 0.0
+    assert float(t.r_direction) == 0.67
+    # Both below the 0.17 m/s^2 tolerance: "both zero", agreement.
+    assert float(reward_terms(0.1, 0.0, -0.1, 0.0, 0.0, 0.0, c).r_direction) == 0.0
+    # A missing cue (vehicle perceptible, simulator not) disagrees.
+    assert float(reward_terms(0.0, 0.0, 0.5, 0.0, 0.0, 0.0, c).r_direction) == 0.67
+    # The limits: 10,000 each, at |y| >= 1.2 and |phi| >= pi/2.
+    t = reward_terms(0.0, 0.0, 0.0, 0.0, -1.2, math.pi / 2, c)
+    assert float(t.r_ws_y) == 10_000.0 and float(t.r_ws_phi) == 10_000.0
+
+
+def test_observation_is_the_normalised_state() -> None:
+    c = MDPConfig()
+    obs = observation(0.6, -0.5, 1.0, 0.1, 0.02, 1.5, -0.03, c)
+    f_m = 1.0 + G * math.sin(0.1)
+    expected = np.array([0.6 / 1.2, -0.5, 0.5, f_m / 2, 0.5, 0.2, 0.75, -0.3])
+    np.testing.assert_allclose(obs, expected, rtol=1e-12)
+
+
+def test_env_step_follows_the_timing_convention() -> None:
+    env = LateralCueingEnv()
+    obs, _ = env.reset(seed=1)
+    f_v, w_v = env._f_v, env._w_v
+    assert obs[6] == pytest.approx(f_v[0] / 2, abs=1e-7)
+    # Full positive delta a: a = 0.1, y = a dt^2 / 2, and r_f compares a with f_v[0].
+    obs, reward, term, trunc, _ = env.step(np.array([1.0, 0.0], dtype=np.float32))
+    dt = 0.012
+    assert obs[0] * 1.2 == pytest.approx(0.5 * 0.1 * dt * dt, rel=1e-6)
+    assert obs[2] * 2 == pytest.approx(0.1, rel=1e-6)
+    expected = reward_terms(0.1, 0.0, f_v[0], w_v[0], 0.5 * 0.1 * dt * dt, 0.0, env.config)
+    assert reward == pytest.approx(float(expected.total), abs=1e-9)
+    assert obs[6] == pytest.approx(f_v[1] / 2, abs=1e-7)
+    assert not term and not trunc
+
+
+def test_env_passes_both_checkers() -> None:
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the unbounded observation box is intended
+        check_env(gym.make(ENV_ID).unwrapped)
+        sb3_check_env(LateralCueingEnv(), warn=False)
+
+
+def test_episode_is_five_sections_and_ends_at_the_limit() -> None:
+    env = LateralCueingEnv()
+    assert env.n_episode_steps == 5 * 1667
+    env.reset(seed=0)
+    n, term, trunc = 0, False, False
+    while not (term or trunc):  # full throttle: the sway limit comes in ~80 steps
+        _, reward, term, trunc, _ = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        n += 1
+    assert term and not trunc and 60 < n < 120
+    assert reward < -9000
+
+
+# -- the batched VecEnv -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sensed", [False, True])
+def test_vecenv_equals_n_gymnasium_envs(sensed: bool) -> None:
+    n, seed = 4, 11
+    config = MDPConfig(n_sections=1, sensed_reward=sensed)  # 1,667 steps: truncation happens
+    venv = BatchedLateralCueing(n, config, seed=seed)
+    envs = [LateralCueingEnv(config) for _ in range(n)]
+    obs_v = venv.reset()
+    obs_s = np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(envs)])
+    np.testing.assert_array_equal(obs_v, obs_s)
+    rng = np.random.default_rng(0)
+    n_term = n_trunc = 0
+    # The sensed variant steps a vestibular model per env: a shorter run, no truncation.
+    for k in range(400 if sensed else 1900):
+        actions = rng.uniform(-1.0, 1.0, (n, 2)).astype(np.float32)
+        actions[0] = 0.0  # survives: truncated at 1,667
+        actions[1] *= 0.05  # small random walk
+        if k % 300 < 150:
+            actions[2] = 1.0  # runs into the sway limit again and again
+        obs_v, rew_v, done_v, infos = venv.step(actions)
+        for i, env in enumerate(envs):
+            o, r, term, trunc, _ = env.step(actions[i])
+            assert rew_v[i] == np.float32(r), (k, i)
+            assert done_v[i] == (term or trunc)
+            if term or trunc:
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], o)
+                assert infos[i]["TimeLimit.truncated"] == trunc
+                n_term, n_trunc = n_term + term, n_trunc + trunc
+                o, _ = env.reset()
+            np.testing.assert_array_equal(obs_v[i], o)
+    assert n_term >= 2 and (sensed or n_trunc >= 1)
+
+
+# -- numpy inference ----------------------------------------------------------------------
+
+
+def test_numpy_policy_matches_torch() -> None:
+    import torch
+
+    from mcabench.algorithms.ppo.train import make_model
+
+    model = make_model(
+        BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3
+    )
+    torch.manual_seed(0)
+    with torch.no_grad():  # weights giving actions of order 1, not the tiny initial head
+        for p in model.policy.parameters():
+            p.normal_(0.0, 0.15)
+    policy = NumpyPolicy.from_sb3(model, MDPConfig(), {})
+    obs = np.random.default_rng(1).normal(0.0, 1.0, (500, 8)).astype(np.float32)
+    with torch.no_grad():
+        ref32 = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean.numpy()
+        model.policy.double()
+        # SB3's preprocessing casts to float32: call the actor's layers directly.
+        latent = model.policy.mlp_extractor.forward_actor(torch.as_tensor(obs, dtype=torch.float64))
+        ref64 = model.policy.action_net(latent).numpy()
+    ours = policy.mean(obs.astype(np.float64))
+    assert 0.5 < np.max(np.abs(ref32)) < 5.0
+    np.testing.assert_allclose(ours, ref64, rtol=0, atol=1e-12)  # the same function
+    np.testing.assert_allclose(ours, ref32, rtol=0, atol=1e-6)  # what SB3 computes
+
+
+def test_policy_file_roundtrip(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    weights = tuple(
+        (rng.normal(size=(o, i)).astype(np.float32).astype(float), rng.normal(size=o))
+        for i, o in ((8, 64), (64, 64), (64, 2))
+    )
+    weights = tuple((w, b.astype(np.float32).astype(float)) for w, b in weights)
+    p = NumpyPolicy(weights, MDPConfig(da_max=0.2), {"seed": 5})
+    q = NumpyPolicy.load(p.save(tmp_path / "p.npz"))
+    assert q.mdp == p.mdp and q.meta == {"seed": 5}
+    x = rng.normal(size=(3, 8))
+    np.testing.assert_array_equal(q.mean(x), p.mean(x))
+
+
+@pytest.mark.parametrize("mode", ["rest", "odd", "offset"])
+def test_zero_state_gives_zero_action(mode: ZeroMode) -> None:
+    alg = PPOCueing(PPOConfig(zero_mode=mode))
+    np.testing.assert_array_equal(alg.action(np.zeros(8)), np.zeros(2))
+    raw = np.clip(alg.policy.mean(np.zeros(8)), -1, 1)
+    assert np.max(np.abs(raw)) > 0  # the network alone would drift
+
+
+def test_odd_mode_is_odd() -> None:
+    alg = PPOCueing(PPOConfig(zero_mode="odd"))
+    x = np.random.default_rng(2).normal(size=8)
+    np.testing.assert_allclose(alg.action(-x), -alg.action(x), atol=1e-15)
+
+
+def test_rest_mode_is_the_raw_policy_once_moving(dlc: Scenario) -> None:
+    rest, raw = PPOCueing(PPOConfig(zero_mode="rest")), PPOCueing(PPOConfig(zero_mode="raw"))
+    a, b = run(rest, dlc).trajectory, run(raw, dlc).trajectory
+    assert a is not None and b is not None
+    first = int(np.flatnonzero(dlc.f_v != 0.0)[0])  # the first cue
+    assert np.all(a.platform.y[:first] == 0.0)
+    assert np.max(np.abs(b.platform.y[:first])) > 0  # the raw policy drifts meanwhile
+    # From the first cue on, both are the learnt policy (from slightly different states).
+    step = np.zeros(8)
+    step[6] = 0.5
+    np.testing.assert_array_equal(rest.action(step), raw.action(step))
+
+
+def test_board_algorithm_is_the_env_system() -> None:
+    """Stepping PPOCueing in the runner = stepping the env with the same actions."""
+    alg = PPOCueing(PPOConfig(zero_mode="raw"))
+    env = LateralCueingEnv(alg.policy.mdp)
+    obs, _ = env.reset(seed=4)
+    n = 1500
+    scenario = Scenario("episode", 0.012, env._f_v[:n], env._w_v[:n])
+    setup = make_setup(alg, scenario, preview="none", config=RunConfig())
+    traj = simulate(alg, scenario, setup)
+    for _ in range(n):
+        obs, _, term, _, _ = env.step(alg.action(obs.astype(np.float64)).astype(np.float32))
+        assert not term
+    y, _, a, phi, _ = env._state
+    p = traj.platform
+    # float32 observations in the env, float64 on the board: the same system up to rounding.
+    np.testing.assert_allclose([p.y[-1], p.a[-1], p.phi[-1]], [y, a, phi], atol=1e-4)
+
+
+def test_ppo_imports_and_steps_without_torch() -> None:
+    code = (
+        "import sys\n"
+        "from mcabench.registry import make_algorithm\n"
+        "from mcabench.runner import run\n"
+        "from mcabench.registry import scenario_generator\n"
+        "s = scenario_generator('iso3888-1-dlc').generate(seed=0, dt=0.012)\n"
+        "row = run(make_algorithm('ppo'), s)\n"
+        "assert row.status in ('ok', 'violated'), row.error\n"
+        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+# -- the shipped policy on the board ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def dlc() -> Scenario:
+    from mcabench.registry import scenario_generator
+
+    return scenario_generator("iso3888-1-dlc").generate(seed=0, dt=0.012)
+
+
+@pytest.fixture(scope="module")
+def dlc_rows(dlc: Scenario) -> tuple[dict[str, float], dict[str, float]]:
+    from mcabench.algorithms.washout import ClassicalWashout
+
+    assert DEFAULT_POLICY.is_file()
+    row, washout = run(PPOCueing(), dlc), run(ClassicalWashout(), dlc)
+    assert row.status == "ok", row.error
+    assert row.metrics is not None and washout.metrics is not None
+    return row.metrics, washout.metrics
+
+
+def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
+    ppo, washout = dlc_rows
+    assert ppo["workspace_violations"] == 0
+    assert ppo["sensed_f_rmse"] < washout["sensed_f_rmse"]
+    assert ppo["sensed_f_pearson"] > washout["sensed_f_pearson"]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 5 target not reached: the shipped policy (57 M steps, odd mode) has "
+    "sensed-f Pearson 0.862 on the DLC; the raw policy reaches 0.961 but fails the zero check",
+)
+def test_shipped_policy_dlc_pearson_target(dlc_rows: tuple[dict, dict]) -> None:
+    assert dlc_rows[0]["sensed_f_pearson"] >= 0.95
+
+
+# -- training -----------------------------------------------------------------------------
+
+
+def test_train_cli_usage_errors() -> None:
+    from mcabench.algorithms.ppo.train import train_main
+
+    assert train_main(["--timesteps", "0"]) == 2
+    assert train_main(["--no-such-option"]) == 2
+
+
+@pytest.mark.slow
+def test_short_seeded_training_learns(tmp_path: Path) -> None:
+    """262,144 steps in 16 updates of 64 envs x 256 steps (not the paper's 2^18 per update,
+    which would be a single update): the deterministic policy goes from leaving the
+    workspace (about -10,000) to holding the platform in it for whole episodes."""
+    from mcabench.algorithms.ppo.train import evaluate, make_model, train_main
+
+    def score(policy: NumpyPolicy) -> float:
+        return evaluate(lambda o: np.clip(policy.mean(o.astype(np.float64)), -1, 1), n_envs=4)
+
+    # The same seed gives the initial weights the training starts from.
+    initial = make_model(
+        BatchedLateralCueing(64, seed=0), n_steps=256, batch_size=2048, gamma=0.999, seed=0
+    )
+    untrained = score(NumpyPolicy.from_sb3(initial, MDPConfig(), {}))
+    args = ["--n-envs", "64", "--n-steps", "256", "--seed", "0", "--no-progress"]
+    assert train_main([*args, "--timesteps", "262144", "--out", str(tmp_path / "b")]) == 0
+    trained = score(NumpyPolicy.load(tmp_path / "b" / "policy.npz"))
+    assert untrained < -5000
+    assert trained > 0
+    rows = (tmp_path / "b" / "progress.csv").read_text().splitlines()
+    assert len(rows) == 1 + 16
+    assert (tmp_path / "b" / "learning_curve.png").stat().st_size > 1000
+
+
+def test_sensed_variant_ships_its_own_policy(dlc: Scenario) -> None:
+    from mcabench.algorithms.ppo import PPOSensedCueing
+
+    alg = PPOSensedCueing()
+    assert alg.id == "ppo-sensed"
+    assert alg.policy.mdp.sensed_reward and not PPOCueing().policy.mdp.sensed_reward
+    row = run(alg, dlc)
+    assert row.status == "ok" and row.metrics is not None
+    assert row.metrics["workspace_violations"] == 0
+
+
+def test_checkpoint_and_resume(tmp_path: Path) -> None:
+    import json
+
+    from mcabench.algorithms.ppo.train import train_main
+
+    args = ["--n-envs", "8", "--n-steps", "128", "--batch-size", "256", "--no-progress"]
+    args += ["--checkpoint-every", "2048", "--out", str(tmp_path)]
+    assert train_main([*args, "--timesteps", "2048"]) == 0
+    ckpt = tmp_path / "checkpoints" / "ppo_2048.zip"
+    assert ckpt.is_file() and ckpt.with_suffix(".vecnormalize.pkl").is_file()
+    assert train_main([*args, "--timesteps", "4096", "--resume", str(ckpt)]) == 0
+    rows = (tmp_path / "progress.csv").read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in rows[1:]] == [1024, 2048, 3072, 4096]
+    record = json.loads((tmp_path / "policy.json").read_text())
+    assert record["timesteps"] == 4096 and record["resumed_from"] == str(ckpt)
+    assert NumpyPolicy.load(tmp_path / "policy.npz").meta["timesteps"] == 4096
+
+
+def test_setup_dt_must_match_the_policy() -> None:
+    from mcabench.vestibular import VestibularModel
+
+    alg = PPOCueing()
+    setup = CueingSetup(dt=0.01, workspace=RunConfig().workspace, vestibular=VestibularModel())
+    with pytest.raises(ValueError, match=r"trained at dt=0\.012"):
+        alg.reset(setup=setup)

@@ -20,6 +20,8 @@ max_abs_y, max_abs_v, max_abs_a, max_abs_phi_deg, max_abs_omega_deg_s
                                peak platform motion (m, m/s, m/s^2, deg, deg/s)
 workspace_violations           steps whose state is outside the workspace
 step_latency_us                {"p50", "p99", "max"} of step() wall time after warm-up, us
+step_cpu_us                    the same for the thread's CPU time in step(): a wall p99 far
+                               above it means the machine preempted the run, not a slow step
 deadline_misses                timed steps whose step() took longer than dt
 =============================  ==========================================================
 """
@@ -63,6 +65,7 @@ METRIC_NAMES: tuple[str, ...] = (
     "max_abs_omega_deg_s",
     "workspace_violations",
     "step_latency_us",
+    "step_cpu_us",
     "deadline_misses",
 )
 
@@ -135,19 +138,21 @@ def false_cue_mask(
     return (dir_m != 0.0) & (dir_m != dir_v)
 
 
-def latency_stats(traj: Trajectory) -> tuple[dict[str, float | None], int]:
-    """``({"p50", "p99", "max"} in us, deadline misses)`` over the timed steps."""
-    timed = traj.latency_ns[traj.warmup_steps :]
-    if len(timed) == 0:
-        return {"p50": None, "p99": None, "max": None}, 0
-    us = timed.astype(np.float64) / 1e3
-    stats: dict[str, float | None] = {
+def _percentiles_us(ns: NDArray[np.int64] | None) -> dict[str, float | None]:
+    if ns is None or len(ns) == 0:
+        return {"p50": None, "p99": None, "max": None}
+    us = ns.astype(np.float64) / 1e3
+    return {
         "p50": round(float(np.percentile(us, 50)), 3),
         "p99": round(float(np.percentile(us, 99)), 3),
         "max": round(float(us.max()), 3),
     }
-    misses = int(np.count_nonzero(timed > traj.dt * 1e9))
-    return stats, misses
+
+
+def latency_stats(traj: Trajectory) -> tuple[dict[str, float | None], int]:
+    """``({"p50", "p99", "max"} in us, deadline misses)`` of wall time over the timed steps."""
+    timed = traj.latency_ns[traj.warmup_steps :]
+    return _percentiles_us(timed), int(np.count_nonzero(timed > traj.dt * 1e9))
 
 
 def compute_metrics(
@@ -177,6 +182,9 @@ def compute_metrics(
         "max_abs_omega_deg_s": float(np.rad2deg(np.max(np.abs(p.omega)))),
         "workspace_violations": int(np.count_nonzero(breach_mask(p, workspace))),
         "step_latency_us": latency,
+        "step_cpu_us": _percentiles_us(
+            None if traj.cpu_ns is None else traj.cpu_ns[traj.warmup_steps :]
+        ),
         "deadline_misses": misses,
     }
     assert tuple(out) == METRIC_NAMES

@@ -155,11 +155,13 @@ def simulate(
     w_list = scenario.omega_v.tolist()
     out = np.empty((5, n))  # y, v, a, phi, omega after each step
     latency = np.empty(n, dtype=np.int64)
+    cpu = np.empty(n, dtype=np.int64)
     platform = Platform(dt)
     if progress is not None:
         progress.value = -1  # -1: in reset()
     algorithm.reset(setup=setup)
     clock = time.perf_counter_ns
+    cpu_clock = time.thread_time_ns  # CPU time: what the step cost, preemption excluded
     for k in range(n):
         if m == 0:
             preview: NDArray[np.float64] = empty
@@ -172,12 +174,15 @@ def simulate(
         )
         if progress is not None:
             progress.value = k
+        c0 = cpu_clock()
         t0 = clock()
         try:
             cmd = algorithm.step(inp)
         except Exception as exc:  # the algorithm's fault: report it with its step
             raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
-        latency[k] = clock() - t0
+        t1 = clock()
+        cpu[k] = cpu_clock() - c0
+        latency[k] = t1 - t0
         if not isinstance(cmd, PlatformCommand):
             raise StepError(k, f"step() must return a PlatformCommand, got {type(cmd).__name__}")
         s = platform.apply(
@@ -190,6 +195,7 @@ def simulate(
         omega_v=np.array(scenario.omega_v),
         platform=PlatformTrajectory(y=out[0], v=out[1], a=out[2], phi=out[3], omega=out[4]),
         latency_ns=latency,
+        cpu_ns=cpu,
         warmup_steps=min(warmup_steps, n),
         g=setup.g,
     )

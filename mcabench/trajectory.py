@@ -32,6 +32,9 @@ class Trajectory:
         Platform state after each step (y m, v m/s, a m/s^2, phi rad, omega rad/s).
     latency_ns : ndarray of int64, shape (n,)
         Wall time of each ``step()`` call, ns.
+    cpu_ns : ndarray of int64, shape (n,), optional
+        CPU time of the thread during each ``step()`` call, ns (time spent preempted by
+        other processes is in ``latency_ns`` only).
     warmup_steps : int
         Leading steps left out of the latency statistics.
     g : float
@@ -45,6 +48,7 @@ class Trajectory:
     latency_ns: NDArray[np.int64]
     warmup_steps: int = 0
     g: float = GRAVITY
+    cpu_ns: NDArray[np.int64] | None = None
 
     @property
     def n_steps(self) -> int:

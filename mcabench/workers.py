@@ -30,7 +30,7 @@ from mcabench.board import CachedRow, RunTask, execute, failed_row, row_filename
 from mcabench.results import save_trajectory
 from mcabench.runner import RunResult
 
-POLL_S = 0.05
+POLL_S = 0.5
 """How often the supervisor looks at busy workers (timeout, memory, death), s."""
 
 
@@ -167,7 +167,20 @@ class _Worker:
         self.kill()
 
 
+# One compute thread per worker: rows run side by side, one per core, and an idle BLAS
+# thread pool that spins between calls would steal the other workers' cores mid-step.
+SINGLE_THREAD_ENV = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+
 def _context() -> Any:
+    # Read by the libraries as the worker server imports them; this process has loaded
+    # its own copies already, so setting them here changes nothing else.
+    for name, value in SINGLE_THREAD_ENV.items():
+        os.environ.setdefault(name, value)
     methods = multiprocessing.get_all_start_methods()
     if "forkserver" in methods:
         ctx = multiprocessing.get_context("forkserver")

@@ -88,11 +88,11 @@ def test_same_command_twice_gives_the_same_metrics(tmp_path: Path) -> None:
     for doc in docs:
         doc.pop("machine")  # the only other field allowed to differ
         for r in doc["runs"]:
-            r["metrics"].pop("step_latency_us")
-            r["metrics"].pop("deadline_misses")
+            for name in ("step_latency_us", "step_cpu_us", "deadline_misses"):
+                r["metrics"].pop(name)
         for g in doc["summary"]:
             for name in list(g["metrics"]):
-                if name.startswith(("step_latency_us", "deadline_misses")):
+                if name.startswith(("step_latency_us", "step_cpu_us", "deadline_misses")):
                     g["metrics"].pop(name)
     assert docs[0] == docs[1]
     assert [r["seed"] for r in docs[0]["runs"]] == [0, 1]

@@ -22,7 +22,9 @@ def _without_latency(doc: dict[str, Any]) -> list[dict[str, Any]]:
     runs = []
     for r in doc["runs"]:
         metrics = {
-            k: v for k, v in r["metrics"].items() if k not in ("step_latency_us", "deadline_misses")
+            k: v
+            for k, v in r["metrics"].items()
+            if k not in ("step_latency_us", "step_cpu_us", "deadline_misses")
         }
         runs.append({**r, "metrics": metrics, "log": None})
     return runs

@@ -173,6 +173,11 @@ def test_latency_is_recorded_for_every_step() -> None:
     assert row.trajectory.latency_ns.shape == (50,)
     assert np.all(row.trajectory.latency_ns > 0)
     assert row.metrics is not None and row.metrics["step_latency_us"]["p50"] > 0
+    cpu = row.trajectory.cpu_ns
+    assert cpu is not None and cpu.shape == (50,) and np.all(cpu >= 0)
+    # CPU time excludes preemption; it can only exceed wall time by the clock reads inside it.
+    assert np.median(cpu) <= np.median(row.trajectory.latency_ns) + 5_000
+    assert row.metrics["step_cpu_us"]["p50"] is not None
 
 
 class Counting(NoPreview):

@@ -95,12 +95,8 @@ def test_vectorised_trajectory_equals_step_by_step_replay(dlc: Scenario, params:
         alg = OptimisedWashout()
     stepped = _motion(simulate(alg, dlc, make_setup(alg, dlc, preview="none")))
     fast = _motion(vectorised_trajectory(config, dlc.f_v, dlc.omega_v, DT))
-    # Commands (a, omega) and roll angle agree to 1e-9.
-    np.testing.assert_allclose(fast[2:], stepped[2:], rtol=0, atol=1e-9)
-    # Sway position and velocity to 1e-8: the washout's two loops over the same filter
-    # (lfilter, and the step's own, which adds in another order) differ by up to 6e-11 m/s^2
-    # in a, and two integrations over 17.5 s grow that to 2e-9 m in y.
-    np.testing.assert_allclose(fast[:2], stepped[:2], rtol=0, atol=1e-8)
+    # The step's filter adds in lfilter's order, so the whole trajectory agrees to 1e-9.
+    np.testing.assert_allclose(fast, stepped, rtol=0, atol=1e-9)
     assert np.max(np.abs(fast[0])) > 0.2  # a real motion was compared
     tilt = tilt_rate(config, dlc.f_v, dlc.omega_v, DT)
     # The tilt runs into its limit: the rate limiter is part of the comparison.

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from mcabench.config import config_from_dict
 from mcabench.types import DEFAULT_DT
 
 
@@ -147,10 +148,4 @@ class MPCConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MPCConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(
-                f"unknown MPCConfig keys: {', '.join(unknown)}; known: {', '.join(sorted(known))}"
-            )
-        return cls(**values)
+        return config_from_dict(cls, values)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.config import config_from_dict
 from mcabench.types import DEFAULT_DT, GRAVITY
 from mcabench.vestibular import DEFAULT_PRESET, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 
@@ -123,13 +124,7 @@ class MDPConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(
-                f"unknown MDPConfig keys: {', '.join(unknown)}; known: {', '.join(sorted(known))}"
-            )
         values = dict(values)
-        if "obs_scale" in values:
+        if "obs_scale" in values:  # JSON gives a list
             values["obs_scale"] = tuple(values["obs_scale"])
-        return cls(**values)
+        return config_from_dict(cls, values)

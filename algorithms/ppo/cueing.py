@@ -28,12 +28,13 @@ limit cycle around y = -0.47 m. ``zero_mode`` chooses what to do about it:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from mcabench.config import config_from_dict
 from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
 
 from .policy import DEFAULT_POLICY, POLICY_DIR, NumpyPolicy
@@ -71,10 +72,7 @@ class PPOConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> PPOConfig:
         """Build from a mapping; unknown keys raise."""
-        unknown = sorted(set(values) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown PPOConfig keys: {', '.join(unknown)}")
-        return cls(**values)
+        return config_from_dict(cls, values)
 
     def policy_path(self) -> Path:
         """The policy file this config names."""

@@ -23,6 +23,7 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
+from mcabench.config import config_from_dict
 from mcabench.types import (
     GRAVITY,
     CueingAlgorithm,
@@ -91,14 +92,7 @@ class WashoutConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> WashoutConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(
-                f"unknown WashoutConfig keys: {', '.join(unknown)}; "
-                f"known: {', '.join(sorted(known))}"
-            )
-        return cls(**values)
+        return config_from_dict(cls, values)
 
 
 @dataclass(frozen=True)

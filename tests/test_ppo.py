@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mcabench import CueingSetup, Scenario
+from mcabench import CueingInput, CueingSetup, PlatformCommand, PlatformState, Scenario
 from mcabench.algorithms.ppo.config import MDPConfig
 from mcabench.algorithms.ppo.mdp import observation, reward_terms
 from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, NumpyPolicy
@@ -134,19 +134,23 @@ def test_vecenv_equals_n_gymnasium_envs(sensed: bool) -> None:
 # -- numpy inference ----------------------------------------------------------------------
 
 
-def test_numpy_policy_matches_torch() -> None:
+@pytest.mark.parametrize("odd_actor", [False, True], ids=["mlp", "odd-actor"])
+def test_numpy_policy_matches_torch(odd_actor: bool) -> None:
     import torch
 
     from mcabench.algorithms.ppo.train import make_model
 
     model = make_model(
-        BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3
-    )
+        BatchedLateralCueing(2, seed=0),
+        n_steps=64, batch_size=64, gamma=0.999, seed=3, odd_actor=odd_actor,
+    )  # fmt: skip
     torch.manual_seed(0)
     with torch.no_grad():  # weights giving actions of order 1, not the tiny initial head
         for p in model.policy.parameters():
-            p.normal_(0.0, 0.15)
+            if p.requires_grad:  # the odd actor's head bias is frozen at zero
+                p.normal_(0.0, 0.15)
     policy = NumpyPolicy.from_sb3(model, MDPConfig(), {})
+    assert policy.odd_actor is odd_actor
     obs = np.random.default_rng(1).normal(0.0, 1.0, (500, 8)).astype(np.float32)
     with torch.no_grad():
         ref32 = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean.numpy()
@@ -155,9 +159,55 @@ def test_numpy_policy_matches_torch() -> None:
         latent = model.policy.mlp_extractor.forward_actor(torch.as_tensor(obs, dtype=torch.float64))
         ref64 = model.policy.action_net(latent).numpy()
     ours = policy.mean(obs.astype(np.float64))
-    assert 0.5 < np.max(np.abs(ref32)) < 5.0
+    assert 0.2 < np.max(np.abs(ref32)) < 5.0
     np.testing.assert_allclose(ours, ref64, rtol=0, atol=1e-12)  # the same function
     np.testing.assert_allclose(ours, ref32, rtol=0, atol=1e-6)  # what SB3 computes
+
+
+def test_odd_actor_is_odd_and_stays_odd_in_training(tmp_path: Path) -> None:
+    """The SB3 policy of ``--odd-actor`` is odd before and after updates (the head bias stays
+    frozen at zero), survives save and resume, and the board algorithm then acts as trained:
+    zero state, zero command, with no zero_mode doing anything."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from mcabench.algorithms.ppo.odd_policy import OddActorCriticPolicy
+    from mcabench.algorithms.ppo.train import train_main
+
+    args = ["--n-envs", "8", "--n-steps", "128", "--batch-size", "256", "--no-progress"]
+    args += ["--odd-actor", "--checkpoint-every", "1024", "--out", str(tmp_path)]
+    assert train_main([*args, "--timesteps", "1024"]) == 0
+    assert train_main([*args, "--timesteps", "2048", "--resume",
+                       str(tmp_path / "checkpoints" / "ppo_1024.zip")]) == 0  # fmt: skip
+    model = PPO.load(tmp_path / "final.zip", device="cpu")
+    assert isinstance(model.policy, OddActorCriticPolicy)
+    assert model.num_timesteps == 2048
+    assert torch.count_nonzero(model.policy.action_net.bias) == 0
+    obs = torch.as_tensor(np.random.default_rng(2).normal(0, 1, (300, 8)), dtype=torch.float32)
+    with torch.no_grad():
+        mean = model.policy.get_distribution(obs).distribution.mean
+        mirrored = model.policy.get_distribution(-obs).distribution.mean
+    assert float(mean.abs().max()) > 1e-3  # the updates moved it off the tiny initial head
+    np.testing.assert_allclose(mirrored.numpy(), -mean.numpy(), rtol=0, atol=1e-7)
+
+    policy = NumpyPolicy.load(tmp_path / "policy.npz")
+    assert policy.odd_actor
+    np.testing.assert_allclose(policy.mean(obs.numpy().astype(np.float64)), mean.numpy(), atol=1e-6)
+    none = np.zeros((0, 2))
+    zero = CueingInput(k=0, f_v=0.0, omega_v=0.0, preview=none, platform=PlatformState())
+    state = PlatformState(y=0.3, v=-0.2, a=0.5, phi=0.02, omega=0.01)
+    moving = CueingInput(k=0, f_v=1.1, omega_v=0.02, preview=none, platform=state)
+    cmds = []
+    for mode in ("raw", "odd", "offset", "rest"):
+        alg = PPOCueing(PPOConfig(policy=str(tmp_path / "policy.npz"), zero_mode=mode))
+        assert alg.step(zero) == PlatformCommand(0.0, 0.0)
+        cmds.append(alg.step(moving))
+    expected = np.clip(policy.mean(np.asarray(
+        [0.3, -0.2, 0.5, 0.5 + 9.81 * np.sin(0.02), 0.02, 0.01, 1.1, 0.02]
+    ) / policy.mdp.obs_divisor), -1, 1)  # fmt: skip
+    for cmd in cmds:
+        assert cmd.a == pytest.approx(0.5 + policy.mdp.da_max * expected[0], abs=1e-12)
+        assert cmd.omega == pytest.approx(0.01 + policy.mdp.domega_max * expected[1], abs=1e-12)
 
 
 def test_policy_file_roundtrip(tmp_path: Path) -> None:

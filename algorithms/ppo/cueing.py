@@ -110,6 +110,10 @@ class PPOCueing(CueingAlgorithm):
             off = np.clip(self.policy.mean(np.zeros(8)), -1.0, 1.0)
             self._offset = (float(off[0]), float(off[1]))
         self._odd = self.config.zero_mode == "odd"
+        # An actor trained odd (odd_policy.py) is its own odd part: every zero_mode then acts
+        # as the policy as trained, which is exactly zero at the zero state.
+        self._odd_actor = self.policy.odd_actor
+        self._two_pass = self._odd or self._odd_actor
         self._rest = self.config.zero_mode == "rest"
         self._rest_tol = self.config.rest_tolerance
         self._da, self._dw = mdp.da_max, mdp.domega_max
@@ -176,7 +180,7 @@ class PPOCueing(CueingAlgorithm):
             (p.y, p.v, p.a, p.a + self._g * math.sin(p.phi), p.phi, p.omega, inp.f_v, inp.omega_v)
         )
         z = x @ self._w0
-        if self._odd:
+        if self._two_pass:
             h = self._hidden
             np.add(self._b0, z, out=h[0])
             np.subtract(self._b0, z, out=h[1])
@@ -187,7 +191,11 @@ class PPOCueing(CueingAlgorithm):
         h += self._b1
         np.maximum(h, 0.0, out=h)
         out = (h @ self._w2 + self._b2).tolist()
-        if self._odd:
+        if self._odd_actor:
+            pos, neg = out  # the head has no bias: the mean is half the difference
+            da = min(1.0, max(-1.0, 0.5 * (pos[0] - neg[0])))
+            dw = min(1.0, max(-1.0, 0.5 * (pos[1] - neg[1])))
+        elif self._odd:
             pos, neg = out
             da = 0.5 * (min(1.0, max(-1.0, pos[0])) - min(1.0, max(-1.0, neg[0])))
             dw = 0.5 * (min(1.0, max(-1.0, pos[1])) - min(1.0, max(-1.0, neg[1])))

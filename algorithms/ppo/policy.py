@@ -1,7 +1,9 @@
 """The trained actor in plain numpy: loading, inference and export from SB3.
 
 A policy file is a small ``.npz`` holding the actor's weights (the deterministic mean of
-SB3's Gaussian policy: ``obs -> 64 ReLU -> 64 ReLU -> 2``), the :class:`~.config.MDPConfig`
+SB3's Gaussian policy: ``obs -> 64 ReLU -> 64 ReLU -> 2``, or for an actor trained odd by
+construction, :mod:`.odd_policy`, half the difference of that net at ``s`` and ``-s``;
+``meta["actor"]`` says which), the :class:`~.config.MDPConfig`
 it was trained on (as JSON: observation scales, action scales, dt) and the training record
 (command, seed, steps, wall time). Reading it needs numpy only, so the board runs the PPO
 policy without torch or SB3 installed.
@@ -57,6 +59,11 @@ class NumpyPolicy:
             tuple((np.ascontiguousarray(w.T), np.array(b)) for w, b in self.weights),
         )
 
+    @property
+    def odd_actor(self) -> bool:
+        """Whether the actor is odd by construction (trained with ``--odd-actor``)."""
+        return bool(self.meta.get("actor") == "odd")
+
     def mean(self, obs: FloatArray) -> FloatArray:
         """The Gaussian policy's mean (deterministic action before clipping).
 
@@ -69,6 +76,12 @@ class NumpyPolicy:
         -------
         ndarray, shape (2,) or (n, 2)
         """
+        if self.odd_actor:
+            return 0.5 * (self.net(obs) - self.net(-np.asarray(obs)))
+        return self.net(obs)
+
+    def net(self, obs: FloatArray) -> FloatArray:
+        """The MLP itself, ``obs -> 64 ReLU -> 64 ReLU -> 2`` (the mean unless odd_actor)."""
         layers: tuple[tuple[FloatArray, FloatArray], ...] = self._layers  # type: ignore[attr-defined]
         h = obs
         for w, b in layers[:-1]:
@@ -120,6 +133,12 @@ class NumpyPolicy:
         """
         import torch
 
+        from .odd_policy import OddActorCriticPolicy
+
+        if isinstance(model.policy, OddActorCriticPolicy):
+            meta = {**meta, "actor": "odd"}
+        elif meta.get("actor") == "odd":
+            raise ValueError("the record says odd actor, the SB3 policy is a plain MlpPolicy")
         net = model.policy.mlp_extractor.policy_net
         linears: list[Any] = [m for m in net if isinstance(m, torch.nn.Linear)]
         linears.append(model.policy.action_net)

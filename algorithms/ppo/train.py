@@ -75,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", type=Path, default=None, help="checkpoint .zip to continue from")
     p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
+    p.add_argument(
+        "--odd-actor",
+        action="store_true",
+        help="train an actor that is odd by construction, mu(-s) = -mu(s) (odd_policy.py)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument(
         "--norm-reward",
@@ -223,14 +228,30 @@ def plot_learning_curve(rows: list[dict[str, float]], path: Path) -> None:
 
 
 def make_model(
-    venv: Any, *, n_steps: int, batch_size: int, gamma: float, seed: int, log_std_init: float = 0.0
+    venv: Any,
+    *,
+    n_steps: int,
+    batch_size: int,
+    gamma: float,
+    seed: int,
+    log_std_init: float = 0.0,
+    odd_actor: bool = False,
 ) -> Any:
-    """SB3 PPO with the paper's network and hyperparameters on ``venv``."""
+    """SB3 PPO with the paper's network and hyperparameters on ``venv``.
+
+    ``odd_actor`` swaps SB3's ``MlpPolicy`` for :class:`.odd_policy.OddActorCriticPolicy`
+    (the same nets, the actor's mean made odd in the state).
+    """
     import torch
     from stable_baselines3 import PPO
 
+    policy: Any = "MlpPolicy"
+    if odd_actor:
+        from .odd_policy import OddActorCriticPolicy
+
+        policy = OddActorCriticPolicy
     return PPO(
-        "MlpPolicy",
+        policy,
         venv,
         n_steps=n_steps,
         batch_size=batch_size,
@@ -291,6 +312,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
             gamma=args.gamma,
             seed=args.seed,
             log_std_init=args.log_std_init,
+            odd_actor=args.odd_actor,
         )
     remaining = max(0, args.timesteps - model.num_timesteps)
     start = {
@@ -299,6 +321,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
         "mdp": mdp.to_dict(),
         "norm_reward": args.norm_reward,
         "log_std_init": args.log_std_init,
+        "actor": "odd" if args.odd_actor else "mlp",
     }
     (out / "train.json").write_text(json.dumps(start, indent=2) + "\n")
     log = _callbacks(out, args.checkpoint_every, not args.no_progress, args.timesteps)

@@ -1,7 +1,10 @@
 """Timing of one ``step()`` of every registered algorithm on a fixed input.
 
 Run the timings with ``pytest tests/benchmarks --benchmark-enable``; in the normal test run
-(benchmarks disabled) each case still runs once and checks the command it returns.
+(benchmarks disabled) each case still runs once and checks the command it returns. With
+timings on, each case also records its p99 over the rounds (``extra_info["p99_us"]``, in the
+``--benchmark-json`` file) and the session ends with a table of them: pytest-benchmark's own
+columns stop at the maximum, and the 12 ms cycle is a bound on the tail.
 """
 
 from __future__ import annotations
@@ -35,5 +38,8 @@ def test_step(benchmark: Any, alg_id: str) -> None:
         platform=PlatformState(y=0.1, v=0.05, a=0.2, phi=0.02, omega=0.001),
     )  # fmt: skip
     cmd = benchmark(alg.step, inp)
+    if benchmark.stats is not None:  # None when benchmarks are disabled
+        durations_s = np.asarray(benchmark.stats.stats.data)
+        benchmark.extra_info["p99_us"] = round(float(np.percentile(durations_s, 99)) * 1e6, 3)
     assert isinstance(cmd, PlatformCommand)
     assert math.isfinite(cmd.a) and math.isfinite(cmd.omega)

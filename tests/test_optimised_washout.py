@@ -28,15 +28,18 @@ from mcabench.algorithms.washout.optimised import (
 )
 from mcabench.algorithms.washout.tuning import (
     PARAMETERS,
+    WORST_CASE,
     TuneSettings,
     TuningProblem,
     _Progress,
+    input_bound,
     search_vector,
     single_threaded,
     tilt_rate,
     tune_runs,
     vectorised_trajectory,
     washout_config,
+    worst_case_sway,
 )
 from mcabench.checks import check_algorithm
 from mcabench.cli import main
@@ -220,10 +223,66 @@ def test_shipped_train_file_is_tuned_on_unscored_seeds() -> None:
     assert min(TRAIN_SEEDS) >= 5  # the default board scores seeds 0..4
     runs = [scenario_generator("lane-change-random").generate(seed=s, dt=DT) for s in TRAIN_SEEDS]
     assert [sc.content_hash() for sc in runs] == [r.hash for r in rec.runs]
+    doc = json.loads(rec.path.read_text())
+    assert doc["search"]["workspace_constraint"] == "worst-case"
+    assert doc["search"]["f_bound"] == input_bound(runs)  # taken from the training runs only
     problem = TuningProblem(
-        runs, vestibular=VestibularModel("telban2005", DT), workspace=Workspace()
+        runs,
+        vestibular=VestibularModel("telban2005", DT),
+        workspace=Workspace(),
+        f_bound=input_bound(runs),
     )
-    assert problem.evaluate_config(rec.config).cost == pytest.approx(rec.cost, rel=1e-9)
+    ev = problem.evaluate_config(rec.config)
+    assert ev.cost == pytest.approx(rec.cost, rel=1e-9)
+    # The guarantee holds at the optimum (SLSQP's tolerance) and binds: it, not the runs,
+    # limits the sway.
+    assert 0.99 < ev.peak[WORST_CASE] <= 1.0 + 1e-6
+    assert ev.peak["y"] < 0.5
+
+
+def test_worst_case_sway_is_reached_by_the_bang_bang_input() -> None:
+    """F * k_hp * sum|h| is attained by F * sign(h) reversed, and no other bounded input
+    of the same length exceeds it (random ones stay well below)."""
+    import scipy.signal
+
+    from mcabench.algorithms.washout.classical import design_filters
+    from mcabench.platform import integrate
+
+    f_bound = 1.8
+    for config in (WashoutConfig(), WashoutConfig(k_hp=0.5, hp_wn=0.5, hp_zeta=0.6, hp_wb=0.05)):
+        bound = worst_case_sway(config, DT, f_bound)
+        b, a = design_filters(config, DT).hp
+        n = math.ceil(math.log(1e-15) / math.log(np.max(np.abs(np.roots(a))))) + 10
+        impulse = np.zeros(n)
+        impulse[0] = 1.0
+        h = integrate(scipy.signal.lfilter(b, a, impulse), np.zeros(n), DT).y
+        y = vectorised_trajectory(config, f_bound * np.sign(h[::-1]), np.zeros(n), DT).y
+        # The worst input holds +-F for minutes: the filters' float DC leak (~1e-10 per
+        # unit impulse) adds about 1e-4 relative over that time.
+        assert y[-1] == pytest.approx(bound, rel=1e-3)
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            f = rng.uniform(-f_bound, f_bound, n)
+            assert np.max(np.abs(vectorised_trajectory(config, f, np.zeros(n), DT).y)) < bound
+    assert worst_case_sway(WashoutConfig(k_hp=0.0), DT, f_bound) == 0.0
+    capped = WashoutConfig(f_limit=0.2)
+    assert worst_case_sway(capped, DT, 10.0) == pytest.approx(
+        worst_case_sway(WashoutConfig(), DT, 0.2 / WashoutConfig().k_hp), rel=1e-12
+    )
+
+
+def test_worst_case_constraint_holds_at_the_optimum(short_run: Scenario) -> None:
+    settings = TuneSettings(n=16, iters=1)
+    f_bound = input_bound([short_run])
+    args = ("telban2005", DT, settings, "t", False, None, f_bound)
+    guaranteed = single_threaded(tune_runs, [short_run], *args)
+    sampled = single_threaded(tune_runs, [short_run], "telban2005", DT, settings)
+    assert guaranteed.evaluation.peak[WORST_CASE] <= 1.0 + 1e-6
+    assert worst_case_sway(guaranteed.config, DT, f_bound) <= Workspace().y_max * (1 + 1e-6)
+    assert WORST_CASE not in sampled.evaluation.peak
+    # The guarantee costs fidelity: the sampled constraint allows more sway and a lower J.
+    assert guaranteed.evaluation.cost > sampled.evaluation.cost
+    assert guaranteed.evaluation.peak["y"] < sampled.evaluation.peak["y"]
 
 
 def test_dlc_rows(dlc: Scenario) -> None:
@@ -238,10 +297,13 @@ def test_dlc_rows(dlc: Scenario) -> None:
     default = rows["classical-washout"].metrics
     assert default is not None and test.metrics["tuning_cost"] < 0.5 * default["tuning_cost"]
     assert test.config["tuned_on"] == "test" and test.config["label"] == "tuned on test"
-    # Tuned on the milder lane changes, the other row is scored too (it may leave the
-    # workspace on the DLC: status "violated", metrics kept).
+    # Tuned on the milder lane changes with the worst-case guarantee, the other row stays
+    # inside on the DLC too (sampled constraint only, it left the workspace: docs) and still
+    # beats the default washout.
     train = rows["optimised-washout-train"]
-    assert train.metrics is not None and train.status in ("ok", "violated")
+    assert train.status == "ok" and train.metrics is not None, train.error
+    assert train.metrics["workspace_violations"] == 0
+    assert train.metrics["tuning_cost"] < default["tuning_cost"]
     assert train.config["tuned_on"] == "train" and train.config["label"] == "tuned on train"
 
 

@@ -15,7 +15,10 @@ Two algorithms, so that the board shows how much of the score is the oracle tuni
   workspace) and refuses to run without one, or with a stale one;
 - ``optimised-washout-train`` (:class:`OptimisedWashoutTrain`) is *tuned on train*: one
   parameter set tuned on lane changes the board never scores (``lane-change-random`` seeds
-  100-104), used on every scenario.
+  100-104), used on every scenario. Its sway limit holds not only on those runs but for every
+  input no larger than their largest |f_y| (a worst-case guarantee, ``--constraint
+  worst-case``): a washout that only fits its training runs left the workspace on the
+  harsher DLC.
 
 Tuned files live in ``algorithms/washout/tuned/`` (JSON, described in
 docs/algorithms/optimised-washout.md); ``mcabench tune optimised-washout ...`` and

@@ -211,6 +211,49 @@ def tilt_rate(
     return np.asarray(omega - roll)
 
 
+WORST_CASE_MAX_STEPS = 500_000
+"""Longest impulse response :func:`worst_case_sway` sums (6,000 s at 12 ms)."""
+
+WORST_CASE = "y_worst_case"
+"""Name of the worst-case sway constraint in :class:`Evaluation` (share of ``y_max``)."""
+
+
+def worst_case_sway(config: WashoutConfig, dt: float, f_bound: float) -> float:
+    """The largest |y| that any input with ``|f_v| <= f_bound`` can drive the washout to, m.
+
+    The translational channel is linear from ``f_v`` to the sway position ``y`` (scale
+    ``k_hp``, the high-pass, the platform's double integration; tilt coordination adds to
+    the specific force, never to ``y``), so with ``h`` its impulse response the peak over
+    all inputs bounded by ``F`` is ``F * k_hp * sum |h|``, reached by the bang-bang input
+    ``F * sign(h)`` run backwards. ``h`` is summed until it has decayed by 1e-15 (the
+    high-pass's slowest pole; at most :data:`WORST_CASE_MAX_STEPS` steps). An ``f_limit``
+    caps the scaled input, and the bound with it.
+
+    Parameters
+    ----------
+    config : WashoutConfig
+        Washout parameters.
+    dt : float
+        Step length, s.
+    f_bound : float
+        Largest |f_v| of the inputs considered, m/s^2.
+    """
+    gain = config.k_hp * f_bound
+    if config.f_limit is not None:
+        gain = min(gain, config.f_limit)
+    if gain == 0.0:
+        return 0.0
+    b, a = design_filters(config, dt).hp
+    radius = float(np.max(np.abs(np.roots(a))))
+    n = WORST_CASE_MAX_STEPS
+    if radius < 1.0:
+        n = min(n, math.ceil(math.log(1e-15) / math.log(radius)) + 10)
+    impulse = np.zeros(n)
+    impulse[0] = 1.0
+    y = integrate(scipy.signal.lfilter(b, a, impulse), np.zeros(n), dt).y
+    return gain * float(np.sum(np.abs(y)))
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """The cost and workspace use of one parameter set over the tuning runs.
@@ -221,7 +264,9 @@ class Evaluation:
         J, averaged over the runs.
     peak : dict of str to float
         ``max |x| / x_max`` over all runs for each bounded signal x (``"y"``, ``"phi"``, and
-        ``"v"``, ``"a"``, ``"omega"`` where the workspace bounds them); below 1 is inside.
+        ``"v"``, ``"a"``, ``"omega"`` where the workspace bounds them), and with a worst-case
+        bound (:class:`TuningProblem` ``f_bound``) :data:`WORST_CASE`, the largest |y| any
+        input within the bound could cause, over ``y_max``; below 1 is inside.
     smooth_peak : dict of str to float
         The smooth (log-sum-exp) upper bound of ``peak`` that SLSQP is given.
     """
@@ -259,6 +304,10 @@ class TuningProblem:
         Gravity, m/s^2.
     sharpness : float
         beta of the smooth peak (:data:`SHARPNESS`).
+    f_bound : float, optional
+        With a bound F (m/s^2), the sway limit must also hold for every input with
+        ``|f_v| <= F``, not only for the runs: a guarantee (:func:`worst_case_sway`) in
+        place of a sample. ``None`` (default): the runs only, the seed paper's constraint.
     """
 
     def __init__(
@@ -269,6 +318,7 @@ class TuningProblem:
         workspace: Workspace,
         g: float = GRAVITY,
         sharpness: float = SHARPNESS,
+        f_bound: float | None = None,
     ) -> None:
         if not scenarios:
             raise ValueError("tuning needs at least one scenario")
@@ -290,6 +340,10 @@ class TuningProblem:
             for signal, bound in WORKSPACE_FIELDS
             if (limit := getattr(workspace, bound)) is not None
         }
+        if f_bound is not None and not (math.isfinite(f_bound) and f_bound > 0):
+            raise ValueError(f"f_bound must be a positive number of m/s^2, got {f_bound!r}")
+        self.f_bound = f_bound
+        self.constraint_names = [*self.limits, *([WORST_CASE] if f_bound is not None else [])]
         self._cache: dict[bytes, Evaluation] = {}
         self.n_simulations = 0
         self.best: tuple[float, FloatArray] | None = None
@@ -329,6 +383,9 @@ class TuningProblem:
             x = np.concatenate(signals[name]) / limit
             peak[name] = float(np.max(np.abs(x)))
             smooth[name] = float(logsumexp(np.concatenate((b * x, -b * x))) / b)
+        if self.f_bound is not None:
+            bound = worst_case_sway(config, self.dt, self.f_bound) / self.workspace.y_max
+            peak[WORST_CASE] = smooth[WORST_CASE] = bound  # already smooth in p
         return Evaluation(cost=float(np.mean(costs)), peak=peak, smooth_peak=smooth)
 
     def evaluate(self, u: ArrayLike) -> Evaluation:
@@ -363,10 +420,11 @@ class TuningProblem:
         """
 
         def margin(name: str) -> Callable[[FloatArray], float]:
-            return lambda u: -math.log(self.evaluate(u).smooth_peak[name])
+            # (a zero bound, k_hp = 0, is as far inside as it gets)
+            return lambda u: -math.log(max(self.evaluate(u).smooth_peak[name], 1e-12))
 
         out = []
-        for name in self.limits:
+        for name in self.constraint_names:
             fun = margin(name)
             out.append({"type": "ineq", "fun": fun, "jac": self.gradient(fun, step)})
         return out
@@ -611,6 +669,11 @@ def tuned_document(
             "cost": ev.cost,
             "baseline_costs": result.baseline_costs,
             "peak": {name: ev.peak[name] * limits[name] for name in limits},
+            **(
+                {"worst_case_y": ev.peak[WORST_CASE] * problem.workspace.y_max}
+                if WORST_CASE in ev.peak
+                else {}
+            ),
             "peak_share_of_limit": ev.peak,
             "max_tilt_rate": result.max_tilt_rate,
             "simulations": result.n_simulations,
@@ -623,7 +686,15 @@ def tuned_document(
             "slsqp_ftol": result.settings.ftol,
             "objective": "J / J(no motion)",
             "gradient": f"forward differences, step {FD_STEP} of each range",
-            "constraint": "-log(logsumexp(beta [x, -x] / x_max) / beta) >= 0 per bounded x",
+            "constraint": "-log(logsumexp(beta [x, -x] / x_max) / beta) >= 0 per bounded x"
+            + (
+                f", and -log(worst-case |y| / y_max) >= 0 for every input with |f_v| <= "
+                f"{problem.f_bound:.6g} m/s^2 (the largest |f_v| of the runs)"
+                if problem.f_bound is not None
+                else ""
+            ),
+            "workspace_constraint": "worst-case" if problem.f_bound is not None else "runs",
+            "f_bound": problem.f_bound,
             "sharpness_beta": problem.sharpness,
         },
         "command": command,
@@ -637,6 +708,11 @@ def tuned_document(
 
 
 # -- the tune step (mcabench tune ID ...) ------------------------------------------------
+
+
+def input_bound(runs: Sequence[Scenario]) -> float:
+    """The largest |f_v| over ``runs``, m/s^2: the input bound of a worst-case constraint."""
+    return float(max(np.max(np.abs(sc.f_v)) for sc in runs))
 
 
 def _seed_list(text: str) -> list[int]:
@@ -692,6 +768,14 @@ def _parser(alg_id: str, tuned_on: TunedOn) -> argparse.ArgumentParser:
     p.add_argument("--vestibular", choices=sorted(PRESETS), default=DEFAULT_PRESET)
     p.add_argument("--n", type=int, default=TuneSettings.n, help="Sobol points per iteration")
     p.add_argument("--iters", type=int, default=TuneSettings.iters, help="SHGO iterations")
+    p.add_argument(
+        "--constraint",
+        choices=("runs", "worst-case"),
+        default="worst-case" if tuned_on == "train" else "runs",
+        help="where the sway limit must hold: on the runs (the seed paper's constraint), or "
+        "also for every input no larger than the runs' largest |f_y| (a guarantee; default "
+        + ("for training sets)" if tuned_on == "train" else "for training sets, not here)"),
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -783,11 +867,15 @@ def tune_runs(
     label: str = "tune",
     show_progress: bool = False,
     workspace: Workspace | None = None,
+    f_bound: float | None = None,
 ) -> TuneResult:
     """:func:`tune` on ``runs`` with a fresh :class:`TuningProblem` (picklable arguments, so
     that :func:`single_threaded` can run it in another process)."""
     problem = TuningProblem(
-        runs, vestibular=VestibularModel(vestibular, dt), workspace=workspace or Workspace()
+        runs,
+        vestibular=VestibularModel(vestibular, dt),
+        workspace=workspace or Workspace(),
+        f_bound=f_bound,
     )
     bar = _Progress(label, show_progress)
     try:
@@ -847,6 +935,14 @@ def _summary(result: TuneResult, runs: list[Scenario], path: Path) -> str:
         f"no motion {base['no-motion']:.5f})",
         f"  max |y| {ev.peak['y'] * Workspace().y_max:.3f} m ({100 * ev.peak['y']:.1f}% of the "
         f"limit), max tilt rate {math.degrees(result.max_tilt_rate):.3f} deg/s",
+        *(
+            [
+                f"  worst case over every input within the runs' |f_y|: |y| <= "
+                f"{ev.peak[WORST_CASE] * Workspace().y_max:.3f} m"
+            ]
+            if WORST_CASE in ev.peak
+            else []
+        ),
         f"  {params}" + ("   (* on a bound)" if result.at_bounds else ""),
         f"  wrote {path}",
     ]
@@ -864,6 +960,8 @@ def _file_command(alg_id: str, args: argparse.Namespace, source: str) -> str:
         extra += f" --n {args.n}"
     if args.iters != TuneSettings.iters:
         extra += f" --iters {args.iters}"
+    if args.constraint != ("worst-case" if alg_id.endswith("-train") else "runs"):
+        extra += f" --constraint {args.constraint}"
     if Path(args.out).resolve() != TUNED_DIR.resolve():
         extra += f" --out {args.out}"
     return f"mcabench tune {alg_id} {source}{extra}"
@@ -906,15 +1004,27 @@ def tune_step(argv: Sequence[str], *, alg_id: str, tuned_on: TunedOn) -> int:
             dt=args.dt,
         )
         label = name.removesuffix(".json")
+        f_bound = input_bound(runs) if args.constraint == "worst-case" else None
         try:
             result = single_threaded(
-                tune_runs, runs, args.vestibular, args.dt, settings, label, not args.quiet
+                tune_runs,
+                runs,
+                args.vestibular,
+                args.dt,
+                settings,
+                label,
+                not args.quiet,
+                None,
+                f_bound,
             )
         except TuningError as exc:
             print(f"mcabench tune {alg_id}: {label}: {exc}", file=sys.stderr)
             return 1
         problem = TuningProblem(
-            runs, vestibular=VestibularModel(args.vestibular, args.dt), workspace=Workspace()
+            runs,
+            vestibular=VestibularModel(args.vestibular, args.dt),
+            workspace=Workspace(),
+            f_bound=f_bound,
         )
         command = _file_command(alg_id, args, source)
         doc = tuned_document(result, problem, tuned_on=tuned_on, algorithm=alg_id, command=command)
@@ -928,12 +1038,14 @@ __all__ = [
     "FIXED",
     "PARAMETERS",
     "SHARPNESS",
+    "WORST_CASE",
     "Evaluation",
     "TuneResult",
     "TuneSettings",
     "TunedParameter",
     "TuningError",
     "TuningProblem",
+    "input_bound",
     "search_vector",
     "single_threaded",
     "tilt_rate",
@@ -943,4 +1055,5 @@ __all__ = [
     "tuned_document",
     "vectorised_trajectory",
     "washout_config",
+    "worst_case_sway",
 ]

@@ -14,7 +14,7 @@ import pytest
 from mcabench import CueingInput, CueingSetup, PlatformCommand, PlatformState, Scenario
 from mcabench.algorithms.ppo.config import MDPConfig
 from mcabench.algorithms.ppo.mdp import observation, reward_terms
-from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, NumpyPolicy
+from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, MLP_POLICY, NumpyPolicy
 from mcabench.runner import RunConfig, make_setup, run, simulate
 
 gym = pytest.importorskip("gymnasium")
@@ -226,20 +226,21 @@ def test_policy_file_roundtrip(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("mode", ["rest", "odd", "offset"])
 def test_zero_state_gives_zero_action(mode: ZeroMode) -> None:
-    alg = PPOCueing(PPOConfig(zero_mode=mode))
+    alg = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode=mode))
     np.testing.assert_array_equal(alg.action(np.zeros(8)), np.zeros(2))
     raw = np.clip(alg.policy.mean(np.zeros(8)), -1, 1)
     assert np.max(np.abs(raw)) > 0  # the network alone would drift
 
 
 def test_odd_mode_is_odd() -> None:
-    alg = PPOCueing(PPOConfig(zero_mode="odd"))
+    alg = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="odd"))
     x = np.random.default_rng(2).normal(size=8)
     np.testing.assert_allclose(alg.action(-x), -alg.action(x), atol=1e-15)
 
 
 def test_rest_mode_is_the_raw_policy_once_moving(dlc: Scenario) -> None:
-    rest, raw = PPOCueing(PPOConfig(zero_mode="rest")), PPOCueing(PPOConfig(zero_mode="raw"))
+    rest = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="rest"))
+    raw = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="raw"))
     a, b = run(rest, dlc).trajectory, run(raw, dlc).trajectory
     assert a is not None and b is not None
     first = int(np.flatnonzero(dlc.f_v != 0.0)[0])  # the first cue
@@ -316,8 +317,8 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 5 target not reached: the shipped policy (57 M steps, odd mode) has "
-    "sensed-f Pearson 0.862 on the DLC; the raw policy reaches 0.961 but fails the zero check",
+    reason="issue 5 target not reached: the shipped policy (57 M steps, odd actor) has "
+    "sensed-f Pearson 0.901 on the DLC (the plain MLP policy: 0.862 in odd mode)",
 )
 def test_shipped_policy_dlc_pearson_target(dlc_rows: tuple[dict, dict]) -> None:
     assert dlc_rows[0]["sensed_f_pearson"] >= 0.95

@@ -5,10 +5,14 @@ Each step builds the MDP's state from the measured platform and the step's refer
 (``inp.platform.a``, ``inp.platform.omega``): the same system the policy was trained on.
 No torch, no SB3: only the ``.npz`` weights (:mod:`.policy`).
 
-Zero reference, zero motion. The trained network's mean at the neutral state is not zero
-(the shipped policy's is ``[0.32, 2.19]`` before clipping), and since the action is a rate it
-integrates: with a zero reference the policy as learnt leaves neutral and settles in a small
-limit cycle around y = -0.47 m. ``zero_mode`` chooses what to do about it:
+Zero reference, zero motion. The shipped policies were trained with an actor that is odd by
+construction (:mod:`.odd_policy`, ``mcabench train ppo --odd-actor``): its action at the zero
+state is exactly zero, and every ``zero_mode`` below then runs it as trained. A policy
+trained with SB3's plain ``MlpPolicy`` (``policy/ppo-lateral-mlp-seed0.npz``, kept for
+comparison) is not: its mean at the neutral state is ``[0.32, 2.19]`` before clipping, and
+since the action is a rate it integrates; with a zero reference it leaves neutral and
+settles in a small limit cycle around y = -0.47 m. ``zero_mode`` chooses what to do about
+it:
 
 - ``"odd"`` (default): the odd part of the mean, ``(pi(s) - pi(-s)) / 2``. The MDP is
   mirror-symmetric (negate every signal: dynamics, reward and lane-change distribution are
@@ -90,7 +94,7 @@ class PPOCueing(CueingAlgorithm):
     """
 
     id: ClassVar[str] = "ppo"
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"  # 2: odd-actor policies (the shipped ones)
     preview_steps = 0  # the state already holds the step's reference, the paper's f_v(t+1)
 
     def __init__(self, config: PPOConfig | None = None) -> None:
@@ -129,7 +133,7 @@ class PPOCueing(CueingAlgorithm):
     def describe(self) -> dict[str, Any]:
         """Configuration and the policy's training record, as recorded in results."""
         meta = self.policy.meta
-        keys = ("command", "seed", "timesteps", "sensed_reward")
+        keys = ("command", "seed", "timesteps", "sensed_reward", "actor")
         return {
             **asdict(self.config),
             "training": {k: meta[k] for k in keys if k in meta},

@@ -30,7 +30,11 @@ POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
 DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-seed0.npz"
-"""The policy the ``ppo`` algorithm loads by default."""
+"""The policy the ``ppo`` algorithm loads by default (trained with an odd actor)."""
+
+MLP_POLICY = POLICY_DIR / "ppo-lateral-mlp-seed0.npz"
+"""The same training with SB3's plain ``MlpPolicy`` (not odd), kept for comparison: the
+``zero_mode`` settings of the ``ppo`` algorithm exist for policies like it."""
 
 
 @dataclass(frozen=True)

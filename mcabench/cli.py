@@ -180,11 +180,15 @@ def _require_known(kind: str, ids: Sequence[str], known: Sequence[str]) -> None:
         )
 
 
+STEAL_WARNING = 0.02
+"""Hypervisor steal share above which ``mcabench run`` warns that latency is not clean."""
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``mcabench run``."""
     from mcabench import registry
     from mcabench.board import build_matrix, run_matrix
-    from mcabench.results import format_table, write_board, write_results
+    from mcabench.results import cpu_times, format_table, steal_share, write_board, write_results
     from mcabench.runner import RunConfig
     from mcabench.scenario_file import ScenarioFileError, load_scenario_file
     from mcabench.workers import Limits
@@ -215,6 +219,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     cached = {} if args.force else _finished_rows(args.out)
     start = time.perf_counter()
+    host_start = cpu_times()
     finished: dict[int, RunResult] = {}
 
     def record(index: int, row: RunResult) -> None:
@@ -227,7 +232,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         # Incremental: whatever happens next, the finished rows are on disk.
-        write_results(args.out, [finished[i] for i in sorted(finished)], config, complete=False)
+        done = [finished[i] for i in sorted(finished)]
+        write_results(args.out, done, config, complete=False, host_since=host_start)
 
     if args.ray_address and args.executor != "ray":
         raise UsageError("--ray-address needs --executor ray")
@@ -248,15 +254,25 @@ def cmd_run(args: argparse.Namespace) -> int:
             )  # fmt: skip
     except BoardInterrupted as exc:
         done = [finished[i] for i in sorted(finished)]
-        write_board(args.out, done, config, complete=False, interrupted=exc.name)
+        write_board(
+            args.out, done, config, complete=False, interrupted=exc.name, host_since=host_start
+        )
         print(
             f"mcabench: interrupted by {exc.name}: {len(done)} of {len(tasks)} rows saved in "
             f"{args.out / 'results.json'}; run the same command again to resume",
             file=sys.stderr,
         )
         return 128 + exc.signum
-    write_board(args.out, rows, config)
+    write_board(args.out, rows, config, host_since=host_start)
     print(format_table(rows))
+    steal = steal_share(host_start, cpu_times())
+    if steal is not None and steal > STEAL_WARNING and any(r.key not in cached for r in rows):
+        print(
+            f"\nnote: the hypervisor took {100 * steal:.0f}% of this machine's CPU time during "
+            "the board (steal): wall latency and deadline misses include its stalls; compare "
+            "step_cpu_us, or run again on a quieter host",
+            file=sys.stderr,
+        )
     if not args.no_plots:
         from mcabench.plotting import plot_board
 

@@ -75,8 +75,36 @@ def git_sha() -> str | None:
     return sha if out.returncode == 0 and sha else None
 
 
-def machine_info() -> dict[str, Any]:
-    """What the latency numbers were measured on."""
+def cpu_times(stat: str | Path = "/proc/stat") -> tuple[int, int] | None:
+    """``(steal, total)`` CPU time of the whole machine so far, in clock ticks, or ``None``
+    where there is no Linux ``/proc/stat``.
+
+    Steal is time a virtual machine's CPUs were ready to run but the hypervisor ran
+    something else: on a shared host it stretches ``step()`` wall times without any process
+    of this machine being busy, so a board records its share (:func:`machine_info`).
+    """
+    try:
+        with open(stat, encoding="ascii") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    # user nice system idle iowait irq softirq steal [guest guest_nice: already in user]
+    ticks = [int(x) for x in fields[1:9]]
+    return ticks[7], sum(ticks)
+
+
+def steal_share(since: tuple[int, int] | None, now: tuple[int, int] | None) -> float | None:
+    """Share of the machine's CPU time the hypervisor took between two :func:`cpu_times`."""
+    if since is None or now is None or now[1] <= since[1]:
+        return None
+    return round((now[0] - since[0]) / (now[1] - since[1]), 4)
+
+
+def machine_info(since: tuple[int, int] | None = None) -> dict[str, Any]:
+    """What the latency numbers were measured on; with ``since`` (:func:`cpu_times` at the
+    start of the board) also ``steal_share``, the hypervisor's share of the CPU time since."""
     cpu = platform.processor() or ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -92,6 +120,7 @@ def machine_info() -> dict[str, Any]:
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "numpy": np.__version__,
+        **({"steal_share": steal_share(since, cpu_times())} if since is not None else {}),
     }
 
 
@@ -113,13 +142,15 @@ def run_config_json(config: RunConfig) -> dict[str, Any]:
     }
 
 
-def results_document(rows: Sequence[RunResult], config: RunConfig) -> dict[str, Any]:
-    """The whole results.json content."""
+def results_document(
+    rows: Sequence[RunResult], config: RunConfig, host_since: tuple[int, int] | None = None
+) -> dict[str, Any]:
+    """The whole results.json content (``host_since``: :func:`cpu_times` at the start)."""
     return {
         "schema": SCHEMA,
         "mcabench_version": mcabench.__version__,
         "git_sha": git_sha(),
-        "machine": machine_info(),
+        "machine": machine_info(host_since),
         "settings": run_config_json(config),
         "runs": [r.to_json() for r in rows],
         "summary": [g.to_json() for g in summarise(rows)],
@@ -230,9 +261,12 @@ def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     return "\n".join(lines)
 
 
-def leaderboard_markdown(rows: Sequence[RunResult], config: RunConfig) -> str:
+def leaderboard_markdown(
+    rows: Sequence[RunResult], config: RunConfig, host_since: tuple[int, int] | None = None
+) -> str:
     """leaderboard.md: the ranked table, every metric, the settings and the machine."""
-    info = machine_info()
+    info = machine_info(host_since)
+    steal = info.get("steal_share")
     parts = [
         "# mcabench leaderboard",
         "",
@@ -241,7 +275,13 @@ def leaderboard_markdown(rows: Sequence[RunResult], config: RunConfig) -> str:
         f"workspace |y| <= {config.workspace.y_max} m, "
         f"|phi| <= {config.workspace.phi_max:.4f} rad.",
         f"Machine: {info['cpu'] or info['machine']}, {info['cores']} cores, "
-        f"Python {info['python']}.",
+        f"Python {info['python']}"
+        + (
+            f"; the hypervisor took {100 * steal:.1f}% of its CPU time during the board "
+            "(steal: it stretches wall latency, docs/leaderboard.md)."
+            if steal is not None
+            else "."
+        ),
         "",
         "Ranked per scenario by J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s) "
         "(lower is better). Over several seeds a value is the mean over seeds and [lo, hi] its "
@@ -280,9 +320,11 @@ def write_results(
     *,
     complete: bool = True,
     interrupted: str | None = None,
+    host_since: tuple[int, int] | None = None,
 ) -> Path:
-    """Write results.json (atomically) with ``rows``; ``complete`` False for a partial board."""
-    doc = results_document(rows, config)
+    """Write results.json (atomically) with ``rows``; ``complete`` False for a partial board.
+    ``host_since``: :func:`cpu_times` when the board started (for ``machine.steal_share``)."""
+    doc = results_document(rows, config, host_since)
     doc["complete"] = complete
     doc["interrupted"] = interrupted
     path = Path(out) / "results.json"
@@ -297,11 +339,14 @@ def write_board(
     *,
     complete: bool = True,
     interrupted: str | None = None,
+    host_since: tuple[int, int] | None = None,
 ) -> Path:
     """Write results.json and leaderboard.md under ``out``; rows' trajectories are saved
     as the rows finish (:func:`save_trajectory`)."""
-    path = write_results(out, rows, config, complete=complete, interrupted=interrupted)
-    atomic_write_text(Path(out) / "leaderboard.md", leaderboard_markdown(rows, config))
+    path = write_results(
+        out, rows, config, complete=complete, interrupted=interrupted, host_since=host_since
+    )
+    atomic_write_text(Path(out) / "leaderboard.md", leaderboard_markdown(rows, config, host_since))
     return path
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -58,3 +60,24 @@ def test_groups_average_over_seeds_and_skip_nulls_and_failures() -> None:
     assert "2.0000 [" in line_a and "1 failed, 2 ok" in line_a
     # b (J 0.5) ranks above a (J 2.0).
     assert table.index(" b ") < table.index(" a ")
+
+
+def test_steal_share_from_proc_stat(tmp_path: Path) -> None:
+    from mcabench.results import cpu_times, machine_info, steal_share
+
+    def stat(user: int, idle: int, steal: int) -> Path:
+        path = tmp_path / f"stat-{user}-{idle}-{steal}"
+        # user nice system idle iowait irq softirq steal guest guest_nice
+        path.write_text(f"cpu  {user} 0 10 {idle} 0 0 0 {steal} 7 0\ncpu0 1 2 3\n")
+        return path
+
+    before = cpu_times(stat(100, 800, 50))
+    after = cpu_times(stat(250, 1000, 100))
+    assert before == (50, 960) and after == (100, 1360)  # guest time is already in user
+    assert steal_share(before, after) == pytest.approx(50 / 400)
+    assert steal_share(None, after) is None and steal_share(after, before) is None
+    assert cpu_times(tmp_path / "missing") is None
+    bad = tmp_path / "bad"
+    bad.write_text("intr 1 2 3\n")
+    assert cpu_times(bad) is None
+    assert "steal_share" not in machine_info()  # only when a board's start is given

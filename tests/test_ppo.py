@@ -395,3 +395,45 @@ def test_setup_dt_must_match_the_policy() -> None:
     setup = CueingSetup(dt=0.01, workspace=RunConfig().workspace, vestibular=VestibularModel())
     with pytest.raises(ValueError, match=r"trained at dt=0\.012"):
         alg.reset(setup=setup)
+
+
+SMALL_TRAINING = ["--timesteps", "256", "--n-envs", "2", "--n-steps", "128", "--batch-size", "64"]
+
+
+def test_several_seeds_run_as_parallel_single_seed_jobs(tmp_path: Path) -> None:
+    """``--seeds 0,1 --jobs 2``: each job is the single-seed command (its record says so) and
+    gives the same policy as that command run on its own; the seeds differ."""
+    import json
+    import shlex
+
+    from mcabench.algorithms.ppo.train import seed_argv, train_main
+
+    many = tmp_path / "many"
+    argv = [*SMALL_TRAINING, "--seeds", "0,1", "--jobs", "2", "--out", str(many)]
+    assert train_main(argv) == 0
+    one = [*SMALL_TRAINING, "--no-progress", "--seed", "1", "--out", str(tmp_path / "one")]
+    assert train_main(one) == 0
+    p0, p1 = (NumpyPolicy.load(many / f"seed{s}" / "policy.npz") for s in (0, 1))
+    alone = NumpyPolicy.load(tmp_path / "one" / "policy.npz")
+    for (w, b), (w1, b1) in zip(p1.weights, alone.weights, strict=True):
+        np.testing.assert_array_equal(w, w1)
+        np.testing.assert_array_equal(b, b1)
+    assert not np.array_equal(p0.weights[0][0], p1.weights[0][0])
+    record = json.loads((many / "seed1" / "policy.json").read_text())
+    assert record["seed"] == 1
+    expected = [*seed_argv(argv, 1, many), "--no-progress"]
+    assert record["command"] == "mcabench train ppo " + shlex.join(expected)
+    assert "--seeds" not in record["command"] and "--jobs" not in record["command"]
+
+
+def test_fan_out_options_need_seeds() -> None:
+    from mcabench.algorithms.ppo.train import seed_argv, train_main
+
+    assert train_main([*SMALL_TRAINING, "--jobs", "2"]) == 2
+    assert train_main([*SMALL_TRAINING, "--executor", "ray"]) == 2
+    assert train_main([*SMALL_TRAINING, "--seeds", "0,1", "--resume", "x.zip"]) == 2
+    assert train_main([*SMALL_TRAINING, "--seeds", "0-x"]) == 2
+    argv = ["--seeds=0,1", "--out", "o", "--executor=ray", "--ray-address", "a:1", "--seed", "3"]
+    assert seed_argv(["--timesteps", "9", *argv], 4, Path("o")) == [
+        "--timesteps", "9", "--seed", "4", "--out", str(Path("o") / "seed4")
+    ]  # fmt: skip

@@ -45,3 +45,26 @@ def test_ray_and_local_pool_give_identical_metrics(tmp_path: Path) -> None:
 def test_ray_address_needs_the_ray_executor(capsys: Any) -> None:
     assert main(["run", "--ray-address", "127.0.0.1:6379"]) == 2
     assert "--ray-address needs --executor ray" in capsys.readouterr().err
+
+
+EXECUTORS = ("local", "ray")
+
+
+def test_ppo_seeds_on_ray_equal_local_processes(tmp_path: Path) -> None:
+    """Training several PPO seeds uses the same executor: Ray tasks give the policies that
+    local processes give."""
+    pytest.importorskip("stable_baselines3")
+    import numpy as np
+
+    from mcabench.algorithms.ppo.policy import NumpyPolicy
+
+    small = ["--timesteps", "256", "--n-envs", "2", "--n-steps", "128", "--batch-size", "64"]
+    for executor in EXECUTORS:
+        out = tmp_path / executor
+        argv = [*small, "--seeds", "0,1", "--jobs", "2", "--executor", executor, "--out", str(out)]
+        assert main(["train", "ppo", *argv]) == 0
+    for s in (0, 1):
+        a, b = (NumpyPolicy.load(tmp_path / e / f"seed{s}" / "policy.npz") for e in EXECUTORS)
+        for (wa, ba), (wb, bb) in zip(a.weights, b.weights, strict=True):
+            np.testing.assert_array_equal(wa, wb)
+            np.testing.assert_array_equal(ba, bb)

@@ -14,6 +14,12 @@ Output folder (``--out``)::
     policy.npz         the actor exported for numpy inference (what the ``ppo`` algorithm
                        loads; copy it to algorithms/ppo/policy/ to ship it)
 
+With ``--seeds 0,1,2`` one policy is trained per seed, in ``OUT/seed<S>/``, as independent
+jobs on the board's executors: ``--jobs N`` local processes, or ``--executor ray
+[--ray-address ADDR]`` Ray tasks (each writes its folder where it runs, so a cluster needs
+``--out`` on a shared file system). Each job is exactly the single-seed command recorded in
+its ``policy.json``.
+
 Needs the ``rl`` extra (torch, gymnasium, stable-baselines3, tqdm).
 """
 
@@ -30,6 +36,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from mcabench.config import parse_seed_list
 
 from .config import MDPConfig
 
@@ -63,6 +71,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--timesteps", type=int, default=PAPER_TIMESTEPS, help="total env steps")
     p.add_argument("--seed", type=int, default=0, help="seed of PPO and the environments")
+    p.add_argument(
+        "--seeds",
+        type=parse_seed_list,
+        default=None,
+        metavar="LIST",
+        help="train one policy per seed (e.g. 0,1,2 or 0-3) into OUT/seed<S>/, as parallel jobs",
+    )
+    p.add_argument(
+        "--jobs", type=int, default=None, help="with --seeds: parallel jobs (default: cores)"
+    )
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="with --seeds")
+    p.add_argument("--ray-address", default=None, help="with --executor ray: a running cluster")
     p.add_argument("--out", type=Path, default=Path("out/ppo-train"), help="output folder")
     p.add_argument("--n-envs", type=int, default=256, help="batched environments")
     p.add_argument(
@@ -355,6 +375,75 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
     return record
 
 
+_FAN_OUT_OPTIONS = ("--seeds", "--jobs", "--executor", "--ray-address", "--seed", "--out")
+
+
+def seed_argv(argv: list[str], seed: int, out: Path) -> list[str]:
+    """The single-seed command line of one job of ``--seeds``: ``argv`` without the
+    fan-out options (and ``--seed``, ``--out``), then ``--seed S --out OUT/seed<S>``."""
+    kept: list[str] = []
+    skip = False
+    for token in argv:
+        if skip:
+            skip = False
+            continue
+        name = token.split("=", 1)[0]
+        if name in _FAN_OUT_OPTIONS:
+            skip = "=" not in token
+            continue
+        kept.append(token)
+    return [*kept, "--seed", str(seed), "--out", str(out / f"seed{seed}")]
+
+
+def _train_job(argv: list[str]) -> int:
+    return train_main(argv)
+
+
+def train_seeds(args: argparse.Namespace, argv: list[str]) -> dict[int, int]:
+    """Run one training per seed of ``args.seeds``; returns each seed's exit status."""
+    import os
+
+    jobs = args.jobs or os.cpu_count() or 1
+    parallel = min(jobs, len(args.seeds)) > 1
+    commands = {}
+    for seed in args.seeds:
+        sub = seed_argv(argv, seed, args.out)
+        if parallel and "--no-progress" not in sub:
+            sub.append("--no-progress")  # interleaved bars from several processes are noise
+        commands[seed] = sub
+    for seed, sub in commands.items():
+        print(f"seed {seed}: mcabench train ppo {shlex.join(sub)}", file=sys.stderr)
+    if args.executor == "ray":
+        try:
+            import ray
+        except ImportError:
+            raise ImportError(
+                "--executor ray needs Ray: pip install -c constraints.txt -e '.[ray]'"
+            ) from None
+        started_here = not ray.is_initialized()
+        if started_here:
+            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            if args.ray_address:
+                kwargs["address"] = args.ray_address
+            else:
+                kwargs["num_cpus"] = jobs
+            ray.init(**kwargs)
+        try:
+            remote = ray.remote(max_retries=0, num_cpus=1)(_train_job)
+            refs = {seed: remote.remote(sub) for seed, sub in commands.items()}
+            return {seed: int(ray.get(ref)) for seed, ref in refs.items()}
+        finally:
+            if started_here:
+                ray.shutdown()
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    # spawn: a fresh interpreter per job, so torch's thread settings are each job's own
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        futures = {seed: pool.submit(_train_job, sub) for seed, sub in commands.items()}
+        return {seed: int(f.result()) for seed, f in futures.items()}
+
+
 def export_checkpoint(checkpoint: Path, out: Path, argv: list[str]) -> dict[str, Any]:
     """Write ``out/policy.npz`` (+ ``policy.json``) from an SB3 checkpoint of this training.
 
@@ -413,6 +502,26 @@ def train_main(argv: list[str]) -> int:
     except ImportError:
         print("mcabench train ppo needs the rl extra: pip install 'mcabench[rl]'", file=sys.stderr)
         return 2
+    fan_out = args.jobs is not None or args.executor != "local" or args.ray_address
+    if args.seeds is None and fan_out:
+        parser.print_usage(sys.stderr)
+        print(
+            "mcabench train ppo: --jobs, --executor and --ray-address need --seeds", file=sys.stderr
+        )
+        return 2
+    if args.seeds is not None:
+        if args.export is not None or args.resume is not None:
+            print("mcabench train ppo: --seeds cannot be combined with --export or --resume",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        if args.jobs is not None and args.jobs < 1:
+            print("mcabench train ppo: --jobs must be positive", file=sys.stderr)
+            return 2
+        status = train_seeds(args, argv)
+        for seed, code in status.items():
+            state = "ok" if code == 0 else f"failed (exit {code})"
+            print(f"seed {seed}: {state}; {args.out / f'seed{seed}' / 'policy.npz'}")
+        return 0 if all(code == 0 for code in status.values()) else 1
     if args.export is not None:
         record = export_checkpoint(args.export, args.out, argv)
         print(f"exported {record['timesteps']} steps to {args.out / 'policy.npz'}")

@@ -48,6 +48,7 @@ from mcabench.algorithms.washout.optimised import (
     tuned_file_name,
     workspace_json,
 )
+from mcabench.config import parse_seed_list
 from mcabench.metrics import SensedSignals, tuning_cost
 from mcabench.platform import PlatformTrajectory, integrate
 from mcabench.results import atomic_write_text
@@ -715,25 +716,6 @@ def input_bound(runs: Sequence[Scenario]) -> float:
     return float(max(np.max(np.abs(sc.f_v)) for sc in runs))
 
 
-def _seed_list(text: str) -> list[int]:
-    seeds: list[int] = []
-    try:
-        for part in text.split(","):
-            part = part.strip()
-            if "-" in part[1:]:
-                lo, hi = part.split("-", 1)
-                seeds.extend(range(int(lo), int(hi) + 1))
-            elif part:
-                seeds.append(int(part))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected seeds like 0,1,2 or 100-104, got {text!r}"
-        ) from None
-    if not seeds or any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"expected non-negative seeds, got {text!r}")
-    return seeds
-
-
 def _parser(alg_id: str, tuned_on: TunedOn) -> argparse.ArgumentParser:
     if tuned_on == "test":
         what = (
@@ -758,7 +740,7 @@ def _parser(alg_id: str, tuned_on: TunedOn) -> argparse.ArgumentParser:
     p.add_argument(
         "--seed" if tuned_on == "test" else "--seeds",
         dest="seeds",
-        type=_seed_list,
+        type=parse_seed_list,
         default=None,
         help="seed(s) of a seeded scenario, e.g. 0,1,2 or 0-4 "
         + ("(default 0; one file each)" if tuned_on == "test" else "(default 100-104)"),

@@ -711,6 +711,10 @@ def tuned_document(
 # -- the tune step (mcabench tune ID ...) ------------------------------------------------
 
 
+DEFAULT_CONSTRAINT: dict[TunedOn, str] = {"test": "runs", "train": "worst-case"}
+"""``--constraint`` by default: the paper's on its own run, the guarantee for a training set."""
+
+
 def input_bound(runs: Sequence[Scenario]) -> float:
     """The largest |f_v| over ``runs``, m/s^2: the input bound of a worst-case constraint."""
     return float(max(np.max(np.abs(sc.f_v)) for sc in runs))
@@ -753,7 +757,7 @@ def _parser(alg_id: str, tuned_on: TunedOn) -> argparse.ArgumentParser:
     p.add_argument(
         "--constraint",
         choices=("runs", "worst-case"),
-        default="worst-case" if tuned_on == "train" else "runs",
+        default=DEFAULT_CONSTRAINT[tuned_on],
         help="where the sway limit must hold: on the runs (the seed paper's constraint), or "
         "also for every input no larger than the runs' largest |f_y| (a guarantee; default "
         + ("for training sets)" if tuned_on == "train" else "for training sets, not here)"),
@@ -931,7 +935,7 @@ def _summary(result: TuneResult, runs: list[Scenario], path: Path) -> str:
     return "\n".join(lines)
 
 
-def _file_command(alg_id: str, args: argparse.Namespace, source: str) -> str:
+def _file_command(alg_id: str, tuned_on: TunedOn, args: argparse.Namespace, source: str) -> str:
     """The command that makes one file again (recorded in it)."""
     extra = ""
     if abs(args.dt - DEFAULT_DT) > 1e-12:
@@ -942,7 +946,7 @@ def _file_command(alg_id: str, args: argparse.Namespace, source: str) -> str:
         extra += f" --n {args.n}"
     if args.iters != TuneSettings.iters:
         extra += f" --iters {args.iters}"
-    if args.constraint != ("worst-case" if alg_id.endswith("-train") else "runs"):
+    if args.constraint != DEFAULT_CONSTRAINT[tuned_on]:
         extra += f" --constraint {args.constraint}"
     if Path(args.out).resolve() != TUNED_DIR.resolve():
         extra += f" --out {args.out}"
@@ -1008,7 +1012,7 @@ def tune_step(argv: Sequence[str], *, alg_id: str, tuned_on: TunedOn) -> int:
             workspace=Workspace(),
             f_bound=f_bound,
         )
-        command = _file_command(alg_id, args, source)
+        command = _file_command(alg_id, tuned_on, args, source)
         doc = tuned_document(result, problem, tuned_on=tuned_on, algorithm=alg_id, command=command)
         path = args.out / name
         atomic_write_text(path, json.dumps(doc, indent=2) + "\n")

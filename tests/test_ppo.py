@@ -388,6 +388,60 @@ def test_checkpoint_and_resume(tmp_path: Path) -> None:
     assert NumpyPolicy.load(tmp_path / "policy.npz").meta["timesteps"] == 4096
 
 
+@pytest.mark.parametrize(
+    ("odd_actor", "options"),
+    [(False, {}), (True, {}), (False, {"ent_coef": 0.01, "clip_range_vf": 0.1, "n_epochs": 2})],
+)
+def test_lean_update_equals_sb3_update(odd_actor: bool, options: dict) -> None:
+    """LeanPPO.train() from the same weights, optimiser state and numpy seed gives SB3's
+    PPO.train() parameters to float32 rounding (3 epochs x 4 minibatches here)."""
+    import copy
+
+    import torch
+    from stable_baselines3 import PPO
+
+    from mcabench.algorithms.ppo.lean_ppo import LeanPPO
+    from mcabench.algorithms.ppo.train import make_model
+
+    model = make_model(
+        BatchedLateralCueing(8, seed=3), n_steps=64, batch_size=128, gamma=0.999, seed=3,
+        odd_actor=odd_actor,
+    )  # fmt: skip
+    assert isinstance(model, LeanPPO)
+    model.n_epochs = options.get("n_epochs", 3)
+    model.ent_coef = options.get("ent_coef", 0.0)
+    if "clip_range_vf" in options:
+        model.clip_range_vf = lambda _: options["clip_range_vf"]
+    model.learn(total_timesteps=512)  # fills the rollout buffer (and runs one update)
+    weights = copy.deepcopy(model.policy.state_dict())
+    adam = copy.deepcopy(model.policy.optimizer.state_dict())
+
+    def update(train: object) -> torch.Tensor:
+        model.policy.load_state_dict(weights)
+        model.policy.optimizer.load_state_dict(copy.deepcopy(adam))  # Adam updates it in place
+        np.random.seed(11)  # noqa: NPY002 (the global generator both updates shuffle with)
+        train(model)  # type: ignore[operator]
+        return torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+
+    before, sb3, lean = update(lambda _: None), update(PPO.train), update(LeanPPO.train)
+    moved = (sb3 - before).abs().max().item()
+    assert moved > 1e-3  # the update did something
+    assert torch.allclose(lean, sb3, rtol=0, atol=1e-6), (lean - sb3).abs().max().item()
+
+
+def test_lean_update_refuses_what_it_does_not_implement() -> None:
+    from mcabench.algorithms.ppo.lean_ppo import lean_ppo_class
+    from mcabench.algorithms.ppo.train import make_model
+
+    model = make_model(BatchedLateralCueing(2, seed=0), n_steps=8, batch_size=16, gamma=0.99,
+                       seed=0)  # fmt: skip
+    model.use_sde = True
+    with pytest.raises(NotImplementedError, match="diagonal Gaussian"):
+        model.train()
+    with pytest.raises(ValueError, match="unknown update"):
+        lean_ppo_class("fast")
+
+
 def test_setup_dt_must_match_the_policy() -> None:
     from mcabench.vestibular import VestibularModel
 

@@ -102,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument(
+        "--update",
+        choices=("lean", "sb3"),
+        default="lean",
+        help="PPO update loop: lean (the same update, faster; lean_ppo.py) or SB3's own train()",
+    )
+    p.add_argument(
         "--norm-reward",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -256,21 +262,28 @@ def make_model(
     seed: int,
     log_std_init: float = 0.0,
     odd_actor: bool = False,
+    update: str = "lean",
 ) -> Any:
     """SB3 PPO with the paper's network and hyperparameters on ``venv``.
 
     ``odd_actor`` swaps SB3's ``MlpPolicy`` for :class:`.odd_policy.OddActorCriticPolicy`
-    (the same nets, the actor's mean made odd in the state).
+    (the same nets, the actor's mean made odd in the state). ``update="lean"`` gives
+    :class:`.lean_ppo.LeanPPO` with torch's fused Adam (one kernel for all parameters,
+    SB3's ``eps=1e-5``); ``"sb3"`` SB3's ``PPO`` as it is.
     """
     import torch
-    from stable_baselines3 import PPO
+
+    from .lean_ppo import lean_ppo_class
 
     policy: Any = "MlpPolicy"
     if odd_actor:
         from .odd_policy import OddActorCriticPolicy
 
         policy = OddActorCriticPolicy
-    return PPO(
+    optimizer: dict[str, Any] = {}
+    if update == "lean":
+        optimizer["optimizer_kwargs"] = {"eps": 1e-5, "fused": True}
+    return lean_ppo_class(update)(
         policy,
         venv,
         n_steps=n_steps,
@@ -280,6 +293,7 @@ def make_model(
             "net_arch": {"pi": [64, 64], "vf": [64, 64]},
             "activation_fn": torch.nn.ReLU,
             "log_std_init": log_std_init,
+            **optimizer,
         },
         seed=seed,
         device="cpu",
@@ -290,8 +304,8 @@ def make_model(
 def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
     """Run the training of ``args``; returns the record saved with the policy."""
     import torch
-    from stable_baselines3 import PPO
 
+    from .lean_ppo import lean_ppo_class
     from .policy import NumpyPolicy
     from .vecenv import BatchedLateralCueing
 
@@ -313,7 +327,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
         return venv
 
     if args.resume is not None:
-        model = PPO.load(args.resume, device="cpu")
+        model = lean_ppo_class(args.update).load(args.resume, device="cpu")
         # Fresh episodes after a resume (the generators' states are not in the checkpoint).
         venv_seed = args.seed + 1_000_003 * (model.num_timesteps // (n_steps * args.n_envs))
         venv = make_venv(venv_seed)
@@ -333,6 +347,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
             seed=args.seed,
             log_std_init=args.log_std_init,
             odd_actor=args.odd_actor,
+            update=args.update,
         )
     remaining = max(0, args.timesteps - model.num_timesteps)
     start = {
@@ -342,6 +357,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
         "norm_reward": args.norm_reward,
         "log_std_init": args.log_std_init,
         "actor": "odd" if args.odd_actor else "mlp",
+        "update": args.update,
     }
     (out / "train.json").write_text(json.dumps(start, indent=2) + "\n")
     log = _callbacks(out, args.checkpoint_every, not args.no_progress, args.timesteps)

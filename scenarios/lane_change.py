@@ -214,16 +214,22 @@ def lane_change_section(
     return f, w
 
 
-def sample_section(rng: np.random.Generator, dt: float) -> LaneChangeSection:
+def sample_section(
+    rng: np.random.Generator,
+    dt: float,
+    amplitude_range: tuple[float, float] = AMPLITUDE_RANGE,
+) -> LaneChangeSection:
     """Draw one section's parameters (the distribution of the module docstring).
 
     Consumes exactly three draws of ``rng``: amplitude, direction, start time.
+    ``amplitude_range`` replaces the bounds of the amplitude factor (a training option of
+    the PPO MDP; the ``lane-change-random`` scenario always uses ``AMPLITUDE_RANGE``).
     """
     n = section_steps(dt)
     n_tpl = len(lane_change_template(dt)[0])
     if n_tpl > n:
         raise ValueError(f"dt={dt!r}: the template ({n_tpl} steps) is longer than a section")
-    amplitude = float(rng.uniform(*AMPLITUDE_RANGE))
+    amplitude = float(rng.uniform(*amplitude_range))
     direction: Literal[1, -1] = 1 if rng.random() < 0.5 else -1
     start_time = float(rng.uniform(0.0, (n - n_tpl) * dt))
     start_step = min(round(start_time / dt), n - n_tpl)

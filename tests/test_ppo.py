@@ -96,6 +96,27 @@ def test_episode_is_five_sections_and_ends_at_the_limit() -> None:
     assert reward < -9000
 
 
+def test_amplitude_range_sets_the_training_lane_changes() -> None:
+    """The template's peak |f_y| is 1.80 m/s^2: the default factor U(0.3, 1) stays below it,
+    U(1.3, 1.4) gives every section a peak in [1.3, 1.4] x 1.80."""
+    from mcabench.algorithms.ppo.mdp import episode_reference
+    from mcabench.scenarios.lane_change import section_steps
+
+    n = section_steps(0.012)
+    for bounds, lo, hi in [(None, 0.3 * 1.79, 1.801), ((1.3, 1.4), 1.3 * 1.79, 1.4 * 1.801)]:
+        config = MDPConfig() if bounds is None else MDPConfig(amplitude_range=bounds)
+        for seed in range(3):
+            f_v, _ = episode_reference(np.random.default_rng(seed), config)
+            peaks = np.abs(f_v.reshape(5, n)).max(axis=1)
+            assert np.all((peaks >= lo) & (peaks <= hi)), (bounds, peaks)
+    assert MDPConfig.from_dict(MDPConfig(amplitude_range=(0.3, 1.4)).to_dict()).amplitude_range == (
+        0.3,
+        1.4,
+    )
+    with pytest.raises(ValueError, match="amplitude_range"):
+        MDPConfig(amplitude_range=(1.0, 0.5))
+
+
 # -- the batched VecEnv -------------------------------------------------------------------
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.config import config_from_dict
+from mcabench.scenarios.lane_change import AMPLITUDE_RANGE
 from mcabench.types import DEFAULT_DT, GRAVITY
 from mcabench.vestibular import DEFAULT_PRESET, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 
@@ -67,6 +68,10 @@ class MDPConfig:
         Gravity, m/s^2.
     n_sections : int
         Lane-change sections per episode (paper 5, each 20.004 s).
+    amplitude_range : tuple of 2 floats
+        Bounds of each section's amplitude factor (times the 2.84 m, 1.8 m/s^2 template).
+        The default is the ``lane-change-random`` scenario's U(0.3, 1.0); the paper varies
+        the amplitude "stochastically" without giving bounds.
     sensed_reward : bool
         Compute r_f, r_omega and r_F on vestibular-sensed signals (simulator and vehicle
         through the same model) instead of the raw ones: the paper's stated future work.
@@ -90,6 +95,7 @@ class MDPConfig:
     dt: float = DEFAULT_DT
     g: float = GRAVITY
     n_sections: int = 5
+    amplitude_range: tuple[float, float] = AMPLITUDE_RANGE
     sensed_reward: bool = False
     vestibular: str = DEFAULT_PRESET
 
@@ -97,9 +103,16 @@ class MDPConfig:
         if len(self.obs_scale) != len(OBS_NAMES):
             raise ValueError(f"MDPConfig.obs_scale needs {len(OBS_NAMES)} entries")
         object.__setattr__(self, "obs_scale", tuple(float(x) for x in self.obs_scale))
+        lo, hi = (float(x) for x in self.amplitude_range)  # two entries, or this raises
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+            raise ValueError(
+                f"MDPConfig.amplitude_range must be (low, high) with 0 <= low <= high, "
+                f"got {self.amplitude_range!r}"
+            )
+        object.__setattr__(self, "amplitude_range", (lo, hi))
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("sensed_reward", "vestibular"):
+            if f.name in ("sensed_reward", "vestibular", "amplitude_range"):
                 continue
             values = value if isinstance(value, tuple) else (value,)
             for x in values:
@@ -119,12 +132,14 @@ class MDPConfig:
         """JSON-serialisable record (saved with every policy)."""
         d = asdict(self)
         d["obs_scale"] = list(self.obs_scale)
+        d["amplitude_range"] = list(self.amplitude_range)
         return d
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
         values = dict(values)
-        if "obs_scale" in values:  # JSON gives a list
-            values["obs_scale"] = tuple(values["obs_scale"])
+        for name in ("obs_scale", "amplitude_range"):  # JSON gives lists
+            if name in values:
+                values[name] = tuple(values[name])
         return config_from_dict(cls, values)

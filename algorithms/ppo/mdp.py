@@ -132,7 +132,7 @@ def episode_reference(rng: np.random.Generator, config: MDPConfig) -> tuple[Floa
 
     The sections are drawn with :func:`mcabench.scenarios.lane_change.sample_section` (three
     draws of ``rng`` each) and built with ``lane_change_section``: the distribution of the
-    ``lane-change-random`` scenario.
+    ``lane-change-random`` scenario (with ``config.amplitude_range`` as the amplitude bounds).
 
     Returns
     -------
@@ -141,7 +141,7 @@ def episode_reference(rng: np.random.Generator, config: MDPConfig) -> tuple[Floa
     """
     parts = []
     for _ in range(config.n_sections):
-        s = sample_section(rng, config.dt)
+        s = sample_section(rng, config.dt, config.amplitude_range)
         parts.append(
             lane_change_section(
                 dt=config.dt, amplitude=s.amplitude, direction=s.direction, start_step=s.start_step

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import platform
 import shlex
@@ -96,6 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", type=Path, default=None, help="checkpoint .zip to continue from")
     p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
     p.add_argument(
+        "--amplitude-range",
+        type=_amplitude_range,
+        default=None,
+        metavar="LO,HI",
+        help="bounds of the lane changes' amplitude factor (default 0.3,1.0, the scenario's)",
+    )
+    p.add_argument(
         "--odd-actor",
         action="store_true",
         help="train an actor that is odd by construction, mu(-s) = -mu(s) (odd_policy.py)",
@@ -125,6 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="only export CHECKPOINT (.zip) to OUT/policy.npz and exit",
     )
     return p
+
+
+def _amplitude_range(text: str) -> tuple[float, float]:
+    """``--amplitude-range LO,HI`` as two floats with 0 <= LO <= HI."""
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not 0 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, got {text!r}")
+    return lo, hi
 
 
 def _callbacks(out: Path, checkpoint_every: int, progress: bool, total: int) -> Any:
@@ -313,6 +332,8 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     mdp = MDPConfig(sensed_reward=args.sensed_reward)
+    if args.amplitude_range is not None:
+        mdp = dataclasses.replace(mdp, amplitude_range=args.amplitude_range)
     n_steps = args.n_steps or max(1, PAPER_BATCH // args.n_envs)
     venv_seed = args.seed
 

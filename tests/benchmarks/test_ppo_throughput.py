@@ -7,7 +7,7 @@ test run (benchmarks disabled) it runs one tiny update and checks the log it wri
 
 The same figure from the command line::
 
-    mcabench train ppo --timesteps 524288 --out out/ppo-bench --no-progress
+    mcabench train ppo --timesteps 786432 --out out/ppo-bench --no-progress
 """
 
 from __future__ import annotations

@@ -353,6 +353,8 @@ def test_train_cli_usage_errors() -> None:
 
     assert train_main(["--timesteps", "0"]) == 2
     assert train_main(["--no-such-option"]) == 2
+    assert train_main(["--amplitude-range", "1,0.5"]) == 2
+    assert train_main(["--y-max", "0"]) == 2
 
 
 @pytest.mark.slow

@@ -104,6 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="bounds of the lane changes' amplitude factor (default 0.3,1.0, the scenario's)",
     )
     p.add_argument(
+        "--y-max",
+        type=float,
+        default=None,
+        metavar="M",
+        help="sway limit of the training MDP, m (default 1.2, the platform's; less: a reserve)",
+    )
+    p.add_argument(
         "--odd-actor",
         action="store_true",
         help="train an actor that is odd by construction, mu(-s) = -mu(s) (odd_policy.py)",
@@ -320,6 +327,16 @@ def make_model(
     )
 
 
+def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
+    """The MDP of the command line: the paper's, with the options that change it."""
+    changes: dict[str, Any] = {"sensed_reward": args.sensed_reward}
+    if args.amplitude_range is not None:
+        changes["amplitude_range"] = args.amplitude_range
+    if args.y_max is not None:
+        changes["y_max"] = args.y_max
+    return dataclasses.replace(MDPConfig(), **changes)
+
+
 def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
     """Run the training of ``args``; returns the record saved with the policy."""
     import torch
@@ -331,9 +348,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    mdp = MDPConfig(sensed_reward=args.sensed_reward)
-    if args.amplitude_range is not None:
-        mdp = dataclasses.replace(mdp, amplitude_range=args.amplitude_range)
+    mdp = mdp_from_args(args)
     n_steps = args.n_steps or max(1, PAPER_BATCH // args.n_envs)
     venv_seed = args.seed
 
@@ -533,6 +548,12 @@ def train_main(argv: list[str]) -> int:
     if args.timesteps < 1 or args.n_envs < 1 or args.checkpoint_every < 1 or args.threads < 1:
         parser.print_usage(sys.stderr)
         print("mcabench train ppo: counts must be positive", file=sys.stderr)
+        return 2
+    try:
+        mdp_from_args(args)
+    except ValueError as exc:
+        parser.print_usage(sys.stderr)
+        print(f"mcabench train ppo: {exc}", file=sys.stderr)
         return 2
     try:
         import stable_baselines3  # noqa: F401

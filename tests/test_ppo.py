@@ -117,6 +117,33 @@ def test_amplitude_range_sets_the_training_lane_changes() -> None:
         MDPConfig(amplitude_range=(1.0, 0.5))
 
 
+def test_return_share_adds_the_change_back() -> None:
+    """With return_share=1 every section is a lane change and the same change back: the
+    template's net lateral displacement (double integral of f_y, about +-2.84 m x amplitude
+    for a single change, roll terms included) cancels; the default draws the same episodes
+    as before the option existed (no extra generator draws)."""
+    from mcabench.algorithms.ppo.mdp import episode_reference
+    from mcabench.scenarios.lane_change import section_steps
+
+    n, dt = section_steps(0.012), 0.012
+
+    def end_displacement(config: MDPConfig) -> np.ndarray:
+        f_v, _ = episode_reference(np.random.default_rng(4), config)
+        v = np.cumsum(f_v.reshape(5, n), axis=1) * dt
+        return np.cumsum(v, axis=1)[:, -1] * dt
+
+    single = np.abs(end_displacement(MDPConfig()))
+    both = np.abs(end_displacement(MDPConfig(return_share=1.0)))
+    assert np.all(single > 0.5) and np.all(both < 0.02 * single.max())
+    f0, w0 = episode_reference(np.random.default_rng(4), MDPConfig())
+    f1, w1 = episode_reference(np.random.default_rng(4), MDPConfig(return_gap=(3.0, 4.0)))
+    assert np.array_equal(f0, f1) and np.array_equal(w0, w1)
+    with pytest.raises(ValueError, match="return_gap"):
+        MDPConfig(return_share=0.5, return_gap=(3.0, 12.0))  # no room in a 20 s section
+    with pytest.raises(ValueError, match="return_share"):
+        MDPConfig(return_share=1.5)
+
+
 # -- the batched VecEnv -------------------------------------------------------------------
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.config import config_from_dict
-from mcabench.scenarios.lane_change import AMPLITUDE_RANGE
+from mcabench.scenarios.lane_change import AMPLITUDE_RANGE, SECTION_DURATION, TEMPLATE_DURATION
 from mcabench.types import DEFAULT_DT, GRAVITY
 from mcabench.vestibular import DEFAULT_PRESET, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 
@@ -72,6 +72,14 @@ class MDPConfig:
         Bounds of each section's amplitude factor (times the 2.84 m, 1.8 m/s^2 template).
         The default is the ``lane-change-random`` scenario's U(0.3, 1.0); the paper varies
         the amplitude "stochastically" without giving bounds.
+    return_share : float
+        Share of sections that hold a lane change and, ``return_gap`` later, the same change
+        back (an evasive manoeuvre; the paper names "sudden evasive maneuvers or lane
+        changes" as the domain). 0, the default, gives the paper's single lane changes and
+        draws nothing extra from the generator.
+    return_gap : tuple of 2 floats
+        Bounds of the uniform time from the change's start to the return's start, s: 1 to
+        3 times the template's 2.6 s manoeuvre.
     sensed_reward : bool
         Compute r_f, r_omega and r_F on vestibular-sensed signals (simulator and vehicle
         through the same model) instead of the raw ones: the paper's stated future work.
@@ -96,6 +104,8 @@ class MDPConfig:
     g: float = GRAVITY
     n_sections: int = 5
     amplitude_range: tuple[float, float] = AMPLITUDE_RANGE
+    return_share: float = 0.0
+    return_gap: tuple[float, float] = (2.6, 7.8)
     sensed_reward: bool = False
     vestibular: str = DEFAULT_PRESET
 
@@ -110,9 +120,19 @@ class MDPConfig:
                 f"got {self.amplitude_range!r}"
             )
         object.__setattr__(self, "amplitude_range", (lo, hi))
+        g_lo, g_hi = (float(x) for x in self.return_gap)
+        room = SECTION_DURATION - TEMPLATE_DURATION
+        if not (0 < g_lo <= g_hi <= room):
+            raise ValueError(
+                f"MDPConfig.return_gap must be (low, high) with 0 < low <= high <= {room:.3f} s "
+                f"(the room a section leaves after the template), got {self.return_gap!r}"
+            )
+        object.__setattr__(self, "return_gap", (g_lo, g_hi))
+        if not 0 <= self.return_share <= 1:
+            raise ValueError(f"MDPConfig.return_share must be in [0, 1], got {self.return_share!r}")
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("sensed_reward", "vestibular", "amplitude_range"):
+            if f.name in ("sensed_reward", "vestibular", "amplitude_range", "return_gap"):
                 continue
             values = value if isinstance(value, tuple) else (value,)
             for x in values:
@@ -133,13 +153,14 @@ class MDPConfig:
         d = asdict(self)
         d["obs_scale"] = list(self.obs_scale)
         d["amplitude_range"] = list(self.amplitude_range)
+        d["return_gap"] = list(self.return_gap)
         return d
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
         values = dict(values)
-        for name in ("obs_scale", "amplitude_range"):  # JSON gives lists
+        for name in ("obs_scale", "amplitude_range", "return_gap"):  # JSON gives lists
             if name in values:
                 values[name] = tuple(values[name])
         return config_from_dict(cls, values)

@@ -22,7 +22,12 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.scenarios.lane_change import lane_change_section, sample_section, section_steps
+from mcabench.scenarios.lane_change import (
+    lane_change_section,
+    lane_change_template,
+    sample_section,
+    section_steps,
+)
 from mcabench.vestibular import DiscreteStateSpace, VestibularModel
 
 from .config import MDPConfig
@@ -142,12 +147,34 @@ def episode_reference(rng: np.random.Generator, config: MDPConfig) -> tuple[Floa
     parts = []
     for _ in range(config.n_sections):
         s = sample_section(rng, config.dt, config.amplitude_range)
+        if config.return_share > 0 and rng.random() < config.return_share:
+            parts.append(_change_and_return(rng, s.amplitude, s.direction, s.start_step, config))
+            continue
         parts.append(
             lane_change_section(
                 dt=config.dt, amplitude=s.amplitude, direction=s.direction, start_step=s.start_step
             )
         )
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def _change_and_return(
+    rng: np.random.Generator, amplitude: float, direction: int, start_step: int, config: MDPConfig
+) -> tuple[FloatArray, FloatArray]:
+    """A section with the lane change and, ``gap`` seconds after its start, the same change
+    back (the template negated): an evasive manoeuvre. The start drawn for a single lane
+    change is scaled so that both fit in the section. Draws one more number: the gap."""
+    n = section_steps(config.dt)
+    n_tpl = len(lane_change_template(config.dt)[0])
+    gap = round(float(rng.uniform(*config.return_gap)) / config.dt)
+    start = round(start_step * (n - n_tpl - gap) / max(n - n_tpl, 1))
+    f, w = lane_change_section(
+        dt=config.dt, amplitude=amplitude, direction=direction, start_step=start
+    )
+    f_back, w_back = lane_change_section(
+        dt=config.dt, amplitude=amplitude, direction=-direction, start_step=start + gap
+    )
+    return f + f_back, w + w_back
 
 
 def vestibular_model(config: MDPConfig) -> DiscreteStateSpace:

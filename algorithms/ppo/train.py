@@ -104,6 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="bounds of the lane changes' amplitude factor (default 0.3,1.0, the scenario's)",
     )
     p.add_argument(
+        "--return-share",
+        type=float,
+        default=None,
+        metavar="P",
+        help="share of training sections that change lane and back (evasive; default 0)",
+    )
+    p.add_argument(
         "--y-max",
         type=float,
         default=None,
@@ -334,6 +341,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["amplitude_range"] = args.amplitude_range
     if args.y_max is not None:
         changes["y_max"] = args.y_max
+    if args.return_share is not None:
+        changes["return_share"] = args.return_share
     return dataclasses.replace(MDPConfig(), **changes)
 
 

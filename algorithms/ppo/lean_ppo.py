@@ -1,4 +1,4 @@
-"""SB3 PPO with a leaner update loop: the same algorithm, about a third less time per update.
+"""SB3 PPO with a leaner update loop: the same algorithm, a fifth to a quarter less time.
 
 With the paper's settings, SB3's ``PPO.train()`` is about 85 % of a training's time: 10
 epochs of 128 minibatches of 2,048 samples through two 2 x 64 MLPs, on one CPU thread. The

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import platform
 import shlex
@@ -343,7 +342,7 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["y_max"] = args.y_max
     if args.return_share is not None:
         changes["return_share"] = args.return_share
-    return dataclasses.replace(MDPConfig(), **changes)
+    return MDPConfig(**changes)
 
 
 def train(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:

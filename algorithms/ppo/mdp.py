@@ -166,7 +166,8 @@ def _change_and_return(
     change is scaled so that both fit in the section. Draws one more number: the gap."""
     n = section_steps(config.dt)
     n_tpl = len(lane_change_template(config.dt)[0])
-    gap = round(float(rng.uniform(*config.return_gap)) / config.dt)
+    # MDPConfig checks the gap in seconds; rounding to steps may leave it one step too long
+    gap = min(round(float(rng.uniform(*config.return_gap)) / config.dt), n - n_tpl)
     start = round(start_step * (n - n_tpl - gap) / max(n - n_tpl, 1))
     f, w = lane_change_section(
         dt=config.dt, amplitude=amplitude, direction=direction, start_step=start

@@ -123,7 +123,7 @@ def test_return_share_adds_the_change_back() -> None:
     for a single change, roll terms included) cancels; the default draws the same episodes
     as before the option existed (no extra generator draws)."""
     from mcabench.algorithms.ppo.mdp import episode_reference
-    from mcabench.scenarios.lane_change import section_steps
+    from mcabench.scenarios.lane_change import lane_change_section, sample_section, section_steps
 
     n, dt = section_steps(0.012), 0.012
 
@@ -135,9 +135,19 @@ def test_return_share_adds_the_change_back() -> None:
     single = np.abs(end_displacement(MDPConfig()))
     both = np.abs(end_displacement(MDPConfig(return_share=1.0)))
     assert np.all(single > 0.5) and np.all(both < 0.02 * single.max())
-    f0, w0 = episode_reference(np.random.default_rng(4), MDPConfig())
-    f1, w1 = episode_reference(np.random.default_rng(4), MDPConfig(return_gap=(3.0, 4.0)))
-    assert np.array_equal(f0, f1) and np.array_equal(w0, w1)
+    # return_share=0: exactly the scenario's sections, drawn three numbers each
+    rng = np.random.default_rng(4)
+    sections = [sample_section(rng, dt) for _ in range(5)]
+    expected = np.concatenate(
+        [
+            lane_change_section(
+                dt=dt, amplitude=c.amplitude, direction=c.direction, start_step=c.start_step
+            )[0]
+            for c in sections
+        ]
+    )
+    f0, _ = episode_reference(np.random.default_rng(4), MDPConfig(return_gap=(3.0, 4.0)))
+    assert np.array_equal(f0, expected)
     with pytest.raises(ValueError, match="return_gap"):
         MDPConfig(return_share=0.5, return_gap=(3.0, 12.0))  # no room in a 20 s section
     with pytest.raises(ValueError, match="return_share"):
@@ -382,6 +392,7 @@ def test_train_cli_usage_errors() -> None:
     assert train_main(["--no-such-option"]) == 2
     assert train_main(["--amplitude-range", "1,0.5"]) == 2
     assert train_main(["--y-max", "0"]) == 2
+    assert train_main(["--return-share", "2"]) == 2
 
 
 @pytest.mark.slow

@@ -20,6 +20,10 @@ jobs on the board's executors: ``--jobs N`` local processes, or ``--executor ray
 ``--out`` on a shared file system). Each job is exactly the single-seed command recorded in
 its ``policy.json``.
 
+``--select RUN_DIR`` scores every checkpoint of a finished run on held-out validation
+episodes of its training MDP and exports the one the fixed rule of :mod:`.selection` picks
+to ``OUT/policy.npz``, with ``OUT/validation.csv`` (one row per checkpoint).
+
 Needs the ``rl`` extra (torch, gymnasium, stable-baselines3, tqdm).
 """
 
@@ -40,6 +44,7 @@ import numpy as np
 from mcabench.config import parse_seed_list
 
 from .config import MDPConfig
+from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES, VALIDATION_SEED
 
 PAPER_BATCH = 2**18
 """Samples per PPO update (n_steps * n_envs), the paper's "batch size"."""
@@ -144,6 +149,29 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="CHECKPOINT",
         help="only export CHECKPOINT (.zip) to OUT/policy.npz and exit",
+    )
+    p.add_argument(
+        "--select",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="score every checkpoint of the finished run RUN_DIR on held-out validation "
+        "episodes, export the one the fixed rule picks (selection.py) to OUT and exit",
+    )
+    p.add_argument(
+        "--reserve",
+        type=float,
+        default=None,
+        metavar="SHARE",
+        help=f"with --select: share of the sway limit the chosen policy leaves unused on the "
+        f"validation episodes (default {DEFAULT_RESERVE})",
+    )
+    p.add_argument(
+        "--validation-episodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"with --select: episodes per checkpoint (default {VALIDATION_EPISODES})",
     )
     return p
 
@@ -253,10 +281,12 @@ def _read_csv(path: Path) -> list[dict[str, float]]:
         ]
 
 
-def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+def _write_csv(
+    path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...] = CSV_FIELDS
+) -> None:
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
     tmp.replace(path)
@@ -504,24 +534,41 @@ def train_seeds(args: argparse.Namespace, argv: list[str]) -> dict[int, int]:
         return {seed: int(f.result()) for seed, f in futures.items()}
 
 
-def export_checkpoint(checkpoint: Path, out: Path, argv: list[str]) -> dict[str, Any]:
-    """Write ``out/policy.npz`` (+ ``policy.json``) from an SB3 checkpoint of this training.
+def _run_record(run_dir: Path) -> dict[str, Any]:
+    """The training record of a run folder (``train.json``, updated by ``policy.json``)."""
+    record: dict[str, Any] = {}
+    for name in ("train.json", "policy.json"):
+        if (run_dir / name).is_file():
+            record.update(json.loads((run_dir / name).read_text()))
+    return record
 
-    The record takes the training command from ``out/policy.json`` or ``out/train.json``
-    when present and the curve from ``out/progress.csv``.
+
+def export_checkpoint(
+    checkpoint: Path,
+    out: Path,
+    argv: list[str],
+    *,
+    run_dir: Path | None = None,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write ``out/policy.npz`` (+ ``policy.json``) from an SB3 checkpoint of a training.
+
+    The record takes the training command from ``policy.json`` or ``train.json`` of
+    ``run_dir`` (default ``out``) when present, the curve from its ``progress.csv``, and
+    ``extra`` on top.
     """
     from stable_baselines3 import PPO
 
     from .policy import NumpyPolicy
 
+    run_dir = out if run_dir is None else run_dir
     model = PPO.load(checkpoint, device="cpu")
-    record: dict[str, Any] = {}
-    for name in ("train.json", "policy.json"):
-        if (out / name).is_file():
-            record.update(json.loads((out / name).read_text()))
+    record = _run_record(run_dir)
     rows: list[dict[str, float]] = []
-    if (out / "progress.csv").is_file():
-        rows = [r for r in _read_csv(out / "progress.csv") if r["timesteps"] <= model.num_timesteps]
+    if (run_dir / "progress.csv").is_file():
+        rows = [
+            r for r in _read_csv(run_dir / "progress.csv") if r["timesteps"] <= model.num_timesteps
+        ]
     mdp = MDPConfig.from_dict(record["mdp"]) if "mdp" in record else MDPConfig()
     record.update(
         {
@@ -531,11 +578,77 @@ def export_checkpoint(checkpoint: Path, out: Path, argv: list[str]) -> dict[str,
             "wall_s_total": round(rows[-1]["wall_s"], 1) if rows else None,
             "ep_rew_mean_final": rows[-1]["ep_rew_mean"] if rows else None,
             "reward_curve": _curve_summary(rows),
+            **(extra or {}),
         }
     )
+    out.mkdir(parents=True, exist_ok=True)
     NumpyPolicy.from_sb3(model, mdp, record).save(out / "policy.npz")
     (out / "policy.json").write_text(json.dumps(record, indent=2) + "\n")
     return record
+
+
+def select_checkpoint(
+    run_dir: Path,
+    out: Path,
+    argv: list[str],
+    *,
+    reserve: float = DEFAULT_RESERVE,
+    episodes: int = VALIDATION_EPISODES,
+) -> dict[str, Any]:
+    """Score every checkpoint of ``run_dir`` on validation episodes, export the chosen one.
+
+    Writes ``out/validation.csv`` (one row per checkpoint, in training order) and
+    ``out/policy.npz`` / ``policy.json`` whose record gains a ``"selection"`` entry: the
+    rule's settings, the tier that chose and the chosen checkpoint's scores.
+    """
+    from stable_baselines3 import PPO
+
+    from .policy import NumpyPolicy
+    from .selection import Validation, run_checkpoints, select, validate
+
+    checkpoints = run_checkpoints(run_dir)
+    if not checkpoints:
+        raise FileNotFoundError(
+            f"{run_dir}: no checkpoints/ppo_<steps>.zip or final.zip; is it a training run's "
+            "--out folder?"
+        )
+    record = _run_record(run_dir)
+    mdp = MDPConfig.from_dict(record["mdp"]) if "mdp" in record else MDPConfig()
+    scores: list[Validation] = []
+    for path in checkpoints:
+        model = PPO.load(path, device="cpu")
+        policy = NumpyPolicy.from_sb3(model, mdp, {"actor": record.get("actor", "mlp")})
+        score = validate(
+            policy, episodes=episodes, checkpoint=path.name, timesteps=model.num_timesteps
+        )
+        scores.append(score)
+        print(
+            f"{path.name:>22}  {score.timesteps:>10}  return {score.mean_return:9.1f}  "
+            f"max|y| {score.max_abs_y:.3f} m  at limit {score.terminations}"
+        )
+    chosen, tier = select(scores, reserve)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = tuple(scores[0].to_row())
+    _write_csv(out / "validation.csv", [s.to_row() for s in scores], fields)
+    selection = {
+        "rule": "selection.py: keep |y| <= (1 - reserve) y_max with no limit reached, "
+        "then the highest mean validation return",
+        "run_dir": run_dir.name,
+        "reserve": reserve,
+        "validation_episodes": episodes,
+        "validation_seed": VALIDATION_SEED,
+        "tier": tier,
+        "checkpoints_scored": len(scores),
+        "chosen": chosen.to_row(),
+    }
+    by_name = {path.name: path for path in checkpoints}
+    return export_checkpoint(
+        by_name[chosen.checkpoint],
+        out,
+        argv,
+        run_dir=run_dir,
+        extra={"selection": selection},
+    )
 
 
 def _curve_summary(rows: list[dict[str, float]], points: int = 12) -> list[list[float]]:
@@ -576,8 +689,9 @@ def train_main(argv: list[str]) -> int:
         )
         return 2
     if args.seeds is not None:
-        if args.export is not None or args.resume is not None:
-            print("mcabench train ppo: --seeds cannot be combined with --export or --resume",
+        if args.export is not None or args.resume is not None or args.select is not None:
+            print("mcabench train ppo: --seeds cannot be combined with --export, --resume "
+                  "or --select",
                   file=sys.stderr)  # fmt: skip
             return 2
         if args.jobs is not None and args.jobs < 1:
@@ -588,6 +702,38 @@ def train_main(argv: list[str]) -> int:
             state = "ok" if code == 0 else f"failed (exit {code})"
             print(f"seed {seed}: {state}; {args.out / f'seed{seed}' / 'policy.npz'}")
         return 0 if all(code == 0 for code in status.values()) else 1
+    with_select = args.reserve is not None or args.validation_episodes is not None
+    if args.select is None and with_select:
+        parser.print_usage(sys.stderr)
+        print("mcabench train ppo: --reserve and --validation-episodes need --select",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    if args.select is not None:
+        reserve = DEFAULT_RESERVE if args.reserve is None else args.reserve
+        episodes = args.validation_episodes or VALIDATION_EPISODES
+        if (
+            not 0.0 <= reserve < 1.0
+            or episodes < 1
+            or args.validation_episodes == 0
+            or args.export is not None
+        ):
+            parser.print_usage(sys.stderr)
+            print("mcabench train ppo: --select takes --reserve in [0, 1), a positive "
+                  "--validation-episodes and no --export", file=sys.stderr)  # fmt: skip
+            return 2
+        try:
+            record = select_checkpoint(
+                args.select, args.out, argv, reserve=reserve, episodes=episodes
+            )
+        except FileNotFoundError as exc:
+            print(f"mcabench train ppo: {exc}", file=sys.stderr)
+            return 2
+        sel = record["selection"]
+        print(
+            f"chose {sel['chosen']['checkpoint']} ({record['timesteps']} steps, tier "
+            f"{sel['tier']}); policy: {args.out / 'policy.npz'}"
+        )
+        return 0
     if args.export is not None:
         record = export_checkpoint(args.export, args.out, argv)
         print(f"exported {record['timesteps']} steps to {args.out / 'policy.npz'}")

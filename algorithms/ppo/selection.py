@@ -1,0 +1,175 @@
+"""Choosing which weights of a training run to ship, on held-out episodes only.
+
+PPO's weights keep changing after the reward curve flattens, and the last ones are not
+always the ones that carry best to manoeuvres outside the training distribution. This
+module scores every checkpoint of a run on *validation episodes*: episodes of the run's own
+training MDP, drawn from seeds no training environment uses, run with the deterministic
+policy. The rule that picks one checkpoint is fixed here, before any evaluation scenario
+is looked at, so the leaderboard's scenarios (the ISO 3888-1 double lane change among
+them) stay unseen by the choice.
+
+The rule (:func:`select`):
+
+1. *Reserve.* Keep the checkpoints that never reached the sway limit on the validation
+   episodes and whose largest ``|y|`` stayed at or below ``(1 - reserve) * y_max``.
+   Unseen manoeuvres can demand more than the training ones; a policy that already uses
+   the whole workspace on the episodes it was trained for has nothing left for them.
+2. *Return.* Of those, take the highest mean validation return (the paper's reward).
+3. If no checkpoint keeps the reserve, fall back to those that never reached the limit,
+   then to all; the result says which tier chose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .policy import NumpyPolicy
+
+VALIDATION_SEED = 20_000
+"""First seed of the validation environments (environment ``i`` gets ``seed + i``).
+
+Training environments of seed ``s`` are seeded ``s .. s + n_envs - 1`` (and resumes draw
+``s + 1_000_003 k``), so a training run whose ``s + n_envs`` stays below 20,000 never
+meets these episodes."""
+
+VALIDATION_EPISODES = 128
+"""Validation episodes per checkpoint (5 sections of 20 s each, about 1 s to score)."""
+
+DEFAULT_RESERVE = 0.2
+"""Share of the sway limit a chosen policy leaves unused on the validation episodes."""
+
+TIERS = ("reserve", "inside", "any")
+"""Which rule of :func:`select` made the choice, strictest first."""
+
+
+@dataclass(frozen=True)
+class Validation:
+    """One policy scored on the validation episodes.
+
+    Attributes
+    ----------
+    checkpoint : str
+        File name the policy came from.
+    timesteps : int
+        Training steps behind it.
+    episodes : int
+        Validation episodes run.
+    mean_return : float
+        Mean undiscounted episode return (the paper's reward, not the learner's scaled one).
+    min_return : float
+        Worst episode's return.
+    terminations : int
+        Episodes that ended at a workspace limit.
+    max_abs_y : float
+        Largest ``|y|`` over all episodes, m.
+    y_max : float
+        The MDP's sway limit, m.
+    """
+
+    checkpoint: str
+    timesteps: int
+    episodes: int
+    mean_return: float
+    min_return: float
+    terminations: int
+    max_abs_y: float
+    y_max: float
+
+    def keeps_reserve(self, reserve: float) -> bool:
+        """No episode reached the limit and ``|y|`` stayed within ``(1 - reserve) y_max``."""
+        return self.terminations == 0 and self.max_abs_y <= (1.0 - reserve) * self.y_max
+
+    def to_row(self) -> dict[str, Any]:
+        """A flat dict for the CSV and the policy record."""
+        return asdict(self)
+
+
+def validate(
+    policy: NumpyPolicy,
+    *,
+    episodes: int = VALIDATION_EPISODES,
+    seed: int = VALIDATION_SEED,
+    checkpoint: str = "",
+    timesteps: int | None = None,
+) -> Validation:
+    """Run ``policy``'s mean action on ``episodes`` validation episodes of its own MDP.
+
+    Each environment's first episode counts; an environment that reached a limit is reset
+    by the VecEnv and ignored from then on.
+    """
+    from .vecenv import BatchedLateralCueing
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    mdp = policy.mdp
+    venv = BatchedLateralCueing(episodes, mdp, seed=seed)
+    y_scale = float(mdp.obs_divisor[0])
+    obs = np.asarray(venv.reset())
+    returns = np.full(episodes, np.nan)
+    max_abs_y = np.zeros(episodes)
+    terminated = np.zeros(episodes, dtype=bool)
+    while np.isnan(returns).any():
+        act = np.clip(policy.mean(obs.astype(np.float64)), -1.0, 1.0)
+        step_obs, _, done, infos = venv.step(act)
+        obs = np.asarray(step_obs)
+        y_now = obs[:, 0].astype(np.float64) * y_scale
+        for i in np.flatnonzero(done).tolist():
+            # obs[i] already belongs to the next episode; the step's own state is here
+            y_now[i] = float(infos[i]["terminal_observation"][0]) * y_scale
+        running = np.isnan(returns)
+        max_abs_y[running] = np.maximum(max_abs_y[running], np.abs(y_now[running]))
+        for i in np.flatnonzero(done & running).tolist():
+            returns[i] = infos[i]["episode"]["r"]
+            terminated[i] = not infos[i]["TimeLimit.truncated"]
+    return Validation(
+        checkpoint=checkpoint,
+        timesteps=int(policy.meta.get("timesteps", 0) if timesteps is None else timesteps),
+        episodes=episodes,
+        mean_return=float(returns.mean()),
+        min_return=float(returns.min()),
+        terminations=int(terminated.sum()),
+        max_abs_y=float(max_abs_y.max()),
+        y_max=float(mdp.y_max),
+    )
+
+
+def select(
+    scores: Sequence[Validation], reserve: float = DEFAULT_RESERVE
+) -> tuple[Validation, str]:
+    """The checkpoint the rule of this module picks, and the tier (:data:`TIERS`) that did.
+
+    Ties on return go to the earlier checkpoint (fewer steps).
+    """
+    if not scores:
+        raise ValueError("no checkpoints to choose from")
+    if not 0.0 <= reserve < 1.0:
+        raise ValueError(f"reserve must be in [0, 1), got {reserve}")
+    pools = (
+        [s for s in scores if s.keeps_reserve(reserve)],
+        [s for s in scores if s.terminations == 0],
+        list(scores),
+    )
+    for tier, pool in zip(TIERS, pools, strict=True):
+        if pool:
+            best = max(pool, key=lambda s: (s.mean_return, -s.timesteps))
+            return best, tier
+    raise AssertionError("unreachable: the last pool is all scores")
+
+
+def run_checkpoints(run_dir: Path) -> list[Path]:
+    """The SB3 checkpoints of a training run: ``checkpoints/ppo_<steps>.zip`` then
+    ``final.zip``, in training order."""
+    ckpt_dir = run_dir / "checkpoints"
+    found = sorted(
+        ckpt_dir.glob("ppo_*.zip") if ckpt_dir.is_dir() else [],
+        key=lambda p: int(p.stem.split("_")[-1]) if p.stem.split("_")[-1].isdigit() else math.inf,
+    )
+    if (run_dir / "final.zip").is_file():
+        found.append(run_dir / "final.zip")
+    return found

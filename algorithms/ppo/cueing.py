@@ -41,6 +41,7 @@ import numpy as np
 from mcabench.config import config_from_dict
 from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
 
+from .guard import SwayGuard
 from .policy import DEFAULT_POLICY, POLICY_DIR, NumpyPolicy
 
 ZeroMode = Literal["rest", "odd", "offset", "raw"]
@@ -59,11 +60,18 @@ class PPOConfig:
     rest_tolerance : float
         For ``"rest"``: largest |entry| of the platform state (SI) and of the reference
         (m/s^2, rad/s) that still counts as "at rest, nothing to cue".
+    guard : bool
+        Pass the policy's sway action through :class:`~.guard.SwayGuard`, which lowers it
+        only when the platform could otherwise no longer stop before the sway limit.
+    guard_margin : float
+        Sway the guard keeps free below the run's ``workspace.y_max``, m.
     """
 
     policy: str = DEFAULT_POLICY.name
     zero_mode: ZeroMode = "odd"
     rest_tolerance: float = 1e-9
+    guard: bool = False
+    guard_margin: float = 0.01
 
     def __post_init__(self) -> None:
         if self.zero_mode not in ("rest", "odd", "offset", "raw"):
@@ -72,6 +80,8 @@ class PPOConfig:
             )
         if not (math.isfinite(self.rest_tolerance) and self.rest_tolerance >= 0):
             raise ValueError(f"PPOConfig.rest_tolerance must be >= 0, got {self.rest_tolerance!r}")
+        if not (math.isfinite(self.guard_margin) and self.guard_margin >= 0):
+            raise ValueError(f"PPOConfig.guard_margin must be >= 0, got {self.guard_margin!r}")
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> PPOConfig:
@@ -122,6 +132,7 @@ class PPOCueing(CueingAlgorithm):
         self._rest_tol = self.config.rest_tolerance
         self._da, self._dw = mdp.da_max, mdp.domega_max
         self._g = mdp.g
+        self._guard: SwayGuard | None = None
 
     @staticmethod
     def train_main(argv: list[str]) -> int:
@@ -141,12 +152,21 @@ class PPOCueing(CueingAlgorithm):
         }
 
     def reset(self, *, setup: CueingSetup) -> None:
-        """Check the run's step matches the policy's; the policy itself has no state."""
+        """Check the run's step matches the policy's and set the guard to the run's
+        workspace; the policy itself has no state."""
         if abs(setup.dt - self.policy.mdp.dt) > 1e-12:
             raise ValueError(
                 f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "
                 f"dt={setup.dt} s"
             )
+        if self.config.guard:
+            limit = setup.workspace.y_max - self.config.guard_margin
+            if limit <= 0:
+                raise ValueError(
+                    f"PPOConfig.guard_margin {self.config.guard_margin} m leaves no sway in a "
+                    f"workspace of y_max {setup.workspace.y_max} m"
+                )
+            self._guard = SwayGuard(limit, self._da, setup.dt)
 
     def action(self, obs: np.ndarray) -> np.ndarray:
         """The normalised action in [-1, 1]^2 for normalised observations, shape (..., 8)."""
@@ -206,7 +226,10 @@ class PPOCueing(CueingAlgorithm):
         else:
             da = min(1.0, max(-1.0, out[0])) - self._offset[0]
             dw = min(1.0, max(-1.0, out[1])) - self._offset[1]
-        return PlatformCommand(a=p.a + self._da * da, omega=p.omega + self._dw * dw)
+        step_a = self._da * da
+        if self._guard is not None:
+            step_a = self._guard.filter(p.y, p.v, p.a, step_a)
+        return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
 
 
 SENSED_POLICY = POLICY_DIR / "ppo-lateral-sensed-seed0.npz"

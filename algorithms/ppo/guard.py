@@ -1,0 +1,118 @@
+"""A sway guard: the smallest change to the policy's action that can still stop in time.
+
+The PPO policy commands the *change* of sway acceleration per step, bounded by
+``da_max`` (the MDP's action scale). Its training ended an episode at the sway limit, so it
+learnt to stay inside on the training manoeuvres; nothing makes it stay inside on an unseen
+one. The guard checks, every step, whether the platform could still stop before the limit
+if it braked at the full rate from the next step on, and if not, lowers the action to the
+largest one that can. From a state that can stop (neutral can) it keeps the platform inside
+for any sequence of policy actions: braking at the full rate is always allowed and keeps a
+state that can stop one that can.
+
+Braking at the full rate from ``(y, v, a)`` (after this step's command, moving towards
+``+y``) means ``a_k = a - k D`` for the steps ``k = 1, 2, ...`` that follow, with the
+platform's integrator (:func:`mcabench.platform.advance`)::
+
+    v_n = v + dt (n a - D n (n + 1) / 2)
+    y_n = y + dt (n v + dt (a n (n - 1) / 2 - D (n - 1) n (n + 1) / 6))
+            + dt^2 / 2 (n a - D n (n + 1) / 2)
+
+``y_n`` rises while the velocity is positive; its highest value is at the step where
+``v_n`` turns negative, the larger root of the quadratic in ``n``. The ``-y`` side is the
+mirror image. Only sway is guarded: the roll limit (pi/2 on the seed platform) is far from
+anything a cueing policy commands, and optional velocity or acceleration bounds of a
+workspace are not considered.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+_BISECTIONS = 12
+"""Halvings of the action interval when the guard acts: resolution ``2 D / 4096``."""
+
+
+@dataclass(frozen=True)
+class SwayGuard:
+    """Keeps ``|y| <= y_limit`` under a jerk bound.
+
+    Attributes
+    ----------
+    y_limit : float
+        Sway the platform must stay within, m.
+    da_max : float
+        Largest change of the sway acceleration per step, m/s^2 (``MDPConfig.da_max``).
+    dt : float
+        Step, s.
+    """
+
+    y_limit: float
+    da_max: float
+    dt: float
+
+    def __post_init__(self) -> None:
+        for name in ("y_limit", "da_max", "dt"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"SwayGuard.{name} must be a positive finite number, got {value}")
+
+    def peak(self, y: float, v: float, a: float) -> float:
+        """Highest ``y`` (m) reached from ``(y, v, a)`` when braking at the full rate from
+        the next step on (``y`` itself if the platform is not moving towards ``+y``)."""
+        d, dt = self.da_max, self.dt
+        b = a - 0.5 * d
+        disc = b * b + 2.0 * d * v / dt
+        if disc < 0.0:
+            return y  # the velocity never turns positive: y only falls
+        root = (b + math.sqrt(disc)) / d
+        if root <= 0.0:
+            return y
+        best = y
+        base = math.floor(root)
+        for n in range(max(1, base - 1), base + 3):
+            sum_v = n * v + dt * (a * n * (n - 1) / 2.0 - d * (n - 1) * n * (n + 1) / 6.0)
+            sum_a = n * a - d * n * (n + 1) / 2.0
+            best = max(best, y + dt * sum_v + 0.5 * dt * dt * sum_a)
+        return best
+
+    def safe(self, y: float, v: float, a: float) -> bool:
+        """Whether braking from ``(y, v, a)`` keeps ``|y| <= y_limit`` on both sides."""
+        return self.peak(y, v, a) <= self.y_limit and self.peak(-y, -v, -a) <= self.y_limit
+
+    def _after(self, y: float, v: float, a: float, da: float) -> tuple[float, float, float]:
+        a1 = a + da
+        return y + v * self.dt + 0.5 * a1 * self.dt * self.dt, v + a1 * self.dt, a1
+
+    def filter(self, y: float, v: float, a: float, da: float) -> float:
+        """The change of sway acceleration (m/s^2) to command instead of ``da``.
+
+        ``da`` itself when the state it leads to can still stop inside; otherwise the
+        nearest value in ``[-da_max, da_max]`` that can, found by bisection (the peak rises
+        with ``da``, so the safe values form an interval).
+        """
+        y1, v1, a1 = self._after(y, v, a, da)
+        over_top = self.peak(y1, v1, a1) > self.y_limit
+        over_bottom = self.peak(-y1, -v1, -a1) > self.y_limit
+        if not (over_top or over_bottom):
+            return da
+        d = self.da_max
+        if over_top:
+            # largest value with the top peak inside; -d is braking at the full rate
+            lo, hi = -d, min(da, d)
+            for _ in range(_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                if self.peak(*self._after(y, v, a, mid)) > self.y_limit:
+                    hi = mid
+                else:
+                    lo = mid
+            return lo
+        lo, hi = max(da, -d), d
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            y1, v1, a1 = self._after(y, v, a, mid)
+            if self.peak(-y1, -v1, -a1) > self.y_limit:
+                lo = mid
+            else:
+                hi = mid
+        return hi

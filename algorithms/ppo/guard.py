@@ -92,8 +92,10 @@ class SwayGuard:
         with ``da``, so the safe values form an interval).
         """
         y1, v1, a1 = self._after(y, v, a, da)
-        over_top = self.peak(y1, v1, a1) > self.y_limit
-        over_bottom = self.peak(-y1, -v1, -a1) > self.y_limit
+        # Moving away from a side, the peak there is y1 itself: one comparison, no roots.
+        top = self.peak(y1, v1, a1) if v1 > 0.0 or a1 > 0.0 else y1
+        bottom = self.peak(-y1, -v1, -a1) if v1 < 0.0 or a1 < 0.0 else -y1
+        over_top, over_bottom = top > self.y_limit, bottom > self.y_limit
         if not (over_top or over_bottom):
             return da
         d = self.da_max

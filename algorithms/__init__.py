@@ -13,5 +13,6 @@ BUILTIN_ALGORITHMS: dict[str, str] = {
     "optimised-washout-train": "mcabench.algorithms.washout:OptimisedWashoutTrain",
     "mpc": "mcabench.algorithms.mpc:MPC",
     "ppo": "mcabench.algorithms.ppo:PPOCueing",
+    "ppo-guarded": "mcabench.algorithms.ppo:PPOGuardedCueing",
     "ppo-sensed": "mcabench.algorithms.ppo:PPOSensedCueing",
 }

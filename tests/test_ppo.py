@@ -373,13 +373,31 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
     assert ppo["sensed_f_pearson"] > washout["sensed_f_pearson"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 5 target not reached: the shipped policy (57 M steps, odd actor) has "
-    "sensed-f Pearson 0.901 on the DLC (the plain MLP policy: 0.862 in odd mode)",
-)
 def test_shipped_policy_dlc_pearson_target(dlc_rows: tuple[dict, dict]) -> None:
+    """mcabench's target for the PPO MCA on the unseen DLC: sensed-f Pearson >= 0.95 (the
+    shipped policy: 0.963, chosen on validation episodes, docs/algorithms/ppo.md)."""
     assert dlc_rows[0]["sensed_f_pearson"] >= 0.95
+
+
+def test_shipped_policy_record_says_how_it_was_chosen() -> None:
+    """The shipped checkpoint is the one the selection rule picks from its validation CSV."""
+    import csv
+    import json
+
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, Validation, select
+
+    record = json.loads(DEFAULT_POLICY.with_suffix(".json").read_text())
+    with (DEFAULT_POLICY.parent / record["files"]["validation_csv"]).open() as fh:
+        scores = [
+            Validation(r["checkpoint"], int(r["timesteps"]), int(r["episodes"]),
+                       float(r["mean_return"]), float(r["min_return"]), int(r["terminations"]),
+                       float(r["max_abs_y"]), float(r["y_max"]))
+            for r in csv.DictReader(fh)
+        ]  # fmt: skip
+    chosen, tier = select(scores, DEFAULT_RESERVE)
+    assert record["selection"]["reserve"] == DEFAULT_RESERVE
+    assert (record["exported_from"], record["selection"]["tier"]) == (chosen.checkpoint, tier)
+    assert NumpyPolicy.load(DEFAULT_POLICY).meta["timesteps"] == chosen.timesteps
 
 
 # -- training -----------------------------------------------------------------------------
@@ -652,6 +670,7 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
     best, tier = select(scores, DEFAULT_RESERVE)
     assert (chosen["checkpoint"], record["selection"]["tier"]) == (best.checkpoint, tier)
     assert record["timesteps"] == chosen["timesteps"] == best.timesteps
+    assert record["training_run"]["timesteps"] == 3072  # the run it came from, apart
     assert record["command"].startswith("mcabench train ppo --n-envs 8")
     # The exported weights are the chosen checkpoint's, as --export writes them.
     name = chosen["checkpoint"]

@@ -1,6 +1,8 @@
 """The seed paper's deep-RL motion cueing (Scheidel et al. 2024): PPO on a Gymnasium MDP.
 
 - :class:`PPOCueing` (id ``ppo``): the shipped policy, run in numpy (no torch needed);
+  :class:`PPOGuardedCueing` (``ppo-guarded``) the same behind the sway guard (:mod:`.guard`);
+  :class:`PPOSensedCueing` (``ppo-sensed``) the policy trained on the sensed reward;
 - :mod:`.env`: the MDP as the Gymnasium env ``mcabench/LateralCueing-v0``, registered here
   when gymnasium is installed (the ``rl`` extra);
 - :mod:`.vecenv`: the batched SB3 VecEnv used for training;
@@ -12,10 +14,23 @@ See docs/algorithms/ppo.md.
 from __future__ import annotations
 
 from mcabench.algorithms.ppo.config import MDPConfig
-from mcabench.algorithms.ppo.cueing import PPOConfig, PPOCueing, PPOSensedCueing
+from mcabench.algorithms.ppo.cueing import (
+    PPOConfig,
+    PPOCueing,
+    PPOGuardedCueing,
+    PPOSensedCueing,
+)
 from mcabench.algorithms.ppo.policy import NumpyPolicy
 
-__all__ = ["ENV_ID", "MDPConfig", "NumpyPolicy", "PPOConfig", "PPOCueing", "PPOSensedCueing"]
+__all__ = [
+    "ENV_ID",
+    "MDPConfig",
+    "NumpyPolicy",
+    "PPOConfig",
+    "PPOCueing",
+    "PPOGuardedCueing",
+    "PPOSensedCueing",
+]
 
 ENV_ID = "mcabench/LateralCueing-v0"
 

@@ -104,7 +104,8 @@ class PPOCueing(CueingAlgorithm):
     """
 
     id: ClassVar[str] = "ppo"
-    version: ClassVar[str] = "2"  # 2: odd-actor policies (the shipped ones)
+    # 2: odd-actor policies; 3: the wide-amplitude policy chosen on validation episodes
+    version: ClassVar[str] = "3"
     preview_steps = 0  # the state already holds the step's reference, the paper's f_v(t+1)
 
     def __init__(self, config: PPOConfig | None = None) -> None:
@@ -243,3 +244,12 @@ class PPOSensedCueing(PPOCueing):
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         super().__init__(config or PPOConfig(policy=SENSED_POLICY.name))
+
+
+class PPOGuardedCueing(PPOCueing):
+    """:class:`PPOCueing` with the sway guard on (``PPOConfig(guard=True)``, :mod:`.guard`)."""
+
+    id: ClassVar[str] = "ppo-guarded"
+
+    def __init__(self, config: PPOConfig | None = None) -> None:
+        super().__init__(config or PPOConfig(guard=True))

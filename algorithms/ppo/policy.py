@@ -29,8 +29,13 @@ FloatArray = NDArray[np.float64]
 POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
-DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-seed0.npz"
-"""The policy the ``ppo`` algorithm loads by default (trained with an odd actor)."""
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-wide-seed2.npz"
+"""The policy the ``ppo`` algorithm loads by default: odd actor, lane-change amplitudes
+U(0.3, 1.4), the checkpoint chosen on validation episodes (docs/algorithms/ppo.md)."""
+
+PAPER_DOMAIN_POLICY = POLICY_DIR / "ppo-lateral-seed0.npz"
+"""The odd-actor policy trained on the paper's domain (amplitudes U(0.3, 1)), final
+weights: the default before, kept for comparison."""
 
 MLP_POLICY = POLICY_DIR / "ppo-lateral-mlp-seed0.npz"
 """The same training with SB3's plain ``MlpPolicy`` (not odd), kept for comparison: the

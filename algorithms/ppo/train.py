@@ -534,6 +534,11 @@ def train_seeds(args: argparse.Namespace, argv: list[str]) -> dict[int, int]:
         return {seed: int(f.result()) for seed, f in futures.items()}
 
 
+_FINISHED_RUN_KEYS = ("timesteps", "wall_s_this_run", "steps_per_s_this_run", "resumed_from")
+"""Entries of a finished run's ``policy.json`` that an export of one of its checkpoints
+files under ``"training_run"``."""
+
+
 def _run_record(run_dir: Path) -> dict[str, Any]:
     """The training record of a run folder (``train.json``, updated by ``policy.json``)."""
     record: dict[str, Any] = {}
@@ -564,6 +569,11 @@ def export_checkpoint(
     run_dir = out if run_dir is None else run_dir
     model = PPO.load(checkpoint, device="cpu")
     record = _run_record(run_dir)
+    # What describes the process that wrote final.zip, not this checkpoint, is kept apart.
+    # (A record that is itself an export already has it apart.)
+    finished = {k: record.pop(k) for k in _FINISHED_RUN_KEYS if k in record}
+    if finished and "exported_from" not in record:
+        record["training_run"] = finished
     rows: list[dict[str, float]] = []
     if (run_dir / "progress.csv").is_file():
         rows = [

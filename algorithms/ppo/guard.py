@@ -68,9 +68,13 @@ class SwayGuard:
         root = (b + math.sqrt(disc)) / d
         if root <= 0.0:
             return y
+        # y_n - y_(n-1) = v_(n-1) dt + a_n dt^2 / 2 is positive up to n = floor(root) and
+        # negative from floor(root) + 2 on: the highest y_n is one of these two.
         best = y
-        base = math.floor(root)
-        for n in range(max(1, base - 1), base + 3):
+        n0 = math.floor(root)
+        for n in (n0, n0 + 1):
+            if n < 1:
+                continue
             sum_v = n * v + dt * (a * n * (n - 1) / 2.0 - d * (n - 1) * n * (n + 1) / 6.0)
             sum_a = n * a - d * n * (n + 1) / 2.0
             best = max(best, y + dt * sum_v + 0.5 * dt * dt * sum_a)

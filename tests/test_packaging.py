@@ -24,6 +24,9 @@ def test_wheel_installs_the_mapped_packages(tmp_path: Path) -> None:
     assert "mcabench/algorithms/washout/classical.py" in names
     assert "mcabench/scenarios/iso3888.py" in names
     assert "mcabench/py.typed" in names
+    # the shipped PPO policy and the validation scores its record points to
+    policy = "mcabench/algorithms/ppo/policy/ppo-lateral-wide-seed2"
+    assert f"{policy}.npz" in names and f"{policy}-validation.csv" in names
     assert not any(n.startswith(("algorithms/", "scenarios/")) for n in names)
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel) as z:

@@ -381,19 +381,12 @@ def test_shipped_policy_dlc_pearson_target(dlc_rows: tuple[dict, dict]) -> None:
 
 def test_shipped_policy_record_says_how_it_was_chosen() -> None:
     """The shipped checkpoint is the one the selection rule picks from its validation CSV."""
-    import csv
     import json
 
-    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, Validation, select
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
 
     record = json.loads(DEFAULT_POLICY.with_suffix(".json").read_text())
-    with (DEFAULT_POLICY.parent / record["files"]["validation_csv"]).open() as fh:
-        scores = [
-            Validation(r["checkpoint"], int(r["timesteps"]), int(r["episodes"]),
-                       float(r["mean_return"]), float(r["min_return"]), int(r["terminations"]),
-                       float(r["max_abs_y"]), float(r["y_max"]))
-            for r in csv.DictReader(fh)
-        ]  # fmt: skip
+    scores = read_scores(DEFAULT_POLICY.parent / record["files"]["validation_csv"])
     chosen, tier = select(scores, DEFAULT_RESERVE)
     assert record["selection"]["reserve"] == DEFAULT_RESERVE
     assert (record["exported_from"], record["selection"]["tier"]) == (chosen.checkpoint, tier)
@@ -642,7 +635,7 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
     import csv
     import json
 
-    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, Validation, select
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
     from mcabench.algorithms.ppo.train import train_main
 
     run = tmp_path / "run"
@@ -661,12 +654,8 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
     assert record["selection"]["checkpoints_scored"] == 4
     assert record["selection"]["validation_episodes"] == 2
     # The record's choice is the rule applied to the CSV's scores.
-    scores = [
-        Validation(r["checkpoint"], int(r["timesteps"]), int(r["episodes"]),
-                   float(r["mean_return"]), float(r["min_return"]), int(r["terminations"]),
-                   float(r["max_abs_y"]), float(r["y_max"]))
-        for r in rows
-    ]  # fmt: skip
+    scores = read_scores(out / "validation.csv")
+    assert [v.checkpoint for v in scores] == names and scores[0].episodes == 2
     best, tier = select(scores, DEFAULT_RESERVE)
     assert (chosen["checkpoint"], record["selection"]["tier"]) == (best.checkpoint, tier)
     assert record["timesteps"] == chosen["timesteps"] == best.timesteps

@@ -21,9 +21,10 @@ The rule (:func:`select`):
 
 from __future__ import annotations
 
+import csv
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -173,3 +174,13 @@ def run_checkpoints(run_dir: Path) -> list[Path]:
     if (run_dir / "final.zip").is_file():
         found.append(run_dir / "final.zip")
     return found
+
+
+def read_scores(path: Path) -> list[Validation]:
+    """The rows of a ``validation.csv`` written by ``mcabench train ppo --select``."""
+    # the annotations are strings (from __future__ import annotations)
+    convert: dict[str, type] = {"str": str, "int": int, "float": float}
+    kinds = {f.name: convert[str(f.type)] for f in fields(Validation)}
+    with Path(path).open() as fh:
+        rows = list(csv.DictReader(fh))
+    return [Validation(**{k: kind(r[k]) for k, kind in kinds.items()}) for r in rows]

@@ -674,6 +674,9 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
     assert train_main(["--select", str(run), "--reserve", "1.5"]) == 2
     assert train_main(["--select", str(run), "--validation-episodes", "0"]) == 2
     assert train_main(["--select", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+    assert train_main(["--select", str(run), "--out", str(run)]) == 2  # the run's own policy
+    assert train_main(["--select", str(run), "--validation-episodes", "1"]) == 0
+    assert (run / "selected" / "validation.csv").is_file()  # the default --out
 
 
 # -- the sway guard -----------------------------------------------------------------------

@@ -88,7 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="with --seeds")
     p.add_argument("--ray-address", default=None, help="with --executor ray: a running cluster")
-    p.add_argument("--out", type=Path, default=Path("out/ppo-train"), help="output folder")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default out/ppo-train; with --select, RUN_DIR/selected)",
+    )
     p.add_argument("--n-envs", type=int, default=256, help="batched environments")
     p.add_argument(
         "--n-steps", type=int, default=None, help="steps per env per update (default 2^18/n-envs)"
@@ -676,6 +681,8 @@ def train_main(argv: list[str]) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help
         return int(exc.code or 0)
+    if args.out is None:
+        args.out = Path("out/ppo-train") if args.select is None else args.select / "selected"
     if args.timesteps < 1 or args.n_envs < 1 or args.checkpoint_every < 1 or args.threads < 1:
         parser.print_usage(sys.stderr)
         print("mcabench train ppo: counts must be positive", file=sys.stderr)
@@ -726,10 +733,12 @@ def train_main(argv: list[str]) -> int:
             or episodes < 1
             or args.validation_episodes == 0
             or args.export is not None
+            or args.out.resolve() == args.select.resolve()
         ):
             parser.print_usage(sys.stderr)
             print("mcabench train ppo: --select takes --reserve in [0, 1), a positive "
-                  "--validation-episodes and no --export", file=sys.stderr)  # fmt: skip
+                  "--validation-episodes, no --export, and an --out other than RUN_DIR "
+                  "(whose policy.npz is the run's final one)", file=sys.stderr)  # fmt: skip
             return 2
         try:
             record = select_checkpoint(

@@ -29,6 +29,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mcabench.platform import advance
+
 _BISECTIONS = 12
 """Halvings of the action interval when the guard acts: resolution ``2 D / 4096``."""
 
@@ -85,8 +87,9 @@ class SwayGuard:
         return self.peak(y, v, a) <= self.y_limit and self.peak(-y, -v, -a) <= self.y_limit
 
     def _after(self, y: float, v: float, a: float, da: float) -> tuple[float, float, float]:
-        a1 = a + da
-        return y + v * self.dt + 0.5 * a1 * self.dt * self.dt, v + a1 * self.dt, a1
+        """``(y, v, a)`` one step after commanding ``a + da`` (the platform's integrator)."""
+        y1, v1, _ = advance(y, v, 0.0, a + da, 0.0, self.dt)
+        return y1, v1, a + da
 
     def filter(self, y: float, v: float, a: float, da: float) -> float:
         """The change of sway acceleration (m/s^2) to command instead of ``da``.
@@ -97,28 +100,20 @@ class SwayGuard:
         """
         y1, v1, a1 = self._after(y, v, a, da)
         # Moving away from a side, the peak there is y1 itself: one comparison, no roots.
-        top = self.peak(y1, v1, a1) if v1 > 0.0 or a1 > 0.0 else y1
-        bottom = self.peak(-y1, -v1, -a1) if v1 < 0.0 or a1 < 0.0 else -y1
-        over_top, over_bottom = top > self.y_limit, bottom > self.y_limit
-        if not (over_top or over_bottom):
-            return da
-        d = self.da_max
-        if over_top:
-            # largest value with the top peak inside; -d is braking at the full rate
-            lo, hi = -d, min(da, d)
-            for _ in range(_BISECTIONS):
-                mid = 0.5 * (lo + hi)
-                if self.peak(*self._after(y, v, a, mid)) > self.y_limit:
-                    hi = mid
-                else:
-                    lo = mid
-            return lo
-        lo, hi = max(da, -d), d
+        if (self.peak(y1, v1, a1) if v1 > 0.0 or a1 > 0.0 else y1) > self.y_limit:
+            return self._largest_safe(y, v, a, da)
+        if (self.peak(-y1, -v1, -a1) if v1 < 0.0 or a1 < 0.0 else -y1) > self.y_limit:
+            return -self._largest_safe(-y, -v, -a, -da)  # the mirror image
+        return da
+
+    def _largest_safe(self, y: float, v: float, a: float, da: float) -> float:
+        """The largest change up to ``da`` whose state can still stop below ``+y_limit``
+        (``-da_max``, braking at the full rate, when none can)."""
+        lo, hi = -self.da_max, min(da, self.da_max)
         for _ in range(_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            y1, v1, a1 = self._after(y, v, a, mid)
-            if self.peak(-y1, -v1, -a1) > self.y_limit:
-                lo = mid
-            else:
+            if self.peak(*self._after(y, v, a, mid)) > self.y_limit:
                 hi = mid
-        return hi
+            else:
+                lo = mid
+        return lo

@@ -14,7 +14,12 @@ import pytest
 from mcabench import CueingInput, CueingSetup, PlatformCommand, PlatformState, Scenario
 from mcabench.algorithms.ppo.config import MDPConfig
 from mcabench.algorithms.ppo.mdp import observation, reward_terms
-from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, MLP_POLICY, NumpyPolicy
+from mcabench.algorithms.ppo.policy import (
+    DEFAULT_POLICY,
+    MLP_POLICY,
+    PAPER_DOMAIN_POLICY,
+    NumpyPolicy,
+)
 from mcabench.runner import RunConfig, make_setup, run, simulate
 
 gym = pytest.importorskip("gymnasium")
@@ -377,6 +382,25 @@ def test_shipped_policy_dlc_pearson_target(dlc_rows: tuple[dict, dict]) -> None:
     """mcabench's target for the PPO MCA on the unseen DLC: sensed-f Pearson >= 0.95 (the
     shipped policy: 0.963, chosen on validation episodes, docs/algorithms/ppo.md)."""
     assert dlc_rows[0]["sensed_f_pearson"] >= 0.95
+
+
+def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
+    """The policy shipped before (paper's amplitudes, 57 M steps, final weights) gives the
+    DLC row docs/algorithms/ppo.md compares against (to the table's 3 decimals)."""
+    policy = NumpyPolicy.load(PAPER_DOMAIN_POLICY)
+    assert policy.meta["timesteps"] == 57_147_392 and policy.mdp.amplitude_range == (0.3, 1.0)
+    row = run(PPOCueing(PPOConfig(policy=PAPER_DOMAIN_POLICY.name)), dlc)
+    assert row.status == "ok" and row.metrics is not None
+    assert row.metrics["sensed_f_pearson"] == pytest.approx(0.901, abs=5e-4)
+    assert row.metrics["sensed_f_rmse"] == pytest.approx(0.360, abs=5e-4)
+
+
+def test_guarded_variant_keeps_its_guard() -> None:
+    from mcabench.algorithms.ppo import PPOGuardedCueing
+
+    assert PPOGuardedCueing().config.guard and not PPOCueing().config.guard
+    with pytest.raises(ValueError, match="guard=True"):
+        PPOGuardedCueing(PPOConfig(guard=False))
 
 
 def test_shipped_policy_record_says_how_it_was_chosen() -> None:

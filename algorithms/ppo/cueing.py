@@ -252,4 +252,7 @@ class PPOGuardedCueing(PPOCueing):
     id: ClassVar[str] = "ppo-guarded"
 
     def __init__(self, config: PPOConfig | None = None) -> None:
-        super().__init__(config or PPOConfig(guard=True))
+        config = config or PPOConfig(guard=True)
+        if not config.guard:
+            raise ValueError("ppo-guarded runs with PPOConfig.guard=True; `ppo` runs without")
+        super().__init__(config)

@@ -23,13 +23,15 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
+from .config import MDPConfig
 from .policy import NumpyPolicy
 
 VALIDATION_SEED = 20_000
@@ -91,24 +93,23 @@ class Validation:
         return asdict(self)
 
 
-def validate(
-    policy: NumpyPolicy,
-    *,
-    episodes: int = VALIDATION_EPISODES,
-    seed: int = VALIDATION_SEED,
-    checkpoint: str = "",
-    timesteps: int | None = None,
-) -> Validation:
-    """Run ``policy``'s mean action on ``episodes`` validation episodes of its own MDP.
+def first_episodes(
+    act: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    mdp: MDPConfig,
+    episodes: int,
+    seed: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Run ``act`` on the first episode of ``episodes`` environments seeded ``seed + i``.
 
-    Each environment's first episode counts; an environment that reached a limit is reset
-    by the VecEnv and ignored from then on.
+    ``act`` maps normalised observations, shape (episodes, 8), to actions in [-1, 1],
+    shape (episodes, 2). Returns per episode: the undiscounted return, the largest ``|y|``
+    (m) and whether it ended at a workspace limit. An environment that ended is reset by
+    the VecEnv and ignored from then on.
     """
     from .vecenv import BatchedLateralCueing
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    mdp = policy.mdp
     venv = BatchedLateralCueing(episodes, mdp, seed=seed)
     y_scale = float(mdp.obs_divisor[0])
     obs = np.asarray(venv.reset())
@@ -116,8 +117,7 @@ def validate(
     max_abs_y = np.zeros(episodes)
     terminated = np.zeros(episodes, dtype=bool)
     while np.isnan(returns).any():
-        act = np.clip(policy.mean(obs.astype(np.float64)), -1.0, 1.0)
-        step_obs, _, done, infos = venv.step(act)
+        step_obs, _, done, infos = venv.step(np.asarray(act(obs.astype(np.float64))))
         obs = np.asarray(step_obs)
         y_now = obs[:, 0].astype(np.float64) * y_scale
         for i in np.flatnonzero(done).tolist():
@@ -128,6 +128,21 @@ def validate(
         for i in np.flatnonzero(done & running).tolist():
             returns[i] = infos[i]["episode"]["r"]
             terminated[i] = not infos[i]["TimeLimit.truncated"]
+    return returns, max_abs_y, terminated
+
+
+def validate(
+    policy: NumpyPolicy,
+    *,
+    episodes: int = VALIDATION_EPISODES,
+    seed: int = VALIDATION_SEED,
+    checkpoint: str = "",
+    timesteps: int | None = None,
+) -> Validation:
+    """Run ``policy``'s mean action on ``episodes`` validation episodes of its own MDP."""
+    returns, max_abs_y, terminated = first_episodes(
+        lambda obs: np.clip(policy.mean(obs), -1.0, 1.0), policy.mdp, episodes, seed
+    )
     return Validation(
         checkpoint=checkpoint,
         timesteps=int(policy.meta.get("timesteps", 0) if timesteps is None else timesteps),
@@ -136,7 +151,7 @@ def validate(
         min_return=float(returns.min()),
         terminations=int(terminated.sum()),
         max_abs_y=float(max_abs_y.max()),
-        y_max=float(mdp.y_max),
+        y_max=float(policy.mdp.y_max),
     )
 
 

@@ -779,13 +779,7 @@ def evaluate(
     mdp : MDPConfig, optional
         The MDP (the paper's by default).
     """
-    from .vecenv import BatchedLateralCueing
+    from .selection import first_episodes
 
-    venv = BatchedLateralCueing(n_envs, mdp, seed=seed)
-    obs = venv.reset()
-    returns = np.full(n_envs, np.nan)
-    while np.isnan(returns).any():
-        obs, _, done, infos = venv.step(np.asarray(act(obs)))
-        for i in np.flatnonzero(done & np.isnan(returns)).tolist():
-            returns[i] = infos[i]["episode"]["r"]
+    returns, _, _ = first_episodes(act, mdp or MDPConfig(), n_envs, seed)
     return float(returns.mean())

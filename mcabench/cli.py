@@ -17,7 +17,8 @@ from pathlib import Path
 
 from mcabench import __version__
 from mcabench.runner import RunResult
-from mcabench.types import DEFAULT_DT, PreviewMode, Scenario
+from mcabench.types import PreviewMode, Scenario
+from mcabench.constants import DEFAULT_DT
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 

@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 from mcabench.platform import breach_mask
 from mcabench.trajectory import Trajectory
 from mcabench.types import Workspace
-from mcabench.vestibular import ROLL_RATE_THRESHOLD, SF_THRESHOLD, VestibularModel
+from mcabench.vestibular import VestibularModel
+from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
 
 FloatArray = NDArray[np.float64]
 

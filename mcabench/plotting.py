@@ -21,11 +21,8 @@ from mcabench.metrics import SensedSignals, sense
 from mcabench.results import atomic_write_bytes, read_results, trajectory_path
 from mcabench.runner import RunResult
 from mcabench.trajectory import Trajectory
-from mcabench.vestibular import (
-    ROLL_RATE_THRESHOLD,
-    SF_THRESHOLD,
-    VestibularModel,
-)
+from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
+from mcabench.vestibular import VestibularModel
 
 
 def _label(run: dict[str, Any]) -> str:

@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.types import DEFAULT_DT, Scenario
+from mcabench.types import Scenario
+
+from mcabench.constants import DEFAULT_DT
 
 __all__ = [
     "COLUMNS",

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.platform import PlatformTrajectory
-from mcabench.types import GRAVITY
+from mcabench.constants import GRAVITY
 
 if TYPE_CHECKING:
     import pandas as pd

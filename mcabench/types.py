@@ -27,14 +27,11 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.constants import DEFAULT_DT, GRAVITY
+from mcabench.offline import OfflineCommand
+
 if TYPE_CHECKING:
     from mcabench.vestibular import VestibularModel
-
-GRAVITY = 9.81
-"""Standard gravity used throughout mcabench, m/s^2 (REFERENCE.md §1)."""
-
-DEFAULT_DT = 0.012
-"""The seed platform's control cycle, s."""
 
 PreviewMode = Literal["oracle", "hold", "none"]
 
@@ -201,6 +198,8 @@ class CueingAlgorithm(ABC):
     id: ClassVar[str]
     version: ClassVar[str] = "1"
     preview_steps: int = 0
+    offline_commands: ClassVar[tuple[OfflineCommand, ...]] = ()
+    """Offline steps (``mcabench tune ID``, ``mcabench train ID``) this algorithm offers."""
 
     @abstractmethod
     def reset(self, *, setup: CueingSetup) -> None:

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-from mcabench.types import DEFAULT_DT
+from mcabench.constants import DEFAULT_DT
 
 FloatArray = NDArray[np.float64]
 
@@ -204,10 +204,3 @@ class VestibularStepper:
         y = self._ss.C @ self.x + self._ss.D @ u
         self.x = self._ss.A @ self.x + self._ss.B @ u
         return float(y[0]), float(y[1])
-
-
-SF_THRESHOLD = 0.17
-"""Lateral specific-force perception threshold, m/s^2 (Reid & Nahon 1985)."""
-
-ROLL_RATE_THRESHOLD = float(np.deg2rad(3.0))
-"""Roll-rate perception threshold, rad/s (3 deg/s, Reid & Nahon 1985)."""

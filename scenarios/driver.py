@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from mcabench import GRAVITY
+from mcabench.constants import GRAVITY
 
 from .vehicle import SingleTrackRollModel, VehicleParams, VehicleTrajectory
 

@@ -38,7 +38,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from mcabench import GRAVITY
+from mcabench.constants import GRAVITY
 
 __all__ = [
     "STATE_NAMES",

@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from mcabench.config import config_from_dict
-from mcabench.types import DEFAULT_DT
+from mcabench.constants import DEFAULT_DT
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from mcabench.types import (
     CueingSetup,
     PlatformCommand,
 )
-from mcabench.vestibular import ROLL_RATE_THRESHOLD
+from mcabench.constants import ROLL_RATE_THRESHOLD
 
 FloatArray = NDArray[np.float64]
 

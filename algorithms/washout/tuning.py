@@ -53,8 +53,10 @@ from mcabench.metrics import SensedSignals, tuning_cost
 from mcabench.platform import PlatformTrajectory, integrate
 from mcabench.results import atomic_write_text
 from mcabench.trajectory import Trajectory
-from mcabench.types import DEFAULT_DT, GRAVITY, Scenario, Workspace
-from mcabench.vestibular import DEFAULT_PRESET, PRESETS, ROLL_RATE_THRESHOLD, VestibularModel
+from mcabench.types import Scenario, Workspace
+from mcabench.constants import DEFAULT_DT, GRAVITY
+from mcabench.vestibular import DEFAULT_PRESET, PRESETS, VestibularModel
+from mcabench.constants import ROLL_RATE_THRESHOLD
 
 FloatArray = NDArray[np.float64]
 

@@ -45,7 +45,8 @@ from mcabench.checks import check_algorithm
 from mcabench.cli import main
 from mcabench.registry import scenario_generator
 from mcabench.runner import RunConfig, make_setup, run, simulate
-from mcabench.vestibular import ROLL_RATE_THRESHOLD, VestibularModel
+from mcabench.vestibular import VestibularModel
+from mcabench.constants import ROLL_RATE_THRESHOLD
 
 DT = 0.012
 BOARD_FILES = ["iso3888-1-dlc.json"] + [f"lane-change-random-seed{s}.json" for s in range(5)]

@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from mcabench import GRAVITY, Scenario, ScenarioGenerator
+from mcabench import Scenario, ScenarioGenerator
+
+from mcabench.constants import GRAVITY
 from mcabench.scenarios import BUILTIN_SCENARIOS
 from mcabench.scenarios.driver import DriverParams, ReferencePath, drive
 from mcabench.scenarios.iso3888 import (

@@ -12,7 +12,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mcabench import DEFAULT_DT, Scenario, scenario_file
+from mcabench import Scenario, scenario_file
+
+from mcabench.constants import DEFAULT_DT
 from mcabench.scenario_file import F_Y_MAX, OMEGA_X_MAX, ScenarioFileError, load_scenario_file
 
 HEADER = "t,f_y,omega_x\n"
@@ -133,7 +135,7 @@ def test_values_at_the_unit_bounds_are_accepted(tmp_path: Path):
 
 
 def test_the_example_in_the_docs_loads(tmp_path: Path):
-    doc = (Path(__file__).parents[1] / "docs" / "scenario-files.md").read_text(encoding="utf-8")
+    doc = (Path(__file__).parents[2] / "docs" / "scenario-files.md").read_text(encoding="utf-8")
     example = doc.split("```csv\n", 1)[1].split("```", 1)[0]
     scenario = load_scenario_file(write(tmp_path / "example.csv", example))
     assert scenario.provenance["resampled"] is False

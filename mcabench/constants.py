@@ -1,0 +1,21 @@
+"""Physical constants and defaults shared by every part of mcabench.
+
+Kept apart from the types so that low-level modules (vestibular models, scenario files,
+the vehicle model) can use them without importing the cueing interface.
+"""
+
+from __future__ import annotations
+
+import math
+
+GRAVITY = 9.81
+"""Standard gravity used throughout mcabench, m/s^2 (REFERENCE.md §1)."""
+
+DEFAULT_DT = 0.012
+"""The seed platform's control cycle, s."""
+
+SF_THRESHOLD = 0.17
+"""Perception threshold of specific force, m/s^2 (Reid & Nahon 1985)."""
+
+ROLL_RATE_THRESHOLD = math.radians(3.0)
+"""Perception threshold of roll rate, rad/s (3 deg/s, Reid & Nahon 1985)."""

@@ -5,9 +5,8 @@ The public interface that algorithms, scenarios and outside code rely on is expo
 
 from __future__ import annotations
 
+from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.types import (
-    DEFAULT_DT,
-    GRAVITY,
     NEUTRAL,
     CueingAlgorithm,
     CueingInput,
@@ -18,13 +17,23 @@ from mcabench.types import (
     ScenarioGenerator,
     Workspace,
 )
+from mcabench.version import __version__
 
-__version__ = "0.1.0"
+
+def __getattr__(name: str) -> object:
+    # The board API pulls in the registry, executors and plotting: loaded on first use so
+    # that `import mcabench` stays light for algorithm and plugin code.
+    if name in ("run_board", "Board"):
+        from mcabench import board
+
+        return getattr(board, name)
+    raise AttributeError(f"module 'mcabench' has no attribute {name!r}")
 
 __all__ = [
     "DEFAULT_DT",
     "GRAVITY",
     "NEUTRAL",
+    "Board",
     "CueingAlgorithm",
     "CueingInput",
     "CueingSetup",
@@ -34,4 +43,5 @@ __all__ = [
     "ScenarioGenerator",
     "Workspace",
     "__version__",
+    "run_board",
 ]

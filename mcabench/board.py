@@ -1,138 +1,70 @@
-"""The run matrix of a board: algorithms x scenarios x seeds x previews.
+"""A whole board: the matrix of rows, running it on an executor, and its files.
 
-Each cell is a :class:`RunTask`, small and picklable; :func:`execute` runs one in the
-current process and never raises. :func:`run_matrix` runs a whole matrix, by default each
-row isolated in a supervised worker process (:mod:`mcabench.workers`).
+:func:`run_board` is the library entry point (the ``mcabench run`` command only parses
+options for it and prints what it returns)::
 
-Every row has a key: a hash of the algorithm id, version and configuration, the scenario's
-content, the seed, the preview and the board settings. A board folder that already holds
-a finished row with the same key reuses it instead of running it again (resume).
+    import mcabench
+
+    board = mcabench.run_board(["classical-washout", "no-motion"], ["iso3888-1-dlc"],
+                               out="board", resume=True)
+    print(board.table())
+
+A board folder holds results.json, leaderboard.md, the figures, report.html and one
+trajectory per row. Running into a folder that holds a board merges: rows of this matrix
+are reused (``resume``) or rerun, the earlier board's other rows are kept.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import traceback
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+import contextlib
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
-from mcabench.registry import RegistryError, algorithm_class, make_algorithm, scenario_generator
-from mcabench.results import run_config_json, run_name, save_trajectory
-from mcabench.runner import RunConfig, RunResult, run
-from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
+from mcabench.executors import (
+    Executor,
+    ExecutorKind,
+    Job,
+    JobFailed,
+    Limits,
+    ProcessExecutor,
+    make_executor,
+)
+from mcabench.leaderboard import format_table, leaderboard_markdown
+from mcabench.machine import CpuTimes, cpu_times, steal_share
+from mcabench.registry import RegistryError, algorithm_class, scenario_generator
+from mcabench.results import (
+    atomic_write_text,
+    read_rows,
+    reusable,
+    run_config_json,
+    save_trajectory,
+    write_results,
+)
+from mcabench.runner import RunConfig, RunResult
+from mcabench.tasks import (
+    SETTING_UP,
+    CachedRow,
+    RowJob,
+    RunTask,
+    failed_row,
+    row_filename,
+    run_row,
+    where,
+)
+from mcabench.types import PreviewMode, Scenario
 
-if TYPE_CHECKING:
-    from mcabench.workers import Limits
-
-
-@dataclass(frozen=True)
-class RunTask:
-    """One row to run: an algorithm id on a scenario (an id, or data from a file)."""
-
-    algorithm: str
-    scenario: str | Scenario
-    seed: int
-    preview: PreviewMode
-    config: RunConfig
-
-    @property
-    def scenario_name(self) -> str:
-        """The scenario's id or file name."""
-        return self.scenario if isinstance(self.scenario, str) else self.scenario.name
-
-
-@dataclass(frozen=True)
-class CachedRow:
-    """What :func:`execute` returns for a task whose finished row can be reused."""
-
-    key: str
-
-
-def row_filename(task: RunTask) -> str:
-    """Stem of the task's files (trajectory, log) in a board folder."""
-    return run_name(task.algorithm, task.scenario_name, task.seed, task.preview)
-
-
-def resolve_scenario(task: RunTask) -> Scenario:
-    """The task's scenario data, generated at the board's dt when it is an id."""
-    if isinstance(task.scenario, Scenario):
-        return task.scenario
-    return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
+STEAL_WARNING = 0.02
+"""Hypervisor steal share above which a board says its latency figures are not clean."""
 
 
-def row_key(algorithm: CueingAlgorithm, scenario: Scenario, task: RunTask) -> str:
-    """Identity of a row's result: same key, same numbers (latency aside)."""
-    ident = {
-        "algorithm": algorithm.id,
-        "version": str(getattr(algorithm, "version", "1")),
-        "config": algorithm.describe(),
-        "scenario": scenario.content_hash(),
-        "seed": task.seed,
-        "preview": task.preview,
-        "settings": run_config_json(task.config),
-    }
-    blob = json.dumps(ident, sort_keys=True, default=str).encode()
-    return hashlib.sha256(blob).hexdigest()[:32]
-
-
-def failed_row(task: RunTask, message: str, tb: str | None = None) -> RunResult:
-    """A ``failed`` row for ``task`` that never produced a result of its own."""
-    return RunResult(
-        algorithm=task.algorithm,
-        algorithm_version="unknown",
-        scenario=task.scenario_name,
-        scenario_hash="",
-        seed=task.seed,
-        preview=task.preview,
-        status="failed",
-        error=message,
-        traceback=tb,
-    )
-
-
-def execute(
-    task: RunTask, *, progress: Any = None, cached: frozenset[str] = frozenset()
-) -> RunResult | CachedRow:
-    """Run one task in this process; any failure becomes a ``failed`` row, never an exception.
-
-    Returns :class:`CachedRow` instead when the row's key is in ``cached``.
-    """
-    try:
-        algorithm = make_algorithm(task.algorithm)
-    except RegistryError as exc:
-        return failed_row(task, str(exc))
-    except Exception as exc:  # a plugin's constructor
-        msg = f"constructing it raised {type(exc).__name__}: {exc}"
-        return failed_row(task, msg, traceback.format_exc())
-    try:
-        scenario = resolve_scenario(task)
-    except Exception as exc:
-        return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
-    try:
-        key = row_key(algorithm, scenario, task)
-    except Exception as exc:  # describe() of a plugin
-        return failed_row(task, f"describe() raised {type(exc).__name__}: {exc}")
-    if key in cached:
-        return CachedRow(key)
-    try:
-        row = run(
-            algorithm,
-            scenario,
-            preview=task.preview,
-            config=task.config,
-            seed=task.seed,
-            progress=progress,
-        )
-    except Exception as exc:  # set-up errors outside step(): reset(), metrics of odd data
-        where = "" if progress is None else f" (step {int(progress.value)})"
-        row = failed_row(task, f"{type(exc).__name__}: {exc}{where}", traceback.format_exc())
-        if progress is not None and progress.value == -1:
-            row.error = f"reset() raised {type(exc).__name__}: {exc}"
-    row.key = key
-    return row
+class BoardError(ValueError):
+    """A board that cannot run as asked (clashing scenario names, another board's settings
+    in the output folder); the message says what to change."""
 
 
 def build_matrix(
@@ -170,50 +102,332 @@ def _is_seeded(scenario_id: str) -> bool:
         return False
 
 
+def _log_path(out: Path | None, task: RunTask) -> Path | None:
+    return None if out is None else out / "logs" / f"{row_filename(task)}.log"
+
+
+def finish_row(
+    task: RunTask,
+    got: RunResult | CachedRow | JobFailed,
+    *,
+    out: Path | None,
+    cached: dict[str, RunResult],
+) -> RunResult:
+    """The one finishing step of every executor's rows: reuse a cached row, turn a failed
+    job into a ``failed`` row, save the trajectory and file the traceback in the log."""
+    if isinstance(got, CachedRow):
+        return cached[got.key]
+    log = _log_path(out, task)
+    if isinstance(got, JobFailed):
+        row = failed_row(task, f"{got.reason} {where(got.progress)}", got.traceback)
+    else:
+        row = got
+    if out is not None and row.trajectory is not None:
+        try:
+            save_trajectory(out, row)
+        except OSError as exc:
+            row.status, row.error = "failed", f"could not save the trajectory: {exc}"
+        row.trajectory = None  # on disk now; a long board need not hold them all
+    if log is not None and row.traceback:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with open(log, "a", encoding="utf-8") as fh:
+            fh.write(row.traceback)
+        row.traceback = None
+    if out is not None and log is not None and log.exists() and log.stat().st_size:
+        row.log = str(log.relative_to(out))
+    return row
+
+
 def run_matrix(
     tasks: Sequence[RunTask],
     *,
-    jobs: int = 1,
-    isolate: bool = True,
-    executor: str = "local",
-    ray_address: str | None = None,
-    limits: Limits | None = None,
+    executor: Executor | None = None,
     out: str | Path | None = None,
     cached: dict[str, RunResult] | None = None,
     on_result: Callable[[int, RunResult], None] | None = None,
 ) -> list[RunResult]:
-    """Run ``tasks``; rows come back in task order.
+    """Run ``tasks`` on ``executor`` (default: one supervised worker process); rows come back
+    in task order, ``on_result(index, row)`` as each finishes.
 
-    ``executor="local"`` with ``isolate`` (the default, and what the CLI does) runs each row
-    in one of ``jobs`` supervised worker processes with ``limits``; without ``isolate`` rows
-    run one after the other in this process (no protection against hangs or crashes; for
-    tests and notebooks). ``executor="ray"`` runs each row as a Ray task, on a local
-    instance or the cluster at ``ray_address``. Rows' trajectories are written under
-    ``out`` as they finish; ``cached`` rows (by key) are reused, not rerun.
+    Rows' trajectories and logs are written under ``out`` (None: kept in memory, no logs);
+    ``cached`` rows (by key) are reused, not rerun.
     """
-    if executor == "ray":
-        from mcabench.ray_executor import run_on_ray
-
-        return run_on_ray(
-            tasks, address=ray_address, jobs=jobs, limits=limits, out=out, cached=cached,
-            on_result=on_result,
-        )  # fmt: skip
-    if executor != "local":
-        raise ValueError(f"unknown executor {executor!r}: local or ray")
-    if isolate:
-        from mcabench.workers import run_isolated
-
-        return run_isolated(
-            tasks, jobs=jobs, limits=limits, out=out, cached=cached, on_result=on_result
-        )
+    executor = executor or ProcessExecutor()
+    out_path = Path(out) if out is not None else None
     cached = cached or {}
-    rows: list[RunResult] = []
-    for index, task in enumerate(tasks):
-        got = execute(task, cached=frozenset(cached))
-        row = cached[got.key] if isinstance(got, CachedRow) else got
-        if out is not None and row.trajectory is not None:
-            save_trajectory(out, row)
-        rows.append(row)
-        if on_result:
+    keys = frozenset(cached)
+    jobs = [
+        Job(RowJob(task, keys), log=_as_str(_log_path(out_path, task)), progress=SETTING_UP)
+        for task in tasks
+    ]
+    rows: list[RunResult | None] = [None] * len(tasks)
+
+    def done(index: int, got: RunResult | CachedRow | JobFailed) -> None:
+        row = finish_row(tasks[index], got, out=out_path, cached=cached)
+        rows[index] = row
+        if on_result is not None:
             on_result(index, row)
+
+    executor.map(run_row, jobs, on_result=done)
+    return [r for r in rows if r is not None]
+
+
+def _as_str(path: Path | None) -> str | None:
+    return None if path is None else str(path)
+
+
+@dataclass
+class Board:
+    """What :func:`run_board` returns.
+
+    Attributes
+    ----------
+    rows : list of RunResult
+        Every row of the board folder: this matrix's rows, then the earlier board's others.
+    out : Path
+        The board folder.
+    ran, reused, kept : int
+        Rows of this matrix that ran, rows reused from the folder, rows of an earlier board
+        outside this matrix that were kept.
+    elapsed_s : float
+        Wall time of the whole call, s.
+    steal_share : float or None
+        The hypervisor's share of the machine's CPU time during the board.
+    interrupted : str or None
+        Name of the signal that stopped the board early (SIGINT, SIGTERM), else None.
+    files : list of Path
+        results.json, leaderboard.md, the figures and the report, as written.
+    """
+
+    rows: list[RunResult]
+    out: Path
+    ran: int = 0
+    reused: int = 0
+    kept: int = 0
+    elapsed_s: float = 0.0
+    steal_share: float | None = None
+    interrupted: str | None = None
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[RunResult]:
+        """The ``failed`` rows."""
+        return [r for r in self.rows if r.status == "failed"]
+
+    @property
+    def steal_warning(self) -> bool:
+        """True when the hypervisor took enough CPU time to distort wall latency."""
+        return self.steal_share is not None and self.steal_share > STEAL_WARNING and self.ran > 0
+
+    def table(self) -> str:
+        """The ranked text table (as ``mcabench run`` prints it)."""
+        return format_table(self.rows)
+
+
+class BoardInterrupted(Exception):
+    """SIGINT or SIGTERM arrived while a board was running."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        super().__init__(self.name)
+
+
+@contextlib.contextmanager
+def _signals_as_interrupts(enabled: bool) -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`BoardInterrupted` (main thread only)."""
+    if not enabled or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise BoardInterrupted(signum)
+
+    saved = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+
+
+def write_board(
+    out: str | Path,
+    rows: Sequence[RunResult],
+    config: RunConfig,
+    *,
+    complete: bool = True,
+    interrupted: str | None = None,
+    host_since: CpuTimes | None = None,
+) -> list[Path]:
+    """Write results.json and leaderboard.md under ``out``; their paths."""
+    path = write_results(
+        out, rows, config, complete=complete, interrupted=interrupted, host_since=host_since
+    )
+    md = Path(out) / "leaderboard.md"
+    atomic_write_text(md, leaderboard_markdown(rows, config, host_since))
+    return [path, md]
+
+
+def _identity(row: RunResult) -> tuple[str, str, int, str]:
+    return (row.algorithm, row.scenario, row.seed, row.preview)
+
+
+def _check_names(scenarios: Sequence[str | Scenario]) -> None:
+    seen: dict[str, str] = {}
+    for sc in scenarios:
+        name = sc if isinstance(sc, str) else sc.name
+        source = sc if isinstance(sc, str) else str(sc.provenance.get("path", sc.name))
+        if name in seen:
+            raise BoardError(
+                f"two scenarios are named {name!r} ({seen[name]} and {source}): their rows "
+                "would share files and be averaged as seeds; give one file another name"
+            )
+        seen[name] = source
+
+
+def _earlier_rows(out: Path, config: RunConfig, merge: bool) -> list[RunResult]:
+    settings, rows = read_rows(out)
+    if not merge or settings is None or not rows:
+        return []
+    if settings != run_config_json(config):
+        ours = run_config_json(config)
+        diff = sorted(k for k in set(settings) | set(ours) if settings.get(k) != ours.get(k))
+        raise BoardError(
+            f"{out} holds a board with other settings ({', '.join(diff)}); its rows cannot be "
+            "ranked with these: choose another output folder, or replace that board"
+        )
     return rows
+
+
+def run_board(
+    algorithms: Sequence[str],
+    scenarios: Sequence[str | Scenario],
+    *,
+    seeds: int = 5,
+    previews: Sequence[PreviewMode] = ("oracle", "hold"),
+    config: RunConfig | None = None,
+    out: str | Path = "out",
+    resume: bool = True,
+    merge: bool = True,
+    executor: ExecutorKind | Executor = "process",
+    jobs: int | None = None,
+    limits: Limits | None = None,
+    ray_address: str | None = None,
+    plots: bool = True,
+    report: bool = True,
+    on_row: Callable[[int, int, RunResult, bool], None] | None = None,
+    handle_signals: bool = True,
+) -> Board:
+    """Run a board into the folder ``out`` and write its files.
+
+    Parameters
+    ----------
+    algorithms, scenarios
+        Algorithm ids; scenario ids or :class:`~mcabench.Scenario` data (from a file).
+    seeds
+        Seeds 0..seeds-1 of every seeded scenario.
+    previews
+        Preview modes for algorithms that ask for a preview, one row each.
+    config
+        Board settings (dt, workspace, vestibular preset).
+    out
+        Board folder (created).
+    resume
+        Reuse the folder's finished rows whose key matches instead of running them again.
+    merge
+        Keep the folder's earlier rows that are not part of this matrix (False: replace
+        the board). A folder whose board has other settings raises :class:`BoardError`.
+    executor, jobs, limits, ray_address
+        Where rows run: ``"process"`` (supervised worker processes, the default),
+        ``"serial"`` (this process), ``"ray"``, or an :class:`~mcabench.executors.Executor`;
+        ``jobs`` workers (default: the cores), per-row ``limits``.
+    plots, report
+        Draw the PNG figures and write report.html.
+    on_row
+        Called as ``on_row(done, total, row, reused)`` when each row finishes.
+    handle_signals
+        Turn SIGINT/SIGTERM into a clean stop that saves the finished rows (main thread).
+
+    Returns
+    -------
+    Board
+        Its rows, counts and files; ``interrupted`` names the signal of an early stop.
+    """
+    start = time.perf_counter()
+    config = config or RunConfig()
+    out = Path(out)
+    _check_names(scenarios)
+    tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
+    earlier = _earlier_rows(out, config, merge)
+    cached = reusable(out, earlier) if resume else {}
+    this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
+    kept = [r for r in earlier if _identity(r) not in this]
+    if isinstance(executor, str):
+        executor = make_executor(
+            executor, jobs=jobs or os.cpu_count() or 1, limits=limits, ray_address=ray_address
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    host_start = cpu_times()
+    finished: dict[int, RunResult] = {}
+
+    def record(index: int, row: RunResult) -> None:
+        finished[index] = row
+        if on_row is not None:
+            on_row(len(finished), len(tasks), row, cached.get(row.key or "") is row)
+        # Incremental: whatever happens next, the finished rows are on disk.
+        done = [finished[i] for i in sorted(finished)] + kept
+        write_results(out, done, config, complete=False, host_since=host_start)
+
+    board = Board(rows=[], out=out, kept=len(kept))
+    try:
+        with _signals_as_interrupts(handle_signals):
+            rows = run_matrix(tasks, executor=executor, out=out, cached=cached, on_result=record)
+    except BoardInterrupted as exc:
+        board.rows = [finished[i] for i in sorted(finished)] + kept
+        board.interrupted = exc.name
+        board.files = write_board(
+            out, board.rows, config, complete=False, interrupted=exc.name, host_since=host_start
+        )
+    else:
+        board.rows = rows + kept
+        board.files = write_board(out, board.rows, config, host_since=host_start)
+        if plots:
+            from mcabench.plotting import plot_board
+
+            board.files += plot_board(out)
+        if report:
+            board.files += _write_report(out)
+    this_rows = board.rows[: len(board.rows) - len(kept)]
+    board.reused = sum(1 for r in this_rows if cached.get(r.key or "") is r)
+    board.ran = len(this_rows) - board.reused
+    board.steal_share = steal_share(host_start, cpu_times())
+    board.elapsed_s = time.perf_counter() - start
+    return board
+
+
+def _write_report(out: Path) -> list[Path]:
+    try:
+        from mcabench.html_report import write_report
+    except ImportError:
+        return []
+    return [write_report(out)]
+
+
+def interrupted_exit_status(board: Board) -> int:
+    """The shell's exit status for a board stopped by a signal (128 + its number)."""
+    if board.interrupted is None:
+        return 0
+    return 128 + int(signal.Signals[board.interrupted])
+
+
+__all__: list[str] = [
+    "Board",
+    "BoardError",
+    "BoardInterrupted",
+    "build_matrix",
+    "finish_row",
+    "run_board",
+    "run_matrix",
+    "write_board",
+]

@@ -2,14 +2,22 @@
 
 Like Gymnasium's env checker: small ``check_*`` functions, each returning a
 :class:`CheckResult`, run together by :func:`check_algorithm`.
+
+The runs use :func:`probe_scenario`, a synthetic drive as long and as harsh as real ones
+(lane changes up to 8 m/s^2, a sustained curve, thousands of steps), so that an algorithm
+that only copes with gentle or short inputs fails here rather than on its board row.
 """
 
 from __future__ import annotations
 
+import io
+import sys
 from collections.abc import Callable
+from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mcabench.runner import RunConfig, StepError, make_setup, simulate
 from mcabench.trajectory import Trajectory
@@ -18,22 +26,145 @@ from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
 ZERO_MOTION_TOL = 1e-12
 """Largest |motion| accepted as "no motion" for a zero input (m, rad, m/s^2, rad/s)."""
 
+PROBE_DURATION = 40.0
+"""Length of the probe drive, s (3,334 steps of 12 ms)."""
+
+PROBE_LANE_CHANGES = (2.4, 4.0, 6.0, 8.0)
+"""Peak lateral specific force of the probe's double lane changes, m/s^2: the ISO 3888-1 run
+peaks near 2.4; harsh manoeuvres of recorded drives reach 6-8."""
+
+PROBE_CURVE = 6.0
+"""Specific force of the probe's sustained curve, m/s^2 (held 5 s)."""
+
+ROLL_GRADIENT = 0.01
+"""Vehicle body roll per unit lateral specific force, rad per m/s^2 (about 5.6 deg at 1 g),
+which turns the probe's force into its roll rate."""
+
+# What the platform state holds, in the order of :func:`_motion`: (name, unit).
+MOTION = (("y", "m"), ("v", "m/s"), ("a", "m/s^2"), ("phi", "rad"), ("omega", "rad/s"))
+
 
 @dataclass(frozen=True)
 class CheckResult:
-    """Outcome of one check: its name, whether it passed and a line for a person."""
+    """Outcome of one conformance check.
+
+    Attributes
+    ----------
+    name : str
+        The check: ``interface``, ``shapes``, ``determinism``, ``zero input``, ``reset`` or
+        ``quiet``.
+    passed : bool
+        Whether the algorithm satisfied the rule the check tests.
+    message : str
+        One line for a person: on success what was verified, on failure what went wrong
+        (the quantity, its unit and size, the step) and what the algorithm must do instead.
+    """
 
     name: str
     passed: bool
     message: str
 
 
-def probe_scenario(dt: float, n_steps: int = 600) -> Scenario:
-    """A fixed smooth excitation (a few sines in both channels) for the checks."""
-    t = np.arange(n_steps) * dt
-    f = 1.5 * np.sin(2 * np.pi * 0.3 * t) + 0.5 * np.sin(2 * np.pi * 1.1 * t + 0.4)
-    w = 0.05 * np.sin(2 * np.pi * 0.5 * t + 1.0)
+def _window(n: int, start: int, length: int) -> NDArray[np.float64]:
+    """0 outside ``[start, start + length)``, a raised cosine of one period inside."""
+    w = np.zeros(n)
+    k = np.arange(length)
+    w[start : start + length] = (0.5 - 0.5 * np.cos(2 * np.pi * k / length))[: n - start]
+    return w
+
+
+def probe_scenario(dt: float, duration: float = PROBE_DURATION) -> Scenario:
+    """The checks' synthetic drive, phases at fixed times (s):
+
+    - 0-8: gentle sines (1.5 m/s^2 at 0.3 Hz, 0.5 m/s^2 at 1.1 Hz);
+    - 8-28: four double lane changes of 5 s each (two periods at 0.4 Hz), peaks
+      :data:`PROBE_LANE_CHANGES`;
+    - 28-35: a curve: a ramp of 1 s to :data:`PROBE_CURVE`, held 5 s, a ramp of 1 s down;
+    - 35 on: no input, for the platform to settle.
+
+    The roll rate is the body roll of the vehicle, :data:`ROLL_GRADIENT` times the rate of
+    change of the force, plus a small 0.5 Hz sine. Each phase starts and ends at zero.
+    Shorter ``duration`` truncates the drive.
+    """
+    n = round(duration / dt)
+    t = np.arange(n) * dt
+    gentle = t < 8.0
+    f = np.where(
+        gentle, 1.5 * np.sin(2 * np.pi * 0.3 * t) + 0.5 * np.sin(2 * np.pi * 1.1 * t), 0.0
+    )
+    # blend the gentle phase to zero over its last second, so the lane changes start at rest
+    f *= np.clip((8.0 - t) / 1.0, 0.0, 1.0)
+    for i, peak in enumerate(PROBE_LANE_CHANGES):
+        t0 = 8.0 + 5.0 * i
+        inside = (t >= t0) & (t < t0 + 5.0)
+        f = f + np.where(inside, peak * np.sin(2 * np.pi * 0.4 * (t - t0)), 0.0)
+    ramp = round(1.0 / dt)
+    start = round(28.0 / dt)
+    hold = round(5.0 / dt)
+    curve = np.zeros(n)
+    up = 0.5 - 0.5 * np.cos(np.pi * np.arange(ramp) / ramp)
+    profile = np.concatenate((up, np.ones(hold), up[::-1]))
+    end = min(n, start + len(profile))
+    if end > start:
+        curve[start:end] = profile[: end - start]
+    f = f + PROBE_CURVE * curve
+    w = ROLL_GRADIENT * np.gradient(f, dt) + 0.05 * np.sin(2 * np.pi * 0.5 * t + 1.0) * gentle
     return Scenario("probe", dt, f, w, provenance={"generator": "mcabench.checks.probe_scenario"})
+
+
+class _Output(io.TextIOBase):
+    """A stdout/stderr stand-in that counts the lines written during the checks, by phase.
+
+    The runner sets ``value`` to -1 in ``reset()`` and to ``k`` before ``step()`` ``k``
+    (the ``progress`` argument of :func:`~mcabench.runner.simulate`); ``None`` is anything
+    else (construction). Keeps only the first line of each phase, so a ``print`` on every
+    step costs memory for one line.
+    """
+
+    def __init__(self) -> None:
+        self.value: int | None = None
+        self.lines: dict[str, int] = {}
+        self.first: dict[str, tuple[int | None, str]] = {}
+        self._pending = ""
+
+    def _phase(self) -> str:
+        if self.value is None:
+            return "__init__()"
+        return "reset()" if self.value < 0 else "step()"
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, s: str) -> int:
+        text = self._pending + s
+        *complete, self._pending = text.split("\n")
+        for line in complete:
+            phase = self._phase()
+            self.lines[phase] = self.lines.get(phase, 0) + 1
+            self.first.setdefault(phase, (self.value, line))
+        return len(s)
+
+    def finish(self) -> None:
+        """Count a last line written without a newline."""
+        if self._pending:
+            self.write("\n")
+
+    def summary(self) -> CheckResult:
+        """The ``quiet`` check: ``step()`` printed nothing (``reset()`` and ``__init__``
+        may, and are only mentioned)."""
+        self.finish()
+        parts = []
+        for phase in ("step()", "reset()", "__init__()"):
+            if phase not in self.lines:
+                continue
+            k, line = self.first[phase]
+            at = f" at step {k}" if phase == "step()" else ""
+            shown = line if len(line) <= 80 else line[:77] + "..."
+            parts.append(f"{phase} printed {self.lines[phase]:,} lines; first{at}: {shown!r}")
+        if "step()" in self.lines:
+            hint = "step() is timed: it must not print or do I/O"
+            return CheckResult("quiet", False, "; ".join([*parts, hint]))
+        return CheckResult("quiet", True, "; ".join(parts) or "step() printed nothing")
 
 
 def _simulate(
@@ -41,7 +172,13 @@ def _simulate(
 ) -> Trajectory:
     mode: PreviewMode = "oracle" if algorithm.preview_steps > 0 else "none"
     setup = make_setup(algorithm, scenario, preview=mode, config=config, seed=seed)
-    return simulate(algorithm, scenario, setup)
+    # While check_algorithm captures the output, the capture learns which phase is running.
+    output = sys.stdout if isinstance(sys.stdout, _Output) else None
+    try:
+        return simulate(algorithm, scenario, setup, progress=output)
+    finally:
+        if output is not None:
+            output.value = None
 
 
 def instance_for_checks(cls: type[CueingAlgorithm]) -> CueingAlgorithm:
@@ -55,9 +192,23 @@ def instance_for_checks(cls: type[CueingAlgorithm]) -> CueingAlgorithm:
     return factory() if callable(factory) else cls()
 
 
-def _motion(tr: Trajectory) -> np.ndarray:
+def _motion(tr: Trajectory) -> NDArray[np.float64]:
     p = tr.platform
     return np.vstack((p.y, p.v, p.a, p.phi, p.omega))
+
+
+def _difference(first: NDArray[np.float64], second: NDArray[np.float64]) -> str:
+    """Which platform quantity differs most between two runs (relative to its range in the
+    first), by how much in its unit, from which step, and which others differ too."""
+    diff = np.abs(first - second)
+    diff = np.where(np.isnan(diff), np.inf, diff)
+    scale = np.maximum(np.max(np.abs(first), axis=1), 1e-12)
+    i = int(np.argmax(np.max(diff, axis=1) / scale))
+    name, unit = MOTION[i]
+    k = int(np.argmax(diff[i] > 0))
+    others = [MOTION[j][0] for j in range(len(MOTION)) if j != i and np.any(diff[j] > 0)]
+    also = f"; also {', '.join(others)}" if others else ""
+    return f"platform {name} differs by up to {np.max(diff[i]):.3g} {unit} (from step {k}{also})"
 
 
 def check_interface(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
@@ -82,8 +233,19 @@ def check_shapes(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     try:
         _simulate(instance_for_checks(cls), scenario, config, seed=0)
     except StepError as exc:
-        return CheckResult("shapes", False, str(exc))
-    return CheckResult("shapes", True, f"{scenario.n_steps} finite commands")
+        return CheckResult(
+            "shapes",
+            False,
+            f"{exc} (probe input at step {exc.k}: f_v {scenario.f_v[exc.k]:.3g} m/s^2, "
+            f"omega_v {scenario.omega_v[exc.k]:.3g} rad/s; the probe has lane changes up to "
+            f"{max(PROBE_LANE_CHANGES):g} m/s^2 and {scenario.n_steps:,} steps)",
+        )
+    return CheckResult(
+        "shapes",
+        True,
+        f"{scenario.n_steps:,} finite commands, |f_v| up to {np.max(np.abs(scenario.f_v)):.3g} "
+        "m/s^2",
+    )
 
 
 def check_determinism(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
@@ -91,9 +253,13 @@ def check_determinism(cls: type[CueingAlgorithm], config: RunConfig) -> CheckRes
     scenario = probe_scenario(config.dt)
     a = _motion(_simulate(instance_for_checks(cls), scenario, config, seed=7))
     b = _motion(_simulate(instance_for_checks(cls), scenario, config, seed=7))
-    if not np.array_equal(a, b):
-        diff = float(np.max(np.abs(a - b)))
-        return CheckResult("determinism", False, f"same seed, motion differs by up to {diff:.3g}")
+    if not np.array_equal(a, b, equal_nan=True):
+        return CheckResult(
+            "determinism",
+            False,
+            f"two fresh instances with seed 7: {_difference(a, b)}: draw all randomness "
+            "from setup.seed",
+        )
     return CheckResult("determinism", True, "same seed gives identical motion")
 
 
@@ -101,11 +267,17 @@ def check_zero_input(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResu
     """A zero reference leaves the platform at neutral."""
     zeros = np.zeros(400)
     scenario = Scenario("zero", config.dt, zeros, zeros)
-    peak = float(
-        np.max(np.abs(_motion(_simulate(instance_for_checks(cls), scenario, config, seed=0))))
-    )
-    if peak > ZERO_MOTION_TOL:
-        return CheckResult("zero input", False, f"zero reference moved the platform by {peak:.3g}")
+    motion = _motion(_simulate(instance_for_checks(cls), scenario, config, seed=0))
+    peaks = np.max(np.abs(motion), axis=1)
+    if np.max(peaks) > ZERO_MOTION_TOL:
+        i = int(np.argmax(peaks))
+        name, unit = MOTION[i]
+        return CheckResult(
+            "zero input",
+            False,
+            f"a zero reference moved platform {name} by up to {peaks[i]:.3g} {unit}: "
+            "with nothing to cue the platform must stay at neutral",
+        )
     return CheckResult("zero input", True, "zero reference gives zero motion")
 
 
@@ -115,9 +287,14 @@ def check_reset(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     alg = instance_for_checks(cls)
     first = _motion(_simulate(alg, scenario, config, seed=3))
     second = _motion(_simulate(alg, scenario, config, seed=3))
-    if not np.array_equal(first, second):
-        diff = float(np.max(np.abs(first - second)))
-        return CheckResult("reset", False, f"run after reset differs by up to {diff:.3g}")
+    if not np.array_equal(first, second, equal_nan=True):
+        what = _difference(first, second).replace(" differs", " after reset differs", 1)
+        return CheckResult(
+            "reset",
+            False,
+            f"{what.replace('differs by', 'differs from the first run by', 1)}: "
+            "reset() must clear all internal state",
+        )
     return CheckResult("reset", True, "reset restores the initial state")
 
 
@@ -133,15 +310,22 @@ CHECKS: tuple[Callable[[type[CueingAlgorithm], RunConfig], CheckResult], ...] = 
 def check_algorithm(
     cls: type[CueingAlgorithm], config: RunConfig | None = None
 ) -> list[CheckResult]:
-    """Run every check on ``cls``; a check that raises counts as failed, with the reason."""
+    """Run every check on ``cls``; a check that raises counts as failed, with the reason.
+
+    What the algorithm prints meanwhile (stdout and stderr) is captured, not shown: the
+    last result, ``quiet``, counts it and fails when ``step()`` printed.
+    """
     config = config or RunConfig()
     results = []
-    for check in CHECKS:
-        name = check.__name__.removeprefix("check_").replace("_", " ")
-        try:
-            results.append(check(cls, config))
-        except Exception as exc:
-            results.append(CheckResult(name, False, f"raised {type(exc).__name__}: {exc}"))
-        if name == "interface" and not results[-1].passed:
-            break  # nothing else can run without an instance
+    output = _Output()
+    with redirect_stdout(output), redirect_stderr(output):
+        for check in CHECKS:
+            name = check.__name__.removeprefix("check_").replace("_", " ")
+            try:
+                results.append(check(cls, config))
+            except Exception as exc:
+                results.append(CheckResult(name, False, f"raised {type(exc).__name__}: {exc}"))
+            if name == "interface" and not results[-1].passed:
+                break  # nothing else can run without an instance
+    results.append(output.summary())
     return results

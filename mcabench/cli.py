@@ -1,4 +1,4 @@
-"""The ``mcabench`` command: run a board, list what is registered, check an algorithm, plot.
+"""The ``mcabench`` command: parses options, calls the library, prints what it returns.
 
 Exit status: 0 success; 1 a board with failed rows, or a failed check; 2 a usage error
 (unknown id, bad scenario file, bad option), with one line on stderr and no traceback.
@@ -7,25 +7,50 @@ Exit status: 0 success; 1 a board with failed rows, or a failed check; 2 a usage
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import signal
 import sys
-import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
-from mcabench import __version__
+from mcabench.constants import DEFAULT_DT
+from mcabench.offline import OFFLINE_STEPS
 from mcabench.runner import RunResult
 from mcabench.types import PreviewMode, Scenario
-from mcabench.constants import DEFAULT_DT
+from mcabench.version import __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
-OFFLINE_STEPS = {
-    "tune": "optimise an algorithm's parameters offline",
-    "train": "train an algorithm's policy offline",
+EXAMPLES = {
+    "run": """examples:
+  mcabench run                                       the default board into out/
+  mcabench run --algorithms classical-washout,no-motion --scenarios iso3888-1-dlc
+  mcabench run --scenarios iso3888-1-dlc --scenario-file my-drive.csv
+  mcabench run --seeds 10 --jobs 2 --out board       lane changes over 10 seeds
+  mcabench run --force --out results --jobs 1        rerun every row, one at a time""",
+    "list": """examples:
+  mcabench list
+  mcabench list | grep plugin""",
+    "check": """examples:
+  mcabench check classical-washout
+  mcabench check my-plugin-id""",
+    "plot": """examples:
+  mcabench plot                 redraw the figures of out/
+  mcabench plot board""",
+    "report": """examples:
+  mcabench report               rebuild out/report.html
+  mcabench report results""",
+    "reproduce": """examples:
+  mcabench reproduce scheidel2024
+  mcabench reproduce scheidel2024 --out repro""",
+    "gate": """examples:
+  mcabench gate                           this checkout against HEAD~1
+  mcabench gate --base main --rounds 5 --algorithms mpc""",
+    "tune": """examples:
+  mcabench tune optimised-washout --help""",
+    "train": """examples:
+  mcabench train ppo --help""",
 }
+"""The examples shown at the end of each subcommand's ``--help``."""
 
 
 class UsageError(Exception):
@@ -67,6 +92,17 @@ def _positive_float(value: str) -> float:
     return x
 
 
+def _subparser(sub: argparse._SubParsersAction, name: str, help: str) -> argparse.ArgumentParser:
+    parser: argparse.ArgumentParser = sub.add_parser(
+        name,
+        help=help,
+        description=help[0].upper() + help[1:] + ".",
+        epilog=EXAMPLES.get(name),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     from mcabench.vestibular import DEFAULT_PRESET, PRESETS
@@ -77,15 +113,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mcabench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("run", help="run a leaderboard and write results")
+    p = _subparser(sub, "run", "run a leaderboard and write results")
     p.add_argument("--algorithms", type=_csv, help="comma-separated ids (default: all built-ins)")
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--scenarios", type=_csv, help="comma-separated ids (default: all built-ins)")
-    src.add_argument(
+    p.add_argument(
+        "--scenarios",
+        type=_csv,
+        help="comma-separated ids (default: all built-ins, unless --scenario-file is given)",
+    )
+    p.add_argument(
         "--scenario-file",
         action="append",
         metavar="F.csv",
-        help="a CSV with columns t,f_y,omega_x in SI units (repeatable)",
+        help="a CSV with columns t,f_y,omega_x in SI units (repeatable; combines with "
+        "--scenarios)",
     )
     p.add_argument(
         "--seeds",
@@ -105,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=_positive_int,
         default=os.cpu_count() or 1,
-        help="parallel worker processes (default: the cores of this machine)",
+        help=f"parallel worker processes (default: the cores of this machine, "
+        f"{os.cpu_count() or 1})",
     )
     p.add_argument(
         "--executor",
@@ -118,7 +159,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDR",
         help="join this Ray cluster instead of starting a local instance (--executor ray)",
     )
-    p.add_argument("--dt", type=_positive_float, default=DEFAULT_DT, help="step length, s")
+    p.add_argument(
+        "--dt",
+        type=_positive_float,
+        default=DEFAULT_DT,
+        metavar="SECONDS",
+        help=f"step length, s (default {DEFAULT_DT})",
+    )
     p.add_argument(
         "--vestibular",
         choices=sorted(PRESETS),
@@ -126,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"vestibular model preset (default {DEFAULT_PRESET})",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
     p.add_argument(
         "--run-timeout",
         type=_positive_float,
@@ -143,99 +191,108 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--force", action="store_true", help="rerun rows that the --out folder already holds"
     )
+    p.add_argument(
+        "--replace",
+        action="store_true",
+        help="drop the rows of an earlier board in --out instead of merging with them",
+    )
 
-    sub.add_parser("list", help="list registered algorithms and scenarios")
+    _subparser(sub, "list", "list registered algorithms and scenarios")
 
-    p = sub.add_parser("check", help="run the conformance checks on an algorithm")
+    p = _subparser(sub, "check", "run the conformance checks on an algorithm")
     p.add_argument("id", help="algorithm id")
 
-    p = sub.add_parser("plot", help="redraw the figures of a board folder")
-    p.add_argument("dir", type=Path, help="folder holding results.json")
+    p = _subparser(sub, "plot", "redraw the figures of a board folder")
+    p.add_argument(
+        "dir", type=Path, nargs="?", default=Path("out"), help="board folder (default: out)"
+    )
 
-    p = sub.add_parser(
-        "gate", help="fail when step() got slower than in a base revision (CI timing gate)"
+    p = _subparser(sub, "report", "rebuild report.html of a board folder")
+    p.add_argument(
+        "dir", type=Path, nargs="?", default=Path("out"), help="board folder (default: out)"
+    )
+
+    p = _subparser(sub, "reproduce", "rerun a published comparison and check its claims")
+    p.add_argument("name", help="the reproduction, e.g. scheidel2024")
+    p.add_argument(
+        "--out", type=Path, help="folder for reproduction.md and .json (default: repro-NAME)"
+    )
+
+    p = _subparser(
+        sub, "gate", "fail when step() got slower than in a base revision (CI timing gate)"
     )
     p.add_argument("--base", default="HEAD~1", help="base git revision (default HEAD~1)")
     p.add_argument("--base-dir", type=Path, help="a source tree to use as the base instead")
     p.add_argument("--head-dir", type=Path, help="the tree to judge (default: this checkout)")
-    p.add_argument("--rounds", type=_positive_int, default=3, help="interleaved rounds")
     p.add_argument(
-        "--threshold", type=_positive_float, default=0.25, help="allowed median growth (0.25)"
+        "--rounds", type=_positive_int, default=3, help="interleaved rounds (default 3)"
+    )
+    p.add_argument(
+        "--threshold",
+        type=_positive_float,
+        default=0.25,
+        help="allowed growth of the median step time, relative to the base "
+        "(default 0.25: 25%% slower fails)",
     )
     p.add_argument("--algorithms", type=_csv, help="only these algorithm ids")
     p.add_argument("--out", type=Path, help="benchmark JSON folder (default .benchmarks/gate)")
 
     for name, what in OFFLINE_STEPS.items():
-        p = sub.add_parser(name, help=f"{what} (for algorithms that have this step)")
+        p = _subparser(sub, name, f"{what} (for algorithms that have this step)")
         p.add_argument("id", help="algorithm id")
         p.add_argument("args", nargs=argparse.REMAINDER, help=f"options of the {name} step")
     return parser
 
 
 def _require_known(kind: str, ids: Sequence[str], known: Sequence[str]) -> None:
+    from mcabench.registry import suggest
+
     unknown = [i for i in ids if i not in known]
     if unknown:
-        raise UsageError(
-            f"unknown {kind} {', '.join(map(repr, unknown))}; registered: {', '.join(known)} "
-            "(see `mcabench list`)"
-        )
+        named = ", ".join(f"{i!r}{suggest(i, known)}" for i in unknown)
+        raise UsageError(f"unknown {kind} {named}; `mcabench list` shows them all")
 
 
-STEAL_WARNING = 0.02
-"""Hypervisor steal share above which ``mcabench run`` warns that latency is not clean."""
+def _scenarios(args: argparse.Namespace) -> list[str | Scenario]:
+    from mcabench import registry
+    from mcabench.scenario_file import ScenarioFileError, load_scenario_files
+
+    ids = args.scenarios
+    if ids is None and not args.scenario_file:
+        ids = registry.default_ids("scenario")
+    _require_known("scenario", ids or [], list(registry.scenario_entries()))
+    scenarios: list[str | Scenario] = list(ids or [])
+    if args.scenario_file:
+        try:
+            files = load_scenario_files(args.scenario_file, dt=args.dt)
+        except ScenarioFileError as exc:
+            raise UsageError(str(exc)) from None
+        for path, sc in zip(args.scenario_file, files, strict=True):
+            if sc.provenance.get("note"):
+                print(f"{path}: {sc.provenance['note']}", file=sys.stderr)
+        scenarios += files
+    return scenarios
+
+
+def _print_row(done: int, total: int, row: RunResult, reused: bool) -> None:
+    j = f", J {row.metrics['tuning_cost']:.4f}" if row.metrics else ""
+    print(
+        f"[{done}/{total}] {row.algorithm} on {row.scenario} seed {row.seed} "
+        f"preview {row.preview}: {row.status}{j}{' (reused)' if reused else ''}",
+        file=sys.stderr,
+    )
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """``mcabench run``."""
+    """``mcabench run``: parse, call :func:`mcabench.run_board`, print what it returns."""
     from mcabench import registry
-    from mcabench.board import build_matrix, run_matrix
-    from mcabench.results import cpu_times, format_table, steal_share, write_board, write_results
+    from mcabench.board import BoardError, interrupted_exit_status, run_board
+    from mcabench.executors import Limits
     from mcabench.runner import RunConfig
-    from mcabench.scenario_file import ScenarioFileError, load_scenario_file
-    from mcabench.workers import Limits
 
-    algorithms_known = registry.algorithm_entries()
-    scenarios_known = registry.scenario_entries()
-    algorithms = args.algorithms or [e.id for e in algorithms_known.values() if e.builtin]
-    _require_known("algorithm", algorithms, list(algorithms_known))
-    scenarios: list[str | Scenario]
-    if args.scenario_file:
-        scenarios = []
-        for path in args.scenario_file:
-            try:
-                sc = load_scenario_file(path, dt=args.dt)
-            except ScenarioFileError as exc:
-                raise UsageError(str(exc)) from None
-            if sc.provenance.get("note"):
-                print(f"{path}: {sc.provenance['note']}", file=sys.stderr)
-            scenarios.append(sc)
-    else:
-        ids = args.scenarios or [e.id for e in scenarios_known.values() if e.builtin]
-        _require_known("scenario", ids, list(scenarios_known))
-        scenarios = list(ids)
-
-    config = RunConfig(dt=args.dt, vestibular=args.vestibular)
-    tasks = build_matrix(
-        algorithms, scenarios, seeds=args.seeds, previews=args.preview, config=config
-    )
-    cached = {} if args.force else _finished_rows(args.out)
-    start = time.perf_counter()
-    host_start = cpu_times()
-    finished: dict[int, RunResult] = {}
-
-    def record(index: int, row: RunResult) -> None:
-        finished[index] = row
-        reused = " (reused)" if row.key in cached and cached[row.key] is row else ""
-        j = f", J {row.metrics['tuning_cost']:.4f}" if row.metrics else ""
-        print(
-            f"[{len(finished)}/{len(tasks)}] {row.algorithm} on {row.scenario} seed {row.seed} "
-            f"preview {row.preview}: {row.status}{j}{reused}",
-            file=sys.stderr,
-        )
-        # Incremental: whatever happens next, the finished rows are on disk.
-        done = [finished[i] for i in sorted(finished)]
-        write_results(args.out, done, config, complete=False, host_since=host_start)
-
+    algorithms = args.algorithms or registry.default_ids("algorithm")
+    _require_known("algorithm", algorithms, list(registry.algorithm_entries()))
+    scenarios = _scenarios(args)
     if args.ray_address and args.executor != "ray":
         raise UsageError("--ray-address needs --executor ray")
     if args.executor == "ray":
@@ -245,93 +302,52 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise UsageError(
                 "--executor ray needs Ray: pip install -c constraints.txt -e '.[ray]'"
             ) from None
-    limits = Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory)
-    args.out.mkdir(parents=True, exist_ok=True)
     try:
-        with _signals_as_interrupts():
-            rows = run_matrix(
-                tasks, jobs=args.jobs, executor=args.executor, ray_address=args.ray_address,
-                limits=limits, out=args.out, cached=cached, on_result=record,
-            )  # fmt: skip
-    except BoardInterrupted as exc:
-        done = [finished[i] for i in sorted(finished)]
-        write_board(
-            args.out, done, config, complete=False, interrupted=exc.name, host_since=host_start
-        )
+        board = run_board(
+            algorithms, scenarios, seeds=args.seeds, previews=args.preview,
+            config=RunConfig(dt=args.dt, vestibular=args.vestibular), out=args.out,
+            resume=not args.force, merge=not args.replace,
+            executor="ray" if args.executor == "ray" else "process", jobs=args.jobs,
+            limits=Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory),
+            ray_address=args.ray_address, plots=not args.no_plots,
+            report=not args.no_report, on_row=_print_row,
+        )  # fmt: skip
+    except BoardError as exc:
+        raise UsageError(str(exc)) from None
+    if board.interrupted:
         print(
-            f"mcabench: interrupted by {exc.name}: {len(done)} of {len(tasks)} rows saved in "
+            f"mcabench: interrupted by {board.interrupted}: {len(board.rows)} rows saved in "
             f"{args.out / 'results.json'}; run the same command again to resume",
             file=sys.stderr,
         )
-        return 128 + exc.signum
-    write_board(args.out, rows, config, host_since=host_start)
-    print(format_table(rows))
-    steal = steal_share(host_start, cpu_times())
-    if steal is not None and steal > STEAL_WARNING and any(r.key not in cached for r in rows):
+        return interrupted_exit_status(board)
+    print(board.table())
+    if board.steal_warning:
         print(
-            f"\nnote: the hypervisor took {100 * steal:.0f}% of this machine's CPU time during "
-            "the board (steal): wall latency and deadline misses include its stalls; compare "
-            "step_cpu_us, or run again on a quieter host",
+            f"\nnote: the hypervisor took {100 * (board.steal_share or 0):.0f}% of this "
+            "machine's CPU time during the board (steal): wall latency and deadline misses "
+            "include its stalls; compare step_cpu_us, or run again on a quieter host",
             file=sys.stderr,
         )
-    if not args.no_plots:
-        from mcabench.plotting import plot_board
-
-        plot_board(args.out)
-    elapsed = time.perf_counter() - start
-    reused = sum(1 for r in rows if r.key in cached)
-    print(
-        f"\nwrote {args.out / 'results.json'} and leaderboard.md in {elapsed:.1f} s"
-        + (f" ({reused} finished rows reused; --force reruns them)" if reused else "")
-    )
-    failed = [r for r in rows if r.status == "failed"]
-    if failed:
-        logs = sorted({str(args.out / r.log) for r in failed if r.log})
+    print(f"\nwrote in {board.elapsed_s:.1f} s:")
+    for path in board.files:
+        print(f"  {path}")
+    notes = []
+    if board.reused:
+        notes.append(f"{board.reused} finished rows reused (--force reruns them)")
+    if board.kept:
+        notes.append(f"{board.kept} rows of the earlier board kept (--replace drops them)")
+    if notes:
+        print("; ".join(notes))
+    if board.failed:
+        logs = sorted({str(args.out / r.log) for r in board.failed if r.log})
         print(
-            f"{len(failed)} of {len(rows)} runs failed"
+            f"{len(board.failed)} of {len(board.rows)} runs failed"
             + (f"; logs: {', '.join(logs)}" if logs else ""),
             file=sys.stderr,
         )
         return EXIT_FAILED
     return EXIT_OK
-
-
-class BoardInterrupted(Exception):
-    """SIGINT or SIGTERM arrived while a board was running."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-        self.name = signal.Signals(signum).name
-
-
-@contextlib.contextmanager
-def _signals_as_interrupts() -> Iterator[None]:
-    def handler(signum: int, frame: object) -> None:
-        raise BoardInterrupted(signum)
-
-    saved = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in saved.items():
-            signal.signal(s, h)
-
-
-def _finished_rows(out: Path) -> dict[str, RunResult]:
-    """Rows of an earlier board in ``out`` that can be reused: finished, keyed, with data."""
-    from mcabench.results import read_results, trajectory_path
-
-    try:
-        doc = read_results(out)
-    except (OSError, ValueError):
-        return {}
-    rows = {}
-    for run in doc.get("runs", []):
-        row = RunResult.from_json(run)
-        if row.key and row.status in ("ok", "violated") and trajectory_path(out, row).exists():
-            rows[row.key] = row
-    return rows
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -380,6 +396,27 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    """``mcabench report [DIR]``."""
+    from mcabench.html_report import write_report
+
+    if not (args.dir / "results.json").is_file():
+        raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
+    print(write_report(args.dir))
+    return EXIT_OK
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``mcabench reproduce NAME``."""
+    from mcabench.reproduce import REPRODUCTIONS, run_reproduction
+
+    if args.name not in REPRODUCTIONS:
+        _require_known("reproduction", [args.name], list(REPRODUCTIONS))
+    out = args.out or Path(f"repro-{args.name}")
+    print(run_reproduction(args.name, out))
+    return EXIT_OK
+
+
 def cmd_gate(args: argparse.Namespace) -> int:
     """``mcabench gate``: the timing-regression gate."""
     import tempfile
@@ -408,22 +445,21 @@ def cmd_gate(args: argparse.Namespace) -> int:
 
 
 def cmd_offline(args: argparse.Namespace) -> int:
-    """``mcabench tune ID ...`` / ``mcabench train ID ...``: the algorithm's own offline step.
-
-    An algorithm class offers one by defining a static or class method ``tune_main(argv)`` or
-    ``train_main(argv)`` that parses ``argv`` itself and returns an exit status.
-    """
+    """``mcabench tune ID ...`` / ``mcabench train ID ...``: the algorithm's own offline step,
+    as its class declares it in ``offline_commands`` (:mod:`mcabench.offline`)."""
     from mcabench import registry
+    from mcabench.offline import find_command
 
     _require_known("algorithm", [args.id], list(registry.algorithm_entries()))
     try:
         cls = registry.algorithm_class(args.id)
     except registry.RegistryError as exc:
         raise UsageError(str(exc)) from None
-    hook = getattr(cls, f"{args.command}_main", None)
-    if hook is None:
-        raise UsageError(f"algorithm {args.id!r} has no {args.command} step")
-    return int(hook(list(args.args)))
+    command = find_command(cls.offline_commands, args.command)
+    if command is None:
+        offers = ", ".join(c.step for c in cls.offline_commands) or "no offline step"
+        raise UsageError(f"algorithm {args.id!r} has no {args.command} step (it offers {offers})")
+    return command(list(args.args))
 
 
 COMMANDS = {
@@ -431,6 +467,8 @@ COMMANDS = {
     "list": cmd_list,
     "check": cmd_check,
     "plot": cmd_plot,
+    "report": cmd_report,
+    "reproduce": cmd_reproduce,
     "gate": cmd_gate,
     "tune": cmd_offline,
     "train": cmd_offline,
@@ -448,6 +486,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mcabench: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`mcabench list | head -1`): not an error of ours. Point
+        # stdout at /dev/null so that the interpreter's final flush does not raise again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_OK
 
 
 if __name__ == "__main__":

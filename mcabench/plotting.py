@@ -17,11 +17,11 @@ matplotlib.use("Agg")  # files only: no display on CI or servers
 import matplotlib.pyplot as plt
 import numpy as np
 
+from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
 from mcabench.metrics import SensedSignals, sense
 from mcabench.results import atomic_write_bytes, read_results, trajectory_path
 from mcabench.runner import RunResult
 from mcabench.trajectory import Trajectory
-from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
 from mcabench.vestibular import VestibularModel
 
 

@@ -10,9 +10,11 @@ the rest of the registry down with it.
 
 from __future__ import annotations
 
+import difflib
 import importlib
+import re
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import cache
 from importlib.metadata import entry_points
@@ -46,12 +48,18 @@ class Entry:
         ``"module:attribute"`` of the class (algorithms) or generator instance (scenarios).
     origin : str
         ``"built-in"`` or ``"plugin <distribution> <version>"``.
+    kind : {"algorithm", "scenario"}
+        What it registers.
+    default : bool
+        Whether the default board (``mcabench run`` with no ids) includes it: built-ins not
+        listed in their package's ``NOT_ON_DEFAULT_BOARD``.
     """
 
     id: str
     target: str
     origin: str
     kind: Kind
+    default: bool = False
 
     @property
     def builtin(self) -> bool:
@@ -78,15 +86,18 @@ def _plugin_entries(group: str, kind: Kind) -> dict[str, Entry]:
 
 @cache
 def _entries(kind: Kind) -> dict[str, Entry]:
-    if kind == "algorithm":
-        from mcabench.algorithms import BUILTIN_ALGORITHMS as builtin
-
-        group = ALGORITHM_GROUP
-    else:
-        from mcabench.scenarios import BUILTIN_SCENARIOS as builtin
-
-        group = SCENARIO_GROUP
-    entries = {name: Entry(name, target, "built-in", kind) for name, target in builtin.items()}
+    package = importlib.import_module(
+        "mcabench.algorithms" if kind == "algorithm" else "mcabench.scenarios"
+    )
+    builtin: dict[str, str] = getattr(
+        package, "BUILTIN_ALGORITHMS" if kind == "algorithm" else "BUILTIN_SCENARIOS"
+    )
+    extra: frozenset[str] = getattr(package, "NOT_ON_DEFAULT_BOARD", frozenset())
+    group = ALGORITHM_GROUP if kind == "algorithm" else SCENARIO_GROUP
+    entries = {
+        name: Entry(name, target, "built-in", kind, default=name not in extra)
+        for name, target in builtin.items()
+    }
     for name, entry in _plugin_entries(group, kind).items():
         if name in entries:
             warnings.warn(
@@ -98,6 +109,11 @@ def _entries(kind: Kind) -> dict[str, Entry]:
             continue
         entries[name] = entry
     return entries
+
+
+def default_ids(kind: Kind) -> list[str]:
+    """Ids of the default board's algorithms or scenarios (built-ins, in registry order)."""
+    return [e.id for e in _entries(kind).values() if e.default]
 
 
 def algorithm_entries() -> dict[str, Entry]:
@@ -139,8 +155,9 @@ def _check_scenario(entry: Entry, obj: Any) -> ScenarioGenerator:
 def _load(kind: Kind, name: str) -> Any:
     entries = _entries(kind)
     if name not in entries:
-        known = ", ".join(entries) or "none"
-        raise RegistryError(f"unknown {kind} {name!r}; registered: {known}")
+        raise RegistryError(
+            f"unknown {kind} {name!r}{suggest(name, entries)}; `mcabench list` shows them all"
+        )
     entry = entries[name]
     check: Callable[[Entry, Any], Any] = (
         _check_algorithm if kind == "algorithm" else _check_scenario
@@ -185,4 +202,23 @@ def entry_status(entry: Entry) -> tuple[str, str]:
         cause = exc.__cause__
         return "broken", f"{type(cause).__name__}: {cause}" if cause else str(exc)
     doc = (getattr(obj, "description", "") or (obj.__doc__ or "")).strip()
-    return "ok", doc.splitlines()[0] if doc else ""
+    return "ok", plain_text(doc.splitlines()[0]) if doc else ""
+
+
+_ROLE = re.compile(r":[a-z:]+:`~?([^`]*)`")
+_LITERAL = re.compile(r"``([^`]*)``")
+
+
+def plain_text(line: str) -> str:
+    """A docstring line without reStructuredText markup: ``:class:`X``` and ````x```` become
+    ``X`` and ``x`` (as ``mcabench list`` prints descriptions)."""
+    line = _ROLE.sub(r"\1", line)
+    return _LITERAL.sub(r"\1", line).replace("`", "")
+
+
+def suggest(name: str, known: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest of ``known`` ids, or ``""``."""
+    close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.6)
+    if not close:
+        return ""
+    return f" (did you mean {' or '.join(map(repr, close))}?)"

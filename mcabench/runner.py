@@ -18,12 +18,11 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.metrics import compute_metrics
 from mcabench.platform import Platform, PlatformTrajectory, breach_mask
 from mcabench.trajectory import Trajectory
 from mcabench.types import (
-    DEFAULT_DT,
-    GRAVITY,
     CueingAlgorithm,
     CueingInput,
     CueingSetup,

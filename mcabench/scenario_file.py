@@ -15,20 +15,21 @@ refused with a message naming the file, the line and the fix (docs/scenario-file
 from __future__ import annotations
 
 import codecs
+import dataclasses
 import hashlib
 import math
 import os
 import re
 import stat
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.types import Scenario
-
 from mcabench.constants import DEFAULT_DT
+from mcabench.types import Scenario
 
 __all__ = [
     "COLUMNS",
@@ -185,6 +186,35 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
         seed=None,
         provenance=provenance,
     )
+
+
+def load_scenario_files(
+    paths: Sequence[str | os.PathLike[str]], *, dt: float = DEFAULT_DT
+) -> list[Scenario]:
+    """:func:`load_scenario_file` for each path, with names that stay unique in one board.
+
+    A scenario is named after its file stem; files that share a stem (``a/drive.csv`` and
+    ``b/drive.csv``) are named after as many parent folders as tell them apart
+    (``a-drive``, ``b-drive``), so that their rows neither share files nor are averaged
+    as seeds of one scenario.
+    """
+    loaded = [load_scenario_file(p, dt=dt) for p in paths]
+    resolved = [Path(os.fspath(p)).resolve() for p in paths]
+    stems = [sc.name for sc in loaded]
+    out = []
+    for i, sc in enumerate(loaded):
+        if stems.count(sc.name) == 1:
+            out.append(sc)
+            continue
+        twins = [resolved[j] for j, stem in enumerate(stems) if stem == sc.name]
+        name = sc.name
+        for depth in range(1, max(len(t.parts) for t in twins)):
+            names = {"-".join([*t.parent.parts[-depth:], t.stem]) for t in twins}
+            name = "-".join([*resolved[i].parent.parts[-depth:], resolved[i].stem])
+            if len(names) == len(set(twins)):
+                break
+        out.append(dataclasses.replace(sc, name=name))
+    return out
 
 
 def _display(path: str) -> str:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.stats
 
 from mcabench.runner import RunResult
 
@@ -26,7 +27,7 @@ def bootstrap_ci(
     confidence: float = CONFIDENCE,
     seed: int = 0,
 ) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the mean of ``values``.
+    """Percentile-bootstrap interval of the mean of ``values`` (``scipy.stats.bootstrap``).
 
     With a single value the interval is that value (no spread to resample).
     """
@@ -35,11 +36,16 @@ def bootstrap_ci(
         raise ValueError("bootstrap_ci needs at least one value")
     if len(x) == 1 or np.all(x == x[0]):
         return float(x[0]), float(x[0])
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), size=(n_resamples, len(x)))].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
-    return float(lo), float(hi)
+    ci = scipy.stats.bootstrap(
+        (x,),
+        np.mean,
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+        vectorized=True,
+    ).confidence_interval
+    return float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True)

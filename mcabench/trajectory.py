@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.platform import PlatformTrajectory
 from mcabench.constants import GRAVITY
+from mcabench.platform import PlatformTrajectory
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.constants import DEFAULT_DT, GRAVITY
+from mcabench.constants import GRAVITY
 from mcabench.offline import OfflineCommand
 
 if TYPE_CHECKING:

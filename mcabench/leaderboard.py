@@ -1,0 +1,155 @@
+"""The leaderboard as people read it: ranked groups, the text table, leaderboard.md.
+
+Formatting only: the numbers come from :mod:`mcabench.summary`, the files are written by
+:mod:`mcabench.board`. Tables are laid out by ``tabulate``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+from tabulate import tabulate
+
+from mcabench.machine import CpuTimes, git_sha, machine_info
+from mcabench.runner import RunConfig, RunResult
+from mcabench.summary import GroupSummary, summarise
+from mcabench.version import __version__
+
+# Columns of the printed table: (metric, header, format).
+TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("tuning_cost", "J", "{:.4f}"),
+    ("sensed_f_rmse", "f RMSE m/s2", "{:.3f}"),
+    ("sensed_omega_rmse_deg_s", "w RMSE deg/s", "{:.3f}"),
+    ("sensed_f_pearson", "f r", "{:.3f}"),
+    ("sensed_omega_pearson", "w r", "{:.3f}"),
+    ("false_cue_fraction", "false cues", "{:.3f}"),
+    ("max_abs_y", "max |y| m", "{:.3f}"),
+    ("workspace_violations", "viol.", "{:d}"),
+)
+
+
+def rank(groups: Iterable[GroupSummary]) -> list[GroupSummary]:
+    """Groups by scenario, then mean J (lower is better); groups with a violated row come
+    after those without, groups without metrics last."""
+
+    def key(g: GroupSummary) -> tuple[str, int, float, str, str]:
+        j = g.metrics.get("tuning_cost")
+        mean = j.mean if j is not None and j.mean is not None else None
+        # A score bought by leaving the workspace does not outrank one that stayed inside.
+        tier = 2 if mean is None else (1 if g.statuses.get("violated") else 0)
+        return (g.scenario, tier, mean or 0.0, g.algorithm, g.preview)
+
+    return sorted(groups, key=key)
+
+
+def _cell(g: GroupSummary, metric: str, fmt: str, interval: bool = False) -> str:
+    m = g.metrics.get(metric)
+    if m is None:
+        return "-"
+    if m.mean is None:
+        return "null"
+    text = fmt.format(round(m.mean) if fmt == "{:d}" else m.mean)
+    if interval and m.n > 1 and m.ci95 is not None:
+        lo, hi = m.ci95
+        text += f" [{fmt.format(lo)}, {fmt.format(hi)}]"
+    return text
+
+
+def _one_line(text: str, limit: int = 300) -> str:
+    flat = " ".join(text.split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
+
+
+def md_cell(text: str) -> str:
+    """``text`` safe inside a GitHub-flavoured Markdown table cell (pipes escaped)."""
+    return text.replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+def _table_body(rows: Sequence[RunResult]) -> tuple[list[str], list[list[str]]]:
+    headers = ["scenario", "algorithm", "preview", "seeds", "status"]
+    headers += [h for _, h, _ in TABLE_COLUMNS] + ["p99 us"]
+    body = []
+    for g in rank(summarise(rows)):
+        body.append(
+            [g.scenario, g.algorithm, g.preview, str(len(g.seeds)), g.status]
+            + [_cell(g, m, f, interval=(m == "tuning_cost")) for m, _, f in TABLE_COLUMNS]
+            + [_cell(g, "step_latency_us.p99", "{:.1f}")]
+        )
+    return headers, body
+
+
+def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
+    """The leaderboard as a text (or Markdown) table: one line per algorithm, scenario and
+    preview; over several seeds each value is the mean, and J has its 95% interval."""
+    headers, body = _table_body(rows)
+    if markdown:
+        return tabulate(
+            [[md_cell(c) for c in b] for b in body],
+            headers=[md_cell(h) for h in headers],
+            tablefmt="github",
+            disable_numparse=True,
+        )
+    text = tabulate(body, headers=headers, tablefmt="simple", disable_numparse=True)
+    errors = [
+        f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {_one_line(r.error)}"
+        + (f" [log: {r.log}]" if r.log else "")
+        for r in rows
+        if r.error
+    ]
+    if errors:
+        text += "\n\nnotes:\n" + "\n".join(errors)
+    return text
+
+
+def leaderboard_markdown(
+    rows: Sequence[RunResult], config: RunConfig, host_since: CpuTimes | None = None
+) -> str:
+    """leaderboard.md: the ranked table, every metric, the settings and the machine."""
+    info = machine_info(host_since)
+    steal = info.get("steal_share")
+    parts = [
+        "# mcabench leaderboard",
+        "",
+        f"mcabench {__version__}, commit {git_sha() or 'unknown'}; "
+        f"dt {config.dt} s, vestibular model `{config.vestibular}`, "
+        f"workspace |y| <= {config.workspace.y_max} m, "
+        f"|phi| <= {config.workspace.phi_max:.4f} rad.",
+        f"Machine: {info['cpu'] or info['machine']}, {info['cores']} cores, "
+        f"Python {info['python']}"
+        + (
+            f"; the hypervisor took {100 * steal:.1f}% of its CPU time during the board "
+            "(steal: it stretches wall latency, docs/leaderboard.md)."
+            if steal is not None
+            else "."
+        ),
+        "",
+        "Ranked per scenario by J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s) "
+        "(lower is better). Over several seeds a value is the mean over seeds and [lo, hi] its "
+        "95% bootstrap interval. docs/leaderboard.md explains every column and how to compare "
+        "rows fairly.",
+        "",
+        format_table(rows, markdown=True),
+        "",
+        "## All metrics",
+        "",
+    ]
+    for g in rank(summarise(rows)):
+        seeds = ", ".join(map(str, g.seeds))
+        parts += [f"### {g.algorithm} · {g.scenario} · preview {g.preview} · seeds {seeds}", ""]
+        parts += [f"status: {g.status}", ""]
+        for r in rows:
+            if (r.algorithm, r.scenario, r.preview) == (g.algorithm, g.scenario, g.preview):
+                if r.error:
+                    parts += [f"- seed {r.seed}: {_one_line(r.error)}"]
+        if any(m.n for m in g.metrics.values()):
+            table = []
+            for name, m in g.metrics.items():
+                if m.mean is None:
+                    table.append([name, "null", "", "0"])
+                    continue
+                ci = f"{m.ci95[0]:.6g} .. {m.ci95[1]:.6g}" if m.ci95 and m.n > 1 else ""
+                table.append([name, f"{m.mean:.6g}", ci, str(m.n)])
+            headers = ["metric", "mean", "95% interval", "seeds"]
+            parts += ["", tabulate(table, headers, tablefmt="github", disable_numparse=True)]
+        parts.append("")
+    return "\n".join(parts) + "\n"

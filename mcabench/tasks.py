@@ -1,0 +1,157 @@
+"""The row task of a board and the job function that runs it, below every executor.
+
+A :class:`RunTask` is one cell of a board's matrix (algorithm x scenario x seed x preview),
+small and picklable. :func:`run_row` is the job function the executors run
+(:mod:`mcabench.executors`): it builds the algorithm and the scenario, runs the row and
+never raises. Every row has a key: a hash of the algorithm id, version and configuration,
+the scenario's content, the seed, the preview and the board settings; a finished row with
+the same key is reused instead of being run again (resume).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import traceback
+from dataclasses import dataclass, field
+from typing import Any
+
+from mcabench.executors import Progress
+from mcabench.registry import RegistryError, make_algorithm, scenario_generator
+from mcabench.results import run_config_json, run_name
+from mcabench.runner import RunConfig, RunResult, run
+from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
+
+SETTING_UP = -2
+"""Progress of a row while its algorithm and scenario are built (then -1 in reset(), then
+the step index)."""
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One row to run: an algorithm id on a scenario (an id, or data from a file)."""
+
+    algorithm: str
+    scenario: str | Scenario
+    seed: int
+    preview: PreviewMode
+    config: RunConfig
+
+    @property
+    def scenario_name(self) -> str:
+        """The scenario's id or file name."""
+        return self.scenario if isinstance(self.scenario, str) else self.scenario.name
+
+
+@dataclass(frozen=True)
+class CachedRow:
+    """What :func:`execute` returns for a task whose finished row can be reused."""
+
+    key: str
+
+
+def row_filename(task: RunTask) -> str:
+    """Stem of the task's files (trajectory, log) in a board folder."""
+    return run_name(task.algorithm, task.scenario_name, task.seed, task.preview)
+
+
+def resolve_scenario(task: RunTask) -> Scenario:
+    """The task's scenario data, generated at the board's dt when it is an id."""
+    if isinstance(task.scenario, Scenario):
+        return task.scenario
+    return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
+
+
+def row_key(algorithm: CueingAlgorithm, scenario: Scenario, task: RunTask) -> str:
+    """Identity of a row's result: same key, same numbers (latency aside)."""
+    ident = {
+        "algorithm": algorithm.id,
+        "version": str(getattr(algorithm, "version", "1")),
+        "config": algorithm.describe(),
+        "scenario": scenario.content_hash(),
+        "seed": task.seed,
+        "preview": task.preview,
+        "settings": run_config_json(task.config),
+    }
+    blob = json.dumps(ident, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:32]
+
+
+def failed_row(task: RunTask, message: str, tb: str | None = None) -> RunResult:
+    """A ``failed`` row for ``task`` that never produced a result of its own."""
+    return RunResult(
+        algorithm=task.algorithm,
+        algorithm_version="unknown",
+        scenario=task.scenario_name,
+        scenario_hash="",
+        seed=task.seed,
+        preview=task.preview,
+        status="failed",
+        error=message,
+        traceback=tb,
+    )
+
+
+def execute(
+    task: RunTask, *, progress: Any = None, cached: frozenset[str] = frozenset()
+) -> RunResult | CachedRow:
+    """Run one task in this process; any failure becomes a ``failed`` row, never an exception.
+
+    Returns :class:`CachedRow` instead when the row's key is in ``cached``.
+    """
+    try:
+        algorithm = make_algorithm(task.algorithm)
+    except RegistryError as exc:
+        return failed_row(task, str(exc))
+    except Exception as exc:  # a plugin's constructor
+        msg = f"constructing it raised {type(exc).__name__}: {exc}"
+        return failed_row(task, msg, traceback.format_exc())
+    try:
+        scenario = resolve_scenario(task)
+    except Exception as exc:
+        return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
+    try:
+        key = row_key(algorithm, scenario, task)
+    except Exception as exc:  # describe() of a plugin
+        return failed_row(task, f"describe() raised {type(exc).__name__}: {exc}")
+    if key in cached:
+        return CachedRow(key)
+    try:
+        row = run(
+            algorithm,
+            scenario,
+            preview=task.preview,
+            config=task.config,
+            seed=task.seed,
+            progress=progress,
+        )
+    except Exception as exc:  # set-up errors outside step(): reset(), metrics of odd data
+        where = "" if progress is None else f" (step {int(progress.value)})"
+        row = failed_row(task, f"{type(exc).__name__}: {exc}{where}", traceback.format_exc())
+        if progress is not None and progress.value == -1:
+            row.error = f"reset() raised {type(exc).__name__}: {exc}"
+    row.key = key
+    return row
+
+
+@dataclass(frozen=True)
+class RowJob:
+    """The payload of :func:`run_row`: a task and the keys of rows that need no rerun."""
+
+    task: RunTask
+    cached: frozenset[str] = field(default_factory=frozenset)
+
+
+def run_row(job: RowJob, progress: Progress) -> RunResult | CachedRow:
+    """Job function of a board row (see :mod:`mcabench.executors`); never raises."""
+    progress.value = SETTING_UP
+    return execute(job.task, progress=progress, cached=job.cached)
+
+
+def where(progress: int) -> str:
+    """Where a row was when it failed, from its last progress value."""
+    if progress == SETTING_UP:
+        return "while setting up (constructing the algorithm or the scenario)"
+    if progress == -1:
+        return "in reset()"
+    return f"at step {progress}"

@@ -60,7 +60,8 @@ def test_acceptance_board_rows(board: tuple[Path, dict[str, Any]]) -> None:
 def test_board_files_are_written(board: tuple[Path, dict[str, Any]]) -> None:
     out, _ = board
     md = (out / "leaderboard.md").read_text()
-    assert "| scenario | algorithm |" in md and "classical-washout" in md
+    header = next(line for line in md.splitlines() if line.startswith("| scenario "))
+    assert header.split("|")[2].strip() == "algorithm" and "classical-washout" in md
     for sc in SCENARIOS:
         for kind in ("sensed", "errors", "motion"):
             png = out / "plots" / f"{sc}-{kind}.png"

@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
 EXAMPLE = ROOT / "examples" / "mcabench-plugin-example"
 
 
@@ -95,7 +97,9 @@ def test_plugin_runs_on_the_board_and_the_broken_one_fails_its_row_only(
 def test_check_passes_for_the_plugin(site: Path, tmp_path: Path) -> None:
     out = _mcabench(["check", "spring-damper"], site, tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "5 passed, 0 failed" in out.stdout
+    from mcabench.checks import CHECKS
+
+    assert f"{len(CHECKS)} passed, 0 failed" in out.stdout
 
 
 def test_plugin_package_own_tests_pass(site: Path, tmp_path: Path) -> None:

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from mcabench.results import format_table
+from mcabench.leaderboard import format_table
 from mcabench.runner import RunResult
 from mcabench.summary import bootstrap_ci, summarise
 
@@ -62,22 +60,19 @@ def test_groups_average_over_seeds_and_skip_nulls_and_failures() -> None:
     assert table.index(" b ") < table.index(" a ")
 
 
-def test_steal_share_from_proc_stat(tmp_path: Path) -> None:
-    from mcabench.results import cpu_times, machine_info, steal_share
+def test_steal_share_between_two_readings() -> None:
+    from mcabench.machine import cpu_times, machine_info, steal_share
 
-    def stat(user: int, idle: int, steal: int) -> Path:
-        path = tmp_path / f"stat-{user}-{idle}-{steal}"
-        # user nice system idle iowait irq softirq steal guest guest_nice
-        path.write_text(f"cpu  {user} 0 10 {idle} 0 0 0 {steal} 7 0\ncpu0 1 2 3\n")
-        return path
-
-    before = cpu_times(stat(100, 800, 50))
-    after = cpu_times(stat(250, 1000, 100))
-    assert before == (50, 960) and after == (100, 1360)  # guest time is already in user
-    assert steal_share(before, after) == pytest.approx(50 / 400)
-    assert steal_share(None, after) is None and steal_share(after, before) is None
-    assert cpu_times(tmp_path / "missing") is None
-    bad = tmp_path / "bad"
-    bad.write_text("intr 1 2 3\n")
-    assert cpu_times(bad) is None
+    assert steal_share((50.0, 960.0), (100.0, 1360.0)) == pytest.approx(50 / 400)
+    assert steal_share(None, (1.0, 2.0)) is None
+    assert steal_share((1.0, 10.0), (1.0, 10.0)) is None  # no time passed: no share
+    assert steal_share((100.0, 1360.0), (50.0, 960.0)) is None
+    before = cpu_times()
+    assert before is not None  # Linux reports steal
+    sum(i * i for i in range(200_000))  # let the clock move
+    after = cpu_times()
+    assert after is not None and 0 <= after[0] <= after[1] and after[1] >= before[1]
+    share = steal_share(before, after)
+    assert share is None or 0.0 <= share <= 1.0
     assert "steal_share" not in machine_info()  # only when a board's start is given
+    assert machine_info(before)["cpu"]  # the CPU's model name is recorded

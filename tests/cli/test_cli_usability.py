@@ -1,0 +1,111 @@
+"""What a newcomer meets on the command line: help, messages, pipes, defaults."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mcabench.cli import build_parser, main
+
+MCABENCH = [sys.executable, "-m", "mcabench"]
+
+
+def test_list_into_a_closed_pipe_ends_quietly() -> None:
+    shell = f"{' '.join(MCABENCH)} list | head -1"
+    out = subprocess.run(shell, shell=True, capture_output=True, text=True, check=False)
+    assert out.stdout == "algorithms:\n"
+    assert "Traceback" not in out.stderr and "BrokenPipe" not in out.stderr, out.stderr
+
+
+def test_list_prints_plain_text(capsys: Any) -> None:
+    assert main(["list"]) == 0
+    text = capsys.readouterr().out
+    assert "ppo-guarded" in text
+    for markup in (":class:", "``", ":mod:", "`"):
+        assert markup not in text, markup
+
+
+@pytest.mark.parametrize(
+    ("argv", "suggestion"),
+    [
+        (["run", "--algorithms", "clasical-washout"], "did you mean 'classical-washout'"),
+        (["run", "--scenarios", "iso3888-dlc"], "did you mean 'iso3888-1-dlc'"),
+        (["check", "no-moton"], "did you mean 'no-motion'"),
+    ],
+)
+def test_unknown_ids_suggest_the_closest(argv: list[str], suggestion: str, capsys: Any) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and suggestion in err, err
+
+
+def _help(command: str) -> str:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    text: str = sub.choices[command].format_help()  # type: ignore[attr-defined]
+    return " ".join(text.split())
+
+
+@pytest.mark.parametrize("command", ["run", "list", "check", "plot", "report", "gate"])
+def test_every_subcommand_shows_examples(command: str) -> None:
+    assert f"examples: mcabench {command}" in _help(command)
+
+
+def test_help_states_defaults_and_units() -> None:
+    run_help, gate_help = _help("run"), _help("gate")
+    assert "step length, s (default 0.012)" in run_help
+    assert "interleaved rounds (default 3)" in gate_help
+    assert "relative to the base (default 0.25: 25% slower fails)" in gate_help
+
+
+def _drive(path: Path, amplitude: float) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t = np.arange(400) * 0.012
+    lines = [f"{ti:.3f},{amplitude * np.sin(2 * ti):.6f},0.0" for ti in t]
+    path.write_text("t,f_y,omega_x\n" + "\n".join(lines) + "\n")
+    return path
+
+
+def test_ids_and_files_on_one_board_and_the_files_it_wrote(tmp_path: Path, capsys: Any) -> None:
+    a = _drive(tmp_path / "a" / "drive.csv", 1.0)
+    b = _drive(tmp_path / "b" / "drive.csv", 2.0)
+    out = tmp_path / "board"
+    argv = ["run", "--algorithms", "no-motion", "--scenarios", "iso3888-1-dlc",
+            "--scenario-file", str(a), "--scenario-file", str(b), "--out", str(out),
+            "--jobs", "2"]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert sorted(r["scenario"] for r in doc["runs"]) == ["a-drive", "b-drive", "iso3888-1-dlc"]
+    assert all(r["status"] == "ok" for r in doc["runs"])
+    printed = capsys.readouterr().out
+    for png in (out / "plots").glob("*.png"):
+        assert str(png) in printed  # the final lines name every file written
+    assert str(out / "results.json") in printed and str(out / "leaderboard.md") in printed
+
+
+def test_plot_defaults_to_the_default_board_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: Any
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["plot"]) == 2
+    assert "out: no results.json here" in capsys.readouterr().err
+    assert main(["run", "--algorithms", "no-motion", "--scenarios", "iso3888-1-dlc",
+                 "--no-plots", "--no-report"]) == 0  # fmt: skip
+    assert not (tmp_path / "out" / "plots").exists()
+    capsys.readouterr()
+    assert main(["plot"]) == 0
+    assert (tmp_path / "out" / "plots" / "iso3888-1-dlc-sensed.png").is_file()
+
+
+def test_a_board_of_other_settings_in_out_is_a_usage_error(tmp_path: Path, capsys: Any) -> None:
+    base = ["run", "--algorithms", "no-motion", "--scenarios", "iso3888-1-dlc", "--out",
+            str(tmp_path), "--no-plots", "--no-report"]  # fmt: skip
+    assert main(base) == 0
+    assert main([*base, "--dt", "0.024"]) == 2
+    assert "holds a board with other settings (dt)" in capsys.readouterr().err

@@ -1,0 +1,40 @@
+"""Fixtures shared by every test folder.
+
+Tests are grouped by area: framework/, algorithms/, scenarios/, cli/ and benchmarks/
+(pytest-benchmark timing suites). Training and tuning tests carry ``@pytest.mark.slow``, so
+``pytest -m "not slow"`` is a quick loop while working; the README's test command runs all.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mcabench import Scenario
+from mcabench.constants import DEFAULT_DT
+
+ROOT = Path(__file__).resolve().parent.parent
+"""The repository's root folder."""
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository's root folder (pyproject.toml, docs/, examples/)."""
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def dlc() -> Scenario:
+    """The ISO 3888-1 double lane change at the default step (generated once)."""
+    from mcabench.registry import scenario_generator
+
+    return scenario_generator("iso3888-1-dlc").generate(seed=0, dt=DEFAULT_DT)
+
+
+@pytest.fixture(scope="session")
+def lane_change() -> Scenario:
+    """Seed 0 of the randomised lane changes at the default step (generated once)."""
+    from mcabench.registry import scenario_generator
+
+    return scenario_generator("lane-change-random").generate(seed=0, dt=DEFAULT_DT)

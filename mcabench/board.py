@@ -287,10 +287,10 @@ def _check_names(scenarios: Sequence[str | Scenario]) -> None:
 
 
 def _earlier_rows(out: Path, config: RunConfig, merge: bool) -> list[RunResult]:
+    """The rows of the board already in ``out``; with ``merge``, refused when its settings
+    differ from ``config`` (its rows could not be ranked with the new ones)."""
     settings, rows = read_rows(out)
-    if not merge or settings is None or not rows:
-        return []
-    if settings != run_config_json(config):
+    if merge and settings is not None and rows and settings != run_config_json(config):
         ours = run_config_json(config)
         diff = sorted(k for k in set(settings) | set(ours) if settings.get(k) != ours.get(k))
         raise BoardError(
@@ -362,7 +362,8 @@ def run_board(
     earlier = _earlier_rows(out, config, merge)
     cached = reusable(out, earlier) if resume else {}
     this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
-    kept = [r for r in earlier if _identity(r) not in this]
+    # A row's key covers the settings, so reuse is safe even from a replaced board.
+    kept = [r for r in earlier if _identity(r) not in this] if merge else []
     if isinstance(executor, str):
         executor = make_executor(
             executor, jobs=jobs or os.cpu_count() or 1, limits=limits, ray_address=ray_address

@@ -117,7 +117,7 @@ def test_scenarios_of_one_name_are_refused(tmp_path: Path, dlc: Scenario) -> Non
 
 def _cells(md: str) -> list[list[int]]:
     """Cells per row of every table in ``md``, parsed as GitHub-flavoured Markdown."""
-    tokens = MarkdownIt("gfm-like").parse(md)
+    tokens = MarkdownIt("commonmark").enable("table").parse(md)
     tables: list[list[int]] = []
     for tok in tokens:
         if tok.type == "table_open":

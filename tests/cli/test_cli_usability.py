@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mcabench.cli import build_parser, main
+from mcabench.arguments import build_parser
+from mcabench.cli import main
 
 MCABENCH = [sys.executable, "-m", "mcabench"]
 
@@ -59,9 +60,9 @@ def test_every_subcommand_shows_examples(command: str) -> None:
 
 def test_help_states_defaults_and_units() -> None:
     run_help, gate_help = _help("run"), _help("gate")
-    assert "step length, s (default 0.012)" in run_help
-    assert "interleaved rounds (default 3)" in gate_help
-    assert "relative to the base (default 0.25: 25% slower fails)" in gate_help
+    assert "step length, s (default 0.012;" in run_help
+    assert "interleaved rounds (default 3;" in gate_help
+    assert "relative to the base (default 0.25: 25% slower fails;" in gate_help
 
 
 def _drive(path: Path, amplitude: float) -> Path:
@@ -109,3 +110,35 @@ def test_a_board_of_other_settings_in_out_is_a_usage_error(tmp_path: Path, capsy
     assert main(base) == 0
     assert main([*base, "--dt", "0.024"]) == 2
     assert "holds a board with other settings (dt)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--seeds", "1000000000"],
+        ["run", "--seeds", "0"],
+        ["run", "--dt", "1e-6"],
+        ["run", "--dt", "1e-9"],
+        ["run", "--dt", "1e308"],
+        ["run", "--dt", "nan"],
+        ["run", "--jobs", "100000"],
+        ["run", "--run-timeout", "inf"],
+        ["run", "--run-memory", "1"],
+        ["gate", "--rounds", "0"],
+        ["gate", "--threshold", "-1"],
+        ["run", "--no-such-option"],
+    ],
+)
+def test_out_of_bounds_values_are_one_line_and_exit_2(argv: list[str], capsys: Any) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    out, err = capsys.readouterr()
+    assert len(err.strip().splitlines()) == 1, err
+    assert out == ""
+
+
+def test_run_help_states_the_bounds() -> None:
+    text = _help("run")
+    for bound in ("at most 1000", "0.001 to 0.1", "1 to 256", "1 to 86400", "64 to 1048576"):
+        assert bound in text, bound

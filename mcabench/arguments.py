@@ -1,0 +1,278 @@
+"""The ``mcabench`` command line: every subcommand's options, their bounds and examples.
+
+:func:`build_parser` is all the command knows about its options; :mod:`mcabench.cli` runs
+what it parses. Errors in options are one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn
+
+from mcabench.constants import DEFAULT_DT
+from mcabench.offline import OFFLINE_STEPS
+from mcabench.types import PreviewMode
+from mcabench.version import __version__
+
+EXIT_USAGE = 2
+
+EXAMPLES = {
+    "run": """examples:
+  mcabench run                                       the default board into out/
+  mcabench run --algorithms classical-washout,no-motion --scenarios iso3888-1-dlc
+  mcabench run --scenarios iso3888-1-dlc --scenario-file my-drive.csv
+  mcabench run --seeds 10 --jobs 2 --out board       lane changes over 10 seeds
+  mcabench run --force --out results --jobs 1        rerun every row, one at a time""",
+    "list": """examples:
+  mcabench list
+  mcabench list | grep plugin""",
+    "check": """examples:
+  mcabench check classical-washout
+  mcabench check my-plugin-id""",
+    "plot": """examples:
+  mcabench plot                 redraw the figures of out/
+  mcabench plot board""",
+    "report": """examples:
+  mcabench report               rebuild out/report.html
+  mcabench report results""",
+    "reproduce": """examples:
+  mcabench reproduce scheidel2024
+  mcabench reproduce scheidel2024 --out repro""",
+    "gate": """examples:
+  mcabench gate                           this checkout against HEAD~1
+  mcabench gate --base main --rounds 5 --algorithms mpc""",
+    "tune": """examples:
+  mcabench tune optimised-washout --help""",
+    "train": """examples:
+  mcabench train ppo --help""",
+}
+"""The examples shown at the end of each subcommand's ``--help``."""
+
+
+def _csv(value: str) -> list[str]:
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("expected a comma-separated list")
+    return items
+
+
+def _previews(value: str) -> list[PreviewMode]:
+    modes = _csv(value)
+    for m in modes:
+        if m not in ("oracle", "hold"):
+            raise argparse.ArgumentTypeError(f"preview must be oracle or hold, got {m!r}")
+    return modes  # type: ignore[return-value]
+
+
+def bounded_int(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse ``type``: an integer in ``[lo, hi]``, else a one-line error."""
+
+    def parse(value: str) -> int:
+        try:
+            n = int(value)
+        except ValueError:
+            n = None
+        if n is None or not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer from {lo:,} to {hi:,}, got {value!r}"
+            )
+        return n
+
+    return parse
+
+
+def bounded_float(lo: float, hi: float) -> Callable[[str], float]:
+    """An argparse ``type``: a number in ``[lo, hi]`` (finite), else a one-line error."""
+
+    def parse(value: str) -> float:
+        try:
+            x = float(value)
+        except ValueError:
+            x = math.nan
+        if not lo <= x <= hi:  # NaN fails too
+            raise argparse.ArgumentTypeError(
+                f"expected a number from {lo:g} to {hi:g}, got {value!r}"
+            )
+        return x
+
+    return parse
+
+
+# Bounds of the numeric options: wide enough for any real board, narrow enough that a typo
+# gives a message instead of hours of work or an out-of-memory machine.
+SEEDS = (1, 1000)
+DT = (1e-3, 0.1)  # s: 1 kHz to 10 Hz
+JOBS = (1, 256)
+RUN_TIMEOUT = (1.0, 86_400.0)  # s
+RUN_MEMORY = (64.0, 1_048_576.0)  # MiB
+ROUNDS = (1, 100)
+THRESHOLD = (0.001, 10.0)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _subparser(sub: argparse._SubParsersAction, name: str, help: str) -> argparse.ArgumentParser:
+    parser: _Parser = sub.add_parser(
+        name,
+        help=help,
+        description=help[0].upper() + help[1:] + ".",
+        epilog=EXAMPLES.get(name),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    return parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    from mcabench.vestibular import DEFAULT_PRESET, PRESETS
+
+    parser = _Parser(
+        prog="mcabench", description="Benchmark motion cueing algorithms on equal terms."
+    )
+    parser.add_argument("--version", action="version", version=f"mcabench {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = _subparser(sub, "run", "run a leaderboard and write results")
+    p.add_argument("--algorithms", type=_csv, help="comma-separated ids (default: all built-ins)")
+    p.add_argument(
+        "--scenarios",
+        type=_csv,
+        help="comma-separated ids (default: all built-ins, unless --scenario-file is given)",
+    )
+    p.add_argument(
+        "--scenario-file",
+        action="append",
+        metavar="F.csv",
+        help="a CSV with columns t,f_y,omega_x in SI units (repeatable; combines with "
+        "--scenarios)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=bounded_int(*SEEDS),
+        default=5,
+        help=f"seeds per seeded scenario, 0..N-1 (default 5, at most {SEEDS[1]}); "
+        "deterministic ones run once",
+    )
+    p.add_argument(
+        "--preview",
+        type=_previews,
+        default=["oracle", "hold"],
+        help="oracle, hold or oracle,hold: the future reference given to algorithms that ask "
+        "for it (default: oracle,hold, one row each)",
+    )
+    p.add_argument("--out", type=Path, default=Path("out"), help="output folder (default: out)")
+    p.add_argument(
+        "--jobs",
+        type=bounded_int(*JOBS),
+        default=os.cpu_count() or 1,
+        help=f"parallel worker processes, {JOBS[0]} to {JOBS[1]} (default: the cores of this "
+        f"machine, {os.cpu_count() or 1})",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="run rows in local worker processes (default) or as Ray tasks (extra `ray`)",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="join this Ray cluster instead of starting a local instance (--executor ray)",
+    )
+    p.add_argument(
+        "--dt",
+        type=bounded_float(*DT),
+        default=DEFAULT_DT,
+        metavar="SECONDS",
+        help=f"step length, s (default {DEFAULT_DT}; {DT[0]:g} to {DT[1]:g})",
+    )
+    p.add_argument(
+        "--vestibular",
+        choices=sorted(PRESETS),
+        default=DEFAULT_PRESET,
+        help=f"vestibular model preset (default {DEFAULT_PRESET})",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument(
+        "--run-timeout",
+        type=bounded_float(*RUN_TIMEOUT),
+        default=300.0,
+        metavar="SECONDS",
+        help="wall time one row may take before it is stopped and marked failed (default 300; "
+        f"{RUN_TIMEOUT[0]:g} to {RUN_TIMEOUT[1]:g})",
+    )
+    p.add_argument(
+        "--run-memory",
+        type=bounded_float(*RUN_MEMORY),
+        default=4096.0,
+        metavar="MIB",
+        help="resident memory one row may use before it is stopped (default 4096; "
+        f"{RUN_MEMORY[0]:.0f} to {RUN_MEMORY[1]:.0f})",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="rerun rows that the --out folder already holds"
+    )
+    p.add_argument(
+        "--replace",
+        action="store_true",
+        help="drop the rows of an earlier board in --out instead of merging with them",
+    )
+
+    _subparser(sub, "list", "list registered algorithms and scenarios")
+
+    p = _subparser(sub, "check", "run the conformance checks on an algorithm")
+    p.add_argument("id", help="algorithm id")
+
+    p = _subparser(sub, "plot", "redraw the figures of a board folder")
+    p.add_argument(
+        "dir", type=Path, nargs="?", default=Path("out"), help="board folder (default: out)"
+    )
+
+    p = _subparser(sub, "report", "rebuild report.html of a board folder")
+    p.add_argument(
+        "dir", type=Path, nargs="?", default=Path("out"), help="board folder (default: out)"
+    )
+
+    p = _subparser(sub, "reproduce", "rerun a published comparison and check its claims")
+    p.add_argument("name", help="the reproduction, e.g. scheidel2024")
+    p.add_argument(
+        "--out", type=Path, help="folder for reproduction.md and .json (default: repro-NAME)"
+    )
+
+    p = _subparser(
+        sub, "gate", "fail when step() got slower than in a base revision (CI timing gate)"
+    )
+    p.add_argument("--base", default="HEAD~1", help="base git revision (default HEAD~1)")
+    p.add_argument("--base-dir", type=Path, help="a source tree to use as the base instead")
+    p.add_argument("--head-dir", type=Path, help="the tree to judge (default: this checkout)")
+    p.add_argument(
+        "--rounds",
+        type=bounded_int(*ROUNDS),
+        default=3,
+        help=f"interleaved rounds (default 3; at most {ROUNDS[1]})",
+    )
+    p.add_argument(
+        "--threshold",
+        type=bounded_float(*THRESHOLD),
+        default=0.25,
+        help="allowed growth of the median step time, relative to the base "
+        f"(default 0.25: 25%% slower fails; {THRESHOLD[0]:g} to {THRESHOLD[1]:g})",
+    )
+    p.add_argument("--algorithms", type=_csv, help="only these algorithm ids")
+    p.add_argument("--out", type=Path, help="benchmark JSON folder (default .benchmarks/gate)")
+
+    for name, what in OFFLINE_STEPS.items():
+        p = _subparser(sub, name, f"{what} (for algorithms that have this step)")
+        p.add_argument("id", help="algorithm id")
+        p.add_argument("args", nargs=argparse.REMAINDER, help=f"options of the {name} step")
+    return parser

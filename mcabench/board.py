@@ -17,6 +17,7 @@ are reused (``resume``) or rerun, the earlier board's other rows are kept.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import signal
 import threading
@@ -269,6 +270,38 @@ def write_board(
     return [path, md]
 
 
+LOCK_NAME = ".mcabench.lock"
+"""File in a board folder that the board running into it holds locked."""
+
+
+@contextlib.contextmanager
+def board_lock(out: Path) -> Iterator[None]:
+    """Hold the board folder ``out`` for this process; :class:`BoardError` when another
+    board is running into it (two boards into one folder would overwrite each other)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_NAME
+    with open(path, "a+", encoding="ascii") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            raise BoardError(
+                f"{out} is in use by another mcabench run ({holder}); wait for it to finish "
+                "or choose another output folder"
+            ) from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}")
+        fh.flush()
+        try:
+            yield
+        finally:
+            fh.seek(0)
+            fh.truncate()
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def _identity(row: RunResult) -> tuple[str, str, int, str]:
     return (row.algorithm, row.scenario, row.seed, row.preview)
 
@@ -332,7 +365,8 @@ def run_board(
     config
         Board settings (dt, workspace, vestibular preset).
     out
-        Board folder (created).
+        Board folder (created). It is locked while the board runs: a second board into the
+        same folder raises :class:`BoardError` instead of overwriting this one's files.
     resume
         Reuse the folder's finished rows whose key matches instead of running them again.
     merge
@@ -354,9 +388,37 @@ def run_board(
     Board
         Its rows, counts and files; ``interrupted`` names the signal of an early stop.
     """
+    out = Path(out)
+    with board_lock(out):
+        return _run_board_locked(
+            algorithms, scenarios, seeds=seeds, previews=previews, config=config, out=out,
+            resume=resume, merge=merge, executor=executor, jobs=jobs, limits=limits,
+            ray_address=ray_address, plots=plots, report=report, on_row=on_row,
+            handle_signals=handle_signals,
+        )  # fmt: skip
+
+
+def _run_board_locked(
+    algorithms: Sequence[str],
+    scenarios: Sequence[str | Scenario],
+    *,
+    seeds: int,
+    previews: Sequence[PreviewMode],
+    config: RunConfig | None,
+    out: Path,
+    resume: bool,
+    merge: bool,
+    executor: ExecutorKind | Executor,
+    jobs: int | None,
+    limits: Limits | None,
+    ray_address: str | None,
+    plots: bool,
+    report: bool,
+    on_row: Callable[[int, int, RunResult, bool], None] | None,
+    handle_signals: bool,
+) -> Board:
     start = time.perf_counter()
     config = config or RunConfig()
-    out = Path(out)
     _check_names(scenarios)
     tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
     earlier = _earlier_rows(out, config, merge)

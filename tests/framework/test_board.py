@@ -150,3 +150,15 @@ def test_board_files_follow_the_umask(tmp_path: Path) -> None:
     for path in [tmp_path / "results.json", tmp_path / "leaderboard.md",
                  *tmp_path.glob("trajectories/*.npz")]:  # fmt: skip
         assert stat.S_IMODE(path.stat().st_mode) == 0o644, path
+
+
+def test_a_folder_in_use_by_another_board_is_refused(tmp_path: Path) -> None:
+    from mcabench.board import board_lock
+
+    in_use = r"in use by another mcabench run \(pid "
+    with board_lock(tmp_path), pytest.raises(BoardError, match=in_use):
+        run_board(["no-motion"], ["iso3888-1-dlc"], out=tmp_path, plots=False, report=False)
+    assert not (tmp_path / "results.json").exists()  # the refused board wrote nothing
+    board = run_board(["no-motion"], ["iso3888-1-dlc"], out=tmp_path, executor="serial",
+                      plots=False, report=False)  # fmt: skip
+    assert board.ran == 1  # free again once the holder is done

@@ -118,6 +118,7 @@ def make_setup(
         n_steps=scenario.n_steps,
         scenario=scenario.name,
         scenario_hash=scenario.content_hash(),
+        run=scenario,
     )
 
 
@@ -282,7 +283,7 @@ def run(
         seed=seed,
         preview=setup.preview_mode,
         status="ok",
-        config=algorithm.describe(),
+        config=described(algorithm),
     )
     try:
         traj = simulate(
@@ -293,19 +294,56 @@ def run(
         row.traceback = traceback.format_exc()
         return row
     row.trajectory = traj
-    row.config = algorithm.describe()  # after reset(): what the run actually used
+    row.config = described(algorithm)  # after reset(): what the run actually used
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
-    for name, value in algorithm.run_metrics().items():
+    counters = algorithm.run_metrics()
+    if not isinstance(counters, dict):
+        raise TypeError(f"{algorithm.id}.run_metrics() must return a dict, got {type(counters)}")
+    for name, value in counters.items():
+        if not isinstance(name, str):
+            raise TypeError(f"{algorithm.id}.run_metrics() keys must be str, got {name!r}")
         if name in row.metrics:
             raise ValueError(f"{algorithm.id}.run_metrics() redefines the metric {name!r}")
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
             raise TypeError(f"{algorithm.id}.run_metrics()[{name!r}] must be a number")
-        row.metrics[name] = value
+        # numpy scalars become Python numbers: results.json must be able to hold them
+        number = int(value) if isinstance(value, numbers.Integral) else float(value)
+        row.metrics[name] = number if math.isfinite(number) else None
     violations = row.metrics["workspace_violations"]
     if violations:
         row.status = "violated"
         row.error = describe_breach(traj, config.workspace)
     return row
+
+
+def described(algorithm: CueingAlgorithm) -> dict[str, Any]:
+    """``algorithm.describe()`` as plain JSON data (numpy scalars and arrays, tuples and sets
+    converted); TypeError when it is no mapping or holds what JSON cannot."""
+    config = algorithm.describe()
+    if not isinstance(config, dict):
+        kind = type(config).__name__
+        raise TypeError(f"{algorithm.id}.describe() must return a dict, got a {kind}")
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {str(k): plain(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [plain(v) for v in value]
+        if isinstance(value, set | frozenset):
+            return sorted(plain(v) for v in value)
+        if isinstance(value, np.ndarray):
+            return plain(value.tolist())
+        if isinstance(value, np.generic):
+            return value.item()
+        if value is None or isinstance(value, str | int | float | bool):
+            return value
+        raise TypeError(
+            f"{algorithm.id}.describe() holds a {type(value).__name__}, which results.json "
+            "cannot store: return numbers, strings, lists and dicts"
+        )
+
+    result: dict[str, Any] = plain(config)
+    return result
 
 
 def describe_breach(traj: Trajectory, workspace: Workspace) -> str:

@@ -19,7 +19,7 @@ from typing import Any
 from mcabench.executors import Progress
 from mcabench.registry import RegistryError, make_algorithm, scenario_generator
 from mcabench.results import run_config_json, run_name
-from mcabench.runner import RunConfig, RunResult, run
+from mcabench.runner import RunConfig, RunResult, described, run
 from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
 
 SETTING_UP = -2
@@ -67,7 +67,7 @@ def row_key(algorithm: CueingAlgorithm, scenario: Scenario, task: RunTask) -> st
     ident = {
         "algorithm": algorithm.id,
         "version": str(getattr(algorithm, "version", "1")),
-        "config": algorithm.describe(),
+        "config": described(algorithm),
         "scenario": scenario.content_hash(),
         "seed": task.seed,
         "preview": task.preview,

@@ -190,3 +190,41 @@ class Counting(NoPreview):
 def test_algorithm_counters_join_the_row_metrics() -> None:
     row = run(Counting(), _ramp())
     assert row.metrics is not None and row.metrics["solver_failures"] == 50 % 7
+
+
+class OddDescription(Recorder):
+    """Describes itself with what JSON cannot hold, and counts in numpy scalars."""
+
+    id: ClassVar[str] = "odd-description"
+    preview_steps = 0
+
+    def __init__(self, description: Any = None) -> None:
+        self.description = description
+
+    def describe(self) -> Any:
+        return self.description
+
+    def run_metrics(self) -> dict[str, Any]:
+        return {"solves": np.int64(7), "residual": np.float32(0.5), "bad": np.float64("nan")}
+
+
+def test_numpy_values_in_describe_and_counters_become_plain_json() -> None:
+    import json
+
+    odd = OddDescription({"gains": np.array([1.0, 2.0]), "n": np.int64(3), "s": {2, 1}})
+    row = run(odd, _ramp())
+    assert row.status == "ok"
+    assert row.config == {"gains": [1.0, 2.0], "n": 3, "s": [1, 2]}
+    assert row.metrics is not None
+    assert (row.metrics["solves"], row.metrics["residual"], row.metrics["bad"]) == (7, 0.5, None)
+    assert type(row.metrics["solves"]) is int and type(row.metrics["residual"]) is float
+    json.dumps(row.to_json(), allow_nan=False)  # what the supervisor writes
+
+
+@pytest.mark.parametrize(
+    ("description", "message"),
+    [({1, 2}, "must return a dict, got a set"), ({"f": object()}, "holds a object")],
+)
+def test_a_description_json_cannot_hold_is_refused(description: Any, message: str) -> None:
+    with pytest.raises(TypeError, match=message):
+        run(OddDescription(description), _ramp())

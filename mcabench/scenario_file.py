@@ -9,7 +9,11 @@ refused with a message naming the file, the line and the fix (docs/scenario-file
 - then one row per sample, three plain decimal numbers (``0.25``, ``-1.5e-3``) separated
   by commas; no quotes, no comments, no blank lines except at the end of the file;
 - ``t`` in s, strictly increasing and uniformly spaced; ``f_y`` the lateral specific force
-  at the driver's head in m/s^2; ``omega_x`` the roll rate in rad/s; all finite.
+  at the driver's head in m/s^2; ``omega_x`` the roll rate in rad/s; all finite;
+- at most ``MAX_FILE_BYTES`` and ``MAX_ROWS`` rows, checked before parsing.
+
+The module is over 500 lines because every way a file can be wrong has its own message
+with the line and the fix; the checks read best next to the parser they guard.
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ from mcabench.types import Scenario
 __all__ = [
     "COLUMNS",
     "F_Y_MAX",
+    "MAX_FILE_BYTES",
+    "MAX_HEADER_CHARS",
+    "MAX_ROWS",
     "MAX_SAMPLES",
     "OMEGA_X_MAX",
     "T_STEP_MAX",
@@ -57,6 +64,16 @@ spacing this coarse usually means t was written in milliseconds."""
 MAX_SAMPLES = 10_000_000
 """Largest scenario (after resampling) the loader builds: 33 h at 12 ms. The bound turns a
 long file asked for at a tiny dt into a message instead of an out-of-memory crash."""
+
+MAX_FILE_BYTES = 64 * 2**20
+"""Largest file the loader reads, bytes: about two million rows, 6.7 h at 12 ms. Checked
+before the file is read, so that a huge file costs a message, not the machine's memory."""
+
+MAX_ROWS = 2_000_000
+"""Most data rows a file may hold (a bound of its own: short rows fit more in the bytes)."""
+
+MAX_HEADER_CHARS = 1024
+"""Longest header line accepted; the header names three columns."""
 
 _SPACING_RTOL = 1e-6
 """Relative tolerance on each t step against the file's spacing."""
@@ -153,6 +170,13 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
     source = os.fspath(path)
     raw = _read_bytes(source)
     lines = _text_lines(source, raw)
+    if len(lines) - 1 > MAX_ROWS:
+        raise ScenarioFileError(
+            source,
+            f"has {len(lines) - 1:,} data rows, more than the {MAX_ROWS:,} a scenario file "
+            "may have",
+            "split the drive into several files, or write it at a coarser t spacing",
+        )
     order = _parse_header(source, lines[0])
     data = _parse_rows(source, lines, order)
     t, f_y, omega_x = data[:, 0], data[:, 1], data[:, 2]
@@ -247,6 +271,13 @@ def _read_bytes(source: str) -> bytes:
         raise ScenarioFileError(
             source, "is not a regular file", "save the data to a .csv file and give its path"
         )
+    if st.st_size > MAX_FILE_BYTES:
+        raise ScenarioFileError(
+            source,
+            f"is {st.st_size / 2**20:.3g} MiB, more than the {MAX_FILE_BYTES / 2**20:.3g} MiB a "
+            "scenario file may have",
+            "split the drive into several files, or write it at a coarser t spacing",
+        )
     try:
         with open(source, "rb") as fh:
             return fh.read()
@@ -301,6 +332,11 @@ def _text_lines(source: str, raw: bytes) -> list[str]:
 def _parse_header(source: str, header: str) -> tuple[int, int, int]:
     """Column index of t, f_y and omega_x in the file."""
     expected = "the header must name exactly t, f_y, omega_x (any order), e.g. t,f_y,omega_x"
+    if len(header) > MAX_HEADER_CHARS:
+        raise ScenarioFileError(
+            source, f"line 1 has {len(header):,} characters, not a header of three names",
+            expected, 1,
+        )  # fmt: skip
     names = [name.strip(_BLANK) for name in header.split(",")]
     if not header.strip(_BLANK):
         raise ScenarioFileError(source, "line 1 is blank, not the header", expected, 1)

@@ -13,7 +13,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mcabench import Scenario, scenario_file
-
 from mcabench.constants import DEFAULT_DT
 from mcabench.scenario_file import F_Y_MAX, OMEGA_X_MAX, ScenarioFileError, load_scenario_file
 
@@ -534,3 +533,20 @@ def test_valid_csv_round_trips(
     assert scenario.provenance["file_dt"] == pytest.approx(dt, rel=1e-6)
     np.testing.assert_array_equal(scenario.f_v, f_y)
     np.testing.assert_array_equal(scenario.omega_v, omega_x)
+
+
+def test_input_size_is_bounded_before_parsing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "long.csv"
+    path.write_text(HEADER + "".join(f"{k * 0.012:.3f},0.1,0.0\n" for k in range(50)))
+    monkeypatch.setattr(scenario_file, "MAX_ROWS", 49)
+    with pytest.raises(ScenarioFileError, match="has 50 data rows, more than the 49"):
+        load_scenario_file(path)
+    wide = tmp_path / "wide.csv"
+    wide.write_text("t," + "x" * 2000 + "\n0,0,0\n0.012,0,0\n")
+    with pytest.raises(ScenarioFileError, match="line 1 has 2,002 characters"):
+        load_scenario_file(wide)
+    monkeypatch.setattr(scenario_file, "MAX_FILE_BYTES", 100)
+    with pytest.raises(ScenarioFileError, match=r"MiB a scenario file may have"):
+        load_scenario_file(path)

@@ -79,15 +79,20 @@ def build_matrix(
     """Every task of a board.
 
     A deterministic scenario (a file, or a generator with ``seeded = False``) runs once, as
-    seed 0. An algorithm that wants no preview runs once, whatever ``previews`` says.
+    seed 0. An algorithm that wants no preview runs once, whatever ``previews`` says, as
+    does one that sees the whole run (preview ``whole-run``).
     """
     tasks = []
     for alg in algorithms:
+        modes: Sequence[PreviewMode] = ("none",)
         try:
-            wants_preview = algorithm_class(alg).preview_steps > 0
+            cls = algorithm_class(alg)
+            if cls.sees_whole_run is True:
+                modes = ("whole-run",)
+            elif cls.preview_steps > 0:
+                modes = previews
         except (RegistryError, AttributeError, TypeError):
-            wants_preview = False  # the row fails in execute() with the reason
-        modes: Sequence[PreviewMode] = previews if wants_preview else ("none",)
+            pass  # the row fails in execute() with the reason
         for sc in scenarios:
             seeded = isinstance(sc, str) and _is_seeded(sc)
             for seed in range(seeds if seeded else 1):

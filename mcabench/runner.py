@@ -73,6 +73,10 @@ def _preview_mode(algorithm: CueingAlgorithm, requested: PreviewMode) -> tuple[i
     n = algorithm.preview_steps
     if not isinstance(n, int) or isinstance(n, bool) or n < 0:
         raise ValueError(f"{type(algorithm).__name__}.preview_steps must be an int >= 0, got {n!r}")
+    if algorithm.sees_whole_run is True:
+        if n:
+            raise ValueError(f"{algorithm.id} sees the whole run: it needs no preview steps")
+        return 0, "whole-run"
     if n == 0:
         return 0, "none"
     if requested == "none":
@@ -118,7 +122,7 @@ def make_setup(
         n_steps=scenario.n_steps,
         scenario=scenario.name,
         scenario_hash=scenario.content_hash(),
-        run=scenario,
+        run=scenario if mode == "whole-run" else None,
     )
 
 

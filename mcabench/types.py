@@ -33,7 +33,10 @@ from mcabench.offline import OfflineCommand
 if TYPE_CHECKING:
     from mcabench.vestibular import VestibularModel
 
-PreviewMode = Literal["oracle", "hold", "none"]
+PreviewMode = Literal["oracle", "hold", "none", "whole-run"]
+"""What an algorithm sees of the future, recorded in every row: ``oracle`` (the true next
+rows), ``hold`` (the present value held), ``none``, or ``whole-run`` (the whole scenario
+before the run starts: an algorithm tuned on the run it is scored on)."""
 
 
 @dataclass(frozen=True)
@@ -145,6 +148,10 @@ class CueingSetup:
         Its :meth:`Scenario.content_hash`, for algorithms whose offline artefacts are made
         for one particular run (an optimised washout tuned on its test drive, say); such an
         algorithm must say so in its row.
+    run : Scenario or None
+        The whole run, given only to an algorithm that declares
+        :attr:`CueingAlgorithm.sees_whole_run` (one that tunes itself on the run it is scored
+        on, ``optimised-washout``); ``None`` for every other algorithm.
     """
 
     dt: float
@@ -157,6 +164,7 @@ class CueingSetup:
     n_steps: int = 0
     scenario: str = ""
     scenario_hash: str = ""
+    run: Scenario | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -200,6 +208,9 @@ class CueingAlgorithm(ABC):
     preview_steps: int = 0
     offline_commands: ClassVar[tuple[OfflineCommand, ...]] = ()
     """Offline steps (``mcabench tune ID``, ``mcabench train ID``) this algorithm offers."""
+    sees_whole_run: ClassVar[bool] = False
+    """True for an algorithm given the whole run before it starts (``CueingSetup.run``), as
+    a washout tuned on the run it is scored on; its rows say preview ``whole-run``."""
 
     @abstractmethod
     def reset(self, *, setup: CueingSetup) -> None:

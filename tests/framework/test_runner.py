@@ -228,3 +228,21 @@ def test_numpy_values_in_describe_and_counters_become_plain_json() -> None:
 def test_a_description_json_cannot_hold_is_refused(description: Any, message: str) -> None:
     with pytest.raises(TypeError, match=message):
         run(OddDescription(description), _ramp())
+
+
+class WholeRun(Recorder):
+    """Declares that it sees the whole run, as a washout tuned on its test run does."""
+
+    id: ClassVar[str] = "whole-run"
+    preview_steps = 0
+    sees_whole_run: ClassVar[bool] = True
+
+
+def test_only_a_declared_algorithm_sees_the_whole_run_and_its_row_says_so() -> None:
+    sc = _ramp()
+    plain, whole = Recorder(), WholeRun()
+    assert run(plain, sc, preview="oracle").preview == "oracle"
+    assert plain.setup.run is None  # the future only through the declared preview
+    row = run(whole, sc, preview="oracle")
+    assert row.preview == "whole-run" and whole.setup.run is sc
+    assert whole.setup.preview_steps == 0 and whole.inputs[0].preview.shape == (0, 2)

@@ -6,7 +6,10 @@
 - :mod:`.env`: the MDP as the Gymnasium env ``mcabench/LateralCueing-v0``, registered here
   when gymnasium is installed (the ``rl`` extra);
 - :mod:`.vecenv`: the batched SB3 VecEnv used for training;
-- :mod:`.train`: ``mcabench train ppo``.
+- ``mcabench train ppo`` (declared in ``PPOCueing.offline_commands``): :mod:`.cli` parses it,
+  :mod:`.training` trains (one seed, or several on :mod:`mcabench.executors`), :mod:`.callbacks`
+  logs and checkpoints, :mod:`.learning_curve` holds the log's format, :mod:`.export` writes
+  the numpy policy of a checkpoint, the one :mod:`.selection`'s rule picks or any other.
 
 See docs/algorithms/ppo.md.
 """

@@ -17,10 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.config import config_from_dict
+from mcabench.constants import DEFAULT_DT, GRAVITY, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 from mcabench.scenarios.lane_change import AMPLITUDE_RANGE, SECTION_DURATION, TEMPLATE_DURATION
-from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.vestibular import DEFAULT_PRESET
-from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
 
 OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omega_v")
 """The eight entries of the state S_t, in the paper's order."""

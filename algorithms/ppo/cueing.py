@@ -39,6 +39,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from mcabench.config import config_from_dict
+from mcabench.offline import OfflineCommand
 from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
 
 from .guard import SwayGuard
@@ -107,6 +108,13 @@ class PPOCueing(CueingAlgorithm):
     # 2: odd-actor policies; 3: the wide-amplitude policy chosen on validation episodes
     version: ClassVar[str] = "3"
     preview_steps = 0  # the state already holds the step's reference, the paper's f_v(t+1)
+    offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
+        OfflineCommand(
+            "train",
+            "mcabench.algorithms.ppo.cli:train_main",
+            "train the PPO policy (SB3), choose a checkpoint, export it for numpy",
+        ),
+    )
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         self.config = config or PPOConfig()
@@ -134,13 +142,6 @@ class PPOCueing(CueingAlgorithm):
         self._da, self._dw = mdp.da_max, mdp.domega_max
         self._g = mdp.g
         self._guard: SwayGuard | None = None
-
-    @staticmethod
-    def train_main(argv: list[str]) -> int:
-        """``mcabench train ppo ARGS`` (see :mod:`.train`)."""
-        from .train import train_main
-
-        return train_main(argv)
 
     def describe(self) -> dict[str, Any]:
         """Configuration and the policy's training record, as recorded in results."""

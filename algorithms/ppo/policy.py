@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.results import atomic_path
+
 from .config import MDPConfig
 
 if TYPE_CHECKING:
@@ -109,9 +111,8 @@ class NumpyPolicy:
             arrays[f"b{i}"] = np.asarray(b, dtype=np.float32)
         arrays["mdp_json"] = np.array(json.dumps(self.mdp.to_dict()))
         arrays["meta_json"] = np.array(json.dumps(self.meta))
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, **arrays)
         return path
 
     @classmethod

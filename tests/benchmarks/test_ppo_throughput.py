@@ -20,7 +20,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from mcabench.algorithms.ppo.train import train_main
+from mcabench.algorithms.ppo.cli import train_main
 
 
 def test_training_throughput(benchmark: Any, tmp_path: Path) -> None:

@@ -1,0 +1,368 @@
+"""``mcabench train ppo``: parse the options, check their combinations, run one of four jobs.
+
+- a training (:func:`.training.train`) into ``--out`` (``--resume CHECKPOINT`` continues one);
+- ``--seeds 0,1,2``: one training per seed, in ``OUT/seed<S>/``, as independent jobs on the
+  board's executors (:func:`.training.train_seeds`): ``--jobs N`` local processes, or
+  ``--executor ray [--ray-address ADDR]`` Ray tasks (each writes its folder where it runs, so
+  a cluster needs ``--out`` on a shared file system). Each job is exactly the single-seed
+  command recorded in its ``policy.json``;
+- ``--export CHECKPOINT``: only write ``OUT/policy.npz`` from a checkpoint
+  (:func:`.export.export_checkpoint`);
+- ``--select RUN_DIR``: score every checkpoint of a finished run on held-out validation
+  episodes of its training MDP and export the one the fixed rule of :mod:`.selection`
+  picks to ``OUT/policy.npz``, with ``OUT/validation.csv`` (one row per checkpoint).
+
+The four are mutually exclusive; a bad value or combination exits with status 2 and one
+line on stderr. Needs the ``rl`` extra (torch, gymnasium, stable-baselines3) to run, not to
+print ``--help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, cast
+
+from mcabench.config import parse_seed_list
+from mcabench.executors import JobFailed
+
+from .config import MDPConfig
+from .export import export_checkpoint, select_checkpoint
+from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
+from .training import (
+    PAPER_GAMMA,
+    PAPER_MINIBATCH,
+    PAPER_TIMESTEPS,
+    ExecutorName,
+    TrainingRun,
+    Update,
+    train,
+    train_seeds,
+)
+
+PROG = "mcabench train ppo"
+
+DEFAULT_OUT = Path("out/ppo-train")
+
+EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
+"""``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type``: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def reserve_share(text: str) -> float:
+    """An argparse ``type``: a share in [0, 1) (``--reserve``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a share in [0, 1), got {text!r}")
+    return value
+
+
+def amplitude_range(text: str) -> tuple[float, float]:
+    """An argparse ``type``: ``--amplitude-range LO,HI`` as two floats with 0 <= LO <= HI."""
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not 0 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The options of ``mcabench train ppo``."""
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Train the seed paper's PPO cueing policy (SB3) and export it for numpy.",
+    )
+    p.add_argument("--timesteps", type=positive_int, default=PAPER_TIMESTEPS,
+                   help="total env steps")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of PPO and the environments")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--seeds",
+        type=parse_seed_list,
+        default=None,
+        metavar="LIST",
+        help="train one policy per seed (e.g. 0,1,2 or 0-3) into OUT/seed<S>/, as parallel jobs",
+    )
+    p.add_argument(
+        "--jobs", type=positive_int, default=None,
+        help="with --seeds: parallel jobs (default: cores)",
+    )  # fmt: skip
+    p.add_argument("--executor", choices=tuple(EXECUTORS), default="local", help="with --seeds")
+    p.add_argument("--ray-address", default=None, help="with --executor ray: a running cluster")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help=f"output folder (default {DEFAULT_OUT}; with --select, RUN_DIR/selected)",
+    )
+    p.add_argument("--n-envs", type=positive_int, default=256, help="batched environments")
+    p.add_argument(
+        "--n-steps", type=int, default=None, help="steps per env per update (default 2^18/n-envs)"
+    )
+    p.add_argument("--batch-size", type=int, default=PAPER_MINIBATCH, help="SB3 minibatch")
+    p.add_argument("--gamma", type=float, default=PAPER_GAMMA)
+    p.add_argument(
+        "--checkpoint-every", type=positive_int, default=4_000_000,
+        help="steps between checkpoints",
+    )  # fmt: skip
+    mode.add_argument("--resume", type=Path, default=None, help="checkpoint .zip to continue from")
+    p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
+    p.add_argument(
+        "--amplitude-range",
+        type=amplitude_range,
+        default=None,
+        metavar="LO,HI",
+        help="bounds of the lane changes' amplitude factor (default 0.3,1.0, the scenario's)",
+    )
+    p.add_argument(
+        "--return-share",
+        type=float,
+        default=None,
+        metavar="P",
+        help="share of training sections that change lane and back (evasive; default 0)",
+    )
+    p.add_argument(
+        "--y-max",
+        type=float,
+        default=None,
+        metavar="M",
+        help="sway limit of the training MDP, m (default 1.2, the platform's; less: a reserve)",
+    )
+    p.add_argument(
+        "--odd-actor",
+        action="store_true",
+        help="train an actor that is odd by construction, mu(-s) = -mu(s) (odd_policy.py)",
+    )
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    p.add_argument(
+        "--update",
+        choices=("lean", "sb3"),
+        default="lean",
+        help="PPO update loop: lean (the same update, faster; lean_ppo.py) or SB3's own train()",
+    )
+    p.add_argument(
+        "--norm-reward",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="scale rewards for the learner by a running std of the return (SB3 VecNormalize)",
+    )
+    p.add_argument(
+        "--log-std-init", type=float, default=0.0, help="initial log std of the action noise"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    mode.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        metavar="CHECKPOINT",
+        help="only export CHECKPOINT (.zip) to OUT/policy.npz and exit",
+    )
+    mode.add_argument(
+        "--select",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="score every checkpoint of the finished run RUN_DIR on held-out validation "
+        "episodes, export the one the fixed rule picks (selection.py) to OUT and exit",
+    )
+    p.add_argument(
+        "--reserve",
+        type=reserve_share,
+        default=None,
+        metavar="SHARE",
+        help=f"with --select: share of the sway limit the chosen policy leaves unused on the "
+        f"validation episodes (default {DEFAULT_RESERVE})",
+    )
+    p.add_argument(
+        "--validation-episodes",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help=f"with --select: episodes per checkpoint (default {VALIDATION_EPISODES})",
+    )
+    return p
+
+
+def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
+    """The MDP of the command line: the paper's, with the options that change it.
+
+    Raises ValueError for values :class:`MDPConfig` refuses.
+    """
+    changes: dict[str, Any] = {"sensed_reward": args.sensed_reward}
+    if args.amplitude_range is not None:
+        changes["amplitude_range"] = args.amplitude_range
+    if args.y_max is not None:
+        changes["y_max"] = args.y_max
+    if args.return_share is not None:
+        changes["return_share"] = args.return_share
+    return MDPConfig(**changes)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """``argv`` parsed, its combinations checked and ``--out`` filled in.
+
+    Raises SystemExit (status 2, after one line on stderr) where argparse's own checks do
+    not reach: options that need another one, the MDP's own bounds.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = DEFAULT_OUT if args.select is None else args.select / "selected"
+    try:
+        args.mdp = mdp_from_args(args)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.seeds is None and (
+        args.jobs is not None or args.executor != "local" or args.ray_address
+    ):
+        parser.error("--jobs, --executor and --ray-address need --seeds")
+    if args.ray_address and args.executor != "ray":
+        parser.error("--ray-address needs --executor ray")
+    if args.select is None and (args.reserve is not None or args.validation_episodes is not None):
+        parser.error("--reserve and --validation-episodes need --select")
+    if args.select is not None and args.out.resolve() == args.select.resolve():
+        parser.error("--select needs an --out other than RUN_DIR (whose policy.npz is the "
+                     "run's final one)")  # fmt: skip
+    return args
+
+
+def training_run(args: argparse.Namespace, argv: list[str]) -> TrainingRun:
+    """The training a parsed single-seed command line asks for."""
+    return TrainingRun(
+        out=args.out,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        mdp=args.mdp,
+        n_envs=args.n_envs,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        gamma=args.gamma,
+        checkpoint_every=args.checkpoint_every,
+        resume=args.resume,
+        odd_actor=args.odd_actor,
+        threads=args.threads,
+        update=cast(Update, args.update),
+        norm_reward=args.norm_reward,
+        log_std_init=args.log_std_init,
+        progress_bar=not args.no_progress,
+        command=command_line(argv),
+    )
+
+
+def command_line(argv: list[str]) -> str:
+    """``argv`` as the shell command recorded with a policy."""
+    return f"{PROG} {shlex.join(argv)}"
+
+
+_FAN_OUT_OPTIONS = ("--seeds", "--jobs", "--executor", "--ray-address", "--seed", "--out")
+
+
+def seed_argv(argv: list[str], seed: int, out: Path) -> list[str]:
+    """The single-seed command line of one job of ``--seeds``: ``argv`` without the
+    fan-out options (and ``--seed``, ``--out``), then ``--seed S --out OUT/seed<S>``."""
+    kept: list[str] = []
+    skip = False
+    for token in argv:
+        if skip:
+            skip = False
+            continue
+        name = token.split("=", 1)[0]
+        if name in _FAN_OUT_OPTIONS:
+            skip = "=" not in token
+            continue
+        kept.append(token)
+    return [*kept, "--seed", str(seed), "--out", str(out / f"seed{seed}")]
+
+
+def _trained(record: dict[str, Any], out: Path) -> str:
+    return (
+        f"trained {record['timesteps']} steps in {record['wall_s_this_run']} s "
+        f"({record['steps_per_s_this_run']} steps/s); policy: {out / 'policy.npz'}"
+    )
+
+
+def _train_seeds(args: argparse.Namespace, argv: list[str]) -> int:
+    """``--seeds``: one single-seed training per seed on the executor; 0 if all succeed."""
+    jobs = args.jobs or os.cpu_count() or 1
+    parallel = min(jobs, len(args.seeds)) > 1
+    runs = []
+    for seed in args.seeds:
+        sub = seed_argv(argv, seed, args.out)
+        if parallel and "--no-progress" not in sub:
+            sub.append("--no-progress")  # interleaved bars from several processes are noise
+        print(f"seed {seed}: {command_line(sub)}", file=sys.stderr)
+        runs.append(training_run(parse_args(sub), sub))
+
+    def report(index: int, got: dict[str, Any] | JobFailed) -> None:
+        if not isinstance(got, JobFailed):
+            print(f"seed {args.seeds[index]}: {_trained(got, runs[index].out)}")
+
+    results = train_seeds(
+        runs, executor=EXECUTORS[args.executor], jobs=jobs, ray_address=args.ray_address,
+        on_result=report,
+    )  # fmt: skip
+    for seed, run, got in zip(args.seeds, runs, results, strict=True):
+        if isinstance(got, JobFailed):
+            reached = f", after {got.progress} steps" if got.progress else ""
+            print(f"seed {seed}: failed ({got.reason}{reached})")
+            if got.traceback:
+                print(got.traceback, file=sys.stderr)
+        else:
+            print(f"seed {seed}: ok; {run.out / 'policy.npz'}")
+    return 0 if not any(isinstance(got, JobFailed) for got in results) else 1
+
+
+def train_main(argv: list[str]) -> int:
+    """Entry point of ``mcabench train ppo ARGS``; returns the exit status."""
+    try:
+        args = parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help
+        return int(exc.code or 0)
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        print(f"{PROG} needs the rl extra: pip install 'mcabench[rl]'", file=sys.stderr)
+        return 2
+    if args.seeds is not None:
+        return _train_seeds(args, argv)
+    if args.select is not None:
+        try:
+            record = select_checkpoint(
+                args.select, args.out, command_line(argv),
+                reserve=DEFAULT_RESERVE if args.reserve is None else args.reserve,
+                episodes=args.validation_episodes or VALIDATION_EPISODES,
+            )  # fmt: skip
+        except FileNotFoundError as exc:
+            print(f"{PROG}: {exc}", file=sys.stderr)
+            return 2
+        sel = record["selection"]
+        print(
+            f"chose {sel['chosen']['checkpoint']} ({record['timesteps']} steps, tier "
+            f"{sel['tier']}); policy: {args.out / 'policy.npz'}"
+        )
+        return 0
+    if args.export is not None:
+        record = export_checkpoint(args.export, args.out, command_line(argv))
+        print(f"exported {record['timesteps']} steps to {args.out / 'policy.npz'}")
+        return 0
+    record = train(training_run(args, argv))
+    print(_trained(record, args.out))
+    return 0

@@ -1,0 +1,166 @@
+"""From a training run's SB3 checkpoints to the numpy policy the board runs.
+
+:func:`export_checkpoint` writes ``policy.npz`` + ``policy.json`` from one checkpoint
+(``mcabench train ppo --export``); :func:`select_checkpoint` scores every checkpoint of a
+run on validation episodes and exports the one the fixed rule of :mod:`.selection` picks
+(``--select``). SB3 is imported when they run, not with this module.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from .config import MDPConfig
+from .learning_curve import curve_summary, read_progress, write_rows
+from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES, VALIDATION_SEED
+
+FINISHED_RUN_KEYS = ("timesteps", "wall_s_this_run", "steps_per_s_this_run", "resumed_from")
+"""Entries of a finished run's ``policy.json`` that an export of one of its checkpoints
+files under ``"training_run"``."""
+
+
+def run_record(run_dir: Path) -> dict[str, Any]:
+    """The training record of a run folder (``train.json``, updated by ``policy.json``)."""
+    record: dict[str, Any] = {}
+    for name in ("train.json", "policy.json"):
+        if (run_dir / name).is_file():
+            record.update(json.loads((run_dir / name).read_text()))
+    return record
+
+
+def _record_mdp(record: dict[str, Any]) -> MDPConfig:
+    return MDPConfig.from_dict(record["mdp"]) if "mdp" in record else MDPConfig()
+
+
+def export_checkpoint(
+    checkpoint: Path,
+    out: Path,
+    command: str,
+    *,
+    run_dir: Path | None = None,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write ``out/policy.npz`` (+ ``policy.json``) from an SB3 checkpoint of a training.
+
+    Parameters
+    ----------
+    checkpoint : Path
+        The SB3 ``.zip``.
+    out : Path
+        Folder to write to.
+    command : str
+        The command line, recorded as ``"export_command"``.
+    run_dir : Path, optional
+        The training run's folder (default ``out``): the record takes the training command
+        and settings from its ``policy.json`` or ``train.json`` when present, and the curve
+        up to the checkpoint from its ``progress.csv``.
+    extra : dict, optional
+        Entries added to the record last.
+
+    Returns
+    -------
+    dict
+        The record saved with the policy.
+    """
+    from stable_baselines3 import PPO
+
+    from .policy import NumpyPolicy
+
+    run_dir = out if run_dir is None else run_dir
+    model = PPO.load(checkpoint, device="cpu")
+    record = run_record(run_dir)
+    # What describes the process that wrote final.zip, not this checkpoint, is kept apart.
+    # (A record that is itself an export already has it apart.)
+    finished = {k: record.pop(k) for k in FINISHED_RUN_KEYS if k in record}
+    if finished and "exported_from" not in record:
+        record["training_run"] = finished
+    rows: list[dict[str, float]] = []
+    if (run_dir / "progress.csv").is_file():
+        rows = [
+            r
+            for r in read_progress(run_dir / "progress.csv")
+            if r["timesteps"] <= model.num_timesteps
+        ]
+    record.update(
+        {
+            "exported_from": checkpoint.name,
+            "export_command": command,
+            "timesteps": int(model.num_timesteps),
+            "wall_s_total": round(rows[-1]["wall_s"], 1) if rows else None,
+            "ep_rew_mean_final": rows[-1]["ep_rew_mean"] if rows else None,
+            "reward_curve": curve_summary(rows),
+            **(extra or {}),
+        }
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    NumpyPolicy.from_sb3(model, _record_mdp(record), record).save(out / "policy.npz")
+    (out / "policy.json").write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def select_checkpoint(
+    run_dir: Path,
+    out: Path,
+    command: str,
+    *,
+    reserve: float = DEFAULT_RESERVE,
+    episodes: int = VALIDATION_EPISODES,
+) -> dict[str, Any]:
+    """Score every checkpoint of ``run_dir`` on validation episodes, export the chosen one.
+
+    Writes ``out/validation.csv`` (one row per checkpoint, in training order) and
+    ``out/policy.npz`` / ``policy.json`` whose record gains a ``"selection"`` entry: the
+    rule's settings, the tier that chose and the chosen checkpoint's scores. Prints one
+    line per checkpoint as it is scored.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``run_dir`` holds no checkpoint.
+    """
+    from stable_baselines3 import PPO
+
+    from .policy import NumpyPolicy
+    from .selection import Validation, run_checkpoints, select, validate
+
+    checkpoints = run_checkpoints(run_dir)
+    if not checkpoints:
+        raise FileNotFoundError(
+            f"{run_dir}: no checkpoints/ppo_<steps>.zip or final.zip; is it a training run's "
+            "--out folder?"
+        )
+    record = run_record(run_dir)
+    mdp = _record_mdp(record)
+    scores: list[Validation] = []
+    for path in checkpoints:
+        model = PPO.load(path, device="cpu")
+        policy = NumpyPolicy.from_sb3(model, mdp, {"actor": record.get("actor", "mlp")})
+        score = validate(
+            policy, episodes=episodes, checkpoint=path.name, timesteps=model.num_timesteps
+        )
+        scores.append(score)
+        print(
+            f"{path.name:>22}  {score.timesteps:>10}  return {score.mean_return:9.1f}  "
+            f"max|y| {score.max_abs_y:.3f} m  at limit {score.terminations}"
+        )
+    chosen, tier = select(scores, reserve)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = tuple(scores[0].to_row())
+    write_rows(out / "validation.csv", [s.to_row() for s in scores], fields)
+    selection = {
+        "rule": "selection.py: keep |y| <= (1 - reserve) y_max with no limit reached, "
+        "then the highest mean validation return",
+        "run_dir": run_dir.name,
+        "reserve": reserve,
+        "validation_episodes": episodes,
+        "validation_seed": VALIDATION_SEED,
+        "tier": tier,
+        "checkpoints_scored": len(scores),
+        "chosen": chosen.to_row(),
+    }
+    by_name = {path.name: path for path in checkpoints}
+    return export_checkpoint(
+        by_name[chosen.checkpoint], out, command, run_dir=run_dir, extra={"selection": selection}
+    )

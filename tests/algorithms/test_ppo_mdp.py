@@ -1,0 +1,183 @@
+"""The PPO MDP (reward, observation, episodes), its Gymnasium env, and the batched VecEnv
+stepped against one Gymnasium env per platform."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from mcabench.algorithms.ppo.config import MDPConfig
+from mcabench.algorithms.ppo.mdp import observation, reward_terms
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("stable_baselines3")
+
+from mcabench.algorithms.ppo import ENV_ID  # noqa: E402
+from mcabench.algorithms.ppo.env import LateralCueingEnv  # noqa: E402
+from mcabench.algorithms.ppo.vecenv import BatchedLateralCueing  # noqa: E402
+
+G = 9.81
+
+
+# -- the MDP ------------------------------------------------------------------------------
+
+
+def test_reward_terms_match_the_paper() -> None:
+    c = MDPConfig()
+    # f error 0.5 -> 0.165; roll-rate error 0.1 rad/s > 3 deg/s -> 1.891; directions agree;
+    # |y| 0.4 -> 0.04.
+    t = reward_terms(1.0, 0.1, 1.5, 0.0, 0.4, 0.0, c)
+    assert float(t.total) == pytest.approx(1 - 0.165 - 1.891 - 0.04, abs=1e-12)
+    # Roll-rate error inside the 3 deg/s tolerance is free; opposite forces cost 0.67.
+    t = reward_terms(0.5, 0.05, -0.5, 0.0, 0.0, 0.0, c)
+    assert float(t.r_omega) == 0.0
+    assert float(t.r_direction) == 0.67
+    # Both below the 0.17 m/s^2 tolerance: "both zero", agreement.
+    assert float(reward_terms(0.1, 0.0, -0.1, 0.0, 0.0, 0.0, c).r_direction) == 0.0
+    # A missing cue (vehicle perceptible, simulator not) disagrees.
+    assert float(reward_terms(0.0, 0.0, 0.5, 0.0, 0.0, 0.0, c).r_direction) == 0.67
+    # The limits: 10,000 each, at |y| >= 1.2 and |phi| >= pi/2.
+    t = reward_terms(0.0, 0.0, 0.0, 0.0, -1.2, math.pi / 2, c)
+    assert float(t.r_ws_y) == 10_000.0 and float(t.r_ws_phi) == 10_000.0
+
+
+def test_observation_is_the_normalised_state() -> None:
+    c = MDPConfig()
+    obs = observation(0.6, -0.5, 1.0, 0.1, 0.02, 1.5, -0.03, c)
+    f_m = 1.0 + G * math.sin(0.1)
+    expected = np.array([0.6 / 1.2, -0.5, 0.5, f_m / 2, 0.5, 0.2, 0.75, -0.3])
+    np.testing.assert_allclose(obs, expected, rtol=1e-12)
+
+
+def test_env_step_follows_the_timing_convention() -> None:
+    env = LateralCueingEnv()
+    obs, _ = env.reset(seed=1)
+    f_v, w_v = env._f_v, env._w_v
+    assert obs[6] == pytest.approx(f_v[0] / 2, abs=1e-7)
+    # Full positive delta a: a = 0.1, y = a dt^2 / 2, and r_f compares a with f_v[0].
+    obs, reward, term, trunc, _ = env.step(np.array([1.0, 0.0], dtype=np.float32))
+    dt = 0.012
+    assert obs[0] * 1.2 == pytest.approx(0.5 * 0.1 * dt * dt, rel=1e-6)
+    assert obs[2] * 2 == pytest.approx(0.1, rel=1e-6)
+    expected = reward_terms(0.1, 0.0, f_v[0], w_v[0], 0.5 * 0.1 * dt * dt, 0.0, env.config)
+    assert reward == pytest.approx(float(expected.total), abs=1e-9)
+    assert obs[6] == pytest.approx(f_v[1] / 2, abs=1e-7)
+    assert not term and not trunc
+
+
+def test_env_passes_both_checkers() -> None:
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the unbounded observation box is intended
+        check_env(gym.make(ENV_ID).unwrapped)
+        sb3_check_env(LateralCueingEnv(), warn=False)
+
+
+def test_episode_is_five_sections_and_ends_at_the_limit() -> None:
+    env = LateralCueingEnv()
+    assert env.n_episode_steps == 5 * 1667
+    env.reset(seed=0)
+    n, term, trunc = 0, False, False
+    while not (term or trunc):  # full throttle: the sway limit comes in ~80 steps
+        _, reward, term, trunc, _ = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        n += 1
+    assert term and not trunc and 60 < n < 120
+    assert reward < -9000
+
+
+def test_amplitude_range_sets_the_training_lane_changes() -> None:
+    """The template's peak |f_y| is 1.80 m/s^2: the default factor U(0.3, 1) stays below it,
+    U(1.3, 1.4) gives every section a peak in [1.3, 1.4] x 1.80."""
+    from mcabench.algorithms.ppo.mdp import episode_reference
+    from mcabench.scenarios.lane_change import section_steps
+
+    n = section_steps(0.012)
+    for bounds, lo, hi in [(None, 0.3 * 1.79, 1.801), ((1.3, 1.4), 1.3 * 1.79, 1.4 * 1.801)]:
+        config = MDPConfig() if bounds is None else MDPConfig(amplitude_range=bounds)
+        for seed in range(3):
+            f_v, _ = episode_reference(np.random.default_rng(seed), config)
+            peaks = np.abs(f_v.reshape(5, n)).max(axis=1)
+            assert np.all((peaks >= lo) & (peaks <= hi)), (bounds, peaks)
+    assert MDPConfig.from_dict(MDPConfig(amplitude_range=(0.3, 1.4)).to_dict()).amplitude_range == (
+        0.3,
+        1.4,
+    )
+    with pytest.raises(ValueError, match="amplitude_range"):
+        MDPConfig(amplitude_range=(1.0, 0.5))
+
+
+def test_return_share_adds_the_change_back() -> None:
+    """With return_share=1 every section is a lane change and the same change back: the
+    template's net lateral displacement (double integral of f_y, about +-2.84 m x amplitude
+    for a single change, roll terms included) cancels; the default draws the same episodes
+    as before the option existed (no extra generator draws)."""
+    from mcabench.algorithms.ppo.mdp import episode_reference
+    from mcabench.scenarios.lane_change import lane_change_section, sample_section, section_steps
+
+    n, dt = section_steps(0.012), 0.012
+
+    def end_displacement(config: MDPConfig) -> np.ndarray:
+        f_v, _ = episode_reference(np.random.default_rng(4), config)
+        v = np.cumsum(f_v.reshape(5, n), axis=1) * dt
+        return np.cumsum(v, axis=1)[:, -1] * dt
+
+    single = np.abs(end_displacement(MDPConfig()))
+    both = np.abs(end_displacement(MDPConfig(return_share=1.0)))
+    assert np.all(single > 0.5) and np.all(both < 0.02 * single.max())
+    # return_share=0: exactly the scenario's sections, drawn three numbers each
+    rng = np.random.default_rng(4)
+    sections = [sample_section(rng, dt) for _ in range(5)]
+    expected = np.concatenate(
+        [
+            lane_change_section(
+                dt=dt, amplitude=c.amplitude, direction=c.direction, start_step=c.start_step
+            )[0]
+            for c in sections
+        ]
+    )
+    f0, _ = episode_reference(np.random.default_rng(4), MDPConfig(return_gap=(3.0, 4.0)))
+    assert np.array_equal(f0, expected)
+    with pytest.raises(ValueError, match="return_gap"):
+        MDPConfig(return_share=0.5, return_gap=(3.0, 12.0))  # no room in a 20 s section
+    with pytest.raises(ValueError, match="return_share"):
+        MDPConfig(return_share=1.5)
+
+
+# -- the batched VecEnv -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sensed", [False, True])
+def test_vecenv_equals_n_gymnasium_envs(sensed: bool) -> None:
+    n, seed = 4, 11
+    config = MDPConfig(n_sections=1, sensed_reward=sensed)  # 1,667 steps: truncation happens
+    venv = BatchedLateralCueing(n, config, seed=seed)
+    envs = [LateralCueingEnv(config) for _ in range(n)]
+    obs_v = venv.reset()
+    obs_s = np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(envs)])
+    np.testing.assert_array_equal(obs_v, obs_s)
+    rng = np.random.default_rng(0)
+    n_term = n_trunc = 0
+    # The sensed variant steps a vestibular model per env: a shorter run, no truncation.
+    for k in range(400 if sensed else 1900):
+        actions = rng.uniform(-1.0, 1.0, (n, 2)).astype(np.float32)
+        actions[0] = 0.0  # survives: truncated at 1,667
+        actions[1] *= 0.05  # small random walk
+        if k % 300 < 150:
+            actions[2] = 1.0  # runs into the sway limit again and again
+        obs_v, rew_v, done_v, infos = venv.step(actions)
+        for i, env in enumerate(envs):
+            o, r, term, trunc, _ = env.step(actions[i])
+            assert rew_v[i] == np.float32(r), (k, i)
+            assert done_v[i] == (term or trunc)
+            if term or trunc:
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], o)
+                assert infos[i]["TimeLimit.truncated"] == trunc
+                n_term, n_trunc = n_term + term, n_trunc + trunc
+                o, _ = env.reset()
+            np.testing.assert_array_equal(obs_v[i], o)
+    assert n_term >= 2 and (sensed or n_trunc >= 1)

@@ -1,0 +1,225 @@
+"""The PPO actor in numpy (against torch, its file, the zero state) and the shipped policies
+on the board."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcabench import CueingSetup, Scenario
+from mcabench.algorithms.ppo.config import MDPConfig
+from mcabench.algorithms.ppo.policy import (
+    DEFAULT_POLICY,
+    MLP_POLICY,
+    PAPER_DOMAIN_POLICY,
+    NumpyPolicy,
+)
+from mcabench.runner import RunConfig, make_setup, run, simulate
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("stable_baselines3")
+
+from mcabench.algorithms.ppo import PPOConfig, PPOCueing  # noqa: E402
+from mcabench.algorithms.ppo.cueing import ZeroMode  # noqa: E402
+from mcabench.algorithms.ppo.env import LateralCueingEnv  # noqa: E402
+from mcabench.algorithms.ppo.vecenv import BatchedLateralCueing  # noqa: E402
+
+# -- numpy inference ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("odd_actor", [False, True], ids=["mlp", "odd-actor"])
+def test_numpy_policy_matches_torch(odd_actor: bool) -> None:
+    import torch
+
+    from mcabench.algorithms.ppo.training import make_model
+
+    model = make_model(
+        BatchedLateralCueing(2, seed=0),
+        n_steps=64, batch_size=64, gamma=0.999, seed=3, odd_actor=odd_actor,
+    )  # fmt: skip
+    torch.manual_seed(0)
+    with torch.no_grad():  # weights giving actions of order 1, not the tiny initial head
+        for p in model.policy.parameters():
+            if p.requires_grad:  # the odd actor's head bias is frozen at zero
+                p.normal_(0.0, 0.15)
+    policy = NumpyPolicy.from_sb3(model, MDPConfig(), {})
+    assert policy.odd_actor is odd_actor
+    obs = np.random.default_rng(1).normal(0.0, 1.0, (500, 8)).astype(np.float32)
+    with torch.no_grad():
+        ref32 = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean.numpy()
+        model.policy.double()
+        # SB3's preprocessing casts to float32: call the actor's layers directly.
+        latent = model.policy.mlp_extractor.forward_actor(torch.as_tensor(obs, dtype=torch.float64))
+        ref64 = model.policy.action_net(latent).numpy()
+    ours = policy.mean(obs.astype(np.float64))
+    assert 0.2 < np.max(np.abs(ref32)) < 5.0
+    np.testing.assert_allclose(ours, ref64, rtol=0, atol=1e-12)  # the same function
+    np.testing.assert_allclose(ours, ref32, rtol=0, atol=1e-6)  # what SB3 computes
+
+
+def test_policy_file_roundtrip(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    weights = tuple(
+        (rng.normal(size=(o, i)).astype(np.float32).astype(float), rng.normal(size=o))
+        for i, o in ((8, 64), (64, 64), (64, 2))
+    )
+    weights = tuple((w, b.astype(np.float32).astype(float)) for w, b in weights)
+    p = NumpyPolicy(weights, MDPConfig(da_max=0.2), {"seed": 5})
+    q = NumpyPolicy.load(p.save(tmp_path / "p.npz"))
+    assert q.mdp == p.mdp and q.meta == {"seed": 5}
+    x = rng.normal(size=(3, 8))
+    np.testing.assert_array_equal(q.mean(x), p.mean(x))
+
+
+@pytest.mark.parametrize("mode", ["rest", "odd", "offset"])
+def test_zero_state_gives_zero_action(mode: ZeroMode) -> None:
+    alg = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode=mode))
+    np.testing.assert_array_equal(alg.action(np.zeros(8)), np.zeros(2))
+    raw = np.clip(alg.policy.mean(np.zeros(8)), -1, 1)
+    assert np.max(np.abs(raw)) > 0  # the network alone would drift
+
+
+def test_odd_mode_is_odd() -> None:
+    alg = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="odd"))
+    x = np.random.default_rng(2).normal(size=8)
+    np.testing.assert_allclose(alg.action(-x), -alg.action(x), atol=1e-15)
+
+
+def test_rest_mode_is_the_raw_policy_once_moving(dlc: Scenario) -> None:
+    rest = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="rest"))
+    raw = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="raw"))
+    a, b = run(rest, dlc).trajectory, run(raw, dlc).trajectory
+    assert a is not None and b is not None
+    first = int(np.flatnonzero(dlc.f_v != 0.0)[0])  # the first cue
+    assert np.all(a.platform.y[:first] == 0.0)
+    assert np.max(np.abs(b.platform.y[:first])) > 0  # the raw policy drifts meanwhile
+    # From the first cue on, both are the learnt policy (from slightly different states).
+    step = np.zeros(8)
+    step[6] = 0.5
+    np.testing.assert_array_equal(rest.action(step), raw.action(step))
+
+
+def test_board_algorithm_is_the_env_system() -> None:
+    """Stepping PPOCueing in the runner = stepping the env with the same actions."""
+    alg = PPOCueing(PPOConfig(zero_mode="raw"))
+    env = LateralCueingEnv(alg.policy.mdp)
+    obs, _ = env.reset(seed=4)
+    n = 1500
+    scenario = Scenario("episode", 0.012, env._f_v[:n], env._w_v[:n])
+    setup = make_setup(alg, scenario, preview="none", config=RunConfig())
+    traj = simulate(alg, scenario, setup)
+    for _ in range(n):
+        obs, _, term, _, _ = env.step(alg.action(obs.astype(np.float64)).astype(np.float32))
+        assert not term
+    y, _, a, phi, _ = env._state
+    p = traj.platform
+    # float32 observations in the env, float64 on the board: the same system up to rounding.
+    np.testing.assert_allclose([p.y[-1], p.a[-1], p.phi[-1]], [y, a, phi], atol=1e-4)
+
+
+def test_ppo_imports_and_steps_without_torch() -> None:
+    code = (
+        "import sys\n"
+        "from mcabench.registry import make_algorithm\n"
+        "from mcabench.runner import run\n"
+        "from mcabench.registry import scenario_generator\n"
+        "s = scenario_generator('iso3888-1-dlc').generate(seed=0, dt=0.012)\n"
+        "row = run(make_algorithm('ppo'), s)\n"
+        "assert row.status in ('ok', 'violated'), row.error\n"
+        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+def test_setup_dt_must_match_the_policy() -> None:
+    from mcabench.vestibular import VestibularModel
+
+    alg = PPOCueing()
+    setup = CueingSetup(dt=0.01, workspace=RunConfig().workspace, vestibular=VestibularModel())
+    with pytest.raises(ValueError, match=r"trained at dt=0\.012"):
+        alg.reset(setup=setup)
+
+
+# -- the shipped policy on the board ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def dlc() -> Scenario:
+    from mcabench.registry import scenario_generator
+
+    return scenario_generator("iso3888-1-dlc").generate(seed=0, dt=0.012)
+
+
+@pytest.fixture(scope="module")
+def dlc_rows(dlc: Scenario) -> tuple[dict[str, float], dict[str, float]]:
+    from mcabench.algorithms.washout import ClassicalWashout
+
+    assert DEFAULT_POLICY.is_file()
+    row, washout = run(PPOCueing(), dlc), run(ClassicalWashout(), dlc)
+    assert row.status == "ok", row.error
+    assert row.metrics is not None and washout.metrics is not None
+    return row.metrics, washout.metrics
+
+
+def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
+    ppo, washout = dlc_rows
+    assert ppo["workspace_violations"] == 0
+    assert ppo["sensed_f_rmse"] < washout["sensed_f_rmse"]
+    assert ppo["sensed_f_pearson"] > washout["sensed_f_pearson"]
+
+
+def test_shipped_policy_dlc_pearson_target(dlc_rows: tuple[dict, dict]) -> None:
+    """mcabench's target for the PPO MCA on the unseen DLC: sensed-f Pearson >= 0.95 (the
+    shipped policy: 0.963, chosen on validation episodes, docs/algorithms/ppo.md)."""
+    assert dlc_rows[0]["sensed_f_pearson"] >= 0.95
+
+
+def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
+    """The policy shipped before (paper's amplitudes, 57 M steps, final weights) gives the
+    DLC row docs/algorithms/ppo.md compares against (to the table's 3 decimals)."""
+    policy = NumpyPolicy.load(PAPER_DOMAIN_POLICY)
+    assert policy.meta["timesteps"] == 57_147_392 and policy.mdp.amplitude_range == (0.3, 1.0)
+    row = run(PPOCueing(PPOConfig(policy=PAPER_DOMAIN_POLICY.name)), dlc)
+    assert row.status == "ok" and row.metrics is not None
+    assert row.metrics["sensed_f_pearson"] == pytest.approx(0.901, abs=5e-4)
+    assert row.metrics["sensed_f_rmse"] == pytest.approx(0.360, abs=5e-4)
+
+
+def test_guarded_variant_keeps_its_guard() -> None:
+    from mcabench.algorithms.ppo import PPOGuardedCueing
+
+    assert PPOGuardedCueing().config.guard and not PPOCueing().config.guard
+    with pytest.raises(ValueError, match="guard=True"):
+        PPOGuardedCueing(PPOConfig(guard=False))
+
+
+def test_shipped_policy_record_says_how_it_was_chosen() -> None:
+    """The shipped checkpoint is the one the selection rule picks from its validation CSV."""
+    import json
+
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
+
+    record = json.loads(DEFAULT_POLICY.with_suffix(".json").read_text())
+    scores = read_scores(DEFAULT_POLICY.parent / record["files"]["validation_csv"])
+    chosen, tier = select(scores, DEFAULT_RESERVE)
+    assert record["selection"]["reserve"] == DEFAULT_RESERVE
+    assert (record["exported_from"], record["selection"]["tier"]) == (chosen.checkpoint, tier)
+    assert NumpyPolicy.load(DEFAULT_POLICY).meta["timesteps"] == chosen.timesteps
+
+
+def test_sensed_variant_ships_its_own_policy(dlc: Scenario) -> None:
+    from mcabench.algorithms.ppo import PPOSensedCueing
+
+    alg = PPOSensedCueing()
+    assert alg.id == "ppo-sensed"
+    assert alg.policy.mdp.sensed_reward and not PPOCueing().policy.mdp.sensed_reward
+    row = run(alg, dlc)
+    assert row.status == "ok" and row.metrics is not None
+    assert row.metrics["workspace_violations"] == 0

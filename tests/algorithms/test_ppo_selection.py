@@ -1,0 +1,127 @@
+"""Choosing a training run's checkpoint on validation episodes, and exporting it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, NumpyPolicy
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("stable_baselines3")
+
+from mcabench.algorithms.ppo.env import LateralCueingEnv  # noqa: E402
+
+
+def _oracle_validation(policy: NumpyPolicy, episodes: int, seed: int) -> tuple[list, float, int]:
+    """Returns, largest |y| and limit hits of the first episode of Gymnasium envs seeded
+    ``seed + i``, stepped one by one with the platform state read from the env itself."""
+    returns, max_y, hits = [], 0.0, 0
+    for i in range(episodes):
+        env = LateralCueingEnv(policy.mdp)
+        obs, _ = env.reset(seed=seed + i)
+        total, done = 0.0, False
+        while not done:
+            act = np.clip(policy.mean(obs.astype(np.float64)), -1.0, 1.0)
+            obs, r, term, trunc, _ = env.step(act.astype(np.float32))
+            total += float(r)
+            max_y = max(max_y, abs(float(env._state[0])))
+            hits += int(term)
+            done = term or trunc
+        returns.append(total)
+    return returns, max_y, hits
+
+
+@pytest.mark.parametrize("y_max", [1.2, 0.3], ids=["inside", "at-limit"])
+def test_validation_equals_single_env_rollouts(y_max: float) -> None:
+    """The batched validation against one Gymnasium env per episode; with a 0.3 m limit
+    the shipped policy runs into it, so terminations and their |y| are checked too."""
+    from dataclasses import replace
+
+    from mcabench.algorithms.ppo.selection import validate
+
+    shipped = NumpyPolicy.load(DEFAULT_POLICY)
+    policy = NumpyPolicy(shipped.weights, replace(shipped.mdp, n_sections=1, y_max=y_max),
+                         shipped.meta)  # fmt: skip
+    score = validate(policy, episodes=3, seed=123, checkpoint="x.zip", timesteps=7)
+    returns, max_y, hits = _oracle_validation(policy, 3, 123)
+    assert score.mean_return == pytest.approx(np.mean(returns), rel=1e-5)
+    assert score.min_return == pytest.approx(min(returns), rel=1e-5)
+    assert score.max_abs_y == pytest.approx(max_y, abs=1e-6)
+    assert score.terminations == hits
+    assert (score.checkpoint, score.timesteps, score.episodes) == ("x.zip", 7, 3)
+    if y_max < 1.0:
+        assert hits >= 1 and score.max_abs_y >= y_max and not score.keeps_reserve(0.0)
+    else:
+        assert hits == 0 and 0.2 < score.max_abs_y < y_max
+
+
+def test_select_rule_reserve_then_return() -> None:
+    from mcabench.algorithms.ppo.selection import Validation, select
+
+    def v(name: str, steps: int, ret: float, y: float, hits: int = 0) -> Validation:
+        return Validation(name, steps, 8, ret, ret - 10, hits, y, 1.2)
+
+    a, b = v("a", 1, 7000.0, 0.70), v("b", 2, 7100.0, 0.95)
+    c, d = v("c", 3, 7200.0, 1.00), v("d", 4, 7300.0, 1.2, hits=1)
+    assert select([a, b, c, d]) == (b, "reserve")  # 0.95 <= 0.8 * 1.2; 1.00 is not
+    assert select([a, b, c, d], reserve=0.0) == (c, "reserve")
+    assert select([c, d]) == (c, "inside")
+    assert select([d]) == (d, "any")
+    tie = v("e", 5, 7100.0, 0.5)
+    assert select([tie, b]) == (b, "reserve")  # equal return: the earlier checkpoint
+    with pytest.raises(ValueError, match="no checkpoints"):
+        select([])
+    with pytest.raises(ValueError, match="reserve"):
+        select([a], reserve=1.0)
+
+
+@pytest.mark.slow
+def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Path) -> None:
+    import csv
+    import json
+
+    from mcabench.algorithms.ppo.cli import train_main
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
+
+    run = tmp_path / "run"
+    args = ["--n-envs", "8", "--n-steps", "128", "--batch-size", "256", "--no-progress"]
+    args += ["--checkpoint-every", "1024", "--timesteps", "3072", "--out", str(run)]
+    assert train_main(args) == 0
+    out = tmp_path / "chosen"
+    sel = ["--select", str(run), "--validation-episodes", "2", "--out", str(out)]
+    assert train_main(sel) == 0
+    with (out / "validation.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    names = [r["checkpoint"] for r in rows]
+    assert names == ["ppo_1024.zip", "ppo_2048.zip", "ppo_3072.zip", "final.zip"]
+    record = json.loads((out / "policy.json").read_text())
+    chosen = record["selection"]["chosen"]
+    assert record["selection"]["checkpoints_scored"] == 4
+    assert record["selection"]["validation_episodes"] == 2
+    # The record's choice is the rule applied to the CSV's scores.
+    scores = read_scores(out / "validation.csv")
+    assert [v.checkpoint for v in scores] == names and scores[0].episodes == 2
+    best, tier = select(scores, DEFAULT_RESERVE)
+    assert (chosen["checkpoint"], record["selection"]["tier"]) == (best.checkpoint, tier)
+    assert record["timesteps"] == chosen["timesteps"] == best.timesteps
+    assert record["training_run"]["timesteps"] == 3072  # the run it came from, apart
+    assert record["command"].startswith("mcabench train ppo --n-envs 8")
+    # The exported weights are the chosen checkpoint's, as --export writes them.
+    name = chosen["checkpoint"]
+    source = run / name if name == "final.zip" else run / "checkpoints" / name
+    assert train_main(["--export", str(source), "--out", str(tmp_path / "e")]) == 0
+    for (w1, b1), (w2, b2) in zip(NumpyPolicy.load(out / "policy.npz").weights,
+                                  NumpyPolicy.load(tmp_path / "e" / "policy.npz").weights,
+                                  strict=True):  # fmt: skip
+        np.testing.assert_array_equal(w1, w2)
+        np.testing.assert_array_equal(b1, b2)
+    assert train_main(["--reserve", "0.1"]) == 2
+    assert train_main(["--select", str(run), "--reserve", "1.5"]) == 2
+    assert train_main(["--select", str(run), "--validation-episodes", "0"]) == 2
+    assert train_main(["--select", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+    assert train_main(["--select", str(run), "--out", str(run)]) == 2  # the run's own policy
+    assert train_main(["--select", str(run), "--validation-episodes", "1"]) == 0
+    assert (run / "selected" / "validation.csv").is_file()  # the default --out

@@ -11,8 +11,14 @@ BUILTIN_ALGORITHMS: dict[str, str] = {
     "classical-washout": "mcabench.algorithms.washout:ClassicalWashout",
     "optimised-washout": "mcabench.algorithms.washout:OptimisedWashout",
     "optimised-washout-train": "mcabench.algorithms.washout:OptimisedWashoutTrain",
+    "optimised-washout-wide": "mcabench.algorithms.washout:OptimisedWashoutWide",
     "mpc": "mcabench.algorithms.mpc:MPC",
+    "mpc-free-tilt": "mcabench.algorithms.mpc:MPCFreeTilt",
     "ppo": "mcabench.algorithms.ppo:PPOCueing",
     "ppo-guarded": "mcabench.algorithms.ppo:PPOGuardedCueing",
     "ppo-sensed": "mcabench.algorithms.ppo:PPOSensedCueing",
 }
+
+NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset({"mpc-free-tilt", "optimised-washout-wide"})
+"""Registered ids a default board leaves out (variants kept for comparison); name them with
+``--algorithms``."""

@@ -8,15 +8,22 @@ from mcabench.algorithms.washout.classical import (
     WashoutFilters,
     commands,
     design_filters,
+    honoured_limits,
 )
-from mcabench.algorithms.washout.optimised import OptimisedWashout, OptimisedWashoutTrain
+from mcabench.algorithms.washout.optimised import (
+    OptimisedWashout,
+    OptimisedWashoutTrain,
+    OptimisedWashoutWide,
+)
 
 __all__ = [
     "ClassicalWashout",
     "OptimisedWashout",
     "OptimisedWashoutTrain",
+    "OptimisedWashoutWide",
     "WashoutConfig",
     "WashoutFilters",
     "commands",
     "design_filters",
+    "honoured_limits",
 ]

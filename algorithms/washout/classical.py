@@ -7,7 +7,13 @@ Three channels, REFERENCE.md §4::
                    -> rate limit (3 deg/s) -> tilt angle, applied as its rate
     rotational     k_roll omega_v -> s/(s + wr) -> roll rate
 
-The command is ``a`` and ``omega = roll high-pass + tilt rate``. The third-order term makes a
+The command is ``a`` and ``omega = roll high-pass + tilt rate``. The rate limit bounds
+``|omega - omega_v|``, the platform's roll rate beyond the vehicle's (``limit_mode =
+"relative"``, the default): that difference is what the driver could perceive as a false
+roll, and it holds the roll threshold whatever the roll channel does. ``limit_mode = "tilt"``
+bounds the tilt channel's own rate only, as the first optimised washout did; the roll
+high-pass then adds its deviation from omega_v on top (on the DLC |omega - omega_v| went
+past 3 deg/s in 11% of the steps). The third-order term makes a
 constant f_y wash sway position back to zero (with the second-order filter alone a step
 leaves an offset of k f / wn^2). Filters are discretised with the bilinear transform; the
 same coefficients drive the step-by-step algorithm and the vectorised :func:`commands`.
@@ -15,23 +21,23 @@ same coefficients drive the step-by-step algorithm and the vectorised :func:`com
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from mcabench.config import config_from_dict
+from mcabench.constants import GRAVITY, ROLL_RATE_THRESHOLD
 from mcabench.types import (
-    GRAVITY,
     CueingAlgorithm,
     CueingInput,
     CueingSetup,
     PlatformCommand,
 )
-from mcabench.constants import ROLL_RATE_THRESHOLD
 
 FloatArray = NDArray[np.float64]
 
@@ -65,6 +71,11 @@ class WashoutConfig:
         Break frequency of the roll-rate high-pass, rad/s.
     f_limit : float or None
         Limit of |scaled f_y| before the filters, m/s^2; ``None`` for no limit.
+    limit_mode : {"relative", "tilt"}
+        What ``tilt_rate_max`` bounds: ``"relative"``, the platform's roll rate beyond the
+        vehicle's, ``|omega - omega_v|`` (the tilt rate may then be up to ``tilt_rate_max``
+        plus the roll channel's deviation, and compensates it); ``"tilt"``, the tilt
+        channel's rate alone.
     """
 
     k_hp: float = 0.6
@@ -78,9 +89,16 @@ class WashoutConfig:
     k_roll: float = 1.0
     roll_wr: float = 0.5
     f_limit: float | None = None
+    limit_mode: Literal["relative", "tilt"] = "relative"
 
     def __post_init__(self) -> None:
+        if self.limit_mode not in ("relative", "tilt"):
+            raise ValueError(
+                f"WashoutConfig.limit_mode must be 'relative' or 'tilt', got {self.limit_mode!r}"
+            )
         for f in fields(self):
+            if f.name == "limit_mode":
+                continue
             value = getattr(self, f.name)
             if value is None and f.name in ("hp_wb", "f_limit"):
                 continue
@@ -105,10 +123,22 @@ class WashoutFilters:
 
 
 def _bilinear(num: list[float], den: list[float], dt: float) -> tuple[FloatArray, FloatArray]:
-    b, a, _ = scipy.signal.cont2discrete((num, den), dt, method="bilinear")
+    return _bilinear_cached(tuple(map(float, num)), tuple(map(float, den)), float(dt))
+
+
+@functools.lru_cache(maxsize=1024)
+def _bilinear_cached(
+    num: tuple[float, ...], den: tuple[float, ...], dt: float
+) -> tuple[FloatArray, FloatArray]:
+    # Cached: a tuning's finite differences change one parameter at a time, so most of
+    # the three filters of each evaluation were designed a moment before (read-only copies).
+    b, a, _ = scipy.signal.cont2discrete((list(num), list(den)), dt, method="bilinear")
     b = np.atleast_1d(np.squeeze(b)).astype(np.float64)
     a = np.asarray(a, dtype=np.float64)
-    return b / a[0], a / a[0]
+    b, a = b / a[0], a / a[0]
+    b.setflags(write=False)
+    a.setflags(write=False)
+    return b, a
 
 
 def design_filters(config: WashoutConfig, dt: float) -> WashoutFilters:
@@ -168,7 +198,7 @@ class ClassicalWashout(CueingAlgorithm):
     """
 
     id: ClassVar[str] = "classical-washout"
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"  # 2: the rate limit bounds |omega - omega_v| by default
 
     def __init__(self, config: WashoutConfig | None = None) -> None:
         self.config = config or WashoutConfig()
@@ -180,8 +210,8 @@ class ClassicalWashout(CueingAlgorithm):
         self._phi_tilt = 0.0
 
     def describe(self) -> dict[str, Any]:
-        """The configuration, as recorded in results."""
-        return asdict(self.config)
+        """The configuration and the perception limits it honours, as recorded in results."""
+        return asdict(self.config) | {"honoured_limits": honoured_limits(self.config)}
 
     def reset(self, *, setup: CueingSetup) -> None:
         """Design the filters for ``setup.dt`` and start from rest."""
@@ -200,11 +230,30 @@ class ClassicalWashout(CueingAlgorithm):
         a = self._hp.step(_limit(c.k_hp * inp.f_v, c.f_limit))
         f_lp = self._lp.step(_limit(c.k_tilt * inp.f_v, c.f_limit))
         phi_target = math.asin(max(-1.0, min(1.0, f_lp / self._g)))
+        roll = self._roll.step(c.k_roll * inp.omega_v)
         max_step = c.tilt_rate_max * self._dt
-        d_phi = max(-max_step, min(max_step, phi_target - self._phi_tilt))
+        lo, hi = -max_step, max_step
+        if c.limit_mode == "relative":
+            # the tilt step that keeps |roll + d_phi / dt - omega_v| within the limit
+            excess = (roll - inp.omega_v) * self._dt
+            lo, hi = lo - excess, hi - excess
+        d_phi = max(lo, min(hi, phi_target - self._phi_tilt))
         self._phi_tilt += d_phi
-        omega = self._roll.step(c.k_roll * inp.omega_v) + d_phi / self._dt
+        omega = roll + d_phi / self._dt
         return PlatformCommand(a=a, omega=omega)
+
+
+def honoured_limits(config: WashoutConfig) -> dict[str, float]:
+    """The perception limits a washout of ``config`` keeps by construction, deg/s.
+
+    ``tilt_rate_deg_s``: ``|omega - omega_v|``, the platform's roll rate beyond the
+    vehicle's (``limit_mode = "relative"``); ``tilt_coordination_rate_deg_s``: the rate of
+    the tilt channel alone (``"tilt"``), which does not bound ``|omega - omega_v|``.
+    """
+    rate = round(math.degrees(config.tilt_rate_max), 9)
+    if config.limit_mode == "relative":
+        return {"tilt_rate_deg_s": rate}
+    return {"tilt_coordination_rate_deg_s": rate}
 
 
 def commands(
@@ -228,12 +277,32 @@ def commands(
     a = scipy.signal.lfilter(*filters.hp, f_hp)
     f_lp = scipy.signal.lfilter(*filters.lp, f_tilt)
     phi_target = np.arcsin(np.clip(f_lp / g, -1.0, 1.0))
+    roll = scipy.signal.lfilter(*filters.roll, config.k_roll * w)
     max_step = config.tilt_rate_max * dt
     d_phi = np.empty_like(phi_target)
     phi = 0.0
-    for k, target in enumerate(phi_target.tolist()):
-        d = max(-max_step, min(max_step, target - phi))
-        phi += d
-        d_phi[k] = d
-    omega = scipy.signal.lfilter(*filters.roll, config.k_roll * w) + d_phi / dt
+    # The clamp as comparisons, not min()/max() calls: the same numbers, and the loop is most
+    # of an evaluation's Python time.
+    if config.limit_mode == "relative":
+        excess = ((roll - w) * dt).tolist()
+        for k, target in enumerate(phi_target.tolist()):
+            e = excess[k]
+            lo, hi = -max_step - e, max_step - e
+            d = target - phi
+            if d > hi:
+                d = hi
+            elif d < lo:
+                d = lo
+            phi += d
+            d_phi[k] = d
+    else:
+        for k, target in enumerate(phi_target.tolist()):
+            d = target - phi
+            if d > max_step:
+                d = max_step
+            elif d < -max_step:
+                d = -max_step
+            phi += d
+            d_phi[k] = d
+    omega = roll + d_phi / dt
     return np.asarray(a), np.asarray(omega)

@@ -2,17 +2,21 @@
 
 The classical washout of :mod:`mcabench.algorithms.washout.classical`, unchanged, run with
 parameters that SHGO + SLSQP chose offline to minimise the seed paper's cost over a whole run
-(:mod:`mcabench.algorithms.washout.tuning` does the search)::
+(:mod:`mcabench.algorithms.washout.tuning` does the search, :mod:`.tuned_files` holds the
+file format)::
 
     J(p) = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s)
     subject to  |y(p)| < y_max (and every other bound of the workspace) over the whole run
 
-Two algorithms, so that the board shows how much of the score is the oracle tuning:
+Both search the published ranges of a classical washout (:data:`.space.PUBLISHED`) and keep
+the platform's roll rate beyond the vehicle's within 3 deg/s; two algorithms, so that the
+board shows how much of the score is the oracle tuning:
 
 - ``optimised-washout`` (:class:`OptimisedWashout`) is *tuned on test*, the paper's
   setting: in ``reset`` it picks the tuned-parameter file made for the very run it is about
-  to be scored on (matched by the scenario's content hash, dt, gravity, vestibular preset and
-  workspace) and refuses to run without one, or with a stale one;
+  to be scored on (matched by the scenario's content hash, the search ranges, dt, gravity,
+  vestibular preset and workspace), from the shipped folder, then the user cache; without
+  one it tunes the run inside the row and caches the file (:mod:`.on_demand`);
 - ``optimised-washout-train`` (:class:`OptimisedWashoutTrain`) is *tuned on train*: one
   parameter set tuned on lane changes the board never scores (``lane-change-random`` seeds
   100-104), used on every scenario. Its sway limit holds not only on those runs but for every
@@ -20,181 +24,50 @@ Two algorithms, so that the board shows how much of the score is the oracle tuni
   worst-case``): a washout that only fits its training runs left the workspace on the
   harsher DLC.
 
-Tuned files live in ``algorithms/washout/tuned/`` (JSON, described in
-docs/algorithms/optimised-washout.md); ``mcabench tune optimised-washout ...`` and
-``mcabench tune optimised-washout-train ...`` make them.
+``optimised-washout-wide`` (:class:`OptimisedWashoutWide`) is the first optimised washout,
+kept for comparison: tuned on test over wide ranges (:data:`.space.WIDE`) that allow a near
+pass-through of f_y, with the rate limit on the tilt channel alone.
+
+Shipped files live in ``algorithms/washout/tuned/`` (``tuned/wide/`` for the wide space;
+JSON, described in docs/algorithms/optimised-washout.md); ``mcabench tune ID ...`` makes
+them, into the user cache unless ``--out`` says otherwise.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-from mcabench.algorithms.washout.classical import ClassicalWashout, WashoutConfig
+import numpy as np
+
+from mcabench.algorithms.washout.classical import ClassicalWashout, honoured_limits
+from mcabench.algorithms.washout.space import PUBLISHED, WIDE, SearchSpace
+from mcabench.algorithms.washout.tuned_files import (
+    TRAIN_SCENARIO,
+    TRAIN_SEEDS,
+    TUNED_DIR,
+    TunedFileError,
+    TunedParameters,
+    TunedRun,
+    cache_dir,
+    files_digest,
+    load_train,
+    load_tuned,
+    shipped_dir,
+    show_dir,
+    tuned_file_name,
+)
+from mcabench.constants import DEFAULT_DT
+from mcabench.offline import OfflineCommand
 from mcabench.types import (
-    DEFAULT_DT,
     CueingAlgorithm,
     CueingInput,
     CueingSetup,
     PlatformCommand,
-    Workspace,
 )
 from mcabench.vestibular import DEFAULT_PRESET
-
-TUNED_DIR = Path(__file__).with_name("tuned")
-"""The shipped tuned-parameter files (and the default output folder of the tune step)."""
-
-SCHEMA = 1
-"""Version of the tuned-parameter file format."""
-
-TRAIN_SCENARIO = "lane-change-random"
-"""Scenario of the shipped tuned-on-train set: the seed paper's training distribution."""
-
-TRAIN_SEEDS: tuple[int, ...] = (100, 101, 102, 103, 104)
-"""Its episodes: seeds the default board (seeds 0..N-1) never scores."""
-
-TunedOn = Literal["test", "train"]
-
-
-@dataclass(frozen=True)
-class TunedRun:
-    """One run a parameter set was tuned on: scenario name, seed and content hash."""
-
-    scenario: str
-    seed: int | None
-    hash: str
-    n_steps: int
-
-
-@dataclass(frozen=True)
-class TunedParameters:
-    """A tuned-parameter file, read.
-
-    Attributes
-    ----------
-    path : Path
-        Where it was read from.
-    tuned_on : {"test", "train"}
-        Whether it was tuned on the run it is meant to be scored on, or on training runs.
-    runs : tuple of TunedRun
-        The runs it was tuned on (one for ``"test"``).
-    dt, g : float
-        Step length (s) and gravity (m/s^2) it was tuned with.
-    vestibular : str
-        Vestibular preset it was tuned with.
-    workspace : dict
-        The :class:`Workspace` it was tuned for, as a dict.
-    config : WashoutConfig
-        The tuned washout.
-    cost : float
-        J on the tuning runs.
-    """
-
-    path: Path
-    tuned_on: TunedOn
-    runs: tuple[TunedRun, ...]
-    dt: float
-    g: float
-    vestibular: str
-    workspace: dict[str, Any]
-    config: WashoutConfig
-    cost: float
-
-    @property
-    def scenario(self) -> str:
-        """Name of the (first) scenario it was tuned on."""
-        return self.runs[0].scenario
-
-    def mismatch(self, setup: CueingSetup) -> list[str]:
-        """How the run of ``setup`` differs from what this set was tuned for (empty: none)."""
-        out = []
-        if abs(setup.dt - self.dt) > 1e-12:
-            out.append(f"dt {setup.dt} s (tuned at {self.dt} s)")
-        if abs(setup.g - self.g) > 1e-12:
-            out.append(f"g {setup.g} m/s^2 (tuned with {self.g})")
-        if setup.vestibular.name != self.vestibular:
-            out.append(f"vestibular preset {setup.vestibular.name} (tuned with {self.vestibular})")
-        if workspace_json(setup.workspace) != self.workspace:
-            out.append(f"workspace {workspace_json(setup.workspace)} (tuned for {self.workspace})")
-        return out
-
-
-def workspace_json(workspace: Workspace) -> dict[str, Any]:
-    """``workspace`` as the JSON object a tuned file stores (floats or null)."""
-    return {k: (None if v is None else float(v)) for k, v in asdict(workspace).items()}
-
-
-def tuned_file_name(
-    scenario: str, *, seed: int | None, tuned_on: TunedOn, vestibular: str, dt: float
-) -> str:
-    """File name for a parameter set: ``iso3888-1-dlc.json``, ``lane-change-random-seed3.json``,
-    ``lane-change-random-train.json``; a non-default preset or dt is added to the name."""
-    parts = [scenario]
-    if tuned_on == "train":
-        parts.append("train")
-    elif seed is not None:
-        parts.append(f"seed{seed}")
-    if vestibular != DEFAULT_PRESET:
-        parts.append(vestibular)
-    if abs(dt - DEFAULT_DT) > 1e-12:
-        parts.append(f"dt{dt:g}")
-    return "-".join(parts) + ".json"
-
-
-class TunedFileError(ValueError):
-    """A tuned-parameter file is missing, unreadable or not of this format."""
-
-
-def load_tuned(path: str | Path) -> TunedParameters:
-    """Read a tuned-parameter file written by :func:`tune_step`."""
-    path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        if doc.get("schema") != SCHEMA:
-            raise TunedFileError(f"{path}: schema {doc.get('schema')!r}, expected {SCHEMA}")
-        tuned_on = doc["tuned_on"]
-        if tuned_on not in ("test", "train"):
-            raise TunedFileError(f"{path}: tuned_on must be 'test' or 'train', got {tuned_on!r}")
-        runs = tuple(
-            TunedRun(str(r["scenario"]), r["seed"], str(r["hash"]), int(r["n_steps"]))
-            for r in doc["runs"]
-        )
-        if not runs:
-            raise TunedFileError(f"{path}: no runs")
-        return TunedParameters(
-            path=path,
-            tuned_on=tuned_on,
-            runs=runs,
-            dt=float(doc["dt"]),
-            g=float(doc["g"]),
-            vestibular=str(doc["vestibular"]),
-            workspace=dict(doc["workspace"]),
-            config=WashoutConfig.from_dict(doc["parameters"]),
-            cost=float(doc["result"]["cost"]),
-        )
-    except TunedFileError:
-        raise
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        reason = f"{type(exc).__name__}: {exc}"
-        raise TunedFileError(f"{path}: not a tuned-parameter file ({reason})") from exc
-
-
-def _files_digest(paths: Sequence[Path]) -> str:
-    """Short digest of file names and contents: changes whenever a file is re-tuned."""
-    h = hashlib.sha256()
-    for p in paths:
-        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
-
-
-def _show_dir(directory: Path) -> str:
-    return "shipped" if directory.resolve() == TUNED_DIR.resolve() else str(directory)
-
 
 # -- the algorithms -----------------------------------------------------------------------
 
@@ -202,7 +75,9 @@ def _show_dir(directory: Path) -> str:
 class _TunedWashout(CueingAlgorithm):
     """A :class:`ClassicalWashout` run with a tuned parameter set chosen in ``reset``."""
 
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"  # 2: published ranges, |omega - omega_v| <= 3 deg/s
+    space: ClassVar[SearchSpace] = PUBLISHED
+    """The search space its parameters were tuned over (recorded in every row)."""
 
     def __init__(self) -> None:
         self._washout: ClassicalWashout | None = None
@@ -243,6 +118,11 @@ class _TunedWashout(CueingAlgorithm):
         """``max_tilt_rate_deg_s``: peak tilt-coordination rate of the run, deg/s."""
         return {"max_tilt_rate_deg_s": math.degrees(self._max_tilt_step / self._dt)}
 
+    def _space_description(self) -> dict[str, Any]:
+        """The search ranges and the perception limits honoured, known before ``reset``."""
+        fixed = self.space.config(np.zeros(self.space.dim))  # the untuned settings
+        return {"search_space": self.space.ranges(), "honoured_limits": honoured_limits(fixed)}
+
     def _chosen_description(self) -> dict[str, Any]:
         c = self._chosen
         if c is None:
@@ -262,30 +142,37 @@ class OptimisedWashoutConfig:
     Attributes
     ----------
     tuned_dir : str or None
-        Folder of tuned-parameter files; ``None``: the shipped ``algorithms/washout/tuned``.
-    fallback : {"none", "train"}
-        What to do on a run with no tuned file of its own: ``"none"`` (default, and what the
-        board uses) raises ``ValueError``; ``"train"`` runs the tuned-on-train set instead and
-        says so in :meth:`OptimisedWashout.describe`. Only for conformance checks and latency
-        benchmarks on synthetic runs (:meth:`OptimisedWashout.for_checks`).
+        Folder of tuned-parameter files read first; ``None``: the shipped folder of the
+        algorithm's search space. The per-user cache (``tuned_files.cache_dir``) is read
+        after it.
+    on_missing : {"tune", "refuse", "train"}
+        What to do on a run with no tuned file of its own: ``"tune"`` (default) tunes it
+        inside the row, as ``mcabench tune`` would, and caches the file; ``"refuse"`` raises
+        ``ValueError`` naming the command to run; ``"train"`` runs the tuned-on-train set
+        instead and says so in :meth:`OptimisedWashout.describe`, only for conformance checks
+        and latency benchmarks on synthetic runs (:meth:`OptimisedWashout.for_checks`).
     """
 
     tuned_dir: str | None = None
-    fallback: Literal["none", "train"] = "none"
+    on_missing: Literal["tune", "refuse", "train"] = "tune"
 
     def __post_init__(self) -> None:
-        if self.fallback not in ("none", "train"):
-            raise ValueError(f"fallback must be 'none' or 'train', got {self.fallback!r}")
+        if self.on_missing not in ("tune", "refuse", "train"):
+            raise ValueError(
+                f"on_missing must be 'tune', 'refuse' or 'train', got {self.on_missing!r}"
+            )
 
 
 class OptimisedWashout(_TunedWashout):
     """Classical washout tuned by SHGO + SLSQP on the very run it is scored on.
 
-    The seed paper's comparison algorithm (REFERENCE.md §3). ``reset`` picks the file of
-    ``tuned_dir`` whose run has the content hash of ``setup.scenario_hash`` and was tuned at
-    the same dt, g, vestibular preset and workspace, and raises ``ValueError`` naming the
-    ``mcabench tune`` command to run when there is none, or when the file for this scenario
-    is stale. Rows say ``"tuned_on": "test"``.
+    The seed paper's comparison algorithm (REFERENCE.md §3), searched over the published
+    ranges of a classical washout (:data:`~.space.PUBLISHED`). ``reset`` picks the file of
+    the shipped folder (or ``tuned_dir``), then of the user cache, whose run has the content
+    hash of ``setup.scenario_hash`` and was tuned over the same ranges at the same dt, g,
+    vestibular preset and workspace. Without one it tunes the run inside the row and caches
+    the file (``on_missing="tune"``), or raises ``ValueError`` naming the ``mcabench tune``
+    command to run (``"refuse"``). Rows say ``"tuned_on": "test"``.
 
     Parameters
     ----------
@@ -294,28 +181,35 @@ class OptimisedWashout(_TunedWashout):
     """
 
     id: ClassVar[str] = "optimised-washout"
+    sees_whole_run: ClassVar[bool] = True  # tuned on the run it is scored on, as in the paper
 
     def __init__(self, config: OptimisedWashoutConfig | None = None) -> None:
         super().__init__()
         self.config = config or OptimisedWashoutConfig()
-        self._dir = Path(self.config.tuned_dir) if self.config.tuned_dir else TUNED_DIR
+        tuned_dir = self.config.tuned_dir
+        self._dir = Path(tuned_dir) if tuned_dir else shipped_dir(self.space.name)
         self._fallback_used = False
+        self._tuned_in_row = False
 
-    @staticmethod
-    def tune_main(argv: list[str]) -> int:
-        """``mcabench tune optimised-washout ARGS`` (``--help`` lists them): one file per run."""
-        from mcabench.algorithms.washout.tuning import tune_step
-
-        return tune_step(argv, alg_id=OptimisedWashout.id, tuned_on="test")
+    offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
+        OfflineCommand(
+            "tune",
+            "mcabench.algorithms.washout.cli:tune_test_main",
+            "tune the washout on each run it will be scored on, one file per run",
+        ),
+    )
 
     @classmethod
     def for_checks(cls) -> OptimisedWashout:
         """An instance for conformance checks and latency benchmarks on synthetic runs,
         which no tuned file can exist for: it runs the tuned-on-train set there."""
-        return cls(OptimisedWashoutConfig(fallback="train"))
+        return cls(OptimisedWashoutConfig(on_missing="train"))
 
     def _files(self) -> list[Path]:
         return sorted(self._dir.glob("*.json"))
+
+    def _cached_files(self) -> list[Path]:
+        return sorted(cache_dir(self.space.name).glob("*.json"))
 
     def describe(self) -> dict[str, Any]:
         """Label, file set and (after ``reset``) the chosen file and its parameters."""
@@ -325,31 +219,43 @@ class OptimisedWashout(_TunedWashout):
             "label": "tuned on train (fallback: no tuned file for this run)"
             if fallback
             else "tuned on test",
-            "tuned_dir": _show_dir(self._dir),
-            "tuned_files_digest": _files_digest(self._files()),
-            "fallback": self.config.fallback,
+            "tuned_dir": show_dir(self._dir),
+            # the cache is left out: its files are made from the run's data, deterministically
+            "tuned_files_digest": files_digest(self._files()),
+            "on_missing": self.config.on_missing,
         }
+        out |= self._space_description()
+        if self._tuned_in_row:
+            out["tuned_in_row"] = True
         return out | self._chosen_description()
 
     def _select(self, setup: CueingSetup) -> TunedParameters:
-        self._fallback_used = False
+        self._fallback_used = self._tuned_in_row = False
         records, unreadable = [], []
-        for path in self._files():
+        ranges = self.space.ranges()["tuned"]
+        for path in [*self._files(), *self._cached_files()]:
             try:
                 rec = load_tuned(path)
             except TunedFileError:
                 unreadable.append(path.name)  # named in the refusal, if it comes to that
                 continue
-            if rec.tuned_on == "test":
+            if rec.tuned_on == "test" and rec.ranges == ranges:
                 records.append(rec)
         same_data = [r for r in records if r.runs[0].hash == setup.scenario_hash]
         for rec in same_data:
             if not rec.mismatch(setup):
                 return rec
+        if self.config.on_missing == "tune" and setup.run is not None:
+            from mcabench.algorithms.washout.on_demand import tune_and_cache
+
+            command = _tune_command(self.id, setup)
+            chosen = tune_and_cache(setup, space=self.space, algorithm=self.id, command=command)
+            self._tuned_in_row = True
+            return chosen
         try:
             self._refuse(setup, records, same_data, unreadable)
         except ValueError:
-            if self.config.fallback != "train":
+            if self.config.on_missing != "train":
                 raise
         self._fallback_used = True
         return OptimisedWashoutTrain()._select(setup)
@@ -395,6 +301,30 @@ class OptimisedWashout(_TunedWashout):
         )
 
 
+class OptimisedWashoutWide(OptimisedWashout):
+    """Classical washout tuned on the run it is scored on, over the first, wide ranges.
+
+    :class:`OptimisedWashout` over :data:`~.space.WIDE`.
+
+    Ranges far beyond a washout filter's published ones, and a rate limit on the tilt
+    channel alone: tuned on its run, the optimum sits on four bounds at once (high-pass
+    0.2 rad/s, third-order break 0.01 rad/s, roll high-pass 0.01 rad/s, tilt low-pass
+    20 rad/s), close to passing f_y straight through. Kept to show what the wide ranges
+    allow; not on the default board. Its shipped files are in ``tuned/wide/``.
+    """
+
+    id: ClassVar[str] = "optimised-washout-wide"
+    version: ClassVar[str] = "1"
+    space: ClassVar[SearchSpace] = WIDE
+    offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
+        OfflineCommand(
+            "tune",
+            "mcabench.algorithms.washout.cli:tune_wide_main",
+            "tune the washout over the wide ranges on each run, one file per run",
+        ),
+    )
+
+
 def _tune_command(alg_id: str, setup: CueingSetup) -> str:
     from mcabench.registry import scenario_entries
 
@@ -432,20 +362,6 @@ class OptimisedWashoutTrainConfig:
     parameter_file: str | None = None
 
 
-def _default_train_file() -> Path:
-    return TUNED_DIR / tuned_file_name(
-        TRAIN_SCENARIO, seed=None, tuned_on="train", vestibular=DEFAULT_PRESET, dt=DEFAULT_DT
-    )
-
-
-def _load_train(path: Path | None) -> TunedParameters:
-    path = path or _default_train_file()
-    rec = load_tuned(path)
-    if rec.tuned_on != "train":
-        raise TunedFileError(f"{path}: tuned_on is {rec.tuned_on!r}, expected 'train'")
-    return rec
-
-
 class OptimisedWashoutTrain(_TunedWashout):
     """Classical washout tuned by SHGO + SLSQP on training runs, scored anywhere.
 
@@ -466,14 +382,15 @@ class OptimisedWashoutTrain(_TunedWashout):
         self.config = config or OptimisedWashoutTrainConfig()
         file = self.config.parameter_file
         # Read now, so that describe() shows the parameters before the run starts.
-        self._record = _load_train(Path(file) if file else None)
+        self._record = load_train(Path(file) if file else None)
 
-    @staticmethod
-    def tune_main(argv: list[str]) -> int:
-        """``mcabench tune optimised-washout-train ARGS``: one file for the training runs."""
-        from mcabench.algorithms.washout.tuning import tune_step
-
-        return tune_step(argv, alg_id=OptimisedWashoutTrain.id, tuned_on="train")
+    offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
+        OfflineCommand(
+            "tune",
+            "mcabench.algorithms.washout.cli:tune_train_main",
+            "tune one parameter set on training runs (default lane-change-random 100-104)",
+        ),
+    )
 
     def describe(self) -> dict[str, Any]:
         """Label, file and parameters (known before ``reset``: one set for every run)."""
@@ -481,6 +398,7 @@ class OptimisedWashoutTrain(_TunedWashout):
         return {
             "tuned_on": "train",
             "label": "tuned on train",
+            **self._space_description(),
             "parameter_file": rec.path.name,
             "parameters": asdict(rec.config),
             "tuned_runs": [asdict(r) for r in rec.runs],
@@ -488,6 +406,11 @@ class OptimisedWashoutTrain(_TunedWashout):
         }
 
     def _select(self, setup: CueingSetup) -> TunedParameters:
+        if self._record.ranges != self.space.ranges()["tuned"]:
+            raise ValueError(
+                f"{self.id}: {self._record.path.name} was tuned over other ranges than "
+                f"{self.space.name!r}: re-tune it with `{_tune_command(self.id, setup)}`"
+            )
         diffs = self._record.mismatch(setup)
         if diffs:
             raise ValueError(
@@ -506,6 +429,7 @@ __all__ = [
     "OptimisedWashoutConfig",
     "OptimisedWashoutTrain",
     "OptimisedWashoutTrainConfig",
+    "OptimisedWashoutWide",
     "TunedFileError",
     "TunedParameters",
     "TunedRun",

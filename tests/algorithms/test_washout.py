@@ -75,18 +75,32 @@ def test_discrete_filters_match_the_continuous_ones_in_the_driving_band() -> Non
         np.testing.assert_allclose(np.abs(h_d), np.abs(h_c), rtol=5e-3, err_msg=name)
 
 
-def test_vectorised_commands_equal_the_step_by_step_replay() -> None:
+@pytest.mark.parametrize("mode", ["relative", "tilt"])
+def test_vectorised_commands_equal_the_step_by_step_replay(mode: str) -> None:
     rng = np.random.default_rng(5)
     n = 3000
     b, a = scipy.signal.butter(2, 1.5, fs=1 / DT)
     f = scipy.signal.lfilter(b, a, rng.normal(0, 3, n))
     w = scipy.signal.lfilter(b, a, rng.normal(0, 0.1, n))
-    cfg = WashoutConfig(f_limit=2.5)
+    cfg = WashoutConfig(f_limit=2.5, limit_mode=mode)
     row = run(ClassicalWashout(cfg), Scenario("noise", DT, f, w))
     assert row.trajectory is not None
     a_vec, w_vec = commands(cfg, f, w, DT)
     np.testing.assert_allclose(a_vec, row.trajectory.platform.a, rtol=0, atol=1e-9)
     np.testing.assert_allclose(w_vec, row.trajectory.platform.omega, rtol=0, atol=1e-9)
+    excess = np.max(np.abs(w_vec - w))
+    if mode == "relative":  # the limit holds on |omega - omega_v| and binds on this input
+        assert excess == pytest.approx(cfg.tilt_rate_max, rel=1e-9)
+    else:  # the tilt channel alone is limited; the roll high-pass adds to it
+        assert excess > 1.2 * cfg.tilt_rate_max  # 0.0640 rad/s on this input
+
+
+def test_describe_names_the_limit_it_honours() -> None:
+    assert ClassicalWashout().describe()["honoured_limits"] == {"tilt_rate_deg_s": 3.0}
+    tilt_only = ClassicalWashout(WashoutConfig(limit_mode="tilt")).describe()
+    assert tilt_only["honoured_limits"] == {"tilt_coordination_rate_deg_s": 3.0}
+    with pytest.raises(ValueError, match="limit_mode"):
+        WashoutConfig(limit_mode="none")
 
 
 def test_config_refuses_unknown_keys_and_bad_values() -> None:

@@ -1,0 +1,314 @@
+"""``mcabench tune`` for the optimised washout: the options, the runs, the files written.
+
+:func:`tune_test_main` (``optimised-washout``: one file per run, tuned on the run it is
+scored on) and :func:`tune_train_main` (``optimised-washout-train``: one file for a training
+set) and :func:`tune_wide_main` (``optimised-washout-wide``) are the algorithms' declared
+offline commands (:class:`mcabench.offline.OfflineCommand`);
+both are :func:`tune_step` with the algorithm's settings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm import tqdm
+
+from mcabench.algorithms.washout.problem import WORST_CASE
+from mcabench.algorithms.washout.space import PUBLISHED, WIDE, SearchSpace
+from mcabench.algorithms.washout.tuned_files import (
+    TRAIN_SCENARIO,
+    TRAIN_SEEDS,
+    TunedOn,
+    cache_dir,
+    tuned_document,
+    tuned_file_name,
+    write_tuned,
+)
+from mcabench.algorithms.washout.tuning import (
+    TuneJob,
+    TuneResult,
+    TuneSettings,
+    TuningError,
+    default_settings,
+    input_bound,
+    run_tunings,
+)
+from mcabench.config import parse_seed_list
+from mcabench.constants import DEFAULT_DT
+from mcabench.executors import JobFailed
+from mcabench.types import Scenario, Workspace
+from mcabench.vestibular import DEFAULT_PRESET, PRESETS
+
+DEFAULT_CONSTRAINT: dict[TunedOn, str] = {"test": "runs", "train": "worst-case"}
+"""``--constraint`` by default: the paper's on its own run, the guarantee for a training set."""
+
+
+def _parser(alg_id: str, tuned_on: TunedOn, space: SearchSpace) -> argparse.ArgumentParser:
+    if tuned_on == "test":
+        what = (
+            "Tune the washout on each run given (the seed paper's setting: tuned on the run it "
+            "is scored on), one file per run."
+        )
+    else:
+        what = (
+            "Tune one washout parameter set on a training set of runs (mean J over the runs, "
+            f"constraint over all), one file. Default: {TRAIN_SCENARIO} seeds "
+            f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}."
+        )
+    p = argparse.ArgumentParser(prog=f"mcabench tune {alg_id}", description=what)
+    src = p.add_mutually_exclusive_group(required=tuned_on == "test")
+    src.add_argument("--scenario", metavar="ID", help="a registered scenario id")
+    src.add_argument(
+        "--scenario-file",
+        action="append",
+        metavar="F.csv",
+        help="a CSV scenario (t,f_y,omega_x in SI units); repeatable",
+    )
+    p.add_argument(
+        "--seed" if tuned_on == "test" else "--seeds",
+        dest="seeds",
+        type=parse_seed_list,
+        default=None,
+        help="seed(s) of a seeded scenario, e.g. 0,1,2 or 0-4 "
+        + ("(default 0; one file each)" if tuned_on == "test" else "(default 100-104)"),
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=cache_dir(space.name),
+        help="output folder (default: the user cache, where the algorithm finds it: "
+        f"{cache_dir(space.name)})",
+    )
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="step length, s")
+    p.add_argument("--vestibular", choices=sorted(PRESETS), default=DEFAULT_PRESET)
+    defaults = default_settings(space)
+    p.add_argument("--n", type=int, default=defaults.n, help="Sobol points per iteration")
+    p.add_argument("--iters", type=int, default=defaults.iters, help="SHGO iterations")
+    p.add_argument(
+        "--constraint",
+        choices=("runs", "worst-case"),
+        default=DEFAULT_CONSTRAINT[tuned_on],
+        help="where the sway limit must hold: on the runs (the seed paper's constraint), or "
+        "also for every input no larger than the runs' largest |f_y| (a guarantee; default "
+        + ("for training sets)" if tuned_on == "train" else "for training sets, not here)"),
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="tunings side by side, in worker processes (default 1; several runs only)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _load_runs(args: argparse.Namespace, tuned_on: TunedOn) -> list[tuple[list[Scenario], str]]:
+    """The scenario groups to tune, one per output file, each with the command-line source
+    that makes it again."""
+    from mcabench.registry import RegistryError, scenario_generator
+    from mcabench.scenario_file import load_scenario_file
+
+    if args.scenario_file:
+        loaded = [
+            (load_scenario_file(f, dt=args.dt), f"--scenario-file {f}") for f in args.scenario_file
+        ]
+        if tuned_on == "test":
+            return [([sc], src) for sc, src in loaded]
+        return [([sc for sc, _ in loaded], " ".join(src for _, src in loaded))]
+    scenario_id = args.scenario or TRAIN_SCENARIO
+    try:
+        gen = scenario_generator(scenario_id)
+    except RegistryError as exc:
+        raise _Usage(str(exc)) from None
+    seeds = args.seeds or ([0] if tuned_on == "test" else list(TRAIN_SEEDS))
+    if not gen.seeded:
+        if args.seeds:
+            print(f"{scenario_id} is deterministic: --seed(s) ignored", file=sys.stderr)
+        seeds = [0]
+    runs = []
+    for seed in seeds:
+        sc = gen.generate(seed=seed, dt=args.dt)
+        if gen.seeded and sc.seed is None:
+            sc = Scenario(sc.name, sc.dt, sc.f_v, sc.omega_v, seed, sc.provenance)
+        runs.append(sc)
+    src = f"--scenario {scenario_id}"
+    if tuned_on == "test":
+        return [([sc], src + (f" --seed {sc.seed}" if gen.seeded else "")) for sc in runs]
+    return [(runs, src + (f" --seeds {','.join(map(str, seeds))}" if gen.seeded else ""))]
+
+
+class _Usage(Exception):
+    pass
+
+
+def _summary(result: TuneResult, runs: Sequence[Scenario], path: Path, space: SearchSpace) -> str:
+    ev = result.evaluation
+    names = ", ".join(
+        f"{sc.name}" + (f" seed {sc.seed}" if sc.seed is not None else "") for sc in runs
+    )
+    steps = sum(sc.n_steps for sc in runs)
+    base = result.baseline_costs
+    params = "  ".join(
+        f"{p.name}={getattr(result.config, p.name):.4g}"
+        + ("*" if p.name in result.at_bounds else "")
+        for p in space.parameters
+    )
+    s = result.shgo
+    lines = [
+        f"{names}: {steps} steps",
+        f"  {result.n_simulations} whole-run evaluations in {result.wall_s:.1f} s (shgo: "
+        f"{s['nfev']} objective calls, {s['nlfev']} of them in SLSQP, {s['local_minima']} "
+        f"local minima, {s['message'].rstrip('.')})",
+        f"  J = {ev.cost:.5f}   (classical-washout defaults {base['classical-washout']:.5f}, "
+        f"no motion {base['no-motion']:.5f})",
+        f"  max |y| {ev.peak['y'] * Workspace().y_max:.3f} m ({100 * ev.peak['y']:.1f}% of the "
+        f"limit), max tilt rate {math.degrees(result.max_tilt_rate):.3f} deg/s",
+        *(
+            [
+                f"  worst case over every input within the runs' |f_y|: |y| <= "
+                f"{ev.peak[WORST_CASE] * Workspace().y_max:.3f} m"
+            ]
+            if WORST_CASE in ev.peak
+            else []
+        ),
+        f"  {params}" + ("   (* on a bound)" if result.at_bounds else ""),
+        f"  wrote {path}",
+    ]
+    return "\n".join(lines)
+
+
+def _file_command(
+    alg_id: str, tuned_on: TunedOn, args: argparse.Namespace, source: str, space: SearchSpace
+) -> str:
+    """The command that makes one file again (recorded in it)."""
+    extra = ""
+    if abs(args.dt - DEFAULT_DT) > 1e-12:
+        extra += f" --dt {args.dt:g}"
+    if args.vestibular != DEFAULT_PRESET:
+        extra += f" --vestibular {args.vestibular}"
+    defaults = default_settings(space)
+    if args.n != defaults.n:
+        extra += f" --n {args.n}"
+    if args.iters != defaults.iters:
+        extra += f" --iters {args.iters}"
+    if args.constraint != DEFAULT_CONSTRAINT[tuned_on]:
+        extra += f" --constraint {args.constraint}"
+    if Path(args.out).resolve() != Path(args.default_out).resolve():
+        extra += f" --out {args.out}"
+    return f"mcabench tune {alg_id} {source}{extra}"
+
+
+def tune_step(
+    argv: Sequence[str], *, alg_id: str, tuned_on: TunedOn, space: SearchSpace = PUBLISHED
+) -> int:
+    """``mcabench tune ALG_ID ARGS``: tune over ``space`` and write the parameter file(s).
+
+    Several runs (``--seed 0-4``) tune side by side with ``--jobs N``; each file is written
+    as its tuning ends, and its summary printed to stdout.
+
+    Returns the exit status: 0 written, 1 no feasible parameters (or a failed tuning), 2 a
+    usage error (one line on stderr).
+    """
+    from mcabench.scenario_file import ScenarioFileError
+
+    parser = _parser(alg_id, tuned_on, space)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse has printed the usage line
+        return int(exc.code or 0)
+    args.default_out = parser.get_default("out")
+    try:
+        if not (args.dt > 0 and math.isfinite(args.dt)):
+            raise _Usage(f"--dt must be a positive number, got {args.dt}")
+        if args.jobs < 1:
+            raise _Usage(f"--jobs must be at least 1, got {args.jobs}")
+        try:
+            settings = TuneSettings(n=args.n, iters=args.iters)
+        except ValueError as exc:
+            raise _Usage(str(exc)) from None
+        try:
+            groups = _load_runs(args, tuned_on)
+        except ScenarioFileError as exc:
+            raise _Usage(str(exc)) from None
+    except _Usage as exc:
+        print(f"mcabench tune {alg_id}: {exc}", file=sys.stderr)
+        return 2
+    workers = min(args.jobs, len(groups))
+    jobs, names = [], []
+    for runs, _ in groups:
+        first = runs[0]
+        name = tuned_file_name(
+            first.name,
+            seed=first.seed if tuned_on == "test" else None,
+            tuned_on=tuned_on,
+            vestibular=args.vestibular,
+            dt=args.dt,
+        )
+        names.append(name)
+        jobs.append(
+            TuneJob(
+                runs=tuple(runs),
+                vestibular=args.vestibular,
+                dt=args.dt,
+                settings=settings,
+                workspace=Workspace(),
+                f_bound=input_bound(runs) if args.constraint == "worst-case" else None,
+                space=space,
+                label=name.removesuffix(".json"),
+                # one counter per tuning, unless several share the terminal
+                show_progress=not args.quiet and workers == 1,
+            )
+        )
+    overall = None
+    if not args.quiet and workers > 1:
+        overall = tqdm(total=len(jobs), desc=f"tune {alg_id}", unit=" run", file=sys.stderr)
+    failures = 0
+
+    def finish(index: int, got: TuneResult | JobFailed) -> None:
+        nonlocal failures
+        job, source = jobs[index], groups[index][1]
+        if overall is not None:
+            overall.update(1)
+        if isinstance(got, JobFailed):
+            failures += 1
+            reason = got.reason.removeprefix(f"raised {TuningError.__name__}: ")
+            print(f"mcabench tune {alg_id}: {job.label}: {reason}", file=sys.stderr)
+            return
+        command = _file_command(alg_id, tuned_on, args, source, space)
+        doc = tuned_document(
+            got, job.problem(), tuned_on=tuned_on, algorithm=alg_id, command=command
+        )
+        path = write_tuned(args.out / names[index], doc)
+        print(_summary(got, job.runs, path, space))
+
+    try:
+        run_tunings(jobs, workers=workers, on_result=finish)
+    finally:
+        if overall is not None:
+            overall.close()
+    return 1 if failures else 0
+
+
+def tune_test_main(argv: list[str]) -> int:
+    """``mcabench tune optimised-washout ARGS`` (``--help`` lists them): one file per run,
+    over the published ranges."""
+    return tune_step(argv, alg_id="optimised-washout", tuned_on="test", space=PUBLISHED)
+
+
+def tune_train_main(argv: list[str]) -> int:
+    """``mcabench tune optimised-washout-train ARGS``: one file for the training runs, over
+    the published ranges."""
+    return tune_step(argv, alg_id="optimised-washout-train", tuned_on="train", space=PUBLISHED)
+
+
+def tune_wide_main(argv: list[str]) -> int:
+    """``mcabench tune optimised-washout-wide ARGS``: one file per run, over the wide
+    ranges of the first optimised washout."""
+    return tune_step(argv, alg_id="optimised-washout-wide", tuned_on="test", space=WIDE)
+
+
+__all__ = ["DEFAULT_CONSTRAINT", "tune_step", "tune_test_main", "tune_train_main", "tune_wide_main"]

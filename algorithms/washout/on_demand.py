@@ -1,0 +1,90 @@
+"""Tuning on demand: a tuned-on-test washout meets a run with no tuned file of its own.
+
+The run is tuned inside the row, exactly as ``mcabench tune`` would tune it (same search,
+same settings, one BLAS thread), and the file is written to the per-user cache
+(:func:`~.tuned_files.cache_dir`), named after the run and its content hash, where the next
+row on the same data finds it. Nothing is written into the installed package.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from mcabench.algorithms.washout.space import SearchSpace
+from mcabench.algorithms.washout.tuned_files import (
+    TunedParameters,
+    cache_dir,
+    load_tuned,
+    tuned_document,
+    tuned_file_name,
+    write_tuned,
+)
+from mcabench.algorithms.washout.tuning import (
+    TuneJob,
+    TuneSettings,
+    default_settings,
+    tune_isolated,
+)
+from mcabench.types import CueingSetup, Scenario
+
+
+def cache_file_name(run: Scenario, setup: CueingSetup) -> str:
+    """``<tuned file name>-<first 12 hex digits of the content hash>.json``: two files of
+    the same name but other data never share a cache entry."""
+    stem = tuned_file_name(
+        run.name, seed=run.seed, tuned_on="test", vestibular=setup.vestibular.name, dt=setup.dt
+    ).removesuffix(".json")
+    return f"{stem}-{run.content_hash()[:12]}.json"
+
+
+def tune_and_cache(
+    setup: CueingSetup,
+    *,
+    space: SearchSpace,
+    algorithm: str,
+    command: str,
+    settings: TuneSettings | None = None,
+) -> TunedParameters:
+    """Tune the washout over ``space`` on ``setup.run`` and cache the file; the file, read.
+
+    Progress goes to stderr. ``command`` is the ``mcabench tune`` command that makes the
+    same file, recorded in it.
+
+    Raises
+    ------
+    ValueError
+        If the setup carries no run, or a run whose data is not the row's.
+    TuningError
+        If no parameter set keeps the platform inside the workspace.
+    """
+    run = setup.run
+    if run is None or run.content_hash() != setup.scenario_hash:
+        raise ValueError(f"{algorithm}: the setup carries no data of this run to tune on")
+    job = TuneJob(
+        runs=(run,),
+        vestibular=setup.vestibular.name,
+        dt=setup.dt,
+        settings=settings or default_settings(space),
+        workspace=setup.workspace,
+        g=setup.g,
+        space=space,
+        label=f"{algorithm}: tuning {run.name or '(unnamed)'}",
+        show_progress=True,
+    )
+    folder = cache_dir(space.name)
+    path = folder / cache_file_name(run, setup)
+    print(
+        f"{algorithm}: no tuned parameters for {run.name or 'this run'} "
+        f"(content hash {run.content_hash()[:12]}): tuning them now, cached in {folder}",
+        file=sys.stderr,
+        flush=True,
+    )
+    result = tune_isolated(job)
+    doc = tuned_document(
+        result, job.problem(), tuned_on="test", algorithm=algorithm, command=command
+    )
+    return load_tuned(write_tuned(Path(path), doc))
+
+
+__all__ = ["cache_file_name", "tune_and_cache"]

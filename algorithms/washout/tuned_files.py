@@ -1,0 +1,348 @@
+"""Tuned-parameter files of the optimised washout: the format, the reader and the writer.
+
+A tuned file is a small JSON document (docs/algorithms/optimised-washout.md) that records
+the parameters, the runs they were tuned on (name, seed, content hash, length), the settings
+(dt, g, vestibular preset, workspace), the search space and settings, the result and the
+command that makes it again. :func:`tuned_document` builds one from a tuning,
+:func:`write_tuned` writes it, :func:`load_tuned` reads it back.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform as _platform
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import scipy
+
+from mcabench.algorithms.washout.classical import WashoutConfig
+from mcabench.algorithms.washout.problem import FD_STEP, WORST_CASE
+from mcabench.constants import DEFAULT_DT
+from mcabench.results import atomic_write_text
+from mcabench.types import CueingSetup, Workspace
+from mcabench.vestibular import DEFAULT_PRESET
+
+if TYPE_CHECKING:  # the driver is needed only to write files, not to read them
+    from mcabench.algorithms.washout.problem import TuningProblem
+    from mcabench.algorithms.washout.tuning import TuneResult
+
+TUNED_DIR = Path(__file__).with_name("tuned")
+"""The shipped tuned-parameter files of the published search space (``optimised-washout``,
+``optimised-washout-train``); those of the wide space are in its ``wide/`` subfolder. Read
+only: nothing is ever written into the installed package."""
+
+CACHE_VARIABLE = "MCABENCH_CACHE"
+"""Environment variable that names the per-user cache folder."""
+
+
+def user_cache_dir() -> Path:
+    """The per-user cache folder: ``$MCABENCH_CACHE`` if set, else
+    ``$XDG_CACHE_HOME/mcabench``, else ``~/.cache/mcabench``."""
+    if os.environ.get(CACHE_VARIABLE):
+        return Path(os.environ[CACHE_VARIABLE])
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "mcabench"
+    return Path.home() / ".cache" / "mcabench"
+
+
+def shipped_dir(space: str) -> Path:
+    """The shipped tuned files of the search space named ``space``."""
+    return TUNED_DIR if space == "published" else TUNED_DIR / space
+
+
+def cache_dir(space: str) -> Path:
+    """Where tunings of the search space ``space`` are cached, and where ``mcabench tune``
+    writes by default: ``<user cache>/washout-tuned/<space>``."""
+    return user_cache_dir() / "washout-tuned" / space
+
+
+SCHEMA = 1
+"""Version of the tuned-parameter file format."""
+
+TRAIN_SCENARIO = "lane-change-random"
+"""Scenario of the shipped tuned-on-train set: the seed paper's training distribution."""
+
+TRAIN_SEEDS: tuple[int, ...] = (100, 101, 102, 103, 104)
+"""Its episodes: seeds the default board (seeds 0..N-1) never scores."""
+
+TunedOn = Literal["test", "train"]
+
+
+@dataclass(frozen=True)
+class TunedRun:
+    """One run a parameter set was tuned on: scenario name, seed and content hash."""
+
+    scenario: str
+    seed: int | None
+    hash: str
+    n_steps: int
+
+
+@dataclass(frozen=True)
+class TunedParameters:
+    """A tuned-parameter file, read.
+
+    Attributes
+    ----------
+    path : Path
+        Where it was read from.
+    tuned_on : {"test", "train"}
+        Whether it was tuned on the run it is meant to be scored on, or on training runs.
+    runs : tuple of TunedRun
+        The runs it was tuned on (one for ``"test"``).
+    dt, g : float
+        Step length (s) and gravity (m/s^2) it was tuned with.
+    vestibular : str
+        Vestibular preset it was tuned with.
+    workspace : dict
+        The :class:`Workspace` it was tuned for, as a dict.
+    config : WashoutConfig
+        The tuned washout.
+    cost : float
+        J on the tuning runs.
+    ranges : dict
+        The search ranges it was tuned over, ``{name: {lower, upper, scale, unit}}``.
+    """
+
+    path: Path
+    tuned_on: TunedOn
+    runs: tuple[TunedRun, ...]
+    dt: float
+    g: float
+    vestibular: str
+    workspace: dict[str, Any]
+    config: WashoutConfig
+    cost: float
+    ranges: dict[str, dict[str, Any]]
+
+    @property
+    def scenario(self) -> str:
+        """Name of the (first) scenario it was tuned on."""
+        return self.runs[0].scenario
+
+    def mismatch(self, setup: CueingSetup) -> list[str]:
+        """How the run of ``setup`` differs from what this set was tuned for (empty: none)."""
+        out = []
+        if abs(setup.dt - self.dt) > 1e-12:
+            out.append(f"dt {setup.dt} s (tuned at {self.dt} s)")
+        if abs(setup.g - self.g) > 1e-12:
+            out.append(f"g {setup.g} m/s^2 (tuned with {self.g})")
+        if setup.vestibular.name != self.vestibular:
+            out.append(f"vestibular preset {setup.vestibular.name} (tuned with {self.vestibular})")
+        if workspace_json(setup.workspace) != self.workspace:
+            out.append(f"workspace {workspace_json(setup.workspace)} (tuned for {self.workspace})")
+        return out
+
+
+def workspace_json(workspace: Workspace) -> dict[str, Any]:
+    """``workspace`` as the JSON object a tuned file stores (floats or null)."""
+    return {k: (None if v is None else float(v)) for k, v in asdict(workspace).items()}
+
+
+def tuned_file_name(
+    scenario: str, *, seed: int | None, tuned_on: TunedOn, vestibular: str, dt: float
+) -> str:
+    """File name for a parameter set: ``iso3888-1-dlc.json``, ``lane-change-random-seed3.json``,
+    ``lane-change-random-train.json``; a non-default preset or dt is added to the name."""
+    parts = [scenario]
+    if tuned_on == "train":
+        parts.append("train")
+    elif seed is not None:
+        parts.append(f"seed{seed}")
+    if vestibular != DEFAULT_PRESET:
+        parts.append(vestibular)
+    if abs(dt - DEFAULT_DT) > 1e-12:
+        parts.append(f"dt{dt:g}")
+    return "-".join(parts) + ".json"
+
+
+class TunedFileError(ValueError):
+    """A tuned-parameter file is missing, unreadable or not of this format."""
+
+
+def load_tuned(path: str | Path) -> TunedParameters:
+    """Read a tuned-parameter file written by :func:`tune_step`."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if doc.get("schema") != SCHEMA:
+            raise TunedFileError(f"{path}: schema {doc.get('schema')!r}, expected {SCHEMA}")
+        tuned_on = doc["tuned_on"]
+        if tuned_on not in ("test", "train"):
+            raise TunedFileError(f"{path}: tuned_on must be 'test' or 'train', got {tuned_on!r}")
+        runs = tuple(
+            TunedRun(str(r["scenario"]), r["seed"], str(r["hash"]), int(r["n_steps"]))
+            for r in doc["runs"]
+        )
+        if not runs:
+            raise TunedFileError(f"{path}: no runs")
+        parameters = dict(doc["parameters"])
+        # Files from before WashoutConfig.limit_mode limited the tilt channel alone.
+        parameters.setdefault("limit_mode", "tilt")
+        return TunedParameters(
+            path=path,
+            tuned_on=tuned_on,
+            runs=runs,
+            dt=float(doc["dt"]),
+            g=float(doc["g"]),
+            vestibular=str(doc["vestibular"]),
+            workspace=dict(doc["workspace"]),
+            config=WashoutConfig.from_dict(parameters),
+            cost=float(doc["result"]["cost"]),
+            ranges={
+                name: {k: v for k, v in r.items() if k != "value"}
+                for name, r in doc["tuned"].items()
+            },
+        )
+    except TunedFileError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        raise TunedFileError(f"{path}: not a tuned-parameter file ({reason})") from exc
+
+
+def files_digest(paths: Sequence[Path]) -> str:
+    """Short digest of file names and contents: changes whenever a file is re-tuned."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def show_dir(directory: Path) -> str:
+    """How a folder of tuned files is named in rows: ``shipped``, ``cache`` or its path."""
+    resolved = directory.resolve()
+    if resolved == TUNED_DIR.resolve() or TUNED_DIR.resolve() in resolved.parents:
+        return "shipped"
+    if resolved == user_cache_dir().resolve() or user_cache_dir().resolve() in resolved.parents:
+        return "cache"
+    return str(directory)
+
+
+def default_train_file() -> Path:
+    """The shipped tuned-on-train file."""
+    return TUNED_DIR / tuned_file_name(
+        TRAIN_SCENARIO, seed=None, tuned_on="train", vestibular=DEFAULT_PRESET, dt=DEFAULT_DT
+    )
+
+
+def load_train(path: Path | None = None) -> TunedParameters:
+    """Read a tuned-on-train file (default: the shipped one); refuse a tuned-on-test one."""
+    path = path or default_train_file()
+    rec = load_tuned(path)
+    if rec.tuned_on != "train":
+        raise TunedFileError(f"{path}: tuned_on is {rec.tuned_on!r}, expected 'train'")
+    return rec
+
+
+def tuned_document(
+    result: TuneResult,
+    problem: TuningProblem,
+    *,
+    tuned_on: TunedOn,
+    algorithm: str,
+    command: str,
+) -> dict[str, Any]:
+    """The JSON document of a tuned-parameter file (reproducible: no times, no host)."""
+    from mcabench import __version__
+
+    bounds = {
+        p.name: {"value": getattr(result.config, p.name), **p.as_dict()}
+        for p in problem.space.parameters
+    }
+    ev = result.evaluation
+    limits = problem.limits
+    return {
+        "schema": SCHEMA,
+        "algorithm": algorithm,
+        "tuned_on": tuned_on,
+        "runs": [
+            {"scenario": sc.name, "seed": sc.seed, "hash": sc.content_hash(), "n_steps": sc.n_steps}
+            for sc in problem.scenarios
+        ],
+        "dt": problem.dt,
+        "g": problem.g,
+        "vestibular": problem.vestibular.name,
+        "workspace": workspace_json(problem.workspace),
+        "parameters": asdict(result.config),
+        "search_space": {"name": problem.space.name, "source": problem.space.source},
+        "tuned": bounds,
+        "at_bounds": list(result.at_bounds),
+        "result": {
+            "cost": ev.cost,
+            "baseline_costs": result.baseline_costs,
+            "peak": {name: ev.peak[name] * limits[name] for name in limits},
+            **(
+                {"worst_case_y": ev.peak[WORST_CASE] * problem.workspace.y_max}
+                if WORST_CASE in ev.peak
+                else {}
+            ),
+            "peak_share_of_limit": ev.peak,
+            "max_tilt_rate": result.max_tilt_rate,
+            "simulations": result.n_simulations,
+            "shgo": result.shgo,
+        },
+        "search": {
+            "method": "scipy.optimize.shgo, sampling_method='sobol', local SLSQP",
+            "n": result.settings.n,
+            "iters": result.settings.iters,
+            "slsqp_ftol": result.settings.ftol,
+            "objective": "J / J(no motion)",
+            "gradient": f"forward differences, step {FD_STEP} of each range",
+            "constraint": "-log(logsumexp(beta [x, -x] / x_max) / beta) >= 0 per bounded x"
+            + (
+                f", and -log(worst-case |y| / y_max) >= 0 for every input with |f_v| <= "
+                f"{problem.f_bound:.6g} m/s^2 (the largest |f_v| of the runs)"
+                if problem.f_bound is not None
+                else ""
+            ),
+            "workspace_constraint": "worst-case" if problem.f_bound is not None else "runs",
+            "f_bound": problem.f_bound,
+            "sharpness_beta": problem.sharpness,
+        },
+        "command": command,
+        "versions": {
+            "mcabench": __version__,
+            "numpy": np.__version__,
+            "scipy": scipy.__version__,
+            "python": _platform.python_version(),
+        },
+    }
+
+
+def write_tuned(path: str | Path, doc: dict[str, Any]) -> Path:
+    """Write the tuned-parameter document ``doc`` to ``path`` atomically; the path."""
+    path = Path(path)
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    return path
+
+
+__all__ = [
+    "CACHE_VARIABLE",
+    "SCHEMA",
+    "TRAIN_SCENARIO",
+    "TRAIN_SEEDS",
+    "TUNED_DIR",
+    "TunedFileError",
+    "TunedOn",
+    "TunedParameters",
+    "TunedRun",
+    "cache_dir",
+    "default_train_file",
+    "files_digest",
+    "load_train",
+    "load_tuned",
+    "shipped_dir",
+    "show_dir",
+    "tuned_document",
+    "tuned_file_name",
+    "user_cache_dir",
+    "workspace_json",
+    "write_tuned",
+]

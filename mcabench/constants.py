@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 GRAVITY = 9.81
-"""Standard gravity used throughout mcabench, m/s^2 (REFERENCE.md §1)."""
+"""Standard gravity used throughout mcabench, m/s^2 (ISO 8855 axes, docs/metrics.md)."""
 
 DEFAULT_DT = 0.012
 """The seed platform's control cycle, s."""

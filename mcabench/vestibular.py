@@ -2,7 +2,7 @@
 
 Each preset is defined once as a pair of continuous python-control transfer functions
 (otolith: specific force -> sensed specific force; semicircular canal: roll rate -> sensed
-roll rate), see REFERENCE.md §2. A :class:`VestibularModel` discretises them once at its
+roll rate), see docs/metrics.md. A :class:`VestibularModel` discretises them once at its
 ``dt`` with a first-order hold, which is exact for piecewise-linear inputs (the assumption of
 ``scipy.signal.lsim``), and that one discrete model serves
 

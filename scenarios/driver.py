@@ -3,7 +3,7 @@
 The driver is a pure-pursuit steering controller (Coulter 1992) with a first-order lag
 between what it decides and the road-wheel angle (the driver's arm and the steering
 system), so that the steering angle, and with it ``a_y`` and the roll rate, are smooth.
-Speed is held constant (REFERENCE.md §6 is a constant-speed model).
+Speed is held constant (the vehicle model is a constant-speed one).
 
 Pure pursuit, evaluated every internal step at the centre of gravity:
 
@@ -44,7 +44,7 @@ class DriverParams:
     Attributes
     ----------
     look_ahead_time : float
-        Look-ahead distance divided by speed, s. REFERENCE.md §6 suggests 1-1.5 s; 0.8 s is
+        Look-ahead distance divided by speed, s. Pure pursuit usually looks 1-1.5 s ahead; 0.8 s is
         used because at 1.0 s and more the driver cuts a single lane change so much that
         its second (counter-steer) lobe of ``f_y`` comes out 15-40 % smaller than the first,
         while the recorded manoeuvre of the seed paper is symmetric (+1.79 / -1.80 m/s^2),

@@ -1,6 +1,6 @@
 """ISO 3888-1 double lane change at 10 m/s: track, reference run and scenario generator.
 
-The track (ISO 3888-1:1999 table, REFERENCE.md §5) for a car of width ``w``; ``x`` is
+The track (ISO 3888-1:1999 table) for a car of width ``w``; ``x`` is
 measured from the entry of section 1, ``y`` positive to the left:
 
 ======= =============== ========== ================

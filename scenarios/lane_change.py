@@ -1,6 +1,6 @@
 """Randomised single lane changes: the seed paper's training distribution.
 
-The seed paper (Scheidel et al. 2024, REFERENCE.md §3) records one lane change, 2.84 m to
+The seed paper (Scheidel et al., IEEE TVT 2024) records one lane change, 2.84 m to
 the left at 8 m/s (``f_y`` between -1.80 and +1.79 m/s^2), and varies it stochastically in
 amplitude, direction and start time; an episode is 5 sections of 20.004 s (1,667 steps of
 12 ms), each holding one lane change. mcabench makes its own template with the vehicle and

@@ -1,4 +1,4 @@
-"""Linear single-track (bicycle) model with a 1-DOF roll model (REFERENCE.md §6).
+"""Linear single-track (bicycle) model with a 1-DOF roll model (docs/scenarios.md).
 
 The model makes the vehicle reference signals of the built-in scenarios. Axes are ISO 8855
 (x forward, y left, z up; yaw r positive to the left; positive roll phi lowers the right
@@ -13,7 +13,7 @@ Sign of the roll response: in a left turn a_y > 0 and the steady roll angle
 ``phi = m_s h a_y / (k_phi - m_s g h)`` is positive, i.e. the right side goes down: the body
 leans to the *outside* of the turn, as a real car does. The driver's head rolls with the
 body, so the seat's lateral axis tilts and gravity adds a component to the lateral specific
-force the driver feels (REFERENCE.md §1)::
+force the driver feels (ISO 8855 axes, docs/metrics.md)::
 
     f_y = a_y + g sin(phi) - h_head phi''      omega_x = phi'
 
@@ -21,11 +21,11 @@ In a left turn both terms are positive: body roll *amplifies* the lateral cue, b
 ``g * roll_gradient`` (about 8.7 % with the default parameters). This is the same sign as
 tilt coordination on the platform (positive f_y is cued by positive roll), so the vehicle
 signal and the platform signal ``a + g sin(phi)`` are directly comparable. The small factor
-``cos(phi)`` on ``a_y`` (below 1e-3 off unity here) is dropped as in REFERENCE.md; the
+``cos(phi)`` on ``a_y`` (below 1e-3 off unity here) is dropped as in docs/scenarios.md; the
 lateral acceleration is taken at the centre of gravity (the head is assumed above it).
 
 The roll model is driven by ``a_y`` but does not feed back into the lateral dynamics (the
-linear model of REFERENCE.md §6).
+linear model of docs/scenarios.md).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ roll rate (rad/s)."""
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Parameters of a plausible passenger car (REFERENCE.md §6).
+    """Parameters of a plausible passenger car (docs/scenarios.md).
 
     Attributes
     ----------

@@ -1,4 +1,4 @@
-"""Settings of the seed paper's MDP (Scheidel et al. 2024, REFERENCE.md §3).
+"""Settings of the seed paper's MDP (Scheidel et al., IEEE TVT 2024).
 
 One frozen dataclass, :class:`MDPConfig`, holds everything that defines the environment:
 the reward weights (the paper's as defaults), the action scales and the observation

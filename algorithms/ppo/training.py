@@ -1,6 +1,6 @@
 """A PPO training of the lateral cueing policy: the model, the run, its resume, several seeds.
 
-Scheidel et al. 2024 (REFERENCE.md §3): ``MlpPolicy`` with separate actor and critic MLPs of
+Scheidel et al. 2024: ``MlpPolicy`` with separate actor and critic MLPs of
 2 x 64 ReLU, ``n_steps * n_envs = 2^18``, ``batch_size = 2^11``, ``gamma = 0.999``, every
 other hyperparameter SB3's default (lr 3e-4, 10 epochs, GAE 0.95, clip 0.2, ent 0, vf 0.5,
 max grad norm 0.5), 57 million steps.

@@ -1,6 +1,6 @@
 """Classical washout for sway and roll (Reid & Nahon 1985; Nahon & Reid 1990).
 
-Three channels, REFERENCE.md §4::
+Three channels, after Reid & Nahon 1985 and Nahon & Reid 1990::
 
     translational  k_hp f_v -> s^2/(s^2 + 2 zeta wn s + wn^2) [* s/(s + wb)] -> sway accel a
     tilt           k_tilt f_v -> wLP^2/(s^2 + 2 zetaLP wLP s + wLP^2) -> asin(./g)
@@ -46,7 +46,7 @@ FloatArray = NDArray[np.float64]
 class WashoutConfig:
     """Parameters of the classical washout (SI: rad/s for frequencies).
 
-    The defaults are typical car-simulator values (REFERENCE.md §4) chosen by hand on a coarse
+    The defaults are typical car-simulator values (Reid & Nahon 1985; Nahon & Reid 1990) chosen by hand on a coarse
     grid: they keep the seed platform (|y| <= 1.2 m) inside its workspace on every built-in
     scenario with a wide margin (peak |y| 0.44 m on the DLC) and halve no-motion's J there.
 
@@ -189,7 +189,7 @@ def _limit(x: float, limit: float | None) -> float:
 
 
 class ClassicalWashout(CueingAlgorithm):
-    """Classical washout with tilt coordination, sway and roll (REFERENCE.md §4).
+    """Classical washout with tilt coordination, sway and roll (Reid & Nahon 1985).
 
     Parameters
     ----------

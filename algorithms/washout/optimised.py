@@ -1,4 +1,4 @@
-"""Optimised washout: the seed paper's comparison algorithm (REFERENCE.md §3).
+"""Optimised washout: the seed paper's comparison algorithm (Scheidel et al., IEEE TVT 2024).
 
 The classical washout of :mod:`mcabench.algorithms.washout.classical`, unchanged, run with
 parameters that SHGO + SLSQP chose offline to minimise the seed paper's cost over a whole run
@@ -166,7 +166,7 @@ class OptimisedWashoutConfig:
 class OptimisedWashout(_TunedWashout):
     """Classical washout tuned by SHGO + SLSQP on the very run it is scored on.
 
-    The seed paper's comparison algorithm (REFERENCE.md §3), searched over the published
+    The seed paper's comparison algorithm (Scheidel et al., IEEE TVT 2024), searched over the published
     ranges of a classical washout (:data:`~.space.PUBLISHED`). ``reset`` picks the file of
     the shipped folder (or ``tuned_dir``), then of the user cache, whose run has the content
     hash of ``setup.scenario_hash`` and was tuned over the same ranges at the same dt, g,

@@ -1,6 +1,6 @@
 """The tuning problem of the optimised washout: J(p) and the workspace constraint, vectorised.
 
-The seed paper's problem (REFERENCE.md §3) over a :class:`~.space.SearchSpace`::
+The seed paper's problem (Scheidel et al. 2024) over a :class:`~.space.SearchSpace`::
 
     minimise   J(p) = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s)
     subject to |y(p)| < y_max (and every other bound of the workspace) over the whole run

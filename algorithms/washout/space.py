@@ -6,7 +6,7 @@ the unit cube: :meth:`SearchSpace.config` maps a vector ``u`` in [0, 1]^n to a w
 :meth:`SearchSpace.position` back.
 
 :data:`PUBLISHED` holds the typical car-simulator ranges of a classical washout as published
-(REFERENCE.md §4, after Reid & Nahon 1985 and Nahon & Reid 1990): what ``optimised-washout``
+(after Reid & Nahon 1985 and Nahon & Reid 1990): what ``optimised-washout``
 and ``optimised-washout-train`` search, fixed before any result with them was seen.
 :data:`WIDE` is the space the first optimised washout searched: ranges far beyond a washout
 filter's usual ones, wide enough to let the optimum sit close to a pass-through of f_y on a
@@ -136,7 +136,7 @@ class SearchSpace:
 
 
 FIXED: dict[str, float | str | None] = {
-    # Critically damped, as usual (REFERENCE.md §4); the tilt is rate limited anyway, and a
+    # Critically damped, as usual (Reid & Nahon 1985); the tilt is rate limited anyway, and a
     # 9-parameter search found J insensitive to it (it ended at either bound).
     "lp_zeta": 1.0,
     # The vehicle's roll rate unscaled: the 9-parameter search put it at its upper bound 1.0.
@@ -190,7 +190,7 @@ PUBLISHED = SearchSpace(
     # lp_zeta 1 is the published value; k_roll 1 lies in the published scale range.
     fixed=FIXED,
     source=(
-        "typical car-simulator values of the classical washout, REFERENCE.md §4 (Reid & Nahon "
+        "typical car-simulator values of the classical washout (Reid & Nahon "
         "1985, UTIAS Report 296; Nahon & Reid 1990, J. Guidance 13(2)): wn 1-2.5 rad/s, "
         "zeta 0.7-1, wb 0.1-0.5 rad/s, wLP 2-5 rad/s, zetaLP 1, wr 1-2.5 rad/s, scale 0.5-1"
     ),

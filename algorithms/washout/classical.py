@@ -46,9 +46,10 @@ FloatArray = NDArray[np.float64]
 class WashoutConfig:
     """Parameters of the classical washout (SI: rad/s for frequencies).
 
-    The defaults are typical car-simulator values (Reid & Nahon 1985; Nahon & Reid 1990) chosen by hand on a coarse
-    grid: they keep the seed platform (|y| <= 1.2 m) inside its workspace on every built-in
-    scenario with a wide margin (peak |y| 0.44 m on the DLC) and halve no-motion's J there.
+    The defaults are typical car-simulator values (Reid & Nahon 1985; Nahon & Reid 1990) chosen
+    by hand on a coarse grid: they keep the seed platform (|y| <= 1.2 m) inside its workspace on
+    every built-in scenario with a wide margin (peak |y| 0.44 m on the DLC) and halve
+    no-motion's J there.
 
     Attributes
     ----------

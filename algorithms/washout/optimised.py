@@ -166,11 +166,11 @@ class OptimisedWashoutConfig:
 class OptimisedWashout(_TunedWashout):
     """Classical washout tuned by SHGO + SLSQP on the very run it is scored on.
 
-    The seed paper's comparison algorithm (Scheidel et al., IEEE TVT 2024), searched over the published
-    ranges of a classical washout (:data:`~.space.PUBLISHED`). ``reset`` picks the file of
-    the shipped folder (or ``tuned_dir``), then of the user cache, whose run has the content
-    hash of ``setup.scenario_hash`` and was tuned over the same ranges at the same dt, g,
-    vestibular preset and workspace. Without one it tunes the run inside the row and caches
+    The seed paper's comparison algorithm (Scheidel et al., IEEE TVT 2024), searched over the
+    published ranges of a classical washout (:data:`~.space.PUBLISHED`). ``reset`` picks the
+    file of the shipped folder (or ``tuned_dir``), then of the user cache, whose run has the
+    content hash of ``setup.scenario_hash`` and was tuned over the same ranges at the same dt,
+    g, vestibular preset and workspace. Without one it tunes the run inside the row and caches
     the file (``on_missing="tune"``), or raises ``ValueError`` naming the ``mcabench tune``
     command to run (``"refuse"``). Rows say ``"tuned_on": "test"``.
 

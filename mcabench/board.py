@@ -475,10 +475,8 @@ def _run_board_locked(
 
 
 def _write_report(out: Path) -> list[Path]:
-    try:
-        from mcabench.html_report import write_report
-    except ImportError:
-        return []
+    from mcabench.html_report import write_report
+
     return [write_report(out)]
 
 

@@ -27,11 +27,15 @@ ZERO_MOTION_TOL = 1e-12
 """Largest |motion| accepted as "no motion" for a zero input (m, rad, m/s^2, rad/s)."""
 
 PROBE_DURATION = 40.0
-"""Length of the probe drive, s (3,334 steps of 12 ms)."""
+"""Length of the probe drive, s (3,333 steps of 12 ms)."""
 
 PROBE_LANE_CHANGES = (2.4, 4.0, 6.0, 8.0)
 """Peak lateral specific force of the probe's double lane changes, m/s^2: the ISO 3888-1 run
 peaks near 2.4; harsh manoeuvres of recorded drives reach 6-8."""
+
+SHORT_PROBE = 15.0
+"""Length of the probe in the checks that run twice (determinism, reset), s: the gentle phase
+and the first two lane changes."""
 
 PROBE_CURVE = 6.0
 """Specific force of the probe's sustained curve, m/s^2 (held 5 s)."""
@@ -65,14 +69,6 @@ class CheckResult:
     message: str
 
 
-def _window(n: int, start: int, length: int) -> NDArray[np.float64]:
-    """0 outside ``[start, start + length)``, a raised cosine of one period inside."""
-    w = np.zeros(n)
-    k = np.arange(length)
-    w[start : start + length] = (0.5 - 0.5 * np.cos(2 * np.pi * k / length))[: n - start]
-    return w
-
-
 def probe_scenario(dt: float, duration: float = PROBE_DURATION) -> Scenario:
     """The checks' synthetic drive, phases at fixed times (s):
 
@@ -89,9 +85,7 @@ def probe_scenario(dt: float, duration: float = PROBE_DURATION) -> Scenario:
     n = round(duration / dt)
     t = np.arange(n) * dt
     gentle = t < 8.0
-    f = np.where(
-        gentle, 1.5 * np.sin(2 * np.pi * 0.3 * t) + 0.5 * np.sin(2 * np.pi * 1.1 * t), 0.0
-    )
+    f = np.where(gentle, 1.5 * np.sin(2 * np.pi * 0.3 * t) + 0.5 * np.sin(2 * np.pi * 1.1 * t), 0.0)
     # blend the gentle phase to zero over its last second, so the lane changes start at rest
     f *= np.clip((8.0 - t) / 1.0, 0.0, 1.0)
     for i, peak in enumerate(PROBE_LANE_CHANGES):
@@ -150,8 +144,8 @@ class _Output(io.TextIOBase):
             self.write("\n")
 
     def summary(self) -> CheckResult:
-        """The ``quiet`` check: ``step()`` printed nothing (``reset()`` and ``__init__``
-        may, and are only mentioned)."""
+        """The ``quiet`` result: passed when ``step()`` printed nothing (what ``reset()`` and
+        ``__init__`` printed is only mentioned)."""
         self.finish()
         parts = []
         for phase in ("step()", "reset()", "__init__()"):
@@ -197,9 +191,10 @@ def _motion(tr: Trajectory) -> NDArray[np.float64]:
     return np.vstack((p.y, p.v, p.a, p.phi, p.omega))
 
 
-def _difference(first: NDArray[np.float64], second: NDArray[np.float64]) -> str:
-    """Which platform quantity differs most between two runs (relative to its range in the
-    first), by how much in its unit, from which step, and which others differ too."""
+def _difference(first: NDArray[np.float64], second: NDArray[np.float64], differs: str) -> str:
+    """ "platform y {differs} by up to 0.105 m (from step 0; also v)": the quantity that
+    differs most between two runs (relative to its range in the first), by how much in its
+    unit, from which step, and which others differ too."""
     diff = np.abs(first - second)
     diff = np.where(np.isnan(diff), np.inf, diff)
     scale = np.maximum(np.max(np.abs(first), axis=1), 1e-12)
@@ -208,7 +203,7 @@ def _difference(first: NDArray[np.float64], second: NDArray[np.float64]) -> str:
     k = int(np.argmax(diff[i] > 0))
     others = [MOTION[j][0] for j in range(len(MOTION)) if j != i and np.any(diff[j] > 0)]
     also = f"; also {', '.join(others)}" if others else ""
-    return f"platform {name} differs by up to {np.max(diff[i]):.3g} {unit} (from step {k}{also})"
+    return f"platform {name} {differs} by up to {np.max(diff[i]):.3g} {unit} (from step {k}{also})"
 
 
 def check_interface(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
@@ -250,15 +245,15 @@ def check_shapes(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
 
 def check_determinism(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     """Two fresh instances with the same seed produce the same motion, bit for bit."""
-    scenario = probe_scenario(config.dt)
+    scenario = probe_scenario(config.dt, SHORT_PROBE)
     a = _motion(_simulate(instance_for_checks(cls), scenario, config, seed=7))
     b = _motion(_simulate(instance_for_checks(cls), scenario, config, seed=7))
     if not np.array_equal(a, b, equal_nan=True):
         return CheckResult(
             "determinism",
             False,
-            f"two fresh instances with seed 7: {_difference(a, b)}: draw all randomness "
-            "from setup.seed",
+            f"two fresh instances with seed 7: {_difference(a, b, 'differs')}: draw all "
+            "randomness from setup.seed",
         )
     return CheckResult("determinism", True, "same seed gives identical motion")
 
@@ -283,19 +278,25 @@ def check_zero_input(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResu
 
 def check_reset(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     """``reset`` restores neutral: a second run on one instance repeats the first exactly."""
-    scenario = probe_scenario(config.dt)
+    scenario = probe_scenario(config.dt, SHORT_PROBE)
     alg = instance_for_checks(cls)
     first = _motion(_simulate(alg, scenario, config, seed=3))
     second = _motion(_simulate(alg, scenario, config, seed=3))
     if not np.array_equal(first, second, equal_nan=True):
-        what = _difference(first, second).replace(" differs", " after reset differs", 1)
-        return CheckResult(
-            "reset",
-            False,
-            f"{what.replace('differs by', 'differs from the first run by', 1)}: "
-            "reset() must clear all internal state",
-        )
+        what = _difference(first, second, "after reset differs from the first run")
+        return CheckResult("reset", False, f"{what}: reset() must clear all internal state")
     return CheckResult("reset", True, "reset restores the initial state")
+
+
+def check_quiet(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
+    """``step()`` prints nothing. Run by :func:`check_algorithm` it reports what the runs of
+    every check before it printed; run alone it captures one run of the probe."""
+    output = sys.stdout if isinstance(sys.stdout, _Output) else None
+    if output is None:
+        output = _Output()
+        with redirect_stdout(output), redirect_stderr(output):
+            _simulate(instance_for_checks(cls), probe_scenario(config.dt), config, seed=0)
+    return output.summary()
 
 
 CHECKS: tuple[Callable[[type[CueingAlgorithm], RunConfig], CheckResult], ...] = (
@@ -304,6 +305,7 @@ CHECKS: tuple[Callable[[type[CueingAlgorithm], RunConfig], CheckResult], ...] = 
     check_determinism,
     check_zero_input,
     check_reset,
+    check_quiet,
 )
 
 
@@ -313,7 +315,7 @@ def check_algorithm(
     """Run every check on ``cls``; a check that raises counts as failed, with the reason.
 
     What the algorithm prints meanwhile (stdout and stderr) is captured, not shown: the
-    last result, ``quiet``, counts it and fails when ``step()`` printed.
+    last check, ``quiet``, counts it and fails when ``step()`` printed.
     """
     config = config or RunConfig()
     results = []
@@ -327,5 +329,4 @@ def check_algorithm(
                 results.append(CheckResult(name, False, f"raised {type(exc).__name__}: {exc}"))
             if name == "interface" and not results[-1].passed:
                 break  # nothing else can run without an instance
-    results.append(output.summary())
     return results

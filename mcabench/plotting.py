@@ -1,13 +1,18 @@
-"""The seed paper's figures for a board: sensed signals, sensed errors, platform motion.
+"""The board's PNG figures: the seed paper's three per scenario, and one comparing rows.
 
-One PNG of each kind per scenario, overlaying every algorithm's run of the lowest seed
-against the vehicle reference. Works from a board folder alone (results.json and the
-trajectories it lists), so ``mcabench plot DIR`` can redraw an old board.
+Per scenario (:mod:`mcabench.shown_runs` picks the runs): the sensed signals of every row
+against the vehicle's, the sensed errors with the perception thresholds, and the platform
+motion with the workspace limits; the title names the seed shown. ``comparison.png`` shows
+J with its 95% interval for every row of every scenario. Legends sit outside the axes, and a
+row whose motion is identical to an earlier one is drawn dashed and says so in the legend.
+Works from a board folder alone, so ``mcabench plot DIR`` can redraw an old board.
 """
 
 from __future__ import annotations
 
-from collections import defaultdict
+import io
+import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,110 +21,201 @@ import matplotlib
 matplotlib.use("Agg")  # files only: no display on CI or servers
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
+from numpy.typing import NDArray
 
 from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
-from mcabench.metrics import SensedSignals, sense
-from mcabench.results import atomic_write_bytes, read_results, trajectory_path
-from mcabench.runner import RunResult
-from mcabench.trajectory import Trajectory
-from mcabench.vestibular import VestibularModel
+from mcabench.results import atomic_write_bytes, read_results
+from mcabench.shown_runs import (
+    OFF_SCALE,
+    CostInterval,
+    ScenarioRuns,
+    ShownRun,
+    cost_intervals,
+    scenario_runs,
+    workspace_of,
+)
+from mcabench.types import Workspace
+
+LIMIT_STYLE: dict[str, Any] = {"color": "tab:red", "ls": ":", "lw": 1.2}
+"""Workspace limit lines."""
 
 
-def _label(run: dict[str, Any]) -> str:
+def _label(run: ShownRun) -> str:
     return (
-        run["algorithm"] if run["preview"] == "none" else f"{run['algorithm']} ({run['preview']})"
+        run.label if run.identical_to is None else f"{run.label} (identical to {run.identical_to})"
     )
 
 
-def _runs_by_scenario(doc: dict[str, Any], folder: Path) -> dict[str, list[tuple[str, Trajectory]]]:
-    lowest: dict[str, int] = {}
-    for run in doc["runs"]:
-        lowest[run["scenario"]] = min(run["seed"], lowest.get(run["scenario"], run["seed"]))
-    out: dict[str, list[tuple[str, Trajectory]]] = defaultdict(list)
-    for run in doc["runs"]:
-        if run["status"] == "failed" or run["seed"] != lowest[run["scenario"]]:
-            continue
-        path = trajectory_path(folder, RunResult.from_json(run))
-        if path.exists():
-            out[run["scenario"]].append((_label(run), Trajectory.load(path)))
-    return out
+def _style(i: int, run: ShownRun) -> dict[str, Any]:
+    # A twin drawn solid would hide the line under it: dashes let both colours show.
+    ls: Any = "-" if run.identical_to is None else (0, (4, 3))
+    return {"color": f"C{i % 10}", "ls": ls, "lw": 1.0, "label": _label(run)}
 
 
-def _save(fig: Any, path: Path) -> None:
-    import io
+def _figure(n_panels: int, height: float) -> tuple[Figure, list[Axes]]:
+    fig = plt.figure(figsize=(11, height), layout="constrained")
+    axes = fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, list(axes)
 
+
+def _legend(fig: Figure, ax: Axes) -> None:
+    """One legend for the figure, right of the axes, from the artists of ``ax``."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right upper", fontsize=8, frameon=False)
+
+
+def _title(fig: Figure, shown: ScenarioRuns, what: str) -> None:
+    fig.suptitle(f"{shown.scenario}, {shown.seed_text}: {what}")
+
+
+def sensed_figure(shown: ScenarioRuns) -> Figure:
+    """Sensed specific force (m/s^2) and roll rate (deg/s) of every row and of the vehicle."""
+    fig, axes = _figure(2, 6)
+    ref = shown.runs[0].sensed
+    t = shown.runs[0].trajectory.t
+    axes[0].plot(t, ref.f_v, "k", lw=2, label="vehicle (sensed)")
+    axes[1].plot(t, np.rad2deg(ref.omega_v), "k", lw=2, label="vehicle (sensed)")
+    for i, run in enumerate(shown.runs):
+        tr, s = run.trajectory, run.sensed
+        axes[0].plot(tr.t, s.f_m, **_style(i, run))
+        axes[1].plot(tr.t, np.rad2deg(s.omega_m), **_style(i, run))
+    axes[0].set_ylabel("sensed f_y [m/s²]")
+    axes[1].set_ylabel("sensed ω_x [deg/s]")
+    axes[1].set_xlabel("t [s]")
+    _legend(fig, axes[0])
+    _title(fig, shown, "sensed signals")
+    return fig
+
+
+def errors_figure(shown: ScenarioRuns) -> Figure:
+    """Sensed errors (simulator - vehicle) of every row, with the perception thresholds."""
+    fig, axes = _figure(2, 6)
+    for i, run in enumerate(shown.runs):
+        tr, s = run.trajectory, run.sensed
+        axes[0].plot(tr.t, s.f_error, **_style(i, run))
+        axes[1].plot(tr.t, np.rad2deg(s.omega_error), **_style(i, run))
+    for ax, thr in ((axes[0], SF_THRESHOLD), (axes[1], math.degrees(ROLL_RATE_THRESHOLD))):
+        ax.axhline(thr, color="grey", ls="--", lw=1, label="perception threshold")
+        ax.axhline(-thr, color="grey", ls="--", lw=1)
+    axes[0].set_ylabel("sensed f_y error [m/s²]")
+    axes[1].set_ylabel("sensed ω_x error [deg/s]")
+    axes[1].set_xlabel("t [s]")
+    _legend(fig, axes[0])
+    _title(fig, shown, "sensed errors (simulator − vehicle)")
+    return fig
+
+
+def _limit(ax: Axes, data: Sequence[NDArray[np.float64]], limit: float | None, unit: str) -> None:
+    """Draw ``±limit`` on ``ax``; scale the axis to show it unless it would flatten the data."""
+    peak = max((float(np.max(np.abs(d))) for d in data if len(d)), default=0.0)
+    if limit is None:
+        return
+    ax.axhline(limit, label="workspace limit", **LIMIT_STYLE)
+    ax.axhline(-limit, **LIMIT_STYLE)
+    if peak > 0 and limit > OFF_SCALE * peak:
+        ax.set_ylim(-1.1 * peak, 1.1 * peak)
+        ax.text(
+            0.005, 0.96, f"workspace limit ±{limit:.4g} {unit}: off scale", transform=ax.transAxes,
+            va="top", fontsize=8, color=LIMIT_STYLE["color"],
+        )  # fmt: skip
+    else:
+        top = 1.08 * max(peak, limit)
+        ax.set_ylim(-top, top)
+
+
+def motion_figure(shown: ScenarioRuns, workspace: Workspace) -> Figure:
+    """Platform sway y, v, a and roll phi, omega of every row, with the workspace limits."""
+    fig, axes = _figure(5, 10)
+    panels = (
+        ("y [m]", lambda p: p.y, workspace.y_max, "m"),
+        ("v [m/s]", lambda p: p.v, workspace.v_max, "m/s"),
+        ("a [m/s²]", lambda p: p.a, workspace.a_max, "m/s²"),
+        ("φ [deg]", lambda p: np.rad2deg(p.phi), _deg(workspace.phi_max), "deg"),
+        ("ω [deg/s]", lambda p: np.rad2deg(p.omega), _deg(workspace.omega_max), "deg/s"),
+    )
+    for ax, (name, signal, limit, unit) in zip(axes, panels, strict=True):
+        data = [signal(run.trajectory.platform) for run in shown.runs]
+        for i, (run, d) in enumerate(zip(shown.runs, data, strict=True)):
+            ax.plot(run.trajectory.t, d, **_style(i, run))
+        _limit(ax, data, limit, unit)
+        ax.set_ylabel(name)
+    axes[-1].set_xlabel("t [s]")
+    _legend(fig, axes[0])
+    _title(fig, shown, "platform motion")
+    return fig
+
+
+def _deg(rad: float | None) -> float | None:
+    return None if rad is None else math.degrees(rad)
+
+
+def comparison_figure(costs: Sequence[CostInterval]) -> Figure:
+    """J per row, one panel per scenario: the mean over seeds and its 95% interval, best at
+    the top; log scale where every J is positive. Rows that left the workspace are red."""
+    scenarios = sorted({c.scenario for c in costs})
+    rows = max((sum(c.scenario == s for c in costs) for s in scenarios), default=1)
+    fig = plt.figure(
+        figsize=(5.5 * max(len(scenarios), 1), 1.0 + 0.35 * rows), layout="constrained"
+    )
+    axes = fig.subplots(1, max(len(scenarios), 1), squeeze=False)[0]
+    for ax, scenario in zip(axes, scenarios, strict=False):
+        mine = [c for c in costs if c.scenario == scenario]
+        y = np.arange(len(mine))
+        for k, c in zip(y, mine, strict=True):
+            if c.mean is None:
+                ax.annotate("no J (failed)", (0.01, k), xycoords=("axes fraction", "data"),
+                            va="center", fontsize=8, color="grey")  # fmt: skip
+                continue
+            colour = "tab:red" if "violated" in c.status else "tab:blue"
+            if c.n > 1 and c.ci95 is not None:
+                err = [[c.mean - c.ci95[0]], [c.ci95[1] - c.mean]]
+                ax.errorbar(c.mean, k, xerr=err, fmt="o", color=colour, capsize=3, ms=4,
+                            gid=f"ci:{c.label}")  # fmt: skip
+            else:  # one seed: no interval to draw
+                ax.plot(c.mean, k, "o", mfc="none", color=colour, ms=5, gid=f"ci:{c.label}")
+        ax.set_yticks(y, [c.label for c in mine], fontsize=8)
+        ax.set_ylim(len(mine) - 0.5, -0.5)  # best (lowest J) at the top
+        means = [c.mean for c in mine if c.mean is not None]
+        if means and min(means) > 0:
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())  # labelled minor ticks collide
+        seeds = max((c.n for c in mine), default=0)
+        ax.set_title(f"{scenario} ({seeds} seed{'s' if seeds != 1 else ''})", fontsize=10)
+        ax.set_xlabel("J (lower is better)")
+        ax.grid(axis="x", which="both", alpha=0.3)
+    fig.suptitle(
+        "J per algorithm: mean over seeds, 95% bootstrap interval (hollow: one seed; red: "
+        "left the workspace)",
+        fontsize=10,
+    )
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
-
-
-def plot_scenario(
-    scenario: str, runs: list[tuple[str, Trajectory]], vestibular: VestibularModel, out: Path
-) -> list[Path]:
-    """Write the three figures of one scenario; returns their paths."""
-    sensed: list[tuple[str, Trajectory, SensedSignals]] = [
-        (label, tr, sense(tr, vestibular)) for label, tr in runs
-    ]
-    ref_tr, ref = sensed[0][1], sensed[0][2]
-    t = ref_tr.t
-    paths = []
-
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    axes[0].plot(t, ref.f_v, "k", lw=2, label="vehicle (sensed)")
-    axes[1].plot(t, np.rad2deg(ref.omega_v), "k", lw=2, label="vehicle (sensed)")
-    for label, tr, s in sensed:
-        axes[0].plot(tr.t, s.f_m, lw=1, label=label)
-        axes[1].plot(tr.t, np.rad2deg(s.omega_m), lw=1, label=label)
-    axes[0].set_ylabel("sensed f_y [m/s²]")
-    axes[1].set_ylabel("sensed ω_x [deg/s]")
-    axes[1].set_xlabel("t [s]")
-    axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{scenario}: sensed signals")
-    paths.append(out / f"{scenario}-sensed.png")
-    _save(fig, paths[-1])
-
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    for label, tr, s in sensed:
-        axes[0].plot(tr.t, s.f_error, lw=1, label=label)
-        axes[1].plot(tr.t, np.rad2deg(s.omega_error), lw=1, label=label)
-    for ax, thr in ((axes[0], SF_THRESHOLD), (axes[1], np.rad2deg(ROLL_RATE_THRESHOLD))):
-        ax.axhline(thr, color="grey", ls="--", lw=1)
-        ax.axhline(-thr, color="grey", ls="--", lw=1, label="perception threshold")
-    axes[0].set_ylabel("sensed f_y error [m/s²]")
-    axes[1].set_ylabel("sensed ω_x error [deg/s]")
-    axes[1].set_xlabel("t [s]")
-    axes[1].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{scenario}: sensed errors (simulator − vehicle)")
-    paths.append(out / f"{scenario}-errors.png")
-    _save(fig, paths[-1])
-
-    fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
-    for label, tr, _ in sensed:
-        p = tr.platform
-        axes[0].plot(tr.t, p.y, lw=1, label=label)
-        axes[1].plot(tr.t, p.v, lw=1)
-        axes[2].plot(tr.t, p.a, lw=1)
-        axes[3].plot(tr.t, np.rad2deg(p.phi), lw=1)
-    for ax, name in zip(axes, ("y [m]", "v [m/s]", "a [m/s²]", "φ [deg]"), strict=True):
-        ax.set_ylabel(name)
-    axes[3].set_xlabel("t [s]")
-    axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{scenario}: platform motion")
-    paths.append(out / f"{scenario}-motion.png")
-    _save(fig, paths[-1])
-    return paths
+    return path
 
 
 def plot_board(folder: str | Path) -> list[Path]:
-    """Draw every figure of the board in ``folder`` into ``folder/plots``."""
+    """Draw every figure of the board in ``folder`` into ``folder/plots``; returns the paths
+    written: ``comparison.png``, then ``<scenario>-sensed.png``, ``-errors.png`` and
+    ``-motion.png`` per scenario with runs to show."""
     folder = Path(folder)
     doc = read_results(folder)
-    settings = doc.get("settings", {})
-    vestibular = VestibularModel(
-        settings.get("vestibular", "telban2005"), settings.get("dt", 0.012)
-    )
+    out = folder / "plots"
     paths: list[Path] = []
-    for scenario, runs in sorted(_runs_by_scenario(doc, folder).items()):
-        paths += plot_scenario(scenario, runs, vestibular, folder / "plots")
+    costs = cost_intervals(doc)
+    if costs:
+        paths.append(_save(comparison_figure(costs), out / "comparison.png"))
+    workspace = workspace_of(doc)
+    for shown in scenario_runs(doc, folder):
+        paths.append(_save(sensed_figure(shown), out / f"{shown.scenario}-sensed.png"))
+        paths.append(_save(errors_figure(shown), out / f"{shown.scenario}-errors.png"))
+        paths.append(_save(motion_figure(shown, workspace), out / f"{shown.scenario}-motion.png"))
     return paths

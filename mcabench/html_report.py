@@ -1,0 +1,444 @@
+"""report.html: a board in one self-contained page, for a browser with no network.
+
+The page holds the ranked table (sortable, filtered by algorithm and scenario, with each
+metric's 95% interval over seeds), J per row with its interval, and per scenario one Plotly
+figure of the sensed signals, the sensed errors and the platform motion: zoom and pan on a
+shared time axis, and a click on a row's legend entry hides or shows that row in all nine
+panels. The run's machine and mcabench version head the page.
+
+plotly.js comes from the plotly package, inlined gzip-compressed (4.8 MB of script become
+about 2 MB of text; the page unpacks it with the browser's ``DecompressionStream``), so the
+file stays under 5 MB. The traces are decimated for display (:func:`minmax_decimate`: each
+bucket keeps its lowest and highest sample, so peaks and limit crossings stay exact); the
+full signals stay in ``trajectories/``.
+"""
+
+from __future__ import annotations
+
+import base64
+import gzip
+import html
+import json
+import math
+from collections.abc import Callable, Sequence
+from functools import lru_cache
+from importlib.resources import files
+from pathlib import Path
+from string import Template
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
+from mcabench.results import atomic_write_text, read_results
+from mcabench.shown_runs import (
+    OFF_SCALE,
+    CostInterval,
+    ScenarioRuns,
+    ShownRun,
+    cost_intervals,
+    row_label,
+    scenario_runs,
+    workspace_of,
+)
+from mcabench.types import Workspace
+
+POINTS_BUDGET = 200_000
+"""Samples drawn in all the report's traces together (about 1.1 MB of data) for any size of
+board; each trace gets an equal share, within :data:`BUCKETS_RANGE`."""
+
+BUCKETS_RANGE = (150, 1000)
+"""Fewest and most decimation buckets per trace (two samples each)."""
+
+PALETTE = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+)  # fmt: skip
+"""matplotlib's tab10, so that a row has the same colour as in the PNG figures."""
+
+TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("tuning_cost", "J", "{:.4f}"),
+    ("sensed_f_rmse", "f RMSE m/s²", "{:.3f}"),
+    ("sensed_omega_rmse_deg_s", "ω RMSE deg/s", "{:.3f}"),
+    ("sensed_f_pearson", "f r", "{:.3f}"),
+    ("sensed_omega_pearson", "ω r", "{:.3f}"),
+    ("false_cue_fraction", "false cues", "{:.3f}"),
+    ("max_abs_y", "max |y| m", "{:.3f}"),
+    ("workspace_violations", "viol.", "{:.0f}"),
+    ("step_latency_us.p99", "p99 µs", "{:.1f}"),
+)
+"""Metric columns of the report's table: (summary name, header, format)."""
+
+FloatArray = NDArray[np.float64]
+Signal = Callable[[ShownRun], FloatArray]
+
+
+def minmax_decimate(t: FloatArray, y: FloatArray, buckets: int) -> tuple[FloatArray, FloatArray]:
+    """``(t, y)`` reduced to at most ``2 * buckets + 2`` of its own samples.
+
+    The samples are cut into ``buckets`` runs of equal length; each run keeps its lowest and
+    its highest sample, in time order, and the first and last samples are kept. Every kept
+    point is a sample of the input, and the input's extremes are among them.
+    """
+    n = len(y)
+    if n <= 2 * buckets + 2:
+        return t, y
+    size = math.ceil(n / buckets)
+    blocks = np.concatenate((y, np.full(buckets * size - n, y[-1]))).reshape(buckets, size)
+    base = np.arange(buckets) * size
+    keep = np.concatenate(
+        ([0, n - 1], base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1))
+    )
+    keep = np.unique(np.minimum(keep, n - 1))
+    return t[keep], y[keep]
+
+
+def _typed(values: FloatArray) -> dict[str, str]:
+    """plotly.js's typed-array form: float32, base64 (a third of the size of JSON numbers)."""
+    data = np.ascontiguousarray(values, dtype="<f4").tobytes()
+    return {"dtype": "f4", "bdata": base64.b64encode(data).decode("ascii")}
+
+
+def _panels(workspace: Workspace) -> list[tuple[str, str, Signal, float | None, str]]:
+    """(title, unit, signal, ±line, line kind) of every panel of a scenario's figure."""
+    d = math.degrees(1.0)
+
+    def platform(attr: str, scale: float = 1.0) -> Signal:
+        return lambda r: np.asarray(getattr(r.trajectory.platform, attr)) * scale
+
+    def deg(x: float | None) -> float | None:
+        return None if x is None else math.degrees(x)
+
+    thr_w = math.degrees(ROLL_RATE_THRESHOLD)
+    return [
+        ("sensed specific force f_y; black: vehicle", "m/s²", lambda r: r.sensed.f_m, None, ""),
+        ("sensed roll rate ω_x; black: vehicle", "deg/s", lambda r: r.sensed.omega_m * d, None,
+         ""),
+        ("sensed f_y error, simulator − vehicle", "m/s²", lambda r: r.sensed.f_error,
+         SF_THRESHOLD, "threshold"),
+        ("sensed ω_x error, simulator − vehicle", "deg/s", lambda r: r.sensed.omega_error * d,
+         thr_w, "threshold"),
+        ("platform sway y", "m", platform("y"), workspace.y_max, "limit"),
+        ("platform sway velocity v", "m/s", platform("v"), workspace.v_max, "limit"),
+        ("platform sway acceleration a", "m/s²", platform("a"), workspace.a_max, "limit"),
+        ("platform roll φ", "deg", platform("phi", d), deg(workspace.phi_max), "limit"),
+        ("platform roll rate ω", "deg/s", platform("omega", d), deg(workspace.omega_max),
+         "limit"),
+    ]  # fmt: skip
+
+
+def _legend_name(run: ShownRun) -> str:
+    if run.identical_to is None:
+        return run.label
+    return f"{run.label} (identical to {run.identical_to})"
+
+
+def scenario_figure(shown: ScenarioRuns, workspace: Workspace, buckets: int) -> dict[str, Any]:
+    """Plotly figure (``data``, ``layout``) of one scenario: nine panels on one time axis;
+    a row's traces share a legend group, so its legend entry toggles it in every panel."""
+    panels = _panels(workspace)
+    n = len(panels)
+    gap, height = 0.025, 190
+    span = (1.0 - gap * (n - 1)) / n
+    data: list[dict[str, Any]] = []
+    layout: dict[str, Any] = {
+        "height": height * n + 120,
+        "margin": {"l": 70, "r": 20, "t": 40, "b": 50},
+        "hovermode": "closest",
+        "legend": {"orientation": "v", "x": 1.01, "y": 1.0, "groupclick": "togglegroup"},
+        "shapes": [],
+        "annotations": [],
+        "title": {"text": f"{shown.scenario}, {shown.seed_text}", "x": 0.01},
+    }
+    for i, (title, unit, signal, line, kind) in enumerate(panels):
+        axis = "" if i == 0 else str(i + 1)
+        top = 1.0 - i * (span + gap)
+        values = [signal(r) for r in shown.runs]
+        peak = max(float(np.max(np.abs(v))) for v in values)
+        if i < 2:  # the vehicle's sensed signals, under the rows
+            ref = shown.runs[0].sensed
+            v = ref.f_v if i == 0 else np.rad2deg(ref.omega_v)
+            peak = max(peak, float(np.max(np.abs(v))))
+            tv, yv = minmax_decimate(shown.runs[0].trajectory.t, v, buckets)
+            data.append(
+                {
+                    "type": "scatter", "mode": "lines", "x": _typed(tv), "y": _typed(yv),
+                    "xaxis": f"x{axis}", "yaxis": f"y{axis}", "name": "vehicle",
+                    "legendgroup": "vehicle", "showlegend": i == 0,
+                    "line": {"color": "black", "width": 2.5},
+                }
+            )  # fmt: skip
+        for k, (run, y) in enumerate(zip(shown.runs, values, strict=True)):
+            tt, yy = minmax_decimate(run.trajectory.t, y, buckets)
+            dash = "solid" if run.identical_to is None else "dash"
+            data.append(
+                {
+                    "type": "scatter", "mode": "lines", "x": _typed(tt), "y": _typed(yy),
+                    "xaxis": f"x{axis}", "yaxis": f"y{axis}", "name": _legend_name(run),
+                    "legendgroup": run.label, "showlegend": i == 0,
+                    "line": {"color": PALETTE[k % len(PALETTE)], "width": 1.3, "dash": dash},
+                }
+            )  # fmt: skip
+        y_axis: dict[str, Any] = {
+            "domain": [max(0.0, top - span), top],
+            "title": {"text": unit, "font": {"size": 11}},
+            "zeroline": False,
+        }
+        if line is not None:
+            colour, style = ("grey", "dash") if kind == "threshold" else ("#d62728", "dot")
+            for sign in (1, -1):
+                layout["shapes"].append(
+                    {
+                        "type": "line", "xref": f"x{axis} domain", "x0": 0, "x1": 1,
+                        "yref": f"y{axis}", "y0": sign * line, "y1": sign * line,
+                        "line": {"color": colour, "dash": style, "width": 1.2},
+                    }
+                )  # fmt: skip
+            what = "perception threshold" if kind == "threshold" else "workspace limit"
+            if peak > 0 and line > OFF_SCALE * peak:
+                title += f"; {what} ±{line:.4g} {unit}: off scale"
+                y_axis["range"] = [-1.1 * peak, 1.1 * peak]
+            else:
+                shown_as = "grey dashes" if kind == "threshold" else "red dots"
+                title += f"; {shown_as}: {what} ±{line:.4g} {unit}"
+                y_axis["range"] = [-1.08 * max(line, peak), 1.08 * max(line, peak)]
+        layout[f"yaxis{axis}"] = y_axis
+        layout[f"xaxis{axis}"] = {
+            "anchor": f"y{axis}",
+            "matches": None if i == 0 else "x",
+            "showticklabels": i == n - 1,
+            "title": {"text": "t [s]"} if i == n - 1 else None,
+        }
+        layout["annotations"].append(
+            {
+                "text": title, "xref": "paper", "yref": "paper", "x": 0, "y": top,
+                "xanchor": "left", "yanchor": "bottom", "showarrow": False,
+                "font": {"size": 12},
+            }
+        )  # fmt: skip
+    return {"data": data, "layout": layout}
+
+
+def _log_ticks(lo: float, hi: float) -> dict[str, Any]:
+    """Ticks at 1, 2 and 5 of each decade from ``lo`` to ``hi``, labelled in full (plotly's
+    own log ticks label the 2 and 5 of a decade as bare digits)."""
+    values = [
+        m * 10.0**k
+        for k in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+        for m in (1, 2, 5)
+        if lo / 2.5 <= m * 10.0**k <= hi * 2.5
+    ]
+    return {"tickvals": values, "ticktext": [f"{v:.3g}" for v in values]}
+
+
+def comparison_figure(costs: Sequence[CostInterval]) -> dict[str, Any]:
+    """J per row with its 95% interval, one panel per scenario, best at the top; red: the
+    row left the workspace; a point without a bar: one seed."""
+    scenarios = sorted({c.scenario for c in costs if c.mean is not None})
+    m = max(len(scenarios), 1)
+    gap = 0.12 if m > 1 else 0.0
+    width = (1.0 - gap * (m - 1)) / m
+    rows = max((sum(c.scenario == s and c.mean is not None for c in costs) for s in scenarios),
+               default=1)  # fmt: skip
+    data: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
+    layout: dict[str, Any] = {
+        "height": 110 + 30 * rows,
+        "margin": {"l": 170, "r": 20, "t": 40, "b": 50},
+        "showlegend": False,
+        "annotations": annotations,
+    }
+    for i, scenario in enumerate(scenarios):
+        mine = [c for c in costs if c.scenario == scenario and c.mean is not None]
+        axis = "" if i == 0 else str(i + 1)
+        means = [float(c.mean or 0.0) for c in mine]
+        # one seed: no interval, the bar has length 0
+        lo = [c.ci95[0] if c.ci95 and c.n > 1 else x for c, x in zip(mine, means, strict=True)]
+        hi = [c.ci95[1] if c.ci95 and c.n > 1 else x for c, x in zip(mine, means, strict=True)]
+        data.append(
+            {
+                "type": "scatter", "mode": "markers", "x": means, "y": [c.label for c in mine],
+                "xaxis": f"x{axis}", "yaxis": f"y{axis}", "name": scenario,
+                "error_x": {
+                    "type": "data", "symmetric": False,
+                    "array": [h - x for h, x in zip(hi, means, strict=True)],
+                    "arrayminus": [x - low for low, x in zip(lo, means, strict=True)],
+                    "color": "#555", "thickness": 1.5, "width": 5,
+                },
+                "marker": {
+                    "size": 9,
+                    "color": ["#d62728" if "violated" in c.status else "#1f77b4" for c in mine],
+                },
+                "customdata": [
+                    [low, high, c.n, c.status] for low, high, c in zip(lo, hi, mine, strict=True)
+                ],
+                "hovertemplate": "%{y}<br>J %{x:.4f}<br>95%: %{customdata[0]:.4f} .. "
+                "%{customdata[1]:.4f}<br>seeds %{customdata[2]}, %{customdata[3]}<extra></extra>",
+            }
+        )  # fmt: skip
+        seeds = max(c.n for c in mine)
+        layout[f"xaxis{axis}"] = {
+            "domain": [i * (width + gap), i * (width + gap) + width],
+            "anchor": f"y{axis}",
+            "type": "log" if min(means) > 0 else "linear",
+            **(_log_ticks(min(lo), max(hi)) if min(means) > 0 else {}),
+            "title": {"text": "J (lower is better)"},
+        }
+        layout[f"yaxis{axis}"] = {
+            "anchor": f"x{axis}",
+            "autorange": "reversed",  # best at the top
+            "type": "category",
+        }
+        annotations.append(
+            {
+                "text": f"{scenario} ({seeds} seed{'s' if seeds != 1 else ''})",
+                "xref": f"x{axis} domain", "yref": "paper", "x": 0.5, "y": 1.0,
+                "yanchor": "bottom", "showarrow": False, "font": {"size": 13},
+            }
+        )  # fmt: skip
+    return {"data": data, "layout": layout}
+
+
+def _status(statuses: dict[str, int]) -> str:
+    if len(statuses) == 1:
+        return next(iter(statuses))
+    return ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+
+
+def table_html(doc: dict[str, Any]) -> str:
+    """``<tbody>`` rows of the ranked table, in the order of
+    :func:`~mcabench.shown_runs.cost_intervals`; each metric cell holds the mean, its
+    interval beneath when there are several seeds, and its value for sorting."""
+    groups = {(g["scenario"], row_label(g["algorithm"], g["preview"])): g for g in doc["summary"]}
+    ranks: dict[str, int] = {}
+    lines = []
+    for c in cost_intervals(doc):
+        g = groups[(c.scenario, c.label)]
+        ranks[c.scenario] = ranks.get(c.scenario, 0) + 1
+        status = _status(g["statuses"])
+        e = html.escape
+        cells = [
+            f'<td class="name">{e(g["scenario"])}</td><td data-sort="{ranks[c.scenario]}">'
+            f"{ranks[c.scenario]}</td>",
+            f'<td class="name">{e(g["algorithm"])}</td><td class="name">{e(g["preview"])}</td>',
+            f'<td data-sort="{len(g["seeds"])}">{len(g["seeds"])}</td>'
+            f'<td class="name">{e(status)}</td>',
+        ]
+        for metric, _, fmt in TABLE_COLUMNS:
+            m = g["metrics"].get(metric) or {}
+            mean, ci, n = m.get("mean"), m.get("ci95"), m.get("n", 0)
+            if mean is None:
+                cells.append('<td data-sort="">null</td>')
+                continue
+            interval = (
+                f'<span class="ci">[{fmt.format(ci[0])}, {fmt.format(ci[1])}]</span>'
+                if ci and n > 1 and ci[0] != ci[1]  # no spread (every seed 0 violations, say)
+                else ""
+            )
+            cells.append(f'<td data-sort="{mean!r}">{fmt.format(mean)}{interval}</td>')
+        kind = "violated" if "violated" in status else ("failed" if status == "failed" else "ok")
+        lines.append(
+            f'<tr class="{kind}" data-algorithm="{e(g["algorithm"])}" '
+            f'data-scenario="{e(g["scenario"])}">{"".join(cells)}</tr>'
+        )
+    return "\n".join(lines)
+
+
+def _header(doc: dict[str, Any]) -> str:
+    e = html.escape
+    m = doc.get("machine", {})
+    s = doc.get("settings", {})
+    ws = s.get("workspace", {})
+    steal = m.get("steal_share")
+    state = "" if doc.get("complete", True) else "; <strong>incomplete board</strong>"
+    if doc.get("interrupted"):
+        state += f" (interrupted by {e(str(doc['interrupted']))})"
+    lines = [
+        f"mcabench {e(str(doc.get('mcabench_version')))}, commit "
+        f"<code>{e(str(doc.get('git_sha') or 'unknown'))}</code>{state}.",
+        f"Machine: {e(str(m.get('cpu') or m.get('machine')))}, {m.get('cores')} cores, "
+        f"{e(str(m.get('system')))} {e(str(m.get('machine')))}, Python {e(str(m.get('python')))}"
+        f", numpy {e(str(m.get('numpy')))}"
+        + (
+            f"; the hypervisor took {100 * steal:.1f}% of the CPU time during the board."
+            if steal is not None
+            else "."
+        ),
+        f"Settings: dt {s.get('dt')} s, vestibular model <code>{e(str(s.get('vestibular')))}"
+        f"</code>, workspace |y| ≤ {ws.get('y_max')} m, |φ| ≤ {ws.get('phi_max', 0):.4f} rad.",
+    ]
+    return "\n".join(f'<p class="meta">{line}</p>' for line in lines)
+
+
+@lru_cache(maxsize=1)
+def plotly_bundle() -> tuple[str, str]:
+    """``(version, base64 of gzip of plotly.min.js)`` from the installed plotly package."""
+    import plotly
+    from plotly.offline import get_plotlyjs
+
+    packed = gzip.compress(get_plotlyjs().encode("utf-8"), compresslevel=6, mtime=0)
+    return plotly.__version__, base64.b64encode(packed).decode("ascii")
+
+
+def _buckets(shown: Sequence[ScenarioRuns]) -> int:
+    traces = sum(len(s.runs) * len(_panels(Workspace())) + 2 for s in shown)
+    lo, hi = BUCKETS_RANGE
+    return int(min(hi, max(lo, POINTS_BUDGET // (2 * max(traces, 1)))))
+
+
+def _script_json(value: Any) -> str:
+    """JSON safe inside a ``<script>`` element."""
+    return json.dumps(value, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+
+
+def write_report(board_dir: str | Path) -> Path:
+    """Write ``board_dir/report.html`` from its results.json and trajectories; returns its
+    path."""
+    folder = Path(board_dir)
+    doc = read_results(folder)
+    shown = scenario_runs(doc, folder)
+    workspace = workspace_of(doc)
+    buckets = _buckets(shown)
+    e = html.escape
+    figures = [{"id": "comparison", **comparison_figure(cost_intervals(doc))}]
+    sections = []
+    for s in shown:
+        plot_id = f"plot-{s.scenario}"
+        figures.append({"id": plot_id, **scenario_figure(s, workspace, buckets)})
+        identical = [f"{r.label} = {r.identical_to}" for r in s.runs if r.identical_to]
+        note = f" Identical motion: {e(', '.join(identical))} (drawn dashed)." if identical else ""
+        sections.append(
+            f'<section id="scenario-{e(s.scenario)}"><h2>{e(s.scenario)}</h2>'
+            f'<p class="hint">{e(s.seed_text)} shown.{note} Click a legend entry to hide or '
+            "show that row in every panel; drag to zoom, double-click to zoom out.</p>"
+            f'<div class="plot" id="{e(plot_id)}"></div></section>'
+        )
+    failed = [
+        f"<li>{e(r['algorithm'])} on {e(r['scenario'])} (seed {r['seed']}): "
+        f"{e(r.get('error') or '')}</li>"
+        for r in doc["runs"]
+        if r["status"] == "failed"
+    ]
+    algorithms = sorted({g["algorithm"] for g in doc["summary"]})
+    scenarios = sorted({g["scenario"] for g in doc["summary"]})
+    version, bundle = plotly_bundle()
+    page = Template(files("mcabench").joinpath("report_template.html").read_text("utf-8"))
+    text = page.substitute(
+        title=e(f"mcabench board: {folder.resolve().name}"),
+        header=_header(doc),
+        headers="".join(f'<th data-type="number">{e(h)}</th>' for _, h, _ in TABLE_COLUMNS),
+        rows=table_html(doc),
+        n_rows=len(doc["summary"]),
+        algorithm_options="".join(f"<option>{e(a)}</option>" for a in algorithms),
+        scenario_options="".join(f"<option>{e(s)}</option>" for s in scenarios),
+        failures=f'<ul class="failures">{"".join(failed)}</ul>' if failed else "",
+        sections="\n".join(sections),
+        samples=2 * buckets + 2,
+        plotly_version=e(version),
+        plotly_gz=bundle,
+        figures=_script_json(figures),
+    )
+    path = folder / "report.html"
+    atomic_write_text(path, text)
+    return path

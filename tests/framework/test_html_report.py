@@ -1,0 +1,174 @@
+"""report.html without a browser: self-contained, its numbers and traces those of the board.
+
+tests/framework/test_report_browser.py opens the same kind of report in Chromium.
+"""
+
+from __future__ import annotations
+
+import base64
+import gzip
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mcabench import run_board
+from mcabench.html_report import BUCKETS_RANGE, minmax_decimate, write_report
+from mcabench.results import read_results, trajectory_path
+from mcabench.runner import RunResult
+from mcabench.trajectory import Trajectory
+
+ALGORITHMS = ["no-motion", "classical-washout"]
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two algorithms on two seeds of the lane changes: 4 rows, 2 groups with intervals."""
+    out = tmp_path_factory.mktemp("board")
+    run_board(
+        ALGORITHMS, ["lane-change-random"], seeds=2, out=out, executor="serial", plots=False,
+        report=False, handle_signals=False,
+    )  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="module")
+def page(board: Path) -> str:
+    path = write_report(board)
+    assert path == board / "report.html"
+    return path.read_text("utf-8")
+
+
+def _element(page: str, element_id: str) -> str:
+    m = re.search(rf'<script type="[^"]+" id="{element_id}">(.*?)</script>', page, re.S)
+    assert m, element_id
+    return m.group(1)
+
+
+def _figures(page: str) -> dict[str, dict[str, Any]]:
+    return {f["id"]: f for f in json.loads(_element(page, "figures"))}
+
+
+def _values(typed: dict[str, str]) -> np.ndarray:
+    assert typed["dtype"] == "f4"
+    return np.frombuffer(base64.b64decode(typed["bdata"]), dtype="<f4")
+
+
+def test_minmax_decimation_keeps_each_buckets_extremes() -> None:
+    rng = np.random.default_rng(3)
+    y = np.cumsum(rng.normal(size=8335))
+    t = np.arange(8335) * 0.012
+    td, yd = minmax_decimate(t, y, 100)
+    assert len(yd) <= 2 * 100 + 2
+    idx = np.round(td / 0.012).astype(int)
+    np.testing.assert_array_equal(yd, y[idx])  # only samples of the input, in time order
+    assert np.all(np.diff(idx) > 0) and idx[0] == 0 and idx[-1] == 8334
+    size = int(np.ceil(8335 / 100))
+    for b in range(0, 8335, size):
+        block = y[b : b + size]
+        assert block.min() in yd and block.max() in yd
+    short_t, short_y = minmax_decimate(t[:150], y[:150], 100)
+    np.testing.assert_array_equal(short_y, y[:150])  # short enough: unchanged
+    np.testing.assert_array_equal(short_t, t[:150])
+
+
+def test_report_is_self_contained(page: str) -> None:
+    # nothing fetched: no src= or href= anywhere, no stylesheet link
+    assert not re.search(r"\b(src|href)\s*=", page)
+    assert "<link" not in page
+    from plotly.offline import get_plotlyjs
+
+    bundled = gzip.decompress(base64.b64decode(_element(page, "plotly-gz"))).decode("utf-8")
+    assert bundled == get_plotlyjs()
+
+
+def test_scenario_figure_traces_are_the_trajectories(board: Path, page: str) -> None:
+    doc = read_results(board)
+    fig = _figures(page)["plot-lane-change-random"]
+    traces = fig["data"]
+    # the vehicle in the two sensed panels, every row in all nine
+    assert len(traces) == 2 + len(ALGORITHMS) * 9
+    assert [t["name"] for t in traces if t["showlegend"]] == ["vehicle", *ALGORITHMS]
+    run = next(r for r in doc["runs"] if r["algorithm"] == "classical-washout" and r["seed"] == 0)
+    tr = Trajectory.load(trajectory_path(board, RunResult.from_json(run)))
+    (sway,) = [t for t in traces if t["legendgroup"] == "classical-washout" and t["yaxis"] == "y5"]
+    x, y = _values(sway["x"]), _values(sway["y"])
+    assert len(y) <= 2 * BUCKETS_RANGE[1] + 2 < tr.n_steps
+    # decimated, but the extremes are exact (to float32) and the time axis is whole
+    assert y.max() == pytest.approx(tr.platform.y.max(), rel=1e-6)
+    assert y.min() == pytest.approx(tr.platform.y.min(), rel=1e-6)
+    assert (x[0], x[-1]) == pytest.approx((0.0, tr.t[-1]), rel=1e-6)
+    limits = [s["y0"] for s in fig["layout"]["shapes"] if s["yref"] == "y5"]
+    assert sorted(limits) == [-1.2, 1.2]
+    assert fig["layout"]["title"]["text"] == "lane-change-random, seed 0 of 2 (0-1)"
+
+
+def test_comparison_figure_holds_j_and_its_interval(board: Path, page: str) -> None:
+    doc = read_results(board)
+    (trace,) = _figures(page)["comparison"]["data"]
+    j = {g["algorithm"]: g["metrics"]["tuning_cost"] for g in doc["summary"]}
+    order = sorted(j, key=lambda a: j[a]["mean"])
+    assert trace["y"] == order
+    for k, name in enumerate(order):
+        lo, hi = j[name]["ci95"]
+        assert trace["x"][k] == j[name]["mean"]
+        assert trace["x"][k] - trace["error_x"]["arrayminus"][k] == pytest.approx(lo, abs=1e-15)
+        assert trace["x"][k] + trace["error_x"]["array"][k] == pytest.approx(hi, abs=1e-15)
+
+
+class _Table(HTMLParser):
+    """Text of every cell of the table with id ``board``, row by row."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rows: list[list[str]] = []
+        self._in = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        if tag == "table" and ("id", "board") in attrs:
+            self._in = True
+        elif self._in and tag == "tr":
+            self.rows.append([])
+        elif self._in and tag in ("td", "th"):
+            self.rows[-1].append("")
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag == "table":
+            self._in = False
+
+    def handle_data(self, data: str) -> None:
+        if self._in and self.rows and self.rows[-1]:
+            self.rows[-1][-1] += data.strip()
+
+
+def test_table_has_a_row_per_group_with_the_intervals(board: Path, page: str) -> None:
+    doc = read_results(board)
+    parser = _Table()
+    parser.feed(page)
+    header, *rows = parser.rows
+    assert header[:7] == ["scenario", "rank", "algorithm", "preview", "seeds", "status", "J"]
+    assert len(rows) == len(doc["summary"]) == 2
+    for g in doc["summary"]:
+        (row,) = [r for r in rows if r[2] == g["algorithm"]]
+        m = g["metrics"]["tuning_cost"]
+        lo, hi = m["ci95"]
+        assert row[6] == f"{m['mean']:.4f}[{lo:.4f}, {hi:.4f}]"
+        assert row[4] == "2"
+    assert [r[2] for r in rows] == sorted(
+        (g["algorithm"] for g in doc["summary"]),
+        key=lambda a: next(g for g in doc["summary"] if g["algorithm"] == a)["metrics"][
+            "tuning_cost"
+        ]["mean"],
+    )
+
+
+def test_header_names_the_machine_and_the_version(board: Path, page: str) -> None:
+    doc = read_results(board)
+    m = doc["machine"]
+    assert f"mcabench {doc['mcabench_version']}" in page
+    assert f"{m['cores']} cores" in page and f"Python {m['python']}" in page
+    assert (m["cpu"] or m["machine"]) in page

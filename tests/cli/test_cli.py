@@ -167,3 +167,24 @@ def test_offline_steps_are_refused_for_algorithms_without_them(capsys: Any) -> N
     assert "has no tune step" in capsys.readouterr().err
     assert main(["train", "no-motion", "--timesteps", "10"]) == 2
     assert "has no train step" in capsys.readouterr().err
+
+
+def test_offline_steps_come_from_the_declared_commands(capsys: Any) -> None:
+    from mcabench.offline import OfflineCommand, find_command
+    from mcabench.registry import algorithm_class
+
+    declared = {
+        alg: {c.step: c for c in algorithm_class(alg).offline_commands}
+        for alg in ("optimised-washout", "optimised-washout-train", "ppo", "classical-washout")
+    }
+    assert set(declared["optimised-washout"]) == {"tune"} and set(declared["ppo"]) == {"train"}
+    assert declared["classical-washout"] == {}
+    for commands in declared.values():
+        for command in commands.values():
+            assert callable(command.load())  # every declared target imports
+    assert find_command(algorithm_class("ppo").offline_commands, "tune") is None
+    with pytest.raises(ValueError, match="module:function"):
+        OfflineCommand("tune", "no_colon")
+    capsys.readouterr()
+    assert main(["tune", "optimised-washout", "--help"]) == 0  # the step's own parser answers
+    assert "usage:" in capsys.readouterr().out

@@ -9,4 +9,10 @@ from __future__ import annotations
 BUILTIN_SCENARIOS: dict[str, str] = {
     "lane-change-random": "mcabench.scenarios.lane_change:LANE_CHANGE_RANDOM",
     "iso3888-1-dlc": "mcabench.scenarios.iso3888:ISO3888_DLC",
+    "iso3888-2-lc": "mcabench.scenarios.iso3888_2:ISO3888_2_LC",
+    "slalom": "mcabench.scenarios.slalom:SLALOM",
 }
+
+NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset({"iso3888-2-lc", "slalom"})
+"""Registered scenarios a default board leaves out (harsh manoeuvres for latency and limit
+checks); name them with ``--scenarios``."""

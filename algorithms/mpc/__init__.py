@@ -13,14 +13,23 @@ except ImportError as exc:  # the registry lists the algorithm as broken with th
     ) from exc
 
 from mcabench.algorithms.mpc.config import MPCConfig
-from mcabench.algorithms.mpc.controller import MPC, brake, osqp_settings, project
+from mcabench.algorithms.mpc.controller import (
+    FREE_TILT_CONFIG,
+    MPC,
+    MPCFreeTilt,
+    brake,
+    osqp_settings,
+    project,
+)
 from mcabench.algorithms.mpc.problem import CueingQP, Limits, build_qp, reference_solve
 
 __all__ = [
+    "FREE_TILT_CONFIG",
     "MPC",
     "CueingQP",
     "Limits",
     "MPCConfig",
+    "MPCFreeTilt",
     "brake",
     "build_qp",
     "osqp_settings",

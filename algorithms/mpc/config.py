@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from mcabench.config import config_from_dict
-from mcabench.constants import DEFAULT_DT
+from mcabench.constants import DEFAULT_DT, ROLL_RATE_THRESHOLD
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,17 @@ class MPCConfig:
         Sway acceleration bound, m/s^2 (the workspace's, if tighter, wins).
     omega_max : float
         Roll rate bound, rad/s (the workspace's, if tighter, wins).
+    tilt_rate_max : float or None
+        Bound on the tilt rate, the platform's roll rate beyond the vehicle's
+        ``|omega - omega_ref|``, rad/s: the roll perception threshold (3 deg/s), which the
+        washout's tilt coordination and the seed paper's reward honour too. A soft row of
+        the QP for each prediction step (slack penalised by ``w_tilt``) and a hard clamp of
+        the applied command, yielding only to the hard limits. ``None``: no such bound (the
+        ``mpc-free-tilt`` variant).
+    w_tilt : float
+        Weight of the tilt-rate slack, 1/(rad/s)^2 per platform cycle.
+    tilt_steps : int
+        Prediction steps that carry the tilt-rate row, counted from the first (0: all).
     phi_max : float
         Roll angle bound, rad (the workspace's, if tighter, wins); small enough for the
         model's linear tilt g*phi to stay within about 2% of g*sin(phi).
@@ -69,7 +80,10 @@ class MPCConfig:
         OSQP's absolute and relative tolerance.
     max_iter : int
         OSQP's iteration limit per step (bounds the latency); reaching it counts as a
-        solver failure.
+        solver failure unless ``use_capped``.
+    use_capped : bool
+        Apply the iterate OSQP has reached at ``max_iter`` (projected onto the hard
+        limits) instead of following the last solved plan; counted in ``solver_capped``.
     check_termination : int
         OSQP checks convergence every this many iterations.
     rho : float
@@ -78,9 +92,9 @@ class MPCConfig:
 
     horizon: float = 2.4
     lead_steps: int = 2
-    block: float = 0.096
+    block: float = 0.12
     far_start: float = 0.96
-    far_block: float = 0.192
+    far_block: float = 0.24
     nominal_dt: float = DEFAULT_DT
     w_f: float = 1.0
     w_omega: float = 20.0
@@ -97,17 +111,27 @@ class MPCConfig:
     v_max: float = 1.5
     a_max: float = 6.0
     omega_max: float = 0.5
+    tilt_rate_max: float | None = ROLL_RATE_THRESHOLD
+    w_tilt: float = 1e5
+    tilt_steps: int = 0
     phi_max: float = 0.35
     a_brake: float = 4.0
     y_margin: float = 0.01
     eps: float = 2e-3
-    max_iter: int = 200
-    check_termination: int = 8
+    max_iter: int = 24
+    use_capped: bool = True
+    check_termination: int = 4
     rho: float = 0.3
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "use_capped":
+                if not isinstance(value, bool):
+                    raise ValueError(f"MPCConfig.use_capped must be a bool, got {value!r}")
+                continue
+            if f.name == "tilt_rate_max" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"MPCConfig.{f.name} must be a number, got {value!r}")
             if not math.isfinite(value) or value < 0:
@@ -116,7 +140,9 @@ class MPCConfig:
         for name in (*positive, "omega_max", "phi_max", "a_brake", "eps", "rho"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCConfig.{name} must be positive")
-        for name in ("lead_steps", "max_iter", "check_termination"):
+        if self.tilt_rate_max == 0:
+            raise ValueError("MPCConfig.tilt_rate_max must be positive or None")
+        for name in ("lead_steps", "max_iter", "check_termination", "tilt_steps"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"MPCConfig.{name} must be an int")
         if self.max_iter < 1 or self.check_termination < 1:
@@ -144,6 +170,14 @@ class MPCConfig:
         """Future reference rows the horizon needs at ``nominal_dt`` (the cycle's own row
         is the first of the horizon)."""
         return sum(self.blocks(self.nominal_dt)) - 1
+
+    @property
+    def honoured_limits(self) -> dict[str, float]:
+        """The perceptual limits the controller keeps, for a row's record: the tilt rate
+        in deg/s, when bounded."""
+        if self.tilt_rate_max is None:
+            return {}
+        return {"tilt_rate_deg_s": round(math.degrees(self.tilt_rate_max), 9)}
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MPCConfig:

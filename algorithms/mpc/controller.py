@@ -17,7 +17,7 @@ counted (``run_metrics``), as are the commands the projection had to change.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -25,7 +25,14 @@ import osqp
 from numpy.typing import NDArray
 
 from mcabench.algorithms.mpc.config import MPCConfig
-from mcabench.algorithms.mpc.problem import N_PLATFORM, N_U, CueingQP, Limits, build_qp
+from mcabench.algorithms.mpc.problem import (
+    N_LIMIT_ROWS,
+    N_PLATFORM,
+    N_U,
+    CueingQP,
+    Limits,
+    build_qp,
+)
 from mcabench.types import (
     CueingAlgorithm,
     CueingInput,
@@ -37,6 +44,10 @@ from mcabench.types import (
 FloatArray = NDArray[np.float64]
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_CAPPED = (
+    int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),
+    int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE),
+)
 
 SAFETY = 1e-9
 """Relative slack of the projection's bounds, so that the platform's own float arithmetic
@@ -90,15 +101,18 @@ class _Shift:
     """
 
     u_idx: NDArray[np.intp]  # u_new = u_old[u_idx], over the flat command vector
+    s_idx: NDArray[np.intp]  # slack_new = slack_old[s_idx]
     y_idx: NDArray[np.intp]  # y_new = y_old[y_idx]
 
     @classmethod
     def of(cls, qp: CueingQP) -> _Shift:
-        nb, nx = qp.n_blocks, qp.n_x
+        nb, nx, n_t = qp.n_blocks, qp.n_x, qp.n_slack
         ends = np.cumsum(qp.blocks)  # step i ends at cycle ends[i]
         starts = ends - np.array(qp.blocks)
-        n_in = len(qp.l_in) // nb
+        # First inequality row of each step: its hard limits, then its tilt row if any.
+        row0 = np.concatenate(([0], np.cumsum([N_LIMIT_ROWS + (i < n_t) for i in range(nb)])))
         u_idx = np.empty(N_U * nb, dtype=np.intp)
+        s_idx = np.empty(n_t, dtype=np.intp)
         y_idx = np.empty(qp.A.shape[0], dtype=np.intp)
         for i in range(nb):
             j = min(int(np.searchsorted(ends, starts[i] + 1, side="right")), nb - 1)
@@ -106,13 +120,21 @@ class _Shift:
             t = ends[i] + 1  # old time of the new step's end
             jn = min(int(np.argmin(np.abs(ends - t))), nb - 1)
             y_idx[i * nx : (i + 1) * nx] = np.arange(jn * nx, (jn + 1) * nx)
-            r0, s0 = qp.n_eq + i * n_in, qp.n_eq + jn * n_in
-            y_idx[r0 : r0 + n_in] = np.arange(s0, s0 + n_in)
-        return cls(u_idx, y_idx)
+            r0, s0 = qp.n_eq + row0[i], qp.n_eq + row0[jn]
+            y_idx[r0 : r0 + N_LIMIT_ROWS] = np.arange(s0, s0 + N_LIMIT_ROWS)
+            if i < n_t:
+                s_idx[i] = min(j, n_t - 1)
+                y_idx[r0 + N_LIMIT_ROWS] = qp.n_eq + row0[min(jn, n_t - 1)] + N_LIMIT_ROWS
+        return cls(u_idx, s_idx, y_idx)
 
 
 def project(
-    a: float, omega: float, state: PlatformState, limits: Limits, dt: float
+    a: float,
+    omega: float,
+    state: PlatformState,
+    limits: Limits,
+    dt: float,
+    omega_ref: float | None = None,
 ) -> tuple[float, float, bool]:
     """Closest command to ``(a, omega)`` whose next state is inside the hard limits.
 
@@ -121,6 +143,10 @@ def project(
     admissible set is a box. From any state that satisfies them, braking at a = -v/t_stop
     with omega = 0 stays inside, so the box is never empty (up to rounding, where the
     braking command is returned).
+
+    With ``omega_ref`` (the vehicle's roll rate, rad/s) and a tilt-rate limit, ``omega`` is
+    also kept within ``limits.tilt_rate_max`` of it where the hard roll limits allow; where
+    they do not, the admissible roll rate nearest to that band is returned.
 
     Returns
     -------
@@ -146,6 +172,9 @@ def project(
     w_lo, w_hi = max(-wm, (-pm - phi) / dt), min(wm, (pm - phi) / dt)
     if lo > hi or w_lo > w_hi:
         return brake(state, limits, dt), 0.0, False
+    if omega_ref is not None and limits.tilt_rate_max is not None:
+        r = limits.tilt_rate_max * s
+        omega = min(max(omega, omega_ref - r), omega_ref + r)
     return min(max(a, lo), hi), min(max(omega, w_lo), w_hi), True
 
 
@@ -187,6 +216,9 @@ class MPC(CueingAlgorithm):
         self._failures = 0
         self._brakes = 0
         self._projections = 0
+        self._capped = 0
+        self._tilt_clamps = 0
+        self._tilt_overrides = 0
         self._iters: list[int] = []
 
     def reset(self, *, setup: CueingSetup) -> None:
@@ -198,6 +230,9 @@ class MPC(CueingAlgorithm):
         self._limits = qp.limits
         self._shift = _Shift.of(qp)
         self._n_u = N_U * qp.n_blocks
+        self._n_ux = self._n_u + qp.n_x * qp.n_blocks  # commands and states; slacks after
+        self._tilt_rows = qp.n_eq + qp.tilt_rows
+        self._tilt_limit = qp.limits.tilt_rate_max
         n_eq, n_con = qp.n_eq, qp.A.shape[0]
         self._l = np.concatenate((np.zeros(n_eq), qp.l_in))
         self._u = np.concatenate((np.zeros(n_eq), qp.u_in))
@@ -211,6 +246,7 @@ class MPC(CueingAlgorithm):
         # Prediction step of each cycle of the horizon, to follow a plan cycle by cycle.
         self._cycle_step = np.repeat(np.arange(qp.n_blocks), qp.blocks)
         self._u_ws = np.zeros(self._n_u)  # warm start: last iterate's commands, shifted
+        self._s_ws = np.zeros(qp.n_slack)  # its slacks
         self._y = np.zeros(n_con)  # and its duals
         self._xe = np.zeros(qp.n_x - N_PLATFORM)
         self._r_prev = (0.0, 0.0)
@@ -224,17 +260,36 @@ class MPC(CueingAlgorithm):
 
         ``solver_failures``: cycles whose QP was not solved to tolerance (the shifted
         previous plan was used); ``braking_fallbacks``: cycles that fell back to braking;
-        ``projected_commands``: cycles whose command the hard-limit projection changed by
-        more than 1e-6; ``solver_iter_p50`` / ``solver_iter_max``: OSQP iterations.
+        ``projected_commands``: cycles whose command the projection changed by more than
+        1e-6; ``solver_iter_p50`` / ``solver_iter_max``: OSQP iterations. With
+        ``use_capped``, ``solver_capped``: cycles that applied the iterate at ``max_iter``.
+        With a tilt-rate limit, ``tilt_rate_clamps``: cycles whose roll rate the projection
+        moved into the tilt band by more than 1e-6 rad/s; ``tilt_rate_overrides``: cycles
+        the hard roll limits kept it outside the band.
         """
         iters = np.array(self._iters) if self._iters else np.zeros(1)
-        return {
+        out: dict[str, float | int] = {
             "solver_failures": self._failures,
             "braking_fallbacks": self._brakes,
             "projected_commands": self._projections,
             "solver_iter_p50": float(np.median(iters)),
             "solver_iter_max": int(iters.max()),
         }
+        if self.config.use_capped:
+            out["solver_capped"] = self._capped
+        if self.config.tilt_rate_max is not None:
+            out["tilt_rate_clamps"] = self._tilt_clamps
+            out["tilt_rate_overrides"] = self._tilt_overrides
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """The config, and ``honoured_limits``: the perceptual limits kept (none for the
+        free-tilt formulation)."""
+        out: dict[str, Any] = asdict(self.config)
+        limits = self.config.honoured_limits
+        if limits:
+            out["honoured_limits"] = limits
+        return out
 
     def step(self, inp: CueingInput) -> PlatformCommand:
         """Solve the QP of this cycle and return its first command, inside the limits."""
@@ -259,6 +314,10 @@ class MPC(CueingAlgorithm):
         if n < self._rows_wanted:  # fewer rows than the horizon: hold the last one
             ref[n + 1 :] = ref[n]
         p = np.concatenate(((s.y, s.v, s.phi), self._xe, (s.a, s.omega), ref.ravel()))
+        if qp.n_slack:
+            lo, hi = qp.tilt_bounds(ref[:, 1])
+            self._l[self._tilt_rows] = lo
+            self._u[self._tilt_rows] = hi
 
         if not p.any():
             # Zero state, reference and last command: q = 0 and zero right-hand sides, so
@@ -266,6 +325,7 @@ class MPC(CueingAlgorithm):
             # iterate would be 0 only to its tolerance) and restart the plan from rest.
             self._solved[:] = 0.0
             self._u_ws[:] = 0.0
+            self._s_ws[:] = 0.0
             self._y[:] = 0.0
             self._plan_age = 0
             return PlatformCommand(a=0.0, omega=0.0)
@@ -278,7 +338,7 @@ class MPC(CueingAlgorithm):
         # Warm start: the last iterate's commands, shifted, with the states they lead to
         # from the new state (so the dynamics hold exactly), and its shifted duals.
         u_ws = self._u_ws
-        z0 = np.concatenate((u_ws, qp.X_from_b @ b - qp.X_from_u @ u_ws))
+        z0 = np.concatenate((u_ws, qp.X_from_b @ b - qp.X_from_u @ u_ws, self._s_ws))
         solver = self._solver
         solver.update(q=qb[:n_var], l=self._l, u=self._u)
         solver.warm_start(x=z0, y=self._y)
@@ -288,9 +348,13 @@ class MPC(CueingAlgorithm):
         # Even an unconverged iterate is a better start for the next cycle than the old
         # plan: restarting from the old plan after a failure can fail for ever.
         self._u_ws = res.x[:n_u][shift.u_idx]
+        self._s_ws = res.x[self._n_ux :][shift.s_idx]
         self._y = res.y[shift.y_idx]
         limits, dt = self._limits, self._dt
-        if res.info.status_val == _SOLVED:
+        status = res.info.status_val
+        capped = self.config.use_capped and status in _CAPPED
+        if status == _SOLVED or capped:
+            self._capped += capped
             self._solved = res.x[:n_u].copy()
             self._plan_age = 0
             a, omega = float(self._solved[0]), float(self._solved[1])
@@ -305,9 +369,41 @@ class MPC(CueingAlgorithm):
             else:
                 self._brakes += 1
                 a, omega = brake(s, limits, dt), 0.0
-        a_p, w_p, feasible = project(a, omega, s, limits, dt)
+        tilt = self._tilt_limit
+        a_p, w_p, feasible = project(a, omega, s, limits, dt, inp.omega_v if tilt else None)
         if not feasible:
             self._brakes += 1
         if abs(a_p - a) > 1e-6 or abs(w_p - omega) > 1e-6:
             self._projections += 1
+        if tilt is not None:
+            if abs(w_p - omega) > 1e-6 and abs(omega - inp.omega_v) > tilt:
+                self._tilt_clamps += 1
+            if abs(w_p - inp.omega_v) > tilt:
+                self._tilt_overrides += 1
         return PlatformCommand(a=a_p, omega=w_p)
+
+
+FREE_TILT_CONFIG = MPCConfig(
+    tilt_rate_max=None,
+    block=0.096,
+    far_block=0.192,
+    max_iter=200,
+    use_capped=False,
+    check_termination=8,
+)
+"""The formulation without a tilt-rate bound, only ``|omega| <= 0.5 rad/s``, with the
+horizon and solver settings it was published with (96 / 192 ms blocks, at most 200
+iterations checked every 8, an unconverged solve follows the last plan): the ``mpc`` of
+mcabench 0.1, bit for bit."""
+
+
+class MPCFreeTilt(MPC):
+    """:class:`MPC` without the tilt-rate bound: the roll rate is limited only by
+    ``omega_max`` (0.5 rad/s), so tilt may be felt as roll. Kept to show what the
+    perceptual limit costs and gains; not on the default board."""
+
+    id: ClassVar[str] = "mpc-free-tilt"
+    preview_steps: int = FREE_TILT_CONFIG.preview_steps
+
+    def __init__(self, config: MPCConfig | None = None) -> None:
+        super().__init__(config or FREE_TILT_CONFIG)

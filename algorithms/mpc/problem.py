@@ -58,6 +58,10 @@ N_PLATFORM = 3
 N_U = 2
 """Inputs: sway acceleration a (m/s^2) and roll rate omega (rad/s)."""
 
+N_LIMIT_ROWS = 6
+"""Hard-limit rows per prediction step (a, omega, y, v, phi, stoppability); a step with a
+tilt-rate row has it after them."""
+
 
 @dataclass(frozen=True)
 class Limits:
@@ -73,6 +77,9 @@ class Limits:
         Roll angle (rad) and rate (rad/s).
     t_stop : float
         Stoppability horizon v_max / a_brake, s: |y + v t_stop| <= y_max.
+    tilt_rate_max : float or None
+        Bound on |omega - omega_ref|, rad/s (``None``: none). Softer than the others: where
+        it conflicts with them, they win.
     """
 
     y_max: float
@@ -81,6 +88,7 @@ class Limits:
     phi_max: float
     omega_max: float
     t_stop: float
+    tilt_rate_max: float | None = None
 
     @classmethod
     def of(cls, config: MPCConfig, workspace: Workspace) -> Limits:
@@ -99,6 +107,7 @@ class Limits:
             phi_max=tight(config.phi_max, workspace.phi_max),
             omega_max=tight(config.omega_max, workspace.omega_max),
             t_stop=v_max / a_brake,
+            tilt_rate_max=config.tilt_rate_max,
         )
 
 
@@ -151,6 +160,17 @@ class CueingQP:
         with ``b`` the dynamics right-hand side.
     Av, Bv : ndarray
         Vestibular model at ``dt`` in the coordinates of the error state ``xe``.
+    tilt_rows : ndarray of int
+        Inequality rows (indices into ``l_in``) that bound the tilt rate, one per prediction
+        step that carries one; their bounds depend on the reference and are filled in by
+        :meth:`tilt_bounds` every cycle (empty without a tilt-rate limit).
+    tilt_starts : ndarray of int
+        First cycle of each of those steps (for ``np.maximum.reduceat``); the last runs to
+        ``tilt_end``.
+    tilt_end : int
+        Cycle after the last one the tilt rows cover.
+    n_slack : int
+        Slack variables (one per tilt row), at the end of ``z``.
     limits : Limits
         Bounds the rows encode (and the controller's projection enforces).
     symbolic : dict
@@ -172,6 +192,10 @@ class CueingQP:
     X_from_u: FloatArray
     Av: FloatArray
     Bv: FloatArray
+    tilt_rows: NDArray[np.intp]
+    tilt_starts: NDArray[np.intp]
+    tilt_end: int
+    n_slack: int
     limits: Limits
     symbolic: dict[str, Any]
 
@@ -187,8 +211,27 @@ class CueingQP:
 
     @property
     def n_var(self) -> int:
-        """Decision variables, N (n_u + n_x)."""
-        return self.n_blocks * (N_U + self.n_x)
+        """Decision variables, N (n_u + n_x) plus the slacks."""
+        return self.n_blocks * (N_U + self.n_x) + self.n_slack
+
+    def tilt_bounds(self, omega_ref: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Bounds of the tilt rows for the reference roll rate of every cycle (H,), rad/s.
+
+        Step ``i``'s command, held over its cycles, must lie within ``tilt_rate_max`` of
+        every reference in them: ``[max(omega_ref) - r, min(omega_ref) + r]``. Where the
+        reference moves more than ``2 r`` within a step the band is empty; its midpoint is
+        then both bounds, the command the slack measures the least violation from.
+        """
+        r = self.limits.tilt_rate_max or 0.0
+        w = omega_ref[: self.tilt_end]
+        lo = np.maximum.reduceat(w, self.tilt_starts) - r
+        hi = np.minimum.reduceat(w, self.tilt_starts) + r
+        empty = lo > hi
+        if empty.any():
+            mid = 0.5 * (lo + hi)
+            lo = np.where(empty, mid, lo)
+            hi = np.where(empty, mid, hi)
+        return lo, hi
 
     @property
     def n_eq(self) -> int:
@@ -262,6 +305,12 @@ def build_qp(
 
     us: list[ca.SX] = []
     xs: list[ca.SX] = []
+    slacks: list[ca.SX] = []
+    tilt_rows: list[int] = []
+    tilt_starts: list[int] = []
+    n_tilt = 0
+    if limits.tilt_rate_max is not None:
+        n_tilt = len(blocks) if config.tilt_steps == 0 else min(config.tilt_steps, len(blocks))
     eq: list[ca.SX] = []
     ineq: list[ca.SX] = []
     lb: list[float] = []
@@ -294,11 +343,22 @@ def build_qp(
         ineq += [u[0], u[1], x_next[0], x_next[1], x_next[2], x_next[0] + limits.t_stop * x_next[1]]
         lb += [-limits.a_max, -limits.omega_max, -y_lim, -limits.v_max, -limits.phi_max, -y_lim]
         ub += [limits.a_max, limits.omega_max, y_lim, limits.v_max, limits.phi_max, y_lim]
+        if i < n_tilt:
+            # Soft tilt-rate row u_w - s_i in a band set from the reference each cycle; the
+            # slack's cost is per cycle of the step, like every other term.
+            slack = ca.SX.sym(f"s{i}")
+            slacks.append(slack)
+            cost += config.w_tilt * m * slack**2
+            tilt_rows.append(len(ineq))
+            tilt_starts.append(j - m)
+            ineq.append(u[1] - slack)
+            lb.append(-np.inf)
+            ub.append(np.inf)
         x, u_last = x_next, u
     xT = x[:N_PLATFORM]
     cost += ca.bilin(W_T, xT, xT)
 
-    z = ca.vertcat(*us, *xs)
+    z = ca.vertcat(*us, *xs, *slacks)
     g_eq = ca.vertcat(*eq)
     g_in = ca.vertcat(*ineq)
 
@@ -320,8 +380,9 @@ def build_qp(
     # (a few hundred rows), for dynamically consistent warm starts.
     n_u_all = N_U * len(blocks)
     Aeq_d = Aeq.toarray()
+    n_x_all = nx * len(blocks)
     X_from_b = scipy.linalg.solve_triangular(
-        Aeq_d[:, n_u_all:], np.eye(nx * len(blocks)), lower=True
+        Aeq_d[:, n_u_all : n_u_all + n_x_all], np.eye(n_x_all), lower=True
     )
     X_from_u = X_from_b @ Aeq_d[:, :n_u_all]
     P = sp.triu(Hm, format="csc")
@@ -351,6 +412,10 @@ def build_qp(
         X_from_u=X_from_u,
         Av=Av,
         Bv=Bv,
+        tilt_rows=np.array(tilt_rows, dtype=np.intp),
+        tilt_starts=np.array(tilt_starts, dtype=np.intp),
+        tilt_end=sum(blocks[:n_tilt]),
+        n_slack=len(slacks),
         limits=limits,
         symbolic=symbolic,
     )
@@ -378,6 +443,11 @@ def reference_solve(qp: CueingQP, p: FloatArray, solver: str = "ipopt") -> Float
     """
     s = qp.symbolic
     prob = {"x": s["z"], "p": s["p"], "f": s["f"], "g": s["g"]}
+    lbg, ubg = np.array(s["lbg"]), np.array(s["ubg"])
+    if qp.n_slack:  # the tilt rows' bounds come from the reference in p
+        omega_ref = np.asarray(p, dtype=np.float64)[qp.n_x + N_U :].reshape(-1, N_U)[:, 1]
+        rows = qp.n_eq + qp.tilt_rows
+        lbg[rows], ubg[rows] = qp.tilt_bounds(omega_ref)
     if solver == "ipopt":
         opts = {"ipopt.tol": 1e-12, "ipopt.print_level": 0, "print_time": False}
         fn = ca.nlpsol("reference", "ipopt", prob, opts)
@@ -385,7 +455,7 @@ def reference_solve(qp: CueingQP, p: FloatArray, solver: str = "ipopt") -> Float
         fn = ca.qpsol("reference", "qpoases", prob, {"printLevel": "none"})
     else:
         raise ValueError(f"unknown reference solver {solver!r}: use 'ipopt' or 'qpoases'")
-    sol = fn(p=p, lbg=s["lbg"], ubg=s["ubg"])
+    sol = fn(p=p, lbg=lbg, ubg=ubg)
     if not fn.stats()["success"]:
         raise RuntimeError(f"reference solver {solver} failed: {fn.stats()['return_status']}")
     return np.asarray(sol["x"], dtype=np.float64).ravel()

@@ -20,10 +20,12 @@ import casadi as ca  # noqa: E402
 
 from mcabench import PlatformState, Scenario, Workspace  # noqa: E402
 from mcabench.algorithms.mpc import (  # noqa: E402
+    FREE_TILT_CONFIG,
     MPC,
     CueingQP,
     Limits,
     MPCConfig,
+    MPCFreeTilt,
     build_qp,
     osqp_settings,
     project,
@@ -66,18 +68,20 @@ def _params(
     return qp.parameters(x0, (0.3, 0.01), ref)
 
 
+def _bounds(qp: CueingQP, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OSQP's l and u for parameters ``p``: dynamics, limits and the tilt band."""
+    b = (qp.M @ p)[qp.n_var :]
+    lo, hi = qp.l_in.copy(), qp.u_in.copy()
+    if qp.n_slack:
+        omega_ref = p[qp.n_x + 2 :].reshape(-1, 2)[:, 1]
+        lo[qp.tilt_rows], hi[qp.tilt_rows] = qp.tilt_bounds(omega_ref)
+    return np.concatenate((b, lo)), np.concatenate((b, hi))
+
+
 def _osqp(qp: CueingQP, p: np.ndarray, settings: dict[str, Any]) -> SimpleNamespace:
     qb = qp.M @ p
-    b = qb[qp.n_var :]
     solver = osqp.OSQP()
-    solver.setup(
-        qp.P,
-        qb[: qp.n_var],
-        qp.A,
-        np.concatenate((b, qp.l_in)),
-        np.concatenate((b, qp.u_in)),
-        **settings,
-    )
+    solver.setup(qp.P, qb[: qp.n_var], qp.A, *_bounds(qp, p), **settings)
     return solver.solve(raise_error=False)
 
 
@@ -94,8 +98,10 @@ def test_horizon_covers_the_lookahead_and_sizes_the_preview() -> None:
     blocks = cfg.blocks(DT)
     assert blocks[: cfg.lead_steps] == (1,) * cfg.lead_steps
     assert sum(blocks) * DT >= 2.4
-    assert MPC().preview_steps == sum(blocks) - 1 == 209
-    assert len(blocks) == 20  # 2 cycles, 10 blocks of 96 ms, 8 of 192 ms
+    assert MPC().preview_steps == sum(blocks) - 1 == 201
+    assert len(blocks) == 16  # 2 cycles, 8 blocks of 120 ms, 6 of 240 ms
+    free = FREE_TILT_CONFIG.blocks(DT)  # mcabench 0.1's: 2 cycles, 10 of 96 ms, 8 of 192 ms
+    assert MPCFreeTilt().preview_steps == sum(free) - 1 == 209 and len(free) == 20
 
 
 def test_prediction_cost_is_the_scoring_model_on_the_linear_tilt() -> None:
@@ -130,7 +136,7 @@ def test_prediction_cost_is_the_scoring_model_on_the_linear_tilt() -> None:
     # The states of the plan, from the exported dynamics.
     qb = qp.M @ p
     x = qp.X_from_b @ qb[qp.n_var :] - qp.X_from_u @ u.ravel()
-    z = np.concatenate((u.ravel(), x))
+    z = np.concatenate((u.ravel(), x, np.zeros(qp.n_slack)))  # zero slack costs nothing
     cost = _cost(qp)
     assert float(cost(z, p)) == pytest.approx(expected, rel=1e-9)
     # The exported matrices are the same quadratic: J(z) - J(0) = z'Pz/2 + q'z.
@@ -158,8 +164,9 @@ def test_osqp_matches_the_reference_solver(
     qp = _qp(workspace)
     p = _params(qp, platform, f_amp)
     z_ref = reference_solve(qp, p, "ipopt")
+    lo, hi = (bound[qp.n_eq :] for bound in _bounds(qp, p))
     a_in = qp.A[qp.n_eq :] @ z_ref
-    active = np.sum((a_in > qp.u_in - 1e-6) | (a_in < qp.l_in + 1e-6))
+    active = np.sum((a_in > hi - 1e-6) | (a_in < lo + 1e-6))
     assert active >= active_min
     # OSQP on the exported matrices, solved tightly, is the reference solution.
     tight = _osqp(qp, p, {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000, "verbose": False})
@@ -269,8 +276,9 @@ def test_an_impossible_reference_stays_inside(preview: str) -> None:
 class _FailsAfter:
     """An OSQP stand-in that reports every solve after the first ``n_ok`` as unconverged."""
 
-    def __init__(self, solver: Any, n_ok: int) -> None:
+    def __init__(self, solver: Any, n_ok: int, status: int) -> None:
         self._solver, self._n_ok, self.calls = solver, n_ok, 0
+        self.status = status
 
     def update(self, **kwargs: Any) -> None:
         self._solver.update(**kwargs)
@@ -282,14 +290,20 @@ class _FailsAfter:
         res = self._solver.solve(raise_error=raise_error)
         self.calls += 1
         if self.calls > self._n_ok:
-            res.info.status_val = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+            res.info.status_val = self.status
         return res
 
 
 class _FailingMPC(MPC):
+    status = int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE)
+
     def reset(self, *, setup: CueingSetup) -> None:
         super().reset(setup=setup)
-        self._solver = self.stub = _FailsAfter(self._solver, n_ok=300)
+        self._solver = self.stub = _FailsAfter(self._solver, n_ok=300, status=self.status)
+
+
+class _CappedMPC(_FailingMPC):
+    status = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
 
 
 def test_solver_failures_follow_the_last_plan_then_brake(dlc: Scenario) -> None:
@@ -300,10 +314,24 @@ def test_solver_failures_follow_the_last_plan_then_brake(dlc: Scenario) -> None:
     assert m is not None
     failures = alg.stub.calls - 300
     assert m["solver_failures"] == failures > 1000
-    # The last plan covers 210 cycles; from the 210th failure on, the platform brakes.
+    # The last plan covers 202 cycles; from the 202nd failure on, the platform brakes.
     n_cycles = sum(MPCConfig().blocks(DT))
     assert m["braking_fallbacks"] == failures - (n_cycles - 1)
     assert abs(row.trajectory.platform.v[-1]) < 1e-3
+
+
+def test_an_iterate_at_the_iteration_cap_is_applied_and_counted(dlc: Scenario) -> None:
+    # With use_capped (the default), a solve stopped at max_iter is no failure: its
+    # iterate, projected, is the command, so the platform does not brake.
+    alg = _CappedMPC()
+    row = run(alg, dlc, preview="oracle")
+    _check_limits(row, Workspace())
+    m = row.metrics
+    assert m is not None
+    assert m["solver_capped"] == alg.stub.calls - 300 > 1000
+    assert m["solver_failures"] == m["braking_fallbacks"] == 0
+    free = _CappedMPC(MPCConfig(use_capped=False))  # the same status is a failure there
+    assert run(free, dlc, preview="oracle").metrics["solver_failures"] > 1000
 
 
 def test_zero_reference_gives_exactly_zero_motion() -> None:
@@ -322,8 +350,14 @@ def test_oracle_preview_beats_the_washout_and_the_held_preview(dlc: Scenario) ->
     assert oracle is not None and hold is not None and washout is not None
     assert oracle["sensed_f_rmse"] < 0.2 * washout["sensed_f_rmse"]
     assert oracle["sensed_f_rmse"] < 0.5 * hold["sensed_f_rmse"]
-    assert oracle["tuning_cost"] < hold["tuning_cost"] < washout["tuning_cost"]
+    assert oracle["tuning_cost"] < hold["tuning_cost"]
+    assert oracle["tuning_cost"] < washout["tuning_cost"]
     assert oracle["solver_failures"] == hold["solver_failures"] == 0
+    # Held preview with the tilt rate at 3 deg/s: a force believed to last 2.5 s can no
+    # longer be made by a fast tilt, and the sensed force is worse than the washout's.
+    free_hold = run(MPCFreeTilt(), dlc, preview="hold").metrics
+    assert free_hold is not None
+    assert free_hold["tuning_cost"] < washout["tuning_cost"] < hold["tuning_cost"]
 
 
 # -- configuration and packaging ----------------------------------------------------------

@@ -4,7 +4,8 @@ Run the timings with ``pytest tests/benchmarks --benchmark-enable``; in the norm
 (benchmarks disabled) each case still runs once and checks the command it returns. With
 timings on, each case also records its p99 over the rounds (``extra_info["p99_us"]``, in the
 ``--benchmark-json`` file) and the session ends with a table of them: pytest-benchmark's own
-columns stop at the maximum, and the 12 ms cycle is a bound on the tail.
+columns stop at the maximum, and the 12 ms cycle is a bound on the tail. The closed-loop
+cases time every step of one whole run (one round) instead of one fixed input.
 """
 
 from __future__ import annotations
@@ -17,8 +18,13 @@ import pytest
 
 from mcabench import CueingInput, PlatformCommand, PlatformState, Scenario
 from mcabench.checks import instance_for_checks
-from mcabench.registry import algorithm_class, algorithm_entries
-from mcabench.runner import RunConfig, make_setup
+from mcabench.registry import (
+    algorithm_class,
+    algorithm_entries,
+    make_algorithm,
+    scenario_generator,
+)
+from mcabench.runner import RunConfig, make_setup, simulate
 
 IDS = [e.id for e in algorithm_entries().values() if e.builtin]
 
@@ -43,3 +49,34 @@ def test_step(benchmark: Any, alg_id: str) -> None:
         benchmark.extra_info["p99_us"] = round(float(np.percentile(durations_s, 99)) * 1e6, 3)
     assert isinstance(cmd, PlatformCommand)
     assert math.isfinite(cmd.a) and math.isfinite(cmd.omega)
+
+
+CLOSED_LOOP = [
+    (alg_id, scenario_id, preview)
+    for alg_id in ("mpc", "mpc-free-tilt")
+    for scenario_id in ("iso3888-1-dlc", "lane-change-random", "iso3888-2-lc", "slalom")
+    for preview in ("oracle", "hold")
+]
+
+
+@pytest.mark.parametrize(("alg_id", "scenario_id", "preview"), CLOSED_LOOP)
+def test_closed_loop_step_tail(benchmark: Any, alg_id: str, scenario_id: str, preview: str) -> None:
+    """Step time over a whole closed-loop run, where the solver's work follows the
+    manoeuvre: the harsh ones (ISO 3888-2 at 12 m/s, slalom at 14 m/s) keep constraints
+    active. Records the run's wall and CPU p99 (us) in ``extra_info``."""
+    alg = make_algorithm(alg_id)
+    scenario = scenario_generator(scenario_id).generate(seed=0, dt=0.012)
+    setup = make_setup(alg, scenario, preview=preview, config=RunConfig())
+    traj = benchmark.pedantic(
+        simulate, args=(alg, scenario, setup), kwargs={"warmup_steps": 10}, rounds=1
+    )
+    timed = traj.latency_ns[traj.warmup_steps :]
+    cpu = traj.cpu_ns[traj.warmup_steps :]
+    if benchmark.stats is not None:
+        benchmark.extra_info["p99_us"] = round(float(np.percentile(timed, 99)) / 1e3, 3)
+        benchmark.extra_info["cpu_p99_us"] = round(float(np.percentile(cpu, 99)) / 1e3, 3)
+    # The solver's work per step is bounded by its iteration cap, whatever the manoeuvre.
+    counters = alg.run_metrics()
+    assert counters["solver_iter_max"] <= alg.config.max_iter  # type: ignore[attr-defined]
+    assert counters["braking_fallbacks"] == 0
+    assert len(timed) == scenario.n_steps - 10

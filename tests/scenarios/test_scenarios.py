@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from mcabench import Scenario, ScenarioGenerator
-
 from mcabench.constants import GRAVITY
 from mcabench.scenarios import BUILTIN_SCENARIOS
 from mcabench.scenarios.driver import DriverParams, ReferencePath, drive

@@ -1,0 +1,92 @@
+"""The seed paper's comparison as a :class:`~mcabench.reproduce.Reproduction`.
+
+Scheidel et al. 2024 (REFERENCE.md §3) validate their PPO motion cueing against a classical
+washout whose filter parameters were optimised for the one validation run, an ISO 3888-1
+double lane change at 10 m/s. Their Table (sensed RMS errors and Pearson coefficients) and
+their text (maximum sway, false cues) make the six claims below; ``mcabench reproduce
+scheidel2024`` re-runs them with ``ppo`` against ``optimised-washout`` on ``iso3888-1-dlc``.
+"""
+
+from __future__ import annotations
+
+from mcabench.reproduce import Claim, Reproduction
+
+TABLE = "Table 'Comparison of the metrics of both MCAs'"
+TEXT = "Section 'Validation' (text and figures)"
+
+SCHEIDEL2024 = Reproduction(
+    name="scheidel2024",
+    title=(
+        'Scheidel et al., "A deep reinforcement learning based motion cueing algorithm '
+        'for vehicle driving simulation", IEEE Transactions on Vehicular Technology, 2024 '
+        "(arXiv 2304.07600)"
+    ),
+    subject="ppo",
+    baseline="optimised-washout",
+    scenario="iso3888-1-dlc",
+    claims=(
+        Claim(
+            metric="sensed_f_rmse",
+            statement="sensed translational RMS error is lower",
+            direction="lower",
+            paper_subject=0.289,
+            paper_baseline=0.469,
+            unit="m/s^2",
+            source=TABLE,
+        ),
+        Claim(
+            metric="sensed_omega_rmse_deg_s",
+            statement=(
+                "sensed rotational RMS error is higher (more tilt coordination), below the "
+                "perception threshold"
+            ),
+            direction="higher",
+            paper_subject=1.226,
+            paper_baseline=0.776,
+            unit="deg/s",
+            source=TABLE,
+        ),
+        Claim(
+            metric="sensed_f_pearson",
+            statement="translational correlation coefficient is higher",
+            direction="higher",
+            paper_subject=0.990,
+            paper_baseline=0.715,
+            source=TABLE,
+        ),
+        Claim(
+            metric="sensed_omega_pearson",
+            statement="rotational correlation coefficient is higher",
+            direction="higher",
+            paper_subject=0.860,
+            paper_baseline=0.623,
+            source=TABLE,
+        ),
+        Claim(
+            metric="max_abs_y",
+            statement="maximum sway displacement is lower",
+            direction="lower",
+            paper_subject=0.62,
+            paper_baseline=0.96,
+            unit="m",
+            source=TEXT,
+        ),
+        Claim(
+            metric="false_cue_fraction",
+            statement="false cues are reduced (the paper: 'successfully eliminated')",
+            direction="lower",
+            source=TEXT + "; no number given",
+        ),
+    ),
+    notes=(
+        "The paper's vehicle data (DLR ROboMObil, Modelica) are not public: mcabench drives "
+        "the ISO 3888-1 track with its own single-track model and pure-pursuit driver, so "
+        "absolute values differ and the orderings are what is tested.",
+        "Sensed signals use mcabench's default vestibular preset (telban2005), the model "
+        "the paper cites; the paper prints another form (REFERENCE.md §2).",
+        "The paper gives no number for false cues; mcabench counts the share of steps "
+        "whose sensed simulator force is perceptible (> 0.17 m/s^2) and points against "
+        "the sensed vehicle force (docs/metrics.md).",
+    ),
+)
+"""``ppo`` against ``optimised-washout`` on ``iso3888-1-dlc``, seed 0."""

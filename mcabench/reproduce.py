@@ -1,0 +1,350 @@
+"""Reproduction reports: a paper's comparison re-run on mcabench, claim by claim.
+
+A :class:`Reproduction` names two algorithms by id (the paper's subject and the baseline it
+was compared against), a scenario id and the paper's claims; :func:`reproduce` runs both
+rows with the shared runner and writes ``reproduction.md`` and ``reproduction.json``: for
+each claim the paper's two values, ours, both ratios (subject over baseline) and whether
+the claim's ordering holds here. Specifications live with their algorithms and are found
+by import string in :data:`REPRODUCTIONS`, as the algorithm registry finds classes: the
+framework knows algorithms only by id.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import traceback
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from mcabench import __version__
+from mcabench.registry import make_algorithm, scenario_generator
+from mcabench.runner import RunConfig, RunResult, run
+from mcabench.types import PreviewMode, Scenario
+
+Direction = Literal["lower", "higher"]
+
+REPRODUCTIONS: dict[str, str] = {
+    "scheidel2024": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024",
+}
+"""Known reproductions: name -> ``"module:attribute"`` of its :class:`Reproduction`."""
+
+CONTEXT_METRICS: tuple[str, ...] = (
+    "tuning_cost",
+    "sensed_f_gain",
+    "sensed_f_excess_rmse",
+    "sensed_omega_excess_rmse_deg_s",
+    "paper_reward",
+    "omega_cue_perceptible",
+    "tilt_rate_over_limit_fraction",
+    "workspace_violations",
+)
+"""Metrics reported beside the claims for both rows, to read them by."""
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One statement of a paper comparing its subject with its baseline on one metric.
+
+    Attributes
+    ----------
+    metric : str
+        Name of a row metric (docs/metrics.md).
+    statement : str
+        The claim in words, as the paper makes it.
+    direction : {"lower", "higher"}
+        The claim holds when the subject's value is lower (higher) than the baseline's.
+    paper_subject, paper_baseline : float or None
+        The paper's values for the subject and the baseline (``None`` where the paper
+        states the claim without a number).
+    unit : str
+        Unit of the metric, for the report.
+    source : str
+        Where in the paper the claim is made (table, section, figure).
+    """
+
+    metric: str
+    statement: str
+    direction: Direction
+    paper_subject: float | None = None
+    paper_baseline: float | None = None
+    unit: str = ""
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.direction not in ("lower", "higher"):
+            raise ValueError(f"Claim.direction must be 'lower' or 'higher', got {self.direction!r}")
+
+    def holds(self, subject: float | None, baseline: float | None) -> bool | None:
+        """Whether ``subject`` vs ``baseline`` is ordered as claimed (``None`` if either
+        value is missing or not finite). Equal values do not hold."""
+        if subject is None or baseline is None:
+            return None
+        if not (math.isfinite(subject) and math.isfinite(baseline)):
+            return None
+        return subject < baseline if self.direction == "lower" else subject > baseline
+
+    @property
+    def holds_in_paper(self) -> bool | None:
+        """Whether the paper's own numbers are ordered as claimed (``None`` without them)."""
+        return self.holds(self.paper_subject, self.paper_baseline)
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """A paper's comparison: what ran against what, on which scenario, claiming what.
+
+    Attributes
+    ----------
+    name : str
+        Key in :data:`REPRODUCTIONS`.
+    title : str
+        Citation of the paper.
+    subject, baseline : str
+        Algorithm ids: the paper's method and the one it was compared against.
+    scenario : str
+        Scenario id.
+    claims : tuple of Claim
+        The claims of the paper's table and text.
+    seed : int
+        Scenario seed.
+    preview : {"oracle", "hold", "none"}
+        Preview mode for algorithms that ask for one.
+    notes : tuple of str
+        What differs from the paper's set-up, stated in the report.
+    """
+
+    name: str
+    title: str
+    subject: str
+    baseline: str
+    scenario: str
+    claims: tuple[Claim, ...]
+    seed: int = 0
+    preview: PreviewMode = "oracle"
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class ClaimResult:
+    """A claim with our values (``None`` where a row has no such number)."""
+
+    claim: Claim
+    ours_subject: float | None
+    ours_baseline: float | None
+
+    @property
+    def holds(self) -> bool | None:
+        """Whether the claim holds on our rows."""
+        return self.claim.holds(self.ours_subject, self.ours_baseline)
+
+    @property
+    def ours_ratio(self) -> float | None:
+        """Our subject over our baseline."""
+        return _ratio(self.ours_subject, self.ours_baseline)
+
+    @property
+    def paper_ratio(self) -> float | None:
+        """The paper's subject over its baseline."""
+        return _ratio(self.claim.paper_subject, self.claim.paper_baseline)
+
+    def to_json(self) -> dict[str, Any]:
+        """The claim, the numbers and the verdicts."""
+        return {
+            **asdict(self.claim),
+            "paper_ratio": self.paper_ratio,
+            "holds_in_paper": self.claim.holds_in_paper,
+            "ours_subject": self.ours_subject,
+            "ours_baseline": self.ours_baseline,
+            "ours_ratio": self.ours_ratio,
+            "holds": self.holds,
+        }
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or b == 0 or not (math.isfinite(a) and math.isfinite(b)):
+        return None
+    return a / b
+
+
+def _number(metrics: Mapping[str, Any] | None, name: str) -> float | None:
+    value = None if metrics is None else metrics.get(name)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value)
+
+
+def evaluate(
+    reproduction: Reproduction,
+    subject: Mapping[str, Any] | None,
+    baseline: Mapping[str, Any] | None,
+) -> list[ClaimResult]:
+    """Each claim of ``reproduction`` on the metrics of our two rows."""
+    return [
+        ClaimResult(c, _number(subject, c.metric), _number(baseline, c.metric))
+        for c in reproduction.claims
+    ]
+
+
+def load(name: str) -> Reproduction:
+    """The :class:`Reproduction` registered as ``name``.
+
+    Raises
+    ------
+    KeyError
+        If ``name`` is not in :data:`REPRODUCTIONS` (the message lists the known ones).
+    """
+    try:
+        target = REPRODUCTIONS[name]
+    except KeyError:
+        known = ", ".join(sorted(REPRODUCTIONS))
+        raise KeyError(f"unknown reproduction {name!r}; known: {known}") from None
+    module, _, attribute = target.partition(":")
+    spec = getattr(importlib.import_module(module), attribute)
+    if not isinstance(spec, Reproduction):
+        raise TypeError(f"{target} is a {type(spec).__name__}, not a Reproduction")
+    return spec
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    if x is None:
+        return "-"
+    if float(x).is_integer() and abs(x) >= 1:
+        return str(int(x))
+    return f"{x:.1f}" if abs(x) >= 100 else f"{x:.{digits}f}"
+
+
+def _verdict(h: bool | None) -> str:
+    return "n/a" if h is None else ("yes" if h else "no")
+
+
+def report_markdown(
+    reproduction: Reproduction, rows: Mapping[str, RunResult], results: list[ClaimResult]
+) -> str:
+    """The report as Markdown: set-up, one line per claim, the context metrics, notes."""
+    r = reproduction
+    subj, base = rows["subject"], rows["baseline"]
+    lines = [
+        f"# Reproduction: {r.name}",
+        "",
+        f"{r.title}",
+        "",
+        f"Subject `{r.subject}` against baseline `{r.baseline}` on `{r.scenario}` (seed "
+        f"{r.seed}, preview {subj.preview} / {base.preview}); row status {subj.status} / "
+        f"{base.status}; mcabench {__version__}.",
+        "",
+        "| claim | metric | paper subject | paper baseline | paper ratio | ours subject "
+        "| ours baseline | ours ratio | holds in paper | holds here |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for res in results:
+        c = res.claim
+        unit = f" ({c.unit})" if c.unit else ""
+        lines.append(
+            f"| {c.statement} | `{c.metric}`{unit} | {_fmt(c.paper_subject)} | "
+            f"{_fmt(c.paper_baseline)} | {_fmt(res.paper_ratio, 2)} | {_fmt(res.ours_subject)} "
+            f"| {_fmt(res.ours_baseline)} | {_fmt(res.ours_ratio, 2)} | "
+            f"{_verdict(c.holds_in_paper)} | {_verdict(res.holds)} |"
+        )
+    held = sum(1 for res in results if res.holds)
+    lines += ["", f"{held} of {len(results)} claims hold here.", "", "## Context", ""]
+    lines += [
+        f"| metric | `{r.subject}` | `{r.baseline}` |",
+        "|---|---|---|",
+    ]
+    for name in CONTEXT_METRICS:
+        lines.append(
+            f"| `{name}` | {_fmt(_number(subj.metrics, name))} | "
+            f"{_fmt(_number(base.metrics, name))} |"
+        )
+    perceptible = _number(subj.metrics, "omega_cue_perceptible")
+    if perceptible == 0.0:
+        lines += [
+            "",
+            "The vehicle's sensed roll rate never exceeds the 3 deg/s threshold on this "
+            "scenario (`omega_cue_perceptible` = 0): the rotational metrics compare motion "
+            "the driver does not perceive.",
+        ]
+    if r.notes:
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in r.notes]
+    for role, row in (("subject", subj), ("baseline", base)):
+        if row.status != "ok":
+            lines += ["", f"The {role} row is {row.status}: {row.error}"]
+    return "\n".join(lines) + "\n"
+
+
+def _row(
+    alg_id: str, scenario: Scenario, reproduction: Reproduction, config: RunConfig | None
+) -> RunResult:
+    """The runner's row, or a ``failed`` row when the algorithm cannot even be set up (a
+    report with one row missing still says what was measured)."""
+    try:
+        return run(
+            make_algorithm(alg_id),
+            scenario,
+            preview=reproduction.preview,
+            config=config,
+            seed=reproduction.seed,
+        )
+    except Exception as exc:  # the algorithm's fault, reported in its row
+        return RunResult(
+            algorithm=alg_id,
+            algorithm_version="",
+            scenario=scenario.name,
+            scenario_hash=scenario.content_hash(),
+            seed=reproduction.seed,
+            preview=reproduction.preview,
+            status="failed",
+            error=f"{type(exc).__name__}: {exc}".splitlines()[0],
+            traceback=traceback.format_exc(),
+        )
+
+
+def reproduce(reproduction: Reproduction, out: Path, *, config: RunConfig | None = None) -> Path:
+    """Run both rows of ``reproduction`` and write the report into the folder ``out``.
+
+    Returns
+    -------
+    Path
+        ``out / "reproduction.md"`` (``reproduction.json`` lies beside it).
+    """
+    scenario = scenario_generator(reproduction.scenario).generate(
+        seed=reproduction.seed, dt=(config or RunConfig()).dt
+    )
+    rows = {
+        role: _row(alg_id, scenario, reproduction, config)
+        for role, alg_id in (("subject", reproduction.subject), ("baseline", reproduction.baseline))
+    }
+    results = evaluate(reproduction, rows["subject"].metrics, rows["baseline"].metrics)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {
+        "name": reproduction.name,
+        "title": reproduction.title,
+        "subject": reproduction.subject,
+        "baseline": reproduction.baseline,
+        "scenario": reproduction.scenario,
+        "scenario_hash": scenario.content_hash(),
+        "seed": reproduction.seed,
+        "mcabench_version": __version__,
+        "claims": [res.to_json() for res in results],
+        "claims_held": sum(1 for res in results if res.holds),
+        "rows": {role: row.to_json() for role, row in rows.items()},
+        "notes": list(reproduction.notes),
+    }
+    (out / "reproduction.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    md = out / "reproduction.md"
+    md.write_text(report_markdown(reproduction, rows, results))
+    return md
+
+
+def run_reproduction(name: str, out: Path) -> Path:
+    """Run the reproduction registered as ``name`` into ``out``; returns the .md path."""
+    return reproduce(load(name), Path(out))
+
+
+def known_reproductions() -> list[str]:
+    """Names :func:`run_reproduction` accepts."""
+    return sorted(REPRODUCTIONS)

@@ -29,7 +29,7 @@ sensed_f_gain                  RMS of the sensed simulator f_y over RMS of the s
 sensed_f_excess_rmse           RMS of max(|sensed f error| - 0.17 m/s^2, 0), m/s^2: only
                                the part of the error beyond the perception threshold
 sensed_omega_excess_rmse_deg_s the same for roll rate beyond 3 deg/s, deg/s
-paper_reward                   the seed MDP's reward (REFERENCE.md §3) summed over the run,
+paper_reward                   the seed MDP's reward (Scheidel et al. 2024) summed over the run,
                                from the raw signals of the trajectory (:func:`paper_reward`)
 omega_cue_perceptible          share of steps where the vehicle's sensed roll rate is above
                                3 deg/s (0: the rotational metrics score imperceptible motion)
@@ -96,7 +96,7 @@ TILT_RATE_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class PaperReward:
-    """The seed paper's reward R_t (Scheidel et al. 2024, REFERENCE.md §3), as printed.
+    """The seed paper's reward R_t (Scheidel et al., IEEE TVT 2024), as printed.
 
     ``R_t = 1 - r_f - r_w - r_F - r_x - r_ws,x - r_ws,phi`` with ``r_f = w_f |f_m - f_v|``,
     ``r_w = w_omega |w_m - w_v|`` only where that exceeds ``omega_tolerance``, ``r_F =

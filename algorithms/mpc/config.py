@@ -72,7 +72,7 @@ class MPCConfig:
     a_brake : float
         Deceleration the stoppability condition reserves, m/s^2 (<= ``a_max``). The
         condition |y + v t_stop| <= y_max with t_stop = v_max / a_brake keeps the platform
-        able to brake before its limit (REFERENCE.md §7).
+        able to brake before its limit (docs/algorithms/mpc.md).
     y_margin : float
         Sway position margin of the predicted path after the lead steps, m: covers the
         motion between prediction nodes of a long block.

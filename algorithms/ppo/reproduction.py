@@ -1,6 +1,6 @@
 """The seed paper's comparison as a :class:`~mcabench.reproduce.Reproduction`.
 
-Scheidel et al. 2024 (REFERENCE.md §3) validate their PPO motion cueing against a classical
+Scheidel et al. (IEEE TVT 2024) validate their PPO motion cueing against a classical
 washout whose filter parameters were optimised for the one validation run, an ISO 3888-1
 double lane change at 10 m/s. Their Table (sensed RMS errors and Pearson coefficients) and
 their text (maximum sway, false cues) make the six claims below; ``mcabench reproduce
@@ -83,7 +83,8 @@ SCHEIDEL2024 = Reproduction(
         "the ISO 3888-1 track with its own single-track model and pure-pursuit driver, so "
         "absolute values differ and the orderings are what is tested.",
         "Sensed signals use mcabench's default vestibular preset (telban2005), the model "
-        "the paper cites; the paper prints another form (REFERENCE.md §2).",
+        "the paper cites; the paper prints another form (preset scheidel2024-printed, "
+        "docs/metrics.md).",
         "The paper gives no number for false cues; mcabench counts the share of steps "
         "whose sensed simulator force is perceptible (> 0.17 m/s^2) and points against "
         "the sensed vehicle force (docs/metrics.md).",

@@ -239,7 +239,7 @@ def _check_limits(row: RunResult, workspace: Workspace) -> None:
     assert np.max(np.abs(p.a)) <= a_max
     assert np.max(np.abs(p.phi)) <= min(cfg.phi_max, workspace.phi_max)
     assert np.max(np.abs(p.omega)) <= min(cfg.omega_max, workspace.omega_max or math.inf)
-    # Stoppability (REFERENCE.md §7): moving outwards, braking at a_brake stops in time.
+    # Stoppability: moving outwards, braking at a_brake stops in time.
     a_brake = min(cfg.a_brake, a_max)
     outward = np.sign(p.v) == np.sign(p.y)
     room = workspace.y_max - np.abs(p.y)

@@ -35,9 +35,9 @@ RUNS = [("iso3888-1-dlc", 0)] + [("lane-change-random", s) for s in range(5)]
 TIMING = {"step_latency_us", "step_cpu_us", "deadline_misses"}
 
 PUBLISHED_TABLE = {
-    # REFERENCE.md §4, typical car-simulator values of the classical washout: scale 0.5-1
-    # (for both of mcabench's scales), wn 1-2.5 rad/s, zeta 0.7-1, wb 0.1-0.5 rad/s,
-    # wLP 2-5 rad/s, wr 1-2.5 rad/s; zetaLP 1 (fixed).
+    # Reid & Nahon 1985 / Nahon & Reid 1990, typical car-simulator values of the classical
+    # washout: scale 0.5-1 (for both of mcabench's scales), wn 1-2.5 rad/s, zeta 0.7-1,
+    # wb 0.1-0.5 rad/s, wLP 2-5 rad/s, wr 1-2.5 rad/s; zetaLP 1 (fixed).
     "k_hp": (0.5, 1.0),
     "hp_wn": (1.0, 2.5),
     "hp_zeta": (0.7, 1.0),

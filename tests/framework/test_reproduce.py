@@ -74,7 +74,7 @@ def test_known_reproductions_resolve_to_specs() -> None:
         "iso3888-1-dlc",
     )
     by_metric = {c.metric: c for c in spec.claims}
-    # The paper's Table (REFERENCE.md §3) and the text's maximum sway.
+    # The paper's Table and the text's maximum sway.
     assert by_metric["sensed_f_rmse"].paper_subject == 0.289
     assert by_metric["sensed_f_rmse"].paper_baseline == 0.469
     assert by_metric["sensed_omega_rmse_deg_s"].direction == "higher"

@@ -1,4 +1,5 @@
-"""The vestibular models against scipy/python-control oracles and REFERENCE.md §2 numbers."""
+"""The vestibular models against scipy/python-control oracles and published magnitudes
+(Telban & Cardullo 2005)."""
 
 from __future__ import annotations
 

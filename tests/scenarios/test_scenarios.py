@@ -32,7 +32,7 @@ from mcabench.scenarios.vehicle import SingleTrackRollModel, VehicleParams
 
 P = VehicleParams()
 
-# Hand-evaluated from REFERENCE.md §6 parameters (m 1500, l_f 1.2, l_r 1.5, C_f 90e3,
+# Hand-evaluated from the vehicle's parameters (m 1500, l_f 1.2, l_r 1.5, C_f 90e3,
 # C_r 110e3, m_s 1300, h 0.5, k_phi 80e3, c_phi 5e3, I_xx 500).
 K_US = 1500 / 2.7 * (1.5 / 90e3 - 1.2 / 110e3)  # understeer gradient, rad/(m/s^2)
 ROLL_GRADIENT = 1300 * 0.5 / (80e3 - 1300 * GRAVITY * 0.5)  # rad/(m/s^2)
@@ -44,7 +44,7 @@ ROLL_GRADIENT = 1300 * 0.5 / (80e3 - 1300 * GRAVITY * 0.5)  # rad/(m/s^2)
 def test_parameter_oracles() -> None:
     assert P.understeer_gradient == pytest.approx(K_US, rel=1e-12)
     assert K_US == pytest.approx(3.1987e-3, rel=1e-4)  # understeer: K > 0
-    # ~5 deg/g, ~1.5 Hz, damping ~0.3 (REFERENCE.md §6)
+    # ~5 deg/g, ~1.5 Hz, damping ~0.3 (the passenger car of docs/scenarios.md)
     assert math.degrees(P.roll_gradient * GRAVITY) == pytest.approx(4.962, abs=1e-3)
     assert P.roll_natural_frequency / (2 * math.pi) == pytest.approx(1.503, abs=1e-3)
     assert P.roll_damping_ratio == pytest.approx(0.321, abs=1e-3)

@@ -363,22 +363,17 @@ class Iso3888DoubleLaneChange(ScenarioGenerator):
         """
         del seed
         traj = dlc_trajectory()
-        sampled = traj.sample(dt)
         track = Iso3888Track()
-        return Scenario(
-            name=self.id,
-            dt=dt,
-            f_v=sampled["f_y"],
-            omega_v=sampled["omega_x"],
-            seed=None,
-            provenance={
+        return traj.to_scenario(
+            self.id,
+            dt,
+            {
                 "generator": "mcabench.scenarios.iso3888:ISO3888_DLC",
                 "speed_m_s": DLC_SPEED,
                 "lead_in_m": LEAD_IN,
                 "run_out_s": RUN_OUT_TIME,
                 "track": track.to_dict(),
                 "path": "lane centres joined by quintic smoothsteps across sections 2 and 4",
-                "vehicle": traj.params.to_dict(),
                 "driver": {"model": "pure pursuit", **DriverParams().to_dict()},
                 "internal_step_s": INTERNAL_STEP,
                 "sampling": "linear interpolation of the internal run at t = k dt",

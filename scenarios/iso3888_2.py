@@ -113,14 +113,10 @@ class Iso3888ObstacleAvoidance(ScenarioGenerator):
         ignored), by linear interpolation of the 1 ms run."""
         del seed
         traj = lc_trajectory()
-        sampled = traj.sample(dt)
-        return Scenario(
-            name=self.id,
-            dt=dt,
-            f_v=sampled["f_y"],
-            omega_v=sampled["omega_x"],
-            seed=None,
-            provenance={
+        return traj.to_scenario(
+            self.id,
+            dt,
+            {
                 "generator": "mcabench.scenarios.iso3888_2:ISO3888_2_LC",
                 "standard": "ISO 3888-2:2011 Table 1",
                 "section_lengths_m": list(SECTION_LENGTHS),
@@ -128,7 +124,6 @@ class Iso3888ObstacleAvoidance(ScenarioGenerator):
                 "speed_m_s": LC_SPEED,
                 "lead_in_m": LEAD_IN,
                 "run_out_s": RUN_OUT_TIME,
-                "vehicle": traj.params.to_dict(),
                 "driver": {"model": "pure pursuit", **DRIVER.to_dict()},
                 "internal_step_s": INTERNAL_STEP,
             },

@@ -88,14 +88,10 @@ class Slalom(ScenarioGenerator):
         ignored), by linear interpolation of the 1 ms run."""
         del seed
         traj = slalom_trajectory()
-        sampled = traj.sample(dt)
-        return Scenario(
-            name=self.id,
-            dt=dt,
-            f_v=sampled["f_y"],
-            omega_v=sampled["omega_x"],
-            seed=None,
-            provenance={
+        return traj.to_scenario(
+            self.id,
+            dt,
+            {
                 "generator": "mcabench.scenarios.slalom:SLALOM",
                 "speed_m_s": SLALOM_SPEED,
                 "cone_spacing_m": CONE_SPACING,
@@ -103,7 +99,6 @@ class Slalom(ScenarioGenerator):
                 "path_amplitude_m": PATH_AMPLITUDE,
                 "lead_in_m": LEAD_IN,
                 "run_out_s": RUN_OUT_TIME,
-                "vehicle": traj.params.to_dict(),
                 "driver": {"model": "pure pursuit", **DriverParams().to_dict()},
                 "internal_step_s": INTERNAL_STEP,
             },

@@ -39,6 +39,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from mcabench.constants import GRAVITY
+from mcabench.types import Scenario
 
 __all__ = [
     "STATE_NAMES",
@@ -350,6 +351,19 @@ class VehicleTrajectory:
     def step(self) -> float:
         """Internal step, s."""
         return float(self.t[1] - self.t[0])
+
+    def to_scenario(self, name: str, dt: float, provenance: dict[str, Any]) -> Scenario:
+        """The run as a deterministic :class:`~mcabench.Scenario` sampled every ``dt`` s
+        (:meth:`sample`); ``provenance`` gains the vehicle's parameters."""
+        sampled = self.sample(dt)
+        return Scenario(
+            name=name,
+            dt=dt,
+            f_v=sampled["f_y"],
+            omega_v=sampled["omega_x"],
+            seed=None,
+            provenance={**provenance, "vehicle": self.params.to_dict()},
+        )
 
     def sample(self, dt: float, duration: float | None = None) -> dict[str, NDArray[np.float64]]:
         """The head signals at ``t = 0, dt, 2 dt, ...`` by linear interpolation.

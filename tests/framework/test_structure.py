@@ -6,6 +6,7 @@ docs/architecture.md describes the layers these tests keep honest.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -155,3 +156,36 @@ def test_no_module_over_500_lines_without_a_reason(mod: str) -> None:
         f"{path.relative_to(ROOT)} has {lines} lines: split it, or say at its top why not "
         f"('{LONG_MODULE_REASON} ...')"
     )
+
+
+def _documented_layers() -> dict[str, int]:
+    """Framework module (or package) -> its layer, from docs/architecture.md's table."""
+    text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    layers = {}
+    for number, cells in re.findall(r"^\| (\d+)\. [^|]+\| ([^|]+) \|", text, flags=re.M):
+        for name in re.findall(r"`([a-z_]+)/?`", cells):
+            layers[name] = int(number)
+    return layers
+
+
+def test_framework_modules_import_only_their_layer_and_below() -> None:
+    layers = _documented_layers()
+    assert layers["cli"] > layers["board"] > layers["leaderboard"] > layers["tasks"]
+    assert layers["tasks"] > layers["executors"] > layers["runner"] > layers["types"]
+
+    def layer(module: str) -> int | None:
+        parts = module.split(".")
+        if parts[0] != "mcabench" or len(parts) < 2 or parts[1] in ("algorithms", "scenarios"):
+            return None
+        if parts[1] == "__main__":
+            return max(layers.values())
+        assert parts[1] in layers, f"docs/architecture.md does not place mcabench.{parts[1]}"
+        return layers[parts[1]]
+
+    for module, targets in import_graph().items():
+        own = layer(module)
+        if own is None:
+            continue
+        for target in targets:
+            other = layer(target)
+            assert other is None or other <= own, f"{module} (layer {own}) imports {target}"

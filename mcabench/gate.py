@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 BENCH_FILE = Path("tests") / "benchmarks" / "test_step_latency.py"
+STEP_TEST = "test_step"
+"""The benchmark of one ``step()`` call per algorithm, the figure the gate judges."""
 
 
 @dataclass(frozen=True)
@@ -88,8 +90,11 @@ def _bench_once(
         "--benchmark-max-time=0.5", "--benchmark-warmup=on", "--benchmark-save-data",
         f"--benchmark-json={json_out}",
     ]  # fmt: skip
+    # Only the per-call suite: the closed-loop cases time whole runs (their own figures).
+    select = f"{STEP_TEST}["
     if algorithms:
-        cmd += ["-k", " or ".join(f"[{a}]" for a in algorithms)]
+        select += " and (" + " or ".join(f"[{a}]" for a in algorithms) + ")"
+    cmd += ["-k", select]
     env = dict(os.environ, PYTHONPATH=str(shim), PYTHONDONTWRITEBYTECODE="1")
     subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, check=False)
 
@@ -100,7 +105,11 @@ def _read(json_path: Path) -> dict[str, list[float]]:
         doc = json.loads(json_path.read_text())
     except (OSError, ValueError):
         return {}
-    return {b["params"]["alg_id"]: b["stats"]["data"] for b in doc.get("benchmarks", [])}
+    return {
+        b["params"]["alg_id"]: b["stats"]["data"]
+        for b in doc.get("benchmarks", [])
+        if b.get("name", "").startswith(f"{STEP_TEST}[")
+    }
 
 
 def compare(

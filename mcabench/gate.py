@@ -9,6 +9,8 @@ the smallest per-round median of each tree (load only ever adds time) and fails 
   than ``min_delta_us`` (below that, timer noise), or
 - the head's p99 over all its rounds exceeds the platform cycle (12 ms).
 
+An algorithm whose median fails is measured for as many rounds again before the verdict
+stands (a fresh interpreter on a virtual machine is at times slow for identical code).
 An algorithm the base does not have is only held to the cycle. The benchmark JSON files and
 a ``gate.json`` summary go to ``.benchmarks/gate/`` (not committed).
 """
@@ -112,37 +114,13 @@ def _read(json_path: Path) -> dict[str, list[float]]:
     }
 
 
-def compare(
-    base_tree: Path | None,
-    head_tree: Path,
+def _judge(
+    runs: dict[str, dict[str, list[list[float]]]],
     *,
-    rounds: int = 3,
-    threshold: float = 0.25,
-    min_delta_us: float = 0.05,
-    cycle_s: float = 0.012,
-    algorithms: list[str] | None = None,
-    out: Path | None = None,
+    threshold: float,
+    min_delta_us: float,
+    cycle_s: float,
 ) -> list[Verdict]:
-    """Benchmark both trees, interleaved, and judge every algorithm the head has."""
-    out = out or head_tree / ".benchmarks" / "gate"
-    out.mkdir(parents=True, exist_ok=True)
-    bench_file = head_tree / BENCH_FILE
-    runs: dict[str, dict[str, list[list[float]]]] = {"base": {}, "head": {}}
-    with tempfile.TemporaryDirectory(prefix="mcabench-gate-") as tmp:
-        work = Path(tmp)
-        trees = {"head": _shim(head_tree, work / "shim-head")}
-        if base_tree is not None:
-            trees["base"] = _shim(base_tree, work / "shim-base")
-        for r in range(rounds):
-            order = ["base", "head"] if r % 2 == 0 else ["head", "base"]
-            for name in order:
-                if name not in trees:
-                    continue
-                path = out / f"{name}-round{r}.json"
-                path.unlink(missing_ok=True)
-                _bench_once(trees[name], bench_file, path, algorithms, work)
-                for alg, data in _read(path).items():
-                    runs[name].setdefault(alg, []).append(data)
     verdicts = []
     for alg, head_rounds in sorted(runs["head"].items()):
         head_med = min(float(np.median(d)) for d in head_rounds) * 1e6
@@ -172,6 +150,57 @@ def compare(
                 or ("new: no base to compare" if base_med is None else "ok"),
             )
         )
+    return verdicts
+
+
+def compare(
+    base_tree: Path | None,
+    head_tree: Path,
+    *,
+    rounds: int = 3,
+    threshold: float = 0.25,
+    min_delta_us: float = 0.05,
+    cycle_s: float = 0.012,
+    algorithms: list[str] | None = None,
+    out: Path | None = None,
+) -> list[Verdict]:
+    """Benchmark both trees, interleaved, and judge every algorithm the head has.
+
+    An algorithm whose median fails is measured again for ``rounds`` more rounds before
+    the verdict stands: on a virtual machine a fresh interpreter lands now and then in a
+    slow state for identical code (+60% seen), and the smallest median over all rounds is
+    what the gate compares. A real slowdown fails the confirmation too.
+    """
+    out = out or head_tree / ".benchmarks" / "gate"
+    out.mkdir(parents=True, exist_ok=True)
+    bench_file = head_tree / BENCH_FILE
+    runs: dict[str, dict[str, list[list[float]]]] = {"base": {}, "head": {}}
+    judge = {"threshold": threshold, "min_delta_us": min_delta_us, "cycle_s": cycle_s}
+    with tempfile.TemporaryDirectory(prefix="mcabench-gate-") as tmp:
+        work = Path(tmp)
+        trees = {"head": _shim(head_tree, work / "shim-head")}
+        if base_tree is not None:
+            trees["base"] = _shim(base_tree, work / "shim-base")
+
+        def measure(first: int, selected: list[str] | None) -> None:
+            for r in range(first, first + rounds):
+                order = ["base", "head"] if r % 2 == 0 else ["head", "base"]
+                for name in order:
+                    if name not in trees:
+                        continue
+                    path = out / f"{name}-round{r}.json"
+                    path.unlink(missing_ok=True)
+                    _bench_once(trees[name], bench_file, path, selected, work)
+                    for alg, data in _read(path).items():
+                        runs[name].setdefault(alg, []).append(data)
+
+        measure(0, algorithms)
+        slower = [
+            v.algorithm for v in _judge(runs, **judge) if not v.passed and "median" in v.reason
+        ]
+        if slower:
+            measure(rounds, slower)
+    verdicts = _judge(runs, **judge)
     (out / "gate.json").write_text(json.dumps([asdict(v) for v in verdicts], indent=2) + "\n")
     return verdicts
 

@@ -395,83 +395,58 @@ def run_board(
     """
     out = Path(out)
     with board_lock(out):
-        return _run_board_locked(
-            algorithms, scenarios, seeds=seeds, previews=previews, config=config, out=out,
-            resume=resume, merge=merge, executor=executor, jobs=jobs, limits=limits,
-            ray_address=ray_address, plots=plots, report=report, on_row=on_row,
-            handle_signals=handle_signals,
-        )  # fmt: skip
+        start = time.perf_counter()
+        config = config or RunConfig()
+        _check_names(scenarios)
+        tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
+        earlier = _earlier_rows(out, config, merge)
+        cached = reusable(out, earlier) if resume else {}
+        this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
+        # A row's key covers the settings, so reuse is safe even from a replaced board.
+        kept = [r for r in earlier if _identity(r) not in this] if merge else []
+        if isinstance(executor, str):
+            executor = make_executor(
+                executor, jobs=jobs or os.cpu_count() or 1, limits=limits, ray_address=ray_address
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        host_start = cpu_times()
+        finished: dict[int, RunResult] = {}
 
+        def record(index: int, row: RunResult) -> None:
+            finished[index] = row
+            if on_row is not None:
+                on_row(len(finished), len(tasks), row, cached.get(row.key or "") is row)
+            # Incremental: whatever happens next, the finished rows are on disk.
+            done = [finished[i] for i in sorted(finished)] + kept
+            write_results(out, done, config, complete=False, host_since=host_start)
 
-def _run_board_locked(
-    algorithms: Sequence[str],
-    scenarios: Sequence[str | Scenario],
-    *,
-    seeds: int,
-    previews: Sequence[PreviewMode],
-    config: RunConfig | None,
-    out: Path,
-    resume: bool,
-    merge: bool,
-    executor: ExecutorKind | Executor,
-    jobs: int | None,
-    limits: Limits | None,
-    ray_address: str | None,
-    plots: bool,
-    report: bool,
-    on_row: Callable[[int, int, RunResult, bool], None] | None,
-    handle_signals: bool,
-) -> Board:
-    start = time.perf_counter()
-    config = config or RunConfig()
-    _check_names(scenarios)
-    tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
-    earlier = _earlier_rows(out, config, merge)
-    cached = reusable(out, earlier) if resume else {}
-    this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
-    # A row's key covers the settings, so reuse is safe even from a replaced board.
-    kept = [r for r in earlier if _identity(r) not in this] if merge else []
-    if isinstance(executor, str):
-        executor = make_executor(
-            executor, jobs=jobs or os.cpu_count() or 1, limits=limits, ray_address=ray_address
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    host_start = cpu_times()
-    finished: dict[int, RunResult] = {}
+        board = Board(rows=[], out=out, kept=len(kept))
+        try:
+            with _signals_as_interrupts(handle_signals):
+                rows = run_matrix(
+                    tasks, executor=executor, out=out, cached=cached, on_result=record
+                )
+        except BoardInterrupted as exc:
+            board.rows = [finished[i] for i in sorted(finished)] + kept
+            board.interrupted = exc.name
+            board.files = write_board(
+                out, board.rows, config, complete=False, interrupted=exc.name, host_since=host_start
+            )
+        else:
+            board.rows = rows + kept
+            board.files = write_board(out, board.rows, config, host_since=host_start)
+            if plots:
+                from mcabench.plotting import plot_board
 
-    def record(index: int, row: RunResult) -> None:
-        finished[index] = row
-        if on_row is not None:
-            on_row(len(finished), len(tasks), row, cached.get(row.key or "") is row)
-        # Incremental: whatever happens next, the finished rows are on disk.
-        done = [finished[i] for i in sorted(finished)] + kept
-        write_results(out, done, config, complete=False, host_since=host_start)
-
-    board = Board(rows=[], out=out, kept=len(kept))
-    try:
-        with _signals_as_interrupts(handle_signals):
-            rows = run_matrix(tasks, executor=executor, out=out, cached=cached, on_result=record)
-    except BoardInterrupted as exc:
-        board.rows = [finished[i] for i in sorted(finished)] + kept
-        board.interrupted = exc.name
-        board.files = write_board(
-            out, board.rows, config, complete=False, interrupted=exc.name, host_since=host_start
-        )
-    else:
-        board.rows = rows + kept
-        board.files = write_board(out, board.rows, config, host_since=host_start)
-        if plots:
-            from mcabench.plotting import plot_board
-
-            board.files += plot_board(out)
-        if report:
-            board.files += _write_report(out)
-    this_rows = board.rows[: len(board.rows) - len(kept)]
-    board.reused = sum(1 for r in this_rows if cached.get(r.key or "") is r)
-    board.ran = len(this_rows) - board.reused
-    board.steal_share = steal_share(host_start, cpu_times())
-    board.elapsed_s = time.perf_counter() - start
-    return board
+                board.files += plot_board(out)
+            if report:
+                board.files += _write_report(out)
+        this_rows = board.rows[: len(board.rows) - len(kept)]
+        board.reused = sum(1 for r in this_rows if cached.get(r.key or "") is r)
+        board.ran = len(this_rows) - board.reused
+        board.steal_share = steal_share(host_start, cpu_times())
+        board.elapsed_s = time.perf_counter() - start
+        return board
 
 
 def _write_report(out: Path) -> list[Path]:

@@ -1,5 +1,8 @@
 """Load a user's scenario from a CSV file (``t,f_y,omega_x`` in SI units).
 
+The module is over 500 lines because every way a file can be wrong has its own message
+with the line and the fix; the checks read best next to the parser they guard.
+
 The format is deliberately strict, so that a file either means exactly one thing or is
 refused with a message naming the file, the line and the fix (docs/scenario-files.md):
 
@@ -11,9 +14,6 @@ refused with a message naming the file, the line and the fix (docs/scenario-file
 - ``t`` in s, strictly increasing and uniformly spaced; ``f_y`` the lateral specific force
   at the driver's head in m/s^2; ``omega_x`` the roll rate in rad/s; all finite;
 - at most ``MAX_FILE_BYTES`` and ``MAX_ROWS`` rows, checked before parsing.
-
-The module is over 500 lines because every way a file can be wrong has its own message
-with the line and the fix; the checks read best next to the parser they guard.
 """
 
 from __future__ import annotations

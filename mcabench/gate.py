@@ -3,7 +3,12 @@
 Both trees run the same pytest-benchmark suite (this tree's tests/benchmarks) on the same
 machine in the same call, interleaved round by round (base first in even rounds, head first
 in odd ones) so that drift and background load hit both alike. Per algorithm the gate takes
-the smallest per-round median of each tree (load only ever adds time) and fails when
+each tree's *fast median*: pytest-benchmark's rounds are kept in time order, cut into
+stretches of consecutive rounds (``WINDOWS`` per benchmark run, at least ``MIN_WINDOW``
+rounds each), and the smallest stretch median over all runs counts. Load only ever adds time,
+and on a shared virtual machine it comes in episodes of a few seconds that can double a step
+for identical code, so the fastest stretch is the tree's own speed; a real slowdown slows
+every stretch. The gate fails when
 
 - the head's median exceeds the base's by more than ``threshold`` (default 25%) and by more
   than ``min_delta_us`` (below that, timer noise), or
@@ -32,6 +37,29 @@ import numpy as np
 BENCH_FILE = Path("tests") / "benchmarks" / "test_step_latency.py"
 STEP_TEST = "test_step"
 """The benchmark of one ``step()`` call per algorithm, the figure the gate judges."""
+WINDOWS = 20
+"""Stretches per benchmark run (0.5 s of rounds: about 25 ms each)."""
+MIN_WINDOW = 25
+"""Fewest rounds in one stretch, so that its median is not one lucky call."""
+
+
+def fast_median(runs: list[list[float]]) -> float:
+    """The smallest median of a stretch of consecutive rounds, over all runs (s).
+
+    ``runs`` holds each benchmark run's per-round times in the order they were taken. A run
+    shorter than ``MIN_WINDOW`` rounds counts as one stretch.
+    """
+    best = np.inf
+    for data in runs:
+        d = np.asarray(data, dtype=float)
+        if d.size == 0:
+            continue
+        width = max(MIN_WINDOW, d.size // WINDOWS)
+        starts = range(0, max(d.size - width, 0) + 1, width)
+        best = min(best, min(float(np.median(d[i : i + width])) for i in starts))
+    if not np.isfinite(best):
+        raise ValueError("no rounds to judge")
+    return best
 
 
 @dataclass(frozen=True)
@@ -123,10 +151,10 @@ def _judge(
 ) -> list[Verdict]:
     verdicts = []
     for alg, head_rounds in sorted(runs["head"].items()):
-        head_med = min(float(np.median(d)) for d in head_rounds) * 1e6
+        head_med = fast_median(head_rounds) * 1e6
         head_p99 = float(np.percentile(np.concatenate(head_rounds), 99)) * 1e6
         base_rounds = runs["base"].get(alg)
-        base_med = min(float(np.median(d)) for d in base_rounds) * 1e6 if base_rounds else None
+        base_med = fast_median(base_rounds) * 1e6 if base_rounds else None
         change = None if base_med is None else head_med / base_med - 1.0
         reasons = []
         if head_p99 > cycle_s * 1e6:
@@ -168,8 +196,8 @@ def compare(
 
     An algorithm whose median fails is measured again for ``rounds`` more rounds before
     the verdict stands: on a virtual machine a fresh interpreter lands now and then in a
-    slow state for identical code (+60% seen), and the smallest median over all rounds is
-    what the gate compares. A real slowdown fails the confirmation too.
+    slow state for identical code (+60% seen), and the fast median over all rounds is what
+    the gate compares. A real slowdown fails the confirmation too.
     """
     out = out or head_tree / ".benchmarks" / "gate"
     out.mkdir(parents=True, exist_ok=True)

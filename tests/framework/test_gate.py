@@ -5,9 +5,10 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from mcabench.gate import compare, export_revision, repo_root
+from mcabench.gate import compare, export_revision, fast_median, repo_root
 
 ROOT = repo_root()
 SLOW_STEP = '''
@@ -67,3 +68,20 @@ def test_gate_holds_new_algorithms_to_the_cycle_only(tmp_path: Path) -> None:
 
 def test_export_of_a_missing_revision_is_refused(tmp_path: Path) -> None:
     assert not export_revision(ROOT, "no-such-revision-anywhere", tmp_path / "x")
+
+
+def test_fast_median_ignores_a_slow_episode() -> None:
+    rng = np.random.default_rng(0)
+    fast = rng.normal(10e-6, 0.3e-6, 2000)
+    episode = fast.copy()
+    episode[300:1500] *= 2.0  # a load episode doubles most of the run
+    assert fast_median([episode]) == pytest.approx(10e-6, rel=0.03)
+    assert float(np.median(episode)) > 15e-6  # the plain median would call it a regression
+    # A slowdown of every call shows in full.
+    assert fast_median([fast * 1.3]) / fast_median([fast]) == pytest.approx(1.3, rel=0.03)
+
+
+def test_fast_median_of_short_runs_and_none() -> None:
+    assert fast_median([[3.0, 1.0, 2.0], [5.0]]) == 2.0  # each short run is one stretch
+    with pytest.raises(ValueError):
+        fast_median([[]])

@@ -37,7 +37,7 @@ from mcabench.executors import (
 )
 from mcabench.leaderboard import format_table, leaderboard_markdown
 from mcabench.machine import CpuTimes, cpu_times, steal_share
-from mcabench.registry import RegistryError, algorithm_class, scenario_generator
+from mcabench.registry import RegistryError, scenario_generator
 from mcabench.results import (
     atomic_write_text,
     read_rows,
@@ -57,6 +57,7 @@ from mcabench.tasks import (
     run_row,
     where,
 )
+from mcabench.sandbox import Declaration, HostLimits, declare_all
 from mcabench.types import PreviewMode, Scenario
 
 STEAL_WARNING = 0.02
@@ -83,16 +84,17 @@ def build_matrix(
     does one that sees the whole run (preview ``whole-run``).
     """
     tasks = []
+    # What each algorithm wants is read from a process of its own: this one imports no
+    # algorithm code (docs/security.md).
+    declared = declare_all(algorithms)
     for alg in algorithms:
         modes: Sequence[PreviewMode] = ("none",)
-        try:
-            cls = algorithm_class(alg)
-            if cls.sees_whole_run is True:
+        decl = declared[alg]
+        if isinstance(decl, Declaration):  # otherwise the row fails in execute() with it
+            if decl.sees_whole_run:
                 modes = ("whole-run",)
-            elif cls.preview_steps > 0:
+            elif decl.preview_steps > 0:
                 modes = previews
-        except (RegistryError, AttributeError, TypeError):
-            pass  # the row fails in execute() with the reason
         for sc in scenarios:
             seeded = isinstance(sc, str) and _is_seeded(sc)
             for seed in range(seeds if seeded else 1):
@@ -139,8 +141,11 @@ def finish_row(
         with open(log, "a", encoding="utf-8") as fh:
             fh.write(row.traceback)
         row.traceback = None
-    if out is not None and log is not None and log.exists() and log.stat().st_size:
-        row.log = str(log.relative_to(out))
+    if out is not None and log is not None and log.exists():
+        if log.stat().st_size:
+            row.log = str(log.relative_to(out))
+        else:
+            log.unlink(missing_ok=True)  # the algorithm printed nothing
     return row
 
 
@@ -162,10 +167,14 @@ def run_matrix(
     out_path = Path(out) if out is not None else None
     cached = cached or {}
     keys = frozenset(cached)
-    jobs = [
-        Job(RowJob(task, keys), log=_as_str(_log_path(out_path, task)), progress=SETTING_UP)
-        for task in tasks
-    ]
+    # The executor's limits hold the algorithm's own process too (with its children).
+    limits = getattr(executor, "limits", None) or Limits()
+    host_limits = HostLimits(timeout_s=limits.timeout_s, memory_mb=limits.memory_mb)
+    jobs = []
+    for task in tasks:
+        log = _as_str(_log_path(out_path, task))
+        row_job = RowJob(task, keys, limits=host_limits, log=log)
+        jobs.append(Job(row_job, log=log, progress=SETTING_UP))
     rows: list[RunResult | None] = [None] * len(tasks)
 
     def done(index: int, got: RunResult | CachedRow | JobFailed) -> None:

@@ -19,10 +19,15 @@ over_threshold_fraction        share of steps where |sensed f error| > 0.17 m/s^
 max_abs_y, max_abs_v, max_abs_a, max_abs_phi_deg, max_abs_omega_deg_s
                                peak platform motion (m, m/s, m/s^2, deg, deg/s)
 workspace_violations           steps whose state is outside the workspace
-step_latency_us                {"p50", "p99", "max"} of step() wall time after warm-up, us
-step_cpu_us                    the same for the thread's CPU time in step(): a wall p99 far
-                               above it means the machine preempted the run, not a slow step
+step_latency_us                {"p50", "p99", "max"} of step() wall time after warm-up, us; on
+                               a board: from sending the input to receiving the command,
+                               timed by the trusted side (the channel's cost included)
+step_cpu_us                    the same for the algorithm thread's CPU time in step() (the
+                               kernel's count on a board): a wall p99 far above it means the
+                               machine preempted the run, not a slow step
 deadline_misses                timed steps whose step() took longer than dt
+step_self_reported_us          the same percentiles as the algorithm's process timed them
+                               itself: secondary, the algorithm could report anything
 sensed_f_gain                  RMS of the sensed simulator f_y over RMS of the sensed
                                vehicle f_y: 1 for a pass-through, 0 for no motion (null if
                                the vehicle's sensed force is zero)
@@ -87,6 +92,7 @@ METRIC_NAMES: tuple[str, ...] = (
     "paper_reward",
     "omega_cue_perceptible",
     "tilt_rate_over_limit_fraction",
+    "step_self_reported_us",
 )
 
 TILT_RATE_TOLERANCE = 1e-9
@@ -331,6 +337,9 @@ def compute_metrics(
         "paper_reward": paper_reward(traj),
         "omega_cue_perceptible": float(np.mean(np.abs(s.omega_v) > ROLL_RATE_THRESHOLD)),
         "tilt_rate_over_limit_fraction": float(np.mean(tilt_rate_over_limit(traj))),
+        "step_self_reported_us": _percentiles_us(
+            None if traj.self_ns is None else traj.self_ns[traj.warmup_steps :]
+        ),
     }
     assert tuple(out) == METRIC_NAMES
     return out

@@ -120,8 +120,6 @@ def make_setup(
         preview_mode=mode,
         seed=seed,
         n_steps=scenario.n_steps,
-        scenario=scenario.name,
-        scenario_hash=scenario.content_hash(),
         run=scenario if mode == "whole-run" else None,
     )
 

@@ -2,8 +2,9 @@
 
 A :class:`RunTask` is one cell of a board's matrix (algorithm x scenario x seed x preview),
 small and picklable. :func:`run_row` is the job function the executors run
-(:mod:`mcabench.executors`): it builds the algorithm and the scenario, runs the row and
-never raises. Every row has a key: a hash of the algorithm id, version and configuration,
+(:mod:`mcabench.executors`): it builds the scenario, starts the algorithm in a process of
+its own (:mod:`mcabench.isolated`), runs the row and never raises. This process never
+imports the algorithm's code. Every row has a key: a hash of the algorithm id, version and configuration,
 the scenario's content, the seed, the preview and the board settings; a finished row with
 the same key is reused instead of being run again (resume).
 """
@@ -12,15 +13,19 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from mcabench.executors import Progress
-from mcabench.registry import RegistryError, make_algorithm, scenario_generator
+from mcabench.isolated import run_isolated
+from mcabench.registry import scenario_generator
 from mcabench.results import run_config_json, run_name
-from mcabench.runner import RunConfig, RunResult, described, run
-from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
+from mcabench.runner import RunConfig, RunResult
+from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
+from mcabench.types import PreviewMode, Scenario
 
 SETTING_UP = -2
 """Progress of a row while its algorithm and scenario are built (then -1 in reset(), then
@@ -62,12 +67,12 @@ def resolve_scenario(task: RunTask) -> Scenario:
     return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
 
 
-def row_key(algorithm: CueingAlgorithm, scenario: Scenario, task: RunTask) -> str:
+def row_key(decl: Declaration, scenario: Scenario, task: RunTask) -> str:
     """Identity of a row's result: same key, same numbers (latency aside)."""
     ident = {
-        "algorithm": algorithm.id,
-        "version": str(getattr(algorithm, "version", "1")),
-        "config": described(algorithm),
+        "algorithm": decl.id,
+        "version": decl.version,
+        "config": decl.describe,
         "scenario": scenario.content_hash(),
         "seed": task.seed,
         "preview": task.preview,
@@ -93,45 +98,61 @@ def failed_row(task: RunTask, message: str, tb: str | None = None) -> RunResult:
 
 
 def execute(
-    task: RunTask, *, progress: Any = None, cached: frozenset[str] = frozenset()
+    task: RunTask,
+    *,
+    progress: Any = None,
+    cached: frozenset[str] = frozenset(),
+    limits: HostLimits | None = None,
+    log: str | None = None,
 ) -> RunResult | CachedRow:
-    """Run one task in this process; any failure becomes a ``failed`` row, never an exception.
+    """Run one task with its algorithm in a process of its own; any failure becomes a
+    ``failed`` row, never an exception.
 
-    Returns :class:`CachedRow` instead when the row's key is in ``cached``.
+    Returns :class:`CachedRow` instead when the row's key is in ``cached``. ``log``: a file
+    the algorithm's output is appended to (capped at ``limits.log_bytes``).
     """
+    log_fd = None
+    if log is not None:
+        Path(log).parent.mkdir(parents=True, exist_ok=True)
+        log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     try:
-        algorithm = make_algorithm(task.algorithm)
-    except RegistryError as exc:
-        return failed_row(task, str(exc))
-    except Exception as exc:  # a plugin's constructor
-        msg = f"constructing it raised {type(exc).__name__}: {exc}"
-        return failed_row(task, msg, traceback.format_exc())
+        return _execute(task, progress, cached, limits or HostLimits(), log_fd)
+    finally:
+        if log_fd is not None:
+            os.close(log_fd)
+
+
+def _execute(
+    task: RunTask,
+    progress: Any,
+    cached: frozenset[str],
+    limits: HostLimits,
+    log_fd: int | None,
+) -> RunResult | CachedRow:
     try:
-        scenario = resolve_scenario(task)
-    except Exception as exc:
-        return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
+        proc = AlgorithmProcess(task.algorithm, limits=limits, log_fd=log_fd)
+    except SandboxError as exc:
+        return failed_row(task, str(exc), exc.traceback)
     try:
-        key = row_key(algorithm, scenario, task)
-    except Exception as exc:  # describe() of a plugin
-        return failed_row(task, f"describe() raised {type(exc).__name__}: {exc}")
-    if key in cached:
-        return CachedRow(key)
-    try:
-        row = run(
-            algorithm,
-            scenario,
-            preview=task.preview,
-            config=task.config,
-            seed=task.seed,
-            progress=progress,
-        )
-    except Exception as exc:  # set-up errors outside step(): reset(), metrics of odd data
-        where = "" if progress is None else f" (step {int(progress.value)})"
-        row = failed_row(task, f"{type(exc).__name__}: {exc}{where}", traceback.format_exc())
-        if progress is not None and progress.value == -1:
-            row.error = f"reset() raised {type(exc).__name__}: {exc}"
-    row.key = key
-    return row
+        try:
+            scenario = resolve_scenario(task)
+        except Exception as exc:
+            msg = f"scenario: {type(exc).__name__}: {exc}"
+            return failed_row(task, msg, traceback.format_exc())
+        key = row_key(proc.declaration, scenario, task)
+        if key in cached:
+            return CachedRow(key)
+        try:
+            row = run_isolated(
+                proc, scenario, preview=task.preview, config=task.config, seed=task.seed,
+                progress=progress,
+            )  # fmt: skip
+        except Exception as exc:  # the trusted side's own checks (dt, preview mode)
+            row = failed_row(task, f"{type(exc).__name__}: {exc}", traceback.format_exc())
+        row.key = key
+        return row
+    finally:
+        proc.close()
 
 
 @dataclass(frozen=True)
@@ -140,12 +161,14 @@ class RowJob:
 
     task: RunTask
     cached: frozenset[str] = field(default_factory=frozenset)
+    limits: HostLimits = field(default_factory=HostLimits)
+    log: str | None = None
 
 
 def run_row(job: RowJob, progress: Progress) -> RunResult | CachedRow:
     """Job function of a board row (see :mod:`mcabench.executors`); never raises."""
     progress.value = SETTING_UP
-    return execute(job.task, progress=progress, cached=job.cached)
+    return execute(job.task, progress=progress, cached=job.cached, limits=job.limits, log=job.log)
 
 
 def where(progress: int) -> str:

@@ -35,6 +35,9 @@ class Trajectory:
     cpu_ns : ndarray of int64, shape (n,), optional
         CPU time of the thread during each ``step()`` call, ns (time spent preempted by
         other processes is in ``latency_ns`` only).
+    self_ns : ndarray of int64, shape (n,), optional
+        The algorithm's own timing of each ``step()`` call, ns, as it reported it from its
+        process (a secondary figure: the algorithm could report anything).
     warmup_steps : int
         Leading steps left out of the latency statistics.
     g : float
@@ -49,6 +52,7 @@ class Trajectory:
     warmup_steps: int = 0
     g: float = GRAVITY
     cpu_ns: NDArray[np.int64] | None = None
+    self_ns: NDArray[np.int64] | None = None
 
     @property
     def n_steps(self) -> int:
@@ -98,9 +102,15 @@ class Trajectory:
         arrays: dict[str, Any] = {
             k: v.astype(np.float32) for k, v in cols.items() if k not in ("t", "latency_ns")
         }
+        timings = {
+            name: values
+            for name, values in (("cpu_ns", self.cpu_ns), ("self_ns", self.self_ns))
+            if values is not None
+        }
         np.savez_compressed(
             path, dt=np.float64(self.dt), g=np.float64(self.g),
-            warmup_steps=np.int64(self.warmup_steps), latency_ns=self.latency_ns, **arrays,
+            warmup_steps=np.int64(self.warmup_steps), latency_ns=self.latency_ns,
+            **timings, **arrays,
         )  # fmt: skip
 
     @classmethod
@@ -119,4 +129,6 @@ class Trajectory:
                 dt=float(z["dt"]), f_v=f["f_v"], omega_v=f["omega_v"], platform=platform,
                 latency_ns=np.asarray(z["latency_ns"]), warmup_steps=int(z["warmup_steps"]),
                 g=float(z["g"]),
+                cpu_ns=np.asarray(z["cpu_ns"]) if "cpu_ns" in z.files else None,
+                self_ns=np.asarray(z["self_ns"]) if "self_ns" in z.files else None,
             )  # fmt: skip

@@ -139,19 +139,15 @@ class CueingSetup:
     preview_mode : {"oracle", "hold", "none"}
         How the preview is filled: the true future, the present value held, or no preview.
     seed : int
-        Seed for any randomness of the algorithm.
+        Seed for any randomness of the algorithm. On a board it is derived from the row's
+        seed and the algorithm's id: it does not name the seed the scenario came from.
     n_steps : int
         Length of the run in steps (known in advance, as in an offline benchmark).
-    scenario : str
-        Name of the scenario being run.
-    scenario_hash : str
-        Its :meth:`Scenario.content_hash`, for algorithms whose offline artefacts are made
-        for one particular run (an optimised washout tuned on its test drive, say); such an
-        algorithm must say so in its row.
     run : Scenario or None
-        The whole run, given only to an algorithm that declares
+        The whole run (its name, seed and data), given only to an algorithm that declares
         :attr:`CueingAlgorithm.sees_whole_run` (one that tunes itself on the run it is scored
-        on, ``optimised-washout``); ``None`` for every other algorithm.
+        on, ``optimised-washout``); ``None`` for every other algorithm, which learns nothing
+        of the scenario but its length and each step's input.
     """
 
     dt: float
@@ -162,8 +158,6 @@ class CueingSetup:
     preview_mode: PreviewMode = "none"
     seed: int = 0
     n_steps: int = 0
-    scenario: str = ""
-    scenario_hash: str = ""
     run: Scenario | None = field(default=None, repr=False, compare=False)
 
 

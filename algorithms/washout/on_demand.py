@@ -54,12 +54,12 @@ def tune_and_cache(
     Raises
     ------
     ValueError
-        If the setup carries no run, or a run whose data is not the row's.
+        If the setup carries no run.
     TuningError
         If no parameter set keeps the platform inside the workspace.
     """
     run = setup.run
-    if run is None or run.content_hash() != setup.scenario_hash:
+    if run is None:
         raise ValueError(f"{algorithm}: the setup carries no data of this run to tune on")
     job = TuneJob(
         runs=(run,),

@@ -169,7 +169,7 @@ class OptimisedWashout(_TunedWashout):
     The seed paper's comparison algorithm (Scheidel et al., IEEE TVT 2024), searched over the
     published ranges of a classical washout (:data:`~.space.PUBLISHED`). ``reset`` picks the
     file of the shipped folder (or ``tuned_dir``), then of the user cache, whose run has the
-    content hash of ``setup.scenario_hash`` and was tuned over the same ranges at the same dt,
+    content hash of ``setup.run`` and was tuned over the same ranges at the same dt,
     g, vestibular preset and workspace. Without one it tunes the run inside the row and caches
     the file (``on_missing="tune"``), or raises ``ValueError`` naming the ``mcabench tune``
     command to run (``"refuse"``). Rows say ``"tuned_on": "test"``.
@@ -241,7 +241,8 @@ class OptimisedWashout(_TunedWashout):
                 continue
             if rec.tuned_on == "test" and rec.ranges == ranges:
                 records.append(rec)
-        same_data = [r for r in records if r.runs[0].hash == setup.scenario_hash]
+        run_hash = _run_hash(setup)
+        same_data = [r for r in records if r.runs[0].hash == run_hash]
         for rec in same_data:
             if not rec.mismatch(setup):
                 return rec
@@ -268,7 +269,7 @@ class OptimisedWashout(_TunedWashout):
         unreadable: list[str],
     ) -> None:
         """Raise the ``ValueError`` that says why no file fits and what to tune."""
-        name = setup.scenario or "(unnamed)"
+        name = _run_name(setup) or "(unnamed)"
         command = _tune_command(self.id, setup)
         head = f"{self.id} is tuned on the run it is scored on"
         if same_data:
@@ -279,8 +280,8 @@ class OptimisedWashout(_TunedWashout):
             )
         stale = [r for r in records if r.scenario == name]
         seeded = [r for r in stale if r.runs[0].seed is not None]
-        same_seed = [r for r in seeded if r.runs[0].seed == setup.seed]
-        h = setup.scenario_hash[:12]
+        same_seed = [r for r in seeded if r.runs[0].seed == _run_seed(setup)]
+        h = _run_hash(setup)[:12]
         if stale and (not seeded or same_seed):
             old = (same_seed or stale)[0]
             raise ValueError(
@@ -295,7 +296,7 @@ class OptimisedWashout(_TunedWashout):
         if unreadable:
             have += f" ({', '.join(unreadable)} in {self._dir} cannot be read)"
         raise ValueError(
-            f"{head} and has no tuned parameters for scenario {name!r} seed {setup.seed} "
+            f"{head} and has no tuned parameters for scenario {name!r} seed {_run_seed(setup)} "
             f"(content hash {h}, dt {setup.dt} s, vestibular {setup.vestibular.name}){have}; "
             f"tune it first: `{command}`, or run optimised-washout-train"
         )
@@ -325,20 +326,34 @@ class OptimisedWashoutWide(OptimisedWashout):
     )
 
 
+def _run_name(setup: CueingSetup) -> str:
+    """The scenario's name, known only to a washout given the whole run."""
+    return setup.run.name if setup.run is not None else ""
+
+
+def _run_seed(setup: CueingSetup) -> int | None:
+    return setup.run.seed if setup.run is not None else None
+
+
+def _run_hash(setup: CueingSetup) -> str:
+    return setup.run.content_hash() if setup.run is not None else ""
+
+
 def _tune_command(alg_id: str, setup: CueingSetup) -> str:
     from mcabench.registry import scenario_entries
 
-    if setup.scenario in scenario_entries():
-        src = f"--scenario {setup.scenario}"
+    name = _run_name(setup)
+    if name in scenario_entries():
+        src = f"--scenario {name}"
         try:
             from mcabench.registry import scenario_generator
 
-            if scenario_generator(setup.scenario).seeded:
-                src += f" --seed {setup.seed}"
+            if scenario_generator(name).seeded:
+                src += f" --seed {_run_seed(setup)}"
         except Exception:  # a broken plugin: the command is still the best advice
             pass
     else:
-        src = f"--scenario-file {setup.scenario or 'FILE'}.csv"
+        src = f"--scenario-file {name or 'FILE'}.csv"
     extra = ""
     if abs(setup.dt - DEFAULT_DT) > 1e-12:
         extra += f" --dt {setup.dt:g}"

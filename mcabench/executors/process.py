@@ -9,6 +9,7 @@ from a server that has already imported numpy and scipy.
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import multiprocessing
 import multiprocessing.connection
@@ -73,9 +74,17 @@ class _Redirect:
             os.close(fd)
 
 
-def _worker_main(conn: multiprocessing.connection.Connection, progress: Any) -> None:
+def _worker_main(
+    conn: multiprocessing.connection.Connection, progress: Any, cpu: int | None
+) -> None:
     # Ctrl-C reaches the whole process group: the supervisor decides, not each worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if cpu is not None:
+        # One core per worker: a row's processes (this one and its algorithm's, which
+        # inherits the core) hand each step to and fro without waking another core, and
+        # rows side by side do not take each other's.
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, {cpu})
     faulthandler.enable()  # a segfault prints the Python stack into the job's log
     while True:
         try:
@@ -89,7 +98,7 @@ def _worker_main(conn: multiprocessing.connection.Connection, progress: Any) -> 
             log = Path(job.log)
             with _Redirect(log):
                 got = call_job(fn, job, progress)
-            if log.stat().st_size == 0:
+            if log.exists() and log.stat().st_size == 0:
                 log.unlink()
         else:
             got = call_job(fn, job, progress)
@@ -97,10 +106,13 @@ def _worker_main(conn: multiprocessing.connection.Connection, progress: Any) -> 
 
 
 class _Worker:
-    def __init__(self, ctx: Any) -> None:
+    def __init__(self, ctx: Any, cpu: int | None = None) -> None:
+        self.cpu = cpu
         self.progress = ctx.RawValue("q", 0)
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_worker_main, args=(child, self.progress), daemon=True)
+        self.process = ctx.Process(
+            target=_worker_main, args=(child, self.progress, cpu), daemon=True
+        )
         self.process.start()
         child.close()
         self.index: int | None = None
@@ -149,6 +161,18 @@ def death_reason(exitcode: int | None) -> str:
     return f"the worker process exited with status {exitcode}"
 
 
+def worker_cpus(n: int) -> list[int | None]:
+    """The core each of ``n`` workers is pinned to: one each while there are enough cores
+    for this process to use (Linux), else none pinned."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return [None] * n
+    if n > len(cpus):
+        return [None] * n
+    return list(cpus[:n])
+
+
 class ProcessExecutor:
     """Run jobs in ``jobs`` supervised worker processes with per-job ``limits``."""
 
@@ -181,7 +205,8 @@ class ProcessExecutor:
                 on_result(index, got)
 
         try:
-            workers = [_Worker(ctx) for _ in range(min(self.jobs, len(jobs)))]
+            n = min(self.jobs, len(jobs))
+            workers = [_Worker(ctx, cpu) for cpu in worker_cpus(n)]
             while pending or any(w.index is not None for w in workers):
                 for w in workers:
                     if w.index is None and pending:
@@ -221,7 +246,7 @@ class ProcessExecutor:
                         continue
                     progress = int(w.progress.value)
                     w.kill()
-                    workers[i] = _Worker(ctx)
+                    workers[i] = _Worker(ctx, w.cpu)
                     finish(index, JobFailed(failure, progress))
         finally:
             for w in workers:

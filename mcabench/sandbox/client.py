@@ -1,0 +1,525 @@
+"""The trusted side of the channel: start an algorithm process, step it, time it, end it.
+
+:class:`AlgorithmProcess` is what the runner talks to instead of an algorithm object. It
+measures every step with clocks the algorithm cannot reach: the wall time from sending the
+input to receiving the command (this process's ``perf_counter_ns``), and the CPU time of
+the algorithm process's main thread as the kernel counts it
+(``/proc/<pid>/task/<pid>/schedstat``). The algorithm's own timing of ``step()`` comes
+back in every command too, kept only as a labelled secondary figure.
+
+Containment: the process runs in its own session; at the end it is killed together with
+every process it started (found through the zygote, which reaps orphans); the summed
+resident memory of all of them is held to a limit; its output reaches the row's log
+through a pipe, capped in size.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psutil
+
+from mcabench.sandbox import protocol
+
+POLL_S = 0.1
+"""How often a wait for the algorithm looks at its memory, its life and the clock, s."""
+MEMORY_CHECK_S = 0.5
+"""How often memory is checked while the algorithm answers promptly, s."""
+
+
+class SandboxError(RuntimeError):
+    """The algorithm process failed: it raised, sent bad data, died, hung or grew too big.
+
+    ``step`` is the step it failed at (-1: in reset(), -2: while being built)."""
+
+    def __init__(self, message: str, step: int = -2, traceback: str | None = None) -> None:
+        super().__init__(message)
+        self.step = step
+        self.traceback = traceback
+
+
+@dataclass(frozen=True)
+class HostLimits:
+    """What an algorithm process may use: wall time per call, memory, log bytes."""
+
+    timeout_s: float = 600.0
+    memory_mb: float = 4096.0
+    log_bytes: int = 1 << 20
+
+
+@dataclass(frozen=True)
+class Declaration:
+    """What an algorithm says of itself, as plain data (the supervisor imports no plugin)."""
+
+    id: str
+    version: str
+    preview_steps: int
+    sees_whole_run: bool
+    describe: dict[str, Any]
+    landlock_abi: int | None
+    description: str = ""
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any], requested: str) -> Declaration:
+        """Checked declaration; ProtocolError when a field has the wrong type."""
+        n = doc.get("preview_steps")
+        if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+            raise protocol.ProtocolError(f"preview_steps must be an int >= 0, got {n!r}")
+        if n > 100_000:
+            raise protocol.ProtocolError(f"preview_steps {n} is more than 100000")
+        for name in ("id", "version"):
+            if not isinstance(doc.get(name), str):
+                raise protocol.ProtocolError(f"{name} must be a string")
+        if doc["id"] != requested:
+            raise protocol.ProtocolError(f"declares id {doc['id']!r}, registered as {requested!r}")
+        if not isinstance(doc.get("describe"), dict):
+            raise protocol.ProtocolError("describe() must return a dict")
+        if doc.get("sees_whole_run") is True and n:
+            raise protocol.ProtocolError("sees the whole run: it needs no preview steps")
+        abi = doc.get("landlock_abi")
+        return cls(
+            id=doc["id"],
+            version=doc["version"],
+            preview_steps=n,
+            sees_whole_run=doc.get("sees_whole_run") is True,
+            describe=doc["describe"],
+            landlock_abi=abi if isinstance(abi, int) else None,
+            description=str(doc.get("description") or "")[:500],
+        )
+
+
+def cache_root() -> Path:
+    """mcabench's cache folder ($MCABENCH_CACHE, else $XDG_CACHE_HOME/mcabench, else
+    ~/.cache/mcabench); each algorithm writes only beneath ``algorithms/<id>`` of it."""
+    if os.environ.get("MCABENCH_CACHE"):
+        return Path(os.environ["MCABENCH_CACHE"])
+    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(xdg) / "mcabench"
+
+
+class _Zygote:
+    """This process's zygote (:mod:`mcabench.sandbox.zygote`), started on first use."""
+
+    def __init__(self) -> None:
+        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+                   MKL_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "mcabench.sandbox.zygote", str(child.fileno())],
+            pass_fds=(child.fileno(),),
+            stdin=subprocess.DEVNULL,
+            env=env,
+        )
+        child.close()
+        self.sock = parent
+        self.owner = os.getpid()
+        self.lock = threading.Lock()
+        self.live: set[int] = set()
+
+    def request(self, doc: dict[str, Any], fds: list[int] | None = None) -> dict[str, Any]:
+        with self.lock:
+            socket.send_fds(self.sock, [json.dumps(doc).encode()], fds or [])
+            reply = self.sock.recv(1 << 16)
+        if not reply:
+            raise SandboxError("the zygote process ended")
+        answer: dict[str, Any] = json.loads(reply)
+        return answer
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def stop(self) -> None:
+        self.sock.close()
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+
+
+_zygote: _Zygote | None = None
+_zygote_lock = threading.Lock()
+
+
+def zygote() -> _Zygote:
+    """This process's zygote (a forked child starts its own)."""
+    global _zygote
+    with _zygote_lock:
+        if _zygote is None or _zygote.owner != os.getpid() or not _zygote.alive():
+            _zygote = _Zygote()
+            atexit.register(_zygote.stop)
+        return _zygote
+
+
+def _kill_tree(root: int, zyg: _Zygote) -> None:
+    """SIGKILL ``root``, its process group, its descendants and the zygote's orphans."""
+    for _ in range(20):  # a fork bomb keeps adding: sweep until nothing is left
+        victims: list[psutil.Process] = []
+        try:
+            victims.append(psutil.Process(root))
+            victims += victims[0].children(recursive=True)
+        except psutil.Error:
+            pass
+        try:
+            for p in psutil.Process(zyg.process.pid).children(recursive=True):
+                if p.pid not in zyg.live and all(p.pid != v.pid for v in victims):
+                    victims.append(p)
+        except psutil.Error:
+            pass
+        victims = [v for v in victims if _running(v)]
+        with _suppress():
+            os.killpg(root, signal.SIGKILL)
+        if not victims:
+            return
+        for v in victims:
+            with _suppress():
+                v.kill()
+        psutil.wait_procs(victims, timeout=0.5)
+
+
+def _running(p: psutil.Process) -> bool:
+    try:
+        return p.status() != psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
+
+
+class _suppress:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> bool:
+        return exc[0] is not None and issubclass(exc[0], (OSError, psutil.Error))  # type: ignore[arg-type]
+
+
+class _LogDrain(threading.Thread):
+    """Copies the algorithm's output into the row's log, up to ``cap`` bytes."""
+
+    def __init__(self, read_fd: int, write_fd: int | None, cap: int) -> None:
+        super().__init__(daemon=True)
+        self.read_fd, self.write_fd, self.cap = read_fd, write_fd, cap
+        self.written = self.dropped = 0
+
+    def run(self) -> None:
+        while True:
+            try:
+                chunk = os.read(self.read_fd, 1 << 16)
+            except OSError:
+                break
+            if not chunk:
+                break
+            room = self.cap - self.written
+            keep = chunk[: max(room, 0)]
+            self.dropped += len(chunk) - len(keep)
+            if keep and self.write_fd is not None:
+                try:
+                    os.write(self.write_fd, keep)
+                except OSError:
+                    pass
+            self.written += len(keep)
+        os.close(self.read_fd)
+        if self.dropped and self.write_fd is not None:
+            note = f"\n[mcabench: log capped at {self.cap} bytes; {self.dropped} more dropped]\n"
+            with _suppress():
+                os.write(self.write_fd, note.encode())
+
+
+class AlgorithmProcess:
+    """One algorithm in its own process, for one row (or only for its declaration).
+
+    ``log_fd``: where its stdout and stderr go (capped at ``limits.log_bytes``; None:
+    discarded).
+    """
+
+    def __init__(self, algorithm_id: str, *, limits: HostLimits | None = None,
+                 log_fd: int | None = None) -> None:  # fmt: skip
+        self.limits = limits or HostLimits()
+        self.algorithm_id = algorithm_id
+        self._zyg = zygote()
+        self.workdir = tempfile.mkdtemp(prefix="mcabench-algorithm-")
+        safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in algorithm_id)
+        cache = cache_root() / "algorithms" / (safe or "_")
+        cache.mkdir(parents=True, exist_ok=True)
+        self.sock, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        read_fd, write_fd = os.pipe()
+        try:
+            reply = self._zyg.request(
+                {"op": "spawn", "algorithm": algorithm_id, "workdir": self.workdir,
+                 "cache": str(cache)},
+                [child.fileno(), write_fd],
+            )  # fmt: skip
+        finally:
+            child.close()
+            os.close(write_fd)
+        self.pid = int(reply["pid"])
+        self._zyg.live.add(self.pid)
+        self._drain = _LogDrain(read_fd, log_fd, self.limits.log_bytes)
+        self._drain.start()
+        protocol.set_receive_timeout(self.sock, POLL_S)
+        self._reader = protocol.FrameReader(self.sock)
+        self._last_memory_check = time.monotonic()
+        self._closed = False
+        self._sched_fd: int | None = None
+        try:
+            self._sched_fd = os.open(f"/proc/{self.pid}/task/{self.pid}/schedstat", os.O_RDONLY)
+        except OSError:
+            pass  # not Linux: CPU time is then not measured
+        kind, payload = self._recv(step=-2)
+        if kind != b"D":
+            raise SandboxError(f"sent a {kind!r} frame instead of its declaration")
+        try:
+            self.declaration = Declaration.from_json(
+                protocol.load_json(payload, "its declaration"), algorithm_id
+            )
+        except protocol.ProtocolError as exc:
+            self.close()
+            raise SandboxError(str(exc)) from None
+
+    # -- waiting with checks ------------------------------------------------------------
+
+    def _recv(self, step: int) -> tuple[bytes, bytes]:
+        """The next frame; SandboxError on an ``E`` frame, death, timeout or memory."""
+        deadline = time.monotonic() + self.limits.timeout_s
+        while True:
+            try:
+                kind, payload = self._reader.read()
+            except BlockingIOError:  # nothing for POLL_S: look at the process
+                self._check(step, deadline)
+                continue
+            except protocol.ChannelClosed:
+                raise self._failure(step, None) from None
+            except protocol.ProtocolError as exc:
+                raise self._failure(step, str(exc)) from None
+            except OSError as exc:
+                raise self._failure(step, f"the channel broke ({exc})") from None
+            if kind == b"E":
+                doc = protocol.load_json(payload, "an error")
+                tb = doc.get("traceback") if isinstance(doc.get("traceback"), str) else None
+                raise SandboxError(str(doc.get("error", "failed"))[:2000], step, tb)
+            now = time.monotonic()
+            if now - self._last_memory_check > MEMORY_CHECK_S:
+                self._last_memory_check = now
+                self._check_memory(step)
+            return kind, payload
+
+    def _check(self, step: int, deadline: float) -> None:
+        self._check_memory(step)
+        if time.monotonic() > deadline:
+            self.close()
+            raise SandboxError(f"timed out after {self.limits.timeout_s:g} s", step)
+        if not _running_pid(self.pid):
+            raise self._failure(step, None)
+
+    def tree_rss_mb(self) -> float:
+        """Resident memory of the algorithm process and every process it started, MiB."""
+        total = 0
+        procs: list[psutil.Process] = []
+        try:
+            root = psutil.Process(self.pid)
+            procs = [root, *root.children(recursive=True)]
+            zyg = psutil.Process(self._zyg.process.pid)
+            procs += [p for p in zyg.children(recursive=True)
+                      if p.pid not in self._zyg.live and p.pid != self.pid]  # fmt: skip
+        except psutil.Error:
+            pass
+        seen = set()
+        for p in procs:
+            if p.pid in seen:
+                continue
+            seen.add(p.pid)
+            try:
+                total += p.memory_info().rss
+            except psutil.Error:
+                pass
+        return total / 2**20
+
+    def _check_memory(self, step: int) -> None:
+        rss = self.tree_rss_mb()
+        if rss > self.limits.memory_mb:
+            self.close()
+            raise SandboxError(
+                f"used {rss:.0f} MiB (with the processes it started), more than the "
+                f"{self.limits.memory_mb:g} MiB limit", step,
+            )  # fmt: skip
+
+    def _failure(self, step: int, reason: str | None) -> SandboxError:
+        """Why the process is gone (its exit status from the zygote), and end it."""
+        status = None
+        for _ in range(20):
+            status = self._zyg.request({"op": "status", "pid": self.pid}).get("status")
+            if status is not None:
+                break
+            time.sleep(0.05)
+        self.close()
+        if reason is None:
+            reason = death_reason(status)
+        return SandboxError(reason, step)
+
+    # -- the calls ----------------------------------------------------------------------
+
+    def reset(self, setup: dict[str, Any]) -> None:
+        """Send the setup (:func:`setup_document`) and wait for ``reset()`` to finish."""
+        protocol.send_json(self.sock, b"R", setup)
+        kind, _ = self._recv(step=-1)
+        if kind != b"K":
+            raise SandboxError(f"answered reset with a {kind!r} frame", -1)
+
+    def cpu_ns(self) -> int:
+        """CPU time of the algorithm's main thread so far (kernel schedstat), ns; -1 unknown."""
+        if self._sched_fd is None:
+            return -1
+        try:
+            return int(os.pread(self._sched_fd, 64, 0).split()[0])
+        except (OSError, ValueError, IndexError):
+            return -1
+
+    def step(self, payload: bytes, k: int) -> tuple[float, float, int, int]:
+        """One step: ``(a, omega, wall ns, self-timed ns)``."""
+        clock = time.perf_counter_ns
+        t0 = clock()
+        protocol.send(self.sock, b"S", payload)
+        kind, reply = self._recv(step=k)
+        t1 = clock()
+        if kind != b"C":
+            raise SandboxError(f"answered step {k} with a {kind!r} frame", k)
+        try:
+            a, omega, self_ns = protocol.unpack_command(reply)
+        except protocol.ProtocolError as exc:
+            raise SandboxError(f"step {k}: {exc}", k) from None
+        return a, omega, t1 - t0, self_ns
+
+    def finish(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """``(describe, run_metrics)`` after the run, as checked plain data."""
+        protocol.send(self.sock, b"F")
+        kind, payload = self._recv(step=-3)
+        if kind != b"M":
+            raise SandboxError(f"answered finish with a {kind!r} frame", -3)
+        doc = protocol.load_json(payload, "its metrics")
+        config, counters = doc.get("describe"), doc.get("run_metrics")
+        if not isinstance(config, dict):
+            raise SandboxError(f"{self.algorithm_id}.describe() must return a dict", -3)
+        if not isinstance(counters, dict):
+            raise SandboxError(f"{self.algorithm_id}.run_metrics() must return a dict", -3)
+        return config, counters
+
+    def close(self) -> None:
+        """Kill the process and all it started; remove its folder. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        _kill_tree(self.pid, self._zyg)
+        self._zyg.live.discard(self.pid)
+        with _suppress():
+            self.sock.close()
+        if self._sched_fd is not None:
+            with _suppress():
+                os.close(self._sched_fd)
+        self._drain.join(timeout=5)
+        shutil.rmtree(self.workdir, ignore_errors=True)
+
+    def __enter__(self) -> AlgorithmProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _running_pid(pid: int) -> bool:
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
+
+
+def death_reason(status: int | None) -> str:
+    """Why an algorithm process ended, from its exit code."""
+    if status is not None and status < 0:
+        try:
+            name = signal.Signals(-status).name
+        except ValueError:
+            name = f"signal {-status}"
+        return f"the algorithm process crashed ({name})"
+    if status is None:
+        return "the algorithm process ended"
+    return f"the algorithm process exited with status {status}"
+
+
+def declare(algorithm_id: str, *, limits: HostLimits | None = None) -> Declaration:
+    """An algorithm's declaration, read from a process of its own (then ended)."""
+    with AlgorithmProcess(algorithm_id, limits=limits) as proc:
+        return proc.declaration
+
+
+def declare_all(
+    algorithm_ids: Sequence[str], *, limits: HostLimits | None = None
+) -> dict[str, Declaration | SandboxError]:
+    """Declarations of several algorithms, read side by side (one process each): a
+    :class:`SandboxError` in place of each one that could not be built or declared."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(alg: str) -> Declaration | SandboxError:
+        try:
+            return declare(alg, limits=limits)
+        except SandboxError as exc:
+            return exc
+
+    unique = list(dict.fromkeys(algorithm_ids))
+    with ThreadPoolExecutor(max_workers=max(1, min(len(unique), os.cpu_count() or 1))) as pool:
+        return dict(zip(unique, pool.map(one, unique), strict=True))
+
+
+def setup_document(
+    *,
+    dt: float,
+    workspace: dict[str, Any],
+    vestibular: str,
+    g: float,
+    preview_steps: int,
+    preview_mode: str,
+    seed: int,
+    n_steps: int,
+    run: Any = None,
+) -> dict[str, Any]:
+    """The ``R`` frame: a :class:`CueingSetup` as plain data (``run``: a Scenario, only for
+    an algorithm that sees the whole run)."""
+    doc: dict[str, Any] = {
+        "dt": dt, "workspace": workspace, "vestibular": vestibular, "g": g,
+        "preview_steps": preview_steps, "preview_mode": preview_mode, "seed": seed,
+        "n_steps": n_steps, "run": None,
+    }  # fmt: skip
+    if run is not None:
+        doc["run"] = {
+            "name": run.name,
+            "seed": run.seed,
+            "provenance": json.loads(json.dumps(run.provenance, default=str)),
+            "f_v": np.asarray(run.f_v, dtype="<f8").tobytes().hex(),
+            "omega_v": np.asarray(run.omega_v, dtype="<f8").tobytes().hex(),
+        }
+    return doc
+
+
+__all__ = [
+    "AlgorithmProcess",
+    "Declaration",
+    "HostLimits",
+    "SandboxError",
+    "cache_root",
+    "declare",
+    "declare_all",
+    "death_reason",
+    "setup_document",
+]

@@ -1,0 +1,212 @@
+"""The algorithm side of the channel: the only code that imports and calls an algorithm.
+
+:func:`serve` runs in a fresh process forked from the zygote (:mod:`mcabench.sandbox.zygote`)
+for one row, or for one declaration. It leaves the zygote's session, sends its output to
+the log pipe, moves into its own temporary folder, restricts itself with Landlock
+(:mod:`mcabench.sandbox.landlock`), and only then imports and constructs the algorithm.
+From there on it answers frames (:mod:`mcabench.sandbox.protocol`) until the trusted side
+closes the channel or kills it. It holds no scenario: only what each frame brings.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import numbers
+import os
+import signal
+import socket
+import sys
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+
+from mcabench.sandbox import protocol
+from mcabench.sandbox.landlock import restrict
+
+
+def _plain(value: Any, what: str) -> Any:
+    """JSON-able data from what an algorithm returned (numpy scalars and arrays, tuples and
+    sets converted); TypeError naming ``what`` otherwise."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v, what) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v, what) for v in value]
+    if isinstance(value, set | frozenset):
+        return sorted((_plain(v, what) for v in value), key=repr)
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist(), what)
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and value != value:  # NaN: JSON has none
+        return None
+    if isinstance(value, float) and value in (float("inf"), float("-inf")):
+        return None
+    if value is None or isinstance(value, str | int | float | bool):
+        return value
+    raise TypeError(
+        f"{what} holds a {type(value).__name__}, which results.json cannot store: return "
+        "numbers, strings, lists and dicts"
+    )
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _error(sock: socket.socket, message: str) -> None:
+    protocol.send_json(sock, b"E", {"error": message, "traceback": traceback.format_exc()})
+
+
+def _setup(doc: dict[str, Any]) -> Any:
+    from mcabench.types import CueingSetup, Scenario, Workspace
+    from mcabench.vestibular import VestibularModel
+
+    run = None
+    if doc.get("run") is not None:
+        r = doc["run"]
+        run = Scenario(
+            name=r["name"],
+            dt=doc["dt"],
+            f_v=np.frombuffer(bytes.fromhex(r["f_v"]), dtype="<f8"),
+            omega_v=np.frombuffer(bytes.fromhex(r["omega_v"]), dtype="<f8"),
+            seed=r["seed"],
+            provenance=r["provenance"],
+        )
+    return CueingSetup(
+        dt=doc["dt"],
+        workspace=Workspace(**doc["workspace"]),
+        vestibular=VestibularModel(doc["vestibular"], doc["dt"]),
+        g=doc["g"],
+        preview_steps=doc["preview_steps"],
+        preview_mode=doc["preview_mode"],
+        seed=doc["seed"],
+        n_steps=doc["n_steps"],
+        run=run,
+    )
+
+
+def _declaration(algorithm: Any, landlock: int | None) -> dict[str, Any]:
+    return {
+        "id": str(getattr(algorithm, "id", "")),
+        "version": str(getattr(algorithm, "version", "1")),
+        "preview_steps": algorithm.preview_steps,
+        "sees_whole_run": algorithm.sees_whole_run is True,
+        "describe": _plain(algorithm.describe(), f"{algorithm.id}.describe()"),
+        "landlock_abi": landlock,
+        "description": _description(algorithm),
+    }
+
+
+def _description(algorithm: Any) -> str:
+    doc = (getattr(algorithm, "description", "") or (type(algorithm).__doc__ or "")).strip()
+    return doc.splitlines()[0] if doc else ""
+
+
+def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
+    """Run one algorithm for the trusted side at the other end of ``ctl_fd``; never returns."""
+    os.setsid()  # its own session and process group: killed as one at the end of the row
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the supervisor's to handle
+    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    os.dup2(log_fd, 1)
+    os.dup2(log_fd, 2)
+    os.close(log_fd)
+    faulthandler.enable(file=sys.stderr)  # a segfault prints its Python stack into the log
+    workdir, cache = request["workdir"], request["cache"]
+    os.chdir(workdir)
+    os.environ.update({"TMPDIR": workdir, "MCABENCH_CACHE": cache, "HOME": workdir})
+    sys.dont_write_bytecode = True
+    sock = socket.socket(fileno=ctl_fd)
+    try:
+        landlock = restrict([workdir, cache])
+    except OSError as exc:
+        _error(sock, f"could not restrict the algorithm process (Landlock): {exc}")
+        os._exit(3)
+    code = 0
+    try:
+        _serve(sock, request["algorithm"], landlock)
+    except protocol.ChannelClosed:
+        pass
+    except BaseException:  # noqa: BLE001 - the last word goes into the log
+        traceback.print_exc()
+        code = 1
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    os._exit(code)
+
+
+def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None:
+    from mcabench.registry import RegistryError, make_algorithm
+    from mcabench.types import CueingInput, PlatformCommand, PlatformState
+
+    try:
+        algorithm = make_algorithm(algorithm_id)
+    except RegistryError as exc:
+        _error(sock, str(exc))
+        return
+    except Exception as exc:
+        _error(sock, f"constructing it raised {type(exc).__name__}: {exc}")
+        return
+    try:
+        declaration = _declaration(algorithm, landlock)
+    except Exception as exc:
+        _error(sock, f"declaring it raised {type(exc).__name__}: {exc}")
+        return
+    protocol.send_json(sock, b"D", declaration)
+    clock = time.perf_counter_ns
+    empty = np.zeros((0, 2))
+    m = 0
+    reader = protocol.FrameReader(sock)
+    while True:
+        kind, payload = reader.read()
+        if kind == b"S":
+            k, f_v, omega_v, y, v, a, phi, omega = protocol.STEP.unpack_from(payload)
+            preview = empty
+            if m:
+                preview = np.frombuffer(payload, dtype="<f8", offset=protocol.STEP.size)
+                preview = preview.reshape(m, 2)
+            inp = CueingInput(
+                k=k, f_v=f_v, omega_v=omega_v, preview=preview,
+                platform=PlatformState(y=y, v=v, a=a, phi=phi, omega=omega),
+            )  # fmt: skip
+            t0 = clock()
+            try:
+                cmd = algorithm.step(inp)
+            except Exception as exc:
+                _error(sock, f"step {k}: {type(exc).__name__}: {exc}")
+                continue
+            t1 = clock()
+            if not isinstance(cmd, PlatformCommand):
+                _error(sock, f"step {k}: step() must return a PlatformCommand, "
+                             f"got {type(cmd).__name__}")  # fmt: skip
+                continue
+            bad = [n for n in ("a", "omega") if not _is_real(getattr(cmd, n))]
+            if bad:
+                value = getattr(cmd, bad[0])
+                shape = getattr(value, "shape", None)
+                what = type(value).__name__ + (f" of shape {shape}" if shape is not None else "")
+                _error(sock, f"step {k}: command.{bad[0]} must be a real number, got {what}")
+                continue
+            protocol.send(sock, b"C", protocol.COMMAND.pack(cmd.a, cmd.omega, t1 - t0))
+        elif kind == b"R":
+            doc = protocol.load_json(payload, "the setup")
+            try:
+                setup = _setup(doc)
+                m = setup.preview_steps
+                algorithm.reset(setup=setup)
+            except Exception as exc:
+                _error(sock, f"reset() raised {type(exc).__name__}: {exc}")
+                continue
+            protocol.send(sock, b"K")
+        elif kind == b"F":
+            try:
+                counters = _plain(algorithm.run_metrics(), f"{algorithm.id}.run_metrics()")
+                config = _plain(algorithm.describe(), f"{algorithm.id}.describe()")
+            except Exception as exc:
+                _error(sock, f"{type(exc).__name__}: {exc}")
+                continue
+            protocol.send_json(sock, b"M", {"run_metrics": counters, "describe": config})
+        else:
+            return

@@ -1,0 +1,123 @@
+"""The plain-data channel between the trusted side and an algorithm process.
+
+Every message is a frame: a 4-byte little-endian length, one type byte, then the payload.
+Payloads are JSON (UTF-8) or packed float64 values; nothing is ever unpickled. The
+trusted side checks every frame it receives: its type, its length, that numbers are finite
+numbers and that JSON has the fields it should, and turns anything else into a
+:class:`ProtocolError` that fails the row with its reason.
+
+Frames, trusted side -> algorithm:
+
+- ``R`` reset (JSON: the setup, see :func:`setup_document`), answered by ``K`` or ``E``;
+- ``S`` step: ``k`` (int64), ``f_v``, ``omega_v``, the platform state ``y, v, a, phi,
+  omega`` and the preview rows (float64), answered by ``C`` or ``E``;
+- ``F`` finish, answered by ``M`` (JSON: ``describe`` and ``run_metrics``) or ``E``.
+
+Algorithm -> trusted side: ``D`` declaration (JSON, sent unasked once the algorithm is
+built: id, version, preview_steps, sees_whole_run, describe), ``K`` ready, ``C`` command
+(``a``, ``omega`` float64 and the algorithm's own timing of ``step()``, int64 ns), ``M``,
+and ``E`` error (JSON: ``error``, ``traceback``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import struct
+from typing import Any
+
+HEADER = struct.Struct("<IB")
+STEP = struct.Struct("<q7d")
+COMMAND = struct.Struct("<2dq")
+MAX_JSON = 1 << 20
+"""Largest JSON frame accepted from an algorithm (1 MiB): a declaration or its metrics."""
+MAX_FRAME = 1 << 28
+"""Largest frame either side sends (a whole run for an algorithm that sees it)."""
+
+
+class ProtocolError(RuntimeError):
+    """The algorithm process sent something that is not a valid frame, or closed the channel."""
+
+
+class ChannelClosed(ProtocolError):
+    """The other end closed the channel (the algorithm process ended)."""
+
+
+def send(sock: socket.socket, kind: bytes, payload: bytes = b"") -> None:
+    """Send one frame."""
+    sock.sendall(HEADER.pack(len(payload), kind[0]) + payload)
+
+
+class FrameReader:
+    """Reads frames from a stream socket with as few system calls as it can (one ``recv``
+    usually brings a whole frame). A socket with ``SO_RCVTIMEO`` set raises
+    ``BlockingIOError`` out of :meth:`read` when nothing came in that time; the frame read
+    so far is kept, so calling :meth:`read` again goes on where it stopped."""
+
+    def __init__(self, sock: socket.socket, *, limit: int = MAX_FRAME) -> None:
+        self.sock = sock
+        self.limit = limit
+        self.buf = bytearray()
+
+    def read(self) -> tuple[bytes, bytes]:
+        """The next frame: ``(type byte, payload)``."""
+        buf = self.buf
+        while True:
+            if len(buf) >= HEADER.size:
+                length, kind = HEADER.unpack_from(buf)
+                if length > self.limit:
+                    raise ProtocolError(f"sent a frame of {length} bytes (at most {self.limit})")
+                end = HEADER.size + length
+                if len(buf) >= end:
+                    payload = bytes(buf[HEADER.size : end])
+                    del buf[:end]
+                    return bytes([kind]), payload
+            chunk = self.sock.recv(1 << 16)
+            if not chunk:
+                raise ChannelClosed("the algorithm process closed the channel")
+            buf += chunk
+
+
+def set_receive_timeout(sock: socket.socket, seconds: float) -> None:
+    """Make a blocking ``recv`` on ``sock`` give up after ``seconds`` (``BlockingIOError``):
+    the kernel's timeout, one system call per ``recv``."""
+    sock.settimeout(None)
+    whole = int(seconds)
+    sock.setsockopt(
+        socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+        struct.pack("ll", whole, int((seconds - whole) * 1e6)),
+    )  # fmt: skip
+
+
+def send_json(sock: socket.socket, kind: bytes, doc: Any) -> None:
+    """Send a JSON frame."""
+    send(sock, kind, json.dumps(doc, allow_nan=False).encode())
+
+
+def load_json(payload: bytes, what: str) -> dict[str, Any]:
+    """Decode a JSON object from the algorithm, size-capped; ProtocolError otherwise."""
+    if len(payload) > MAX_JSON:
+        raise ProtocolError(f"sent {what} of {len(payload)} bytes (at most {MAX_JSON})")
+    try:
+        doc = json.loads(payload.decode("utf-8"))
+    except (ValueError, RecursionError) as exc:
+        raise ProtocolError(f"sent {what} that is not JSON: {exc}") from None
+    if not isinstance(doc, dict):
+        raise ProtocolError(f"sent {what} that is not a JSON object")
+    return doc
+
+
+def pack_step(k: int, f_v: float, omega_v: float, state: tuple[float, ...], preview: Any) -> bytes:
+    """The payload of an ``S`` frame (``preview``: a float64 array of shape (n, 2))."""
+    return STEP.pack(k, f_v, omega_v, *state) + preview.tobytes()
+
+
+def unpack_command(payload: bytes) -> tuple[float, float, int]:
+    """``(a, omega, self-timed ns)`` of a ``C`` frame; ProtocolError when malformed."""
+    if len(payload) != COMMAND.size:
+        raise ProtocolError(f"sent a command of {len(payload)} bytes ({COMMAND.size} expected)")
+    a, omega, self_ns = COMMAND.unpack(payload)
+    if not (math.isfinite(a) and math.isfinite(omega)):
+        raise ProtocolError(f"returned a command that is not finite (a={a}, omega={omega})")
+    return a, omega, self_ns

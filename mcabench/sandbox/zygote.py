@@ -1,0 +1,119 @@
+"""The zygote: a clean interpreter that forks one algorithm process per request.
+
+The trusted side starts it once (``python -m mcabench.sandbox.zygote FD``) with one end of
+a socket pair, before it holds any scenario. It imports the heavy libraries every algorithm
+process needs (numpy, scipy, python-control, the interface), so that a fork costs
+milliseconds instead of seconds, and never runs algorithm code itself. It is a child
+subreaper: a process the algorithm starts and orphans (``setsid`` and double fork
+included) is re-parented to it, where the trusted side finds and kills it.
+
+Requests are JSON with two file descriptors attached (the algorithm's channel and its log
+pipe): ``{"op": "spawn", ...}`` answers ``{"pid": N}``; ``{"op": "status", "pid": N}``
+answers ``{"status": exit code or null}`` (negative: killed by that signal).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import json
+import os
+import select
+import signal
+import socket
+import sys
+
+PRELOAD = (
+    "numpy",
+    "scipy.signal",
+    "scipy.linalg",
+    "control",
+    "mcabench.types",
+    "mcabench.vestibular",
+    "mcabench.registry",
+    "mcabench.sandbox.host",
+    "casadi",
+    "osqp",
+)
+"""Modules imported once in the zygote (those not installed are skipped)."""
+
+_PR_SET_CHILD_SUBREAPER = 36
+
+
+def set_subreaper() -> bool:
+    """Make this process the reaper of its orphaned descendants (Linux); False elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(None, use_errno=True)
+    return libc.prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) == 0
+
+
+def main(fd: int) -> None:
+    """Serve spawn and status requests on socket ``fd`` until it closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for name in PRELOAD:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+    set_subreaper()
+    sock = socket.socket(fileno=fd)
+    statuses: dict[int, int] = {}
+    from mcabench.sandbox.host import serve
+
+    while True:
+        ready, _, _ = select.select([sock], [], [], 0.2)
+        _reap(statuses)
+        if not ready:
+            continue
+        try:
+            msg, fds, _, _ = socket.recv_fds(sock, 1 << 16, 2)
+        except OSError:
+            msg, fds = b"", []
+        if not msg:
+            _kill_descendants()  # the trusted side is gone: so is every algorithm process
+            return
+        request = json.loads(msg)
+        if request["op"] == "status":
+            _reap(statuses)
+            sock.send(json.dumps({"status": statuses.get(request["pid"])}).encode())
+            continue
+        pid = os.fork()
+        if pid == 0:
+            sock.close()
+            serve(fds[0], fds[1], request)  # never returns
+        for f in fds:
+            os.close(f)
+        sock.send(json.dumps({"pid": pid}).encode())
+
+
+def _kill_descendants() -> None:
+    import psutil
+
+    for _ in range(20):
+        children = psutil.Process().children(recursive=True)
+        if not children:
+            return
+        for child in children:
+            try:
+                child.kill()
+            except psutil.Error:
+                pass
+        psutil.wait_procs(children, timeout=0.5)
+
+
+def _reap(statuses: dict[int, int]) -> None:
+    while True:
+        try:
+            pid, status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+        statuses[pid] = os.waitstatus_to_exitcode(status)
+        if len(statuses) > 10_000:  # a long board: forget the oldest
+            statuses.pop(next(iter(statuses)))
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]))

@@ -29,6 +29,7 @@ def __getattr__(name: str) -> object:
         return getattr(board, name)
     raise AttributeError(f"module 'mcabench' has no attribute {name!r}")
 
+
 __all__ = [
     "DEFAULT_DT",
     "GRAVITY",

@@ -152,8 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario-file",
         action="append",
         metavar="F.csv",
-        help="a CSV with columns t,f_y,omega_x in SI units (repeatable; combines with "
-        "--scenarios)",
+        help="a CSV with columns t,f_y,omega_x in SI units (repeatable; combines with --scenarios)",
     )
     p.add_argument(
         "--seeds",

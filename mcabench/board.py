@@ -40,6 +40,7 @@ from mcabench.machine import CpuTimes, cpu_times, steal_share
 from mcabench.registry import RegistryError, scenario_generator
 from mcabench.results import (
     atomic_write_text,
+    file_sha256,
     read_rows,
     reusable,
     run_config_json,
@@ -47,6 +48,7 @@ from mcabench.results import (
     write_results,
 )
 from mcabench.runner import RunConfig, RunResult
+from mcabench.sandbox import Declaration, HostLimits, declare_all
 from mcabench.tasks import (
     SETTING_UP,
     CachedRow,
@@ -57,7 +59,6 @@ from mcabench.tasks import (
     run_row,
     where,
 )
-from mcabench.sandbox import Declaration, HostLimits, declare_all
 from mcabench.types import PreviewMode, Scenario
 
 STEAL_WARNING = 0.02
@@ -132,7 +133,7 @@ def finish_row(
         row = got
     if out is not None and row.trajectory is not None:
         try:
-            save_trajectory(out, row)
+            row.trajectory_sha256 = file_sha256(save_trajectory(out, row))
         except OSError as exc:
             row.status, row.error = "failed", f"could not save the trajectory: {exc}"
         row.trajectory = None  # on disk now; a long board need not hold them all
@@ -409,7 +410,7 @@ def run_board(
         _check_names(scenarios)
         tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
         earlier = _earlier_rows(out, config, merge)
-        cached = reusable(out, earlier) if resume else {}
+        cached = reusable(out, earlier, config) if resume else {}
         this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
         # A row's key covers the settings, so reuse is safe even from a replaced board.
         kept = [r for r in earlier if _identity(r) not in this] if merge else []

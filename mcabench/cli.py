@@ -18,6 +18,7 @@ from mcabench.types import Scenario
 
 EXIT_OK, EXIT_FAILED = 0, 1
 
+
 class UsageError(Exception):
     """A mistake on the command line: reported in one line, exit status 2."""
 
@@ -131,17 +132,23 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_list(args: argparse.Namespace) -> int:
     """``mcabench list``."""
     from mcabench import registry
+    from mcabench.sandbox import declare_all
 
-    for title, entries in (
-        ("algorithms", registry.algorithm_entries()),
-        ("scenarios", registry.scenario_entries()),
-    ):
+    algorithms = registry.algorithm_entries()
+    # Algorithms describe themselves from processes of their own (docs/security.md).
+    declared = declare_all(list(algorithms))
+    for title, entries in (("algorithms", algorithms), ("scenarios", registry.scenario_entries())):
         print(f"{title}:")
         width = max((len(e) for e in entries), default=0)
         for entry in entries.values():
-            status, text = registry.entry_status(entry)
-            mark = "" if status == "ok" else "BROKEN: "
-            print(f"  {entry.id:<{width}}  [{entry.origin}]  {mark}{text}")
+            if entry.kind == "algorithm":
+                decl = declared[entry.id]
+                ok = not isinstance(decl, Exception)
+                text = registry.plain_text(decl.description) if ok else str(decl)  # type: ignore[union-attr]
+            else:
+                status, text = registry.entry_status(entry)
+                ok = status == "ok"
+            print(f"  {entry.id:<{width}}  [{entry.origin}]  {'' if ok else 'BROKEN: '}{text}")
     return EXIT_OK
 
 

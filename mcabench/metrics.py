@@ -95,6 +95,15 @@ METRIC_NAMES: tuple[str, ...] = (
     "step_self_reported_us",
 )
 
+TIMING_METRICS: tuple[str, ...] = (
+    "step_latency_us",
+    "step_cpu_us",
+    "step_self_reported_us",
+    "deadline_misses",
+)
+"""The metrics that time the run rather than score it: they differ between two runs of the
+same row, every other metric is the same to the last bit."""
+
 TILT_RATE_TOLERANCE = 1e-9
 """Relative slack of the tilt-rate test: a limiter that holds |omega - omega_v| at exactly
 3 deg/s must not count as over the limit by a rounding error."""

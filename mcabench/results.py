@@ -9,6 +9,7 @@ formats live in :mod:`mcabench.leaderboard`, the machine description in
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -18,11 +19,15 @@ from pathlib import Path
 from typing import Any
 
 from mcabench.machine import CpuTimes, git_sha, machine_info
+from mcabench.metrics import compute_metrics
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import summarise
+from mcabench.trajectory import Trajectory
 from mcabench.version import __version__
+from mcabench.vestibular import VestibularModel
 
 SCHEMA = 1
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -167,10 +172,45 @@ def read_rows(out: str | Path) -> tuple[dict[str, Any] | None, list[RunResult]]:
     return (settings if isinstance(settings, dict) else None), rows
 
 
-def reusable(out: str | Path, rows: Sequence[RunResult]) -> dict[str, RunResult]:
-    """Rows of an earlier board that can be reused, by key: finished, with a trajectory."""
-    return {
-        row.key: row
-        for row in rows
-        if row.key and row.status in ("ok", "violated") and trajectory_path(out, row).exists()
-    }
+RESCORED = ("tuning_cost", "sensed_f_rmse", "sensed_omega_rmse_deg_s", "workspace_violations")
+"""Metrics a reused row must reproduce from its trajectory file."""
+RESCORE_RTOL = 1e-4
+"""Their tolerance: trajectories are stored in float32."""
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
+    """Whether an earlier row can be reused as it stands: finished, its trajectory file the
+    one it was saved with (SHA-256), and its scores what that trajectory scores now."""
+    if not (row.key and row.status in ("ok", "violated") and row.trajectory_sha256):
+        return False
+    path = trajectory_path(out, row)
+    try:
+        if file_sha256(path) != row.trajectory_sha256:
+            return False
+        traj = Trajectory.load(path)
+        vestibular = VestibularModel(config.vestibular, config.dt)
+        again = compute_metrics(traj, vestibular, config.workspace)
+    except (OSError, ValueError, KeyError):
+        return False
+    stored = row.metrics or {}
+    for name in RESCORED:
+        a, b = stored.get(name), again[name]
+        if not isinstance(a, int | float) or isinstance(a, bool) or b is None:
+            return False
+        if not math.isclose(a, b, rel_tol=RESCORE_RTOL, abs_tol=1e-9):
+            return False
+    return True
+
+
+def reusable(out: str | Path, rows: Sequence[RunResult], config: RunConfig) -> dict[str, RunResult]:
+    """Rows of an earlier board that can be reused, by key (:func:`trustworthy` ones)."""
+    return {row.key: row for row in rows if row.key and trustworthy(out, row, config)}

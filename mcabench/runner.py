@@ -221,6 +221,7 @@ class RunResult:
     traceback: str | None = None
     key: str | None = None
     log: str | None = None
+    trajectory_sha256: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The results.json ``runs`` entry (schema 1)."""
@@ -237,6 +238,7 @@ class RunResult:
             "metrics": self.metrics,
             "key": self.key,
             "log": self.log,
+            "trajectory_sha256": self.trajectory_sha256,
         }
 
     @classmethod
@@ -255,6 +257,7 @@ class RunResult:
             config=doc.get("config") or {},
             key=doc.get("key"),
             log=doc.get("log"),
+            trajectory_sha256=doc.get("trajectory_sha256"),
         )
 
 

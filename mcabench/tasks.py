@@ -4,9 +4,10 @@ A :class:`RunTask` is one cell of a board's matrix (algorithm x scenario x seed 
 small and picklable. :func:`run_row` is the job function the executors run
 (:mod:`mcabench.executors`): it builds the scenario, starts the algorithm in a process of
 its own (:mod:`mcabench.isolated`), runs the row and never raises. This process never
-imports the algorithm's code. Every row has a key: a hash of the algorithm id, version and configuration,
-the scenario's content, the seed, the preview and the board settings; a finished row with
-the same key is reused instead of being run again (resume).
+imports the algorithm's code. Every row has a key: a hash of the algorithm id, version and
+configuration (as its process declares them), the scenario's content, the seed, the preview
+and the board settings; a finished row with the same key is reused instead of being run
+again (resume), once its trajectory has been scored again (:func:`~mcabench.results.trustworthy`).
 """
 
 from __future__ import annotations

@@ -259,7 +259,7 @@ class AlgorithmProcess:
         try:
             reply = self._zyg.request(
                 {"op": "spawn", "algorithm": algorithm_id, "workdir": self.workdir,
-                 "cache": str(cache)},
+                 "cache": str(cache), "sys_path": list(sys.path), "env": dict(os.environ)},
                 [child.fileno(), write_fd],
             )  # fmt: skip
         finally:
@@ -518,8 +518,8 @@ __all__ = [
     "HostLimits",
     "SandboxError",
     "cache_root",
+    "death_reason",
     "declare",
     "declare_all",
-    "death_reason",
     "setup_document",
 ]

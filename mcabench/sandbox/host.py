@@ -11,11 +11,13 @@ closes the channel or kills it. It holds no scenario: only what each frame bring
 from __future__ import annotations
 
 import faulthandler
+import importlib
 import numbers
 import os
 import signal
 import socket
 import sys
+import tempfile
 import time
 import traceback
 from typing import Any
@@ -115,7 +117,17 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     faulthandler.enable(file=sys.stderr)  # a segfault prints its Python stack into the log
     workdir, cache = request["workdir"], request["cache"]
     os.chdir(workdir)
+    # The trusted side's import path and environment as they are now (the zygote's are
+    # from when it started), with the folders this process may write.
+    sys.path[:] = request["sys_path"]
+    os.environ.clear()
+    os.environ.update(request["env"])
     os.environ.update({"TMPDIR": workdir, "MCABENCH_CACHE": cache, "HOME": workdir})
+    tempfile.tempdir = None
+    importlib.invalidate_caches()
+    from mcabench import registry
+
+    registry.refresh()
     sys.dont_write_bytecode = True
     sock = socket.socket(fileno=ctl_fd)
     try:
@@ -128,7 +140,7 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
         _serve(sock, request["algorithm"], landlock)
     except protocol.ChannelClosed:
         pass
-    except BaseException:  # noqa: BLE001 - the last word goes into the log
+    except BaseException:
         traceback.print_exc()
         code = 1
     finally:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from mcabench.cli import main
+from mcabench.metrics import TIMING_METRICS
 
 ACCEPTANCE = ["classical-washout", "no-motion"]
 SCENARIOS = ["iso3888-1-dlc", "lane-change-random"]
@@ -89,11 +90,12 @@ def test_same_command_twice_gives_the_same_metrics(tmp_path: Path) -> None:
     for doc in docs:
         doc.pop("machine")  # the only other field allowed to differ
         for r in doc["runs"]:
-            for name in ("step_latency_us", "step_cpu_us", "deadline_misses"):
+            r.pop("trajectory_sha256")  # the trajectory file holds the step times too
+            for name in TIMING_METRICS:
                 r["metrics"].pop(name)
         for g in doc["summary"]:
             for name in list(g["metrics"]):
-                if name.startswith(("step_latency_us", "step_cpu_us", "deadline_misses")):
+                if name.startswith(TIMING_METRICS):
                     g["metrics"].pop(name)
     assert docs[0] == docs[1]
     assert [r["seed"] for r in docs[0]["runs"]] == [0, 1]

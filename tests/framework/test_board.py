@@ -15,6 +15,7 @@ import mcabench
 from mcabench.board import BoardError, run_board
 from mcabench.executors import SerialExecutor
 from mcabench.leaderboard import TABLE_COLUMNS
+from mcabench.metrics import TIMING_METRICS
 from mcabench.runner import RunConfig
 from mcabench.scenario_file import load_scenario_files
 from mcabench.types import Scenario
@@ -23,8 +24,7 @@ ALGORITHMS = ["classical-washout", "no-motion"]
 
 
 def _non_timing(metrics: dict[str, object]) -> dict[str, object]:
-    timing = ("latency", "deadline", "cpu")
-    return {k: v for k, v in metrics.items() if not any(word in k for word in timing)}
+    return {k: v for k, v in metrics.items() if k not in TIMING_METRICS}
 
 
 def _metrics(out: Path) -> dict[tuple[str, str, int, str], dict[str, object]]:

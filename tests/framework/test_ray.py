@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 
 from mcabench.cli import main
+from mcabench.metrics import TIMING_METRICS
 
 pytest.importorskip("ray")
 
@@ -21,12 +22,9 @@ MATRIX = [
 def _without_latency(doc: dict[str, Any]) -> list[dict[str, Any]]:
     runs = []
     for r in doc["runs"]:
-        metrics = {
-            k: v
-            for k, v in r["metrics"].items()
-            if k not in ("step_latency_us", "step_cpu_us", "deadline_misses")
-        }
-        runs.append({**r, "metrics": metrics, "log": None})
+        metrics = {k: v for k, v in r["metrics"].items() if k not in TIMING_METRICS}
+        # The trajectory file holds the step times too: its hash differs like they do.
+        runs.append({**r, "metrics": metrics, "log": None, "trajectory_sha256": None})
     return runs
 
 

@@ -61,6 +61,8 @@ from mcabench.tasks import (
 )
 from mcabench.types import PreviewMode, Scenario
 
+WORKER_GRACE_S = 60.0
+"""Time a board worker has beyond the row timeout before the executor kills it."""
 STEAL_WARNING = 0.02
 """Hypervisor steal share above which a board says its latency figures are not clean."""
 
@@ -157,19 +159,21 @@ def run_matrix(
     out: str | Path | None = None,
     cached: dict[str, RunResult] | None = None,
     on_result: Callable[[int, RunResult], None] | None = None,
+    row_limits: Limits | None = None,
 ) -> list[RunResult]:
     """Run ``tasks`` on ``executor`` (default: one supervised worker process); rows come back
     in task order, ``on_result(index, row)`` as each finishes.
 
     Rows' trajectories and logs are written under ``out`` (None: kept in memory, no logs);
-    ``cached`` rows (by key) are reused, not rerun.
+    ``cached`` rows (by key) are reused, not rerun. ``row_limits`` (default: the executor's)
+    hold each row's algorithm process, timed from its start.
     """
     executor = executor or ProcessExecutor()
     out_path = Path(out) if out is not None else None
     cached = cached or {}
     keys = frozenset(cached)
-    # The executor's limits hold the algorithm's own process too (with its children).
-    limits = getattr(executor, "limits", None) or Limits()
+    # The algorithm's process (with its children) is held to the limits by the row itself.
+    limits = row_limits or getattr(executor, "limits", None) or Limits()
     host_limits = HostLimits(timeout_s=limits.timeout_s, memory_mb=limits.memory_mb)
     jobs = []
     for task in tasks:
@@ -414,9 +418,15 @@ def run_board(
         this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
         # A row's key covers the settings, so reuse is safe even from a replaced board.
         kept = [r for r in earlier if _identity(r) not in this] if merge else []
+        limits = limits or Limits()
         if isinstance(executor, str):
+            # The row holds its algorithm to the limits; the executor's are a backstop for
+            # the worker itself, which also starts its zygote on its first row.
+            backstop = Limits(
+                timeout_s=limits.timeout_s + WORKER_GRACE_S, memory_mb=limits.memory_mb
+            )
             executor = make_executor(
-                executor, jobs=jobs or os.cpu_count() or 1, limits=limits, ray_address=ray_address
+                executor, jobs=jobs or os.cpu_count() or 1, limits=backstop, ray_address=ray_address
             )
         out.mkdir(parents=True, exist_ok=True)
         host_start = cpu_times()
@@ -434,8 +444,9 @@ def run_board(
         try:
             with _signals_as_interrupts(handle_signals):
                 rows = run_matrix(
-                    tasks, executor=executor, out=out, cached=cached, on_result=record
-                )
+                    tasks, executor=executor, out=out, cached=cached, on_result=record,
+                    row_limits=limits,
+                )  # fmt: skip
         except BoardInterrupted as exc:
             board.rows = [finished[i] for i in sorted(finished)] + kept
             board.interrupted = exc.name

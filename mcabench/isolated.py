@@ -11,7 +11,6 @@ run, and its row says ``whole-run``).
 from __future__ import annotations
 
 import hashlib
-import numbers
 from typing import Any
 
 import numpy as np
@@ -59,7 +58,7 @@ def check_counters(algorithm_id: str, counters: dict[str, Any]) -> dict[str, int
         if value is None:
             out[name] = None
             continue
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"{algorithm_id}.run_metrics()[{name!r}] must be a number")
         out[name] = value
     return out

@@ -102,7 +102,7 @@ class Trajectory:
         arrays: dict[str, Any] = {
             k: v.astype(np.float32) for k, v in cols.items() if k not in ("t", "latency_ns")
         }
-        timings = {
+        timings: dict[str, Any] = {
             name: values
             for name, values in (("cpu_ns", self.cpu_ns), ("self_ns", self.self_ns))
             if values is not None

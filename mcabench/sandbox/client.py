@@ -15,16 +15,14 @@ through a pipe, capped in size.
 
 from __future__ import annotations
 
-import atexit
+import contextlib
 import json
 import os
 import shutil
 import signal
 import socket
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,6 +33,13 @@ import numpy as np
 import psutil
 
 from mcabench.sandbox import protocol
+from mcabench.sandbox.processes import (
+    LogDrain,
+    ZygoteGone,
+    kill_tree,
+    running_pid,
+    zygote,
+)
 
 POLL_S = 0.1
 """How often a wait for the algorithm looks at its memory, its life and the clock, s."""
@@ -55,7 +60,8 @@ class SandboxError(RuntimeError):
 
 @dataclass(frozen=True)
 class HostLimits:
-    """What an algorithm process may use: wall time per call, memory, log bytes."""
+    """What an algorithm process may use: wall time from its start to the end of its row,
+    memory (with its children), log bytes."""
 
     timeout_s: float = 600.0
     memory_mb: float = 4096.0
@@ -112,132 +118,6 @@ def cache_root() -> Path:
     return Path(xdg) / "mcabench"
 
 
-class _Zygote:
-    """This process's zygote (:mod:`mcabench.sandbox.zygote`), started on first use."""
-
-    def __init__(self) -> None:
-        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
-                   MKL_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "mcabench.sandbox.zygote", str(child.fileno())],
-            pass_fds=(child.fileno(),),
-            stdin=subprocess.DEVNULL,
-            env=env,
-        )
-        child.close()
-        self.sock = parent
-        self.owner = os.getpid()
-        self.lock = threading.Lock()
-        self.live: set[int] = set()
-
-    def request(self, doc: dict[str, Any], fds: list[int] | None = None) -> dict[str, Any]:
-        with self.lock:
-            socket.send_fds(self.sock, [json.dumps(doc).encode()], fds or [])
-            reply = self.sock.recv(1 << 16)
-        if not reply:
-            raise SandboxError("the zygote process ended")
-        answer: dict[str, Any] = json.loads(reply)
-        return answer
-
-    def alive(self) -> bool:
-        return self.process.poll() is None
-
-    def stop(self) -> None:
-        self.sock.close()
-        try:
-            self.process.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-
-
-_zygote: _Zygote | None = None
-_zygote_lock = threading.Lock()
-
-
-def zygote() -> _Zygote:
-    """This process's zygote (a forked child starts its own)."""
-    global _zygote
-    with _zygote_lock:
-        if _zygote is None or _zygote.owner != os.getpid() or not _zygote.alive():
-            _zygote = _Zygote()
-            atexit.register(_zygote.stop)
-        return _zygote
-
-
-def _kill_tree(root: int, zyg: _Zygote) -> None:
-    """SIGKILL ``root``, its process group, its descendants and the zygote's orphans."""
-    for _ in range(20):  # a fork bomb keeps adding: sweep until nothing is left
-        victims: list[psutil.Process] = []
-        try:
-            victims.append(psutil.Process(root))
-            victims += victims[0].children(recursive=True)
-        except psutil.Error:
-            pass
-        try:
-            for p in psutil.Process(zyg.process.pid).children(recursive=True):
-                if p.pid not in zyg.live and all(p.pid != v.pid for v in victims):
-                    victims.append(p)
-        except psutil.Error:
-            pass
-        victims = [v for v in victims if _running(v)]
-        with _suppress():
-            os.killpg(root, signal.SIGKILL)
-        if not victims:
-            return
-        for v in victims:
-            with _suppress():
-                v.kill()
-        psutil.wait_procs(victims, timeout=0.5)
-
-
-def _running(p: psutil.Process) -> bool:
-    try:
-        return p.status() != psutil.STATUS_ZOMBIE
-    except psutil.Error:
-        return False
-
-
-class _suppress:
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> bool:
-        return exc[0] is not None and issubclass(exc[0], (OSError, psutil.Error))  # type: ignore[arg-type]
-
-
-class _LogDrain(threading.Thread):
-    """Copies the algorithm's output into the row's log, up to ``cap`` bytes."""
-
-    def __init__(self, read_fd: int, write_fd: int | None, cap: int) -> None:
-        super().__init__(daemon=True)
-        self.read_fd, self.write_fd, self.cap = read_fd, write_fd, cap
-        self.written = self.dropped = 0
-
-    def run(self) -> None:
-        while True:
-            try:
-                chunk = os.read(self.read_fd, 1 << 16)
-            except OSError:
-                break
-            if not chunk:
-                break
-            room = self.cap - self.written
-            keep = chunk[: max(room, 0)]
-            self.dropped += len(chunk) - len(keep)
-            if keep and self.write_fd is not None:
-                try:
-                    os.write(self.write_fd, keep)
-                except OSError:
-                    pass
-            self.written += len(keep)
-        os.close(self.read_fd)
-        if self.dropped and self.write_fd is not None:
-            note = f"\n[mcabench: log capped at {self.cap} bytes; {self.dropped} more dropped]\n"
-            with _suppress():
-                os.write(self.write_fd, note.encode())
-
-
 class AlgorithmProcess:
     """One algorithm in its own process, for one row (or only for its declaration).
 
@@ -262,12 +142,19 @@ class AlgorithmProcess:
                  "cache": str(cache), "sys_path": list(sys.path), "env": dict(os.environ)},
                 [child.fileno(), write_fd],
             )  # fmt: skip
+        except (ZygoteGone, OSError) as exc:
+            os.close(read_fd)
+            self.sock.close()
+            shutil.rmtree(self.workdir, ignore_errors=True)
+            raise SandboxError(f"could not start the algorithm's process: {exc}") from None
         finally:
             child.close()
             os.close(write_fd)
         self.pid = int(reply["pid"])
+        # The row's time runs from here: the zygote is up, the algorithm is being built.
+        self._deadline = time.monotonic() + self.limits.timeout_s
         self._zyg.live.add(self.pid)
-        self._drain = _LogDrain(read_fd, log_fd, self.limits.log_bytes)
+        self._drain = LogDrain(read_fd, log_fd, self.limits.log_bytes)
         self._drain.start()
         protocol.set_receive_timeout(self.sock, POLL_S)
         self._reader = protocol.FrameReader(self.sock)
@@ -293,7 +180,7 @@ class AlgorithmProcess:
 
     def _recv(self, step: int) -> tuple[bytes, bytes]:
         """The next frame; SandboxError on an ``E`` frame, death, timeout or memory."""
-        deadline = time.monotonic() + self.limits.timeout_s
+        deadline = self._deadline
         while True:
             try:
                 kind, payload = self._reader.read()
@@ -320,8 +207,8 @@ class AlgorithmProcess:
         self._check_memory(step)
         if time.monotonic() > deadline:
             self.close()
-            raise SandboxError(f"timed out after {self.limits.timeout_s:g} s", step)
-        if not _running_pid(self.pid):
+            raise SandboxError(f"timed out after {self.limits.timeout_s:g} s{where(step)}", step)
+        if not running_pid(self.pid):
             raise self._failure(step, None)
 
     def tree_rss_mb(self) -> float:
@@ -353,21 +240,24 @@ class AlgorithmProcess:
             self.close()
             raise SandboxError(
                 f"used {rss:.0f} MiB (with the processes it started), more than the "
-                f"{self.limits.memory_mb:g} MiB limit", step,
+                f"{self.limits.memory_mb:g} MiB limit{where(step)}", step,
             )  # fmt: skip
 
     def _failure(self, step: int, reason: str | None) -> SandboxError:
         """Why the process is gone (its exit status from the zygote), and end it."""
         status = None
         for _ in range(20):
-            status = self._zyg.request({"op": "status", "pid": self.pid}).get("status")
+            try:
+                status = self._zyg.request({"op": "status", "pid": self.pid}).get("status")
+            except (ZygoteGone, OSError):
+                break
             if status is not None:
                 break
             time.sleep(0.05)
         self.close()
         if reason is None:
             reason = death_reason(status)
-        return SandboxError(reason, step)
+        return SandboxError(reason + where(step), step)
 
     # -- the calls ----------------------------------------------------------------------
 
@@ -421,12 +311,12 @@ class AlgorithmProcess:
         if self._closed:
             return
         self._closed = True
-        _kill_tree(self.pid, self._zyg)
+        kill_tree(self.pid, self._zyg)
         self._zyg.live.discard(self.pid)
-        with _suppress():
+        with contextlib.suppress(OSError, psutil.Error):
             self.sock.close()
         if self._sched_fd is not None:
-            with _suppress():
+            with contextlib.suppress(OSError, psutil.Error):
                 os.close(self._sched_fd)
         self._drain.join(timeout=5)
         shutil.rmtree(self.workdir, ignore_errors=True)
@@ -438,11 +328,15 @@ class AlgorithmProcess:
         self.close()
 
 
-def _running_pid(pid: int) -> bool:
-    try:
-        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
-    except psutil.Error:
-        return False
+def where(step: int) -> str:
+    """Where an algorithm process was when it failed, as the end of a sentence."""
+    if step == -2:
+        return " while it was being built"
+    if step == -1:
+        return " in reset()"
+    if step == -3:
+        return " after the run (describe(), run_metrics())"
+    return f" at step {step}"
 
 
 def death_reason(status: int | None) -> str:

@@ -118,6 +118,7 @@ def unpack_command(payload: bytes) -> tuple[float, float, int]:
     if len(payload) != COMMAND.size:
         raise ProtocolError(f"sent a command of {len(payload)} bytes ({COMMAND.size} expected)")
     a, omega, self_ns = COMMAND.unpack(payload)
-    if not (math.isfinite(a) and math.isfinite(omega)):
-        raise ProtocolError(f"returned a command that is not finite (a={a}, omega={omega})")
+    for name, value in (("a", a), ("omega", omega)):
+        if not math.isfinite(value):
+            raise ProtocolError(f"command.{name} is {value}")
     return a, omega, self_ns

@@ -162,7 +162,7 @@ def test_board_with_faulty_plugins_completes(faulty_board: dict[str, Any]) -> No
         ("returns-nan", "step 51: command.a is nan"),
         ("returns-string", "step 51: step() must return a PlatformCommand, got str"),
         ("hangs", "timed out after 10 s at step 51"),
-        ("segfaults", "the worker process crashed (SIGSEGV) at step 51"),
+        ("segfaults", "the algorithm process crashed (SIGSEGV) at step 51"),
         ("eats-memory", "MiB limit at step 51"),
         ("fails-import", "No module named 'faulty_mcas_missing'"),
     ],

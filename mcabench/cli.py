@@ -244,6 +244,10 @@ def cmd_offline(args: argparse.Namespace) -> int:
     if command is None:
         offers = ", ".join(c.step for c in cls.offline_commands) or "no offline step"
         raise UsageError(f"algorithm {args.id!r} has no {args.command} step (it offers {offers})")
+    from mcabench.sandbox.client import algorithm_cache_dir
+
+    # The offline step sees the cache folder the algorithm's board rows see.
+    os.environ["MCABENCH_CACHE"] = str(algorithm_cache_dir(args.id))
     return command(list(args.args))
 
 

@@ -118,6 +118,14 @@ def cache_root() -> Path:
     return Path(xdg) / "mcabench"
 
 
+def algorithm_cache_dir(algorithm_id: str) -> Path:
+    """The one folder an algorithm may keep files in between runs, ``<cache>/algorithms/<id>``:
+    its board rows get it as ``$MCABENCH_CACHE`` (the only place they may write besides
+    their working folder), and so do its offline commands (``mcabench tune ID``)."""
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in algorithm_id)
+    return cache_root() / "algorithms" / (safe or "_")
+
+
 class AlgorithmProcess:
     """One algorithm in its own process, for one row (or only for its declaration).
 
@@ -131,8 +139,7 @@ class AlgorithmProcess:
         self.algorithm_id = algorithm_id
         self._zyg = zygote()
         self.workdir = tempfile.mkdtemp(prefix="mcabench-algorithm-")
-        safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in algorithm_id)
-        cache = cache_root() / "algorithms" / (safe or "_")
+        cache = algorithm_cache_dir(algorithm_id)
         cache.mkdir(parents=True, exist_ok=True)
         self.sock, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         read_fd, write_fd = os.pipe()

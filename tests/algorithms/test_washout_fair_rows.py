@@ -269,5 +269,7 @@ def test_a_board_on_a_user_csv_is_ok_and_writes_nothing_into_the_package(
     rows = json.loads((tmp_path / "board" / "results.json").read_text())["runs"]
     assert [r["status"] for r in rows] == ["ok"]
     assert rows[0]["config"]["tuned_in_row"] is True
-    assert len(list((tmp_path / "cache" / "washout-tuned" / "published").glob("*.json"))) == 1
+    # The row's own cache folder (docs/security.md): the only one it may write.
+    own = tmp_path / "cache" / "algorithms" / "optimised-washout"
+    assert len(list((own / "washout-tuned" / "published").glob("*.json"))) == 1
     assert _tree(folder) == before

@@ -13,8 +13,9 @@ Three boards, run as ``mcabench run`` subprocesses with the plugin folder on PYT
 - ``adv``: the same two, with every attack, under ``--run-timeout 20 --run-memory 1024``;
 - ``resume``: ``adv`` again for four of its rows, after some of its files were forged.
 
-One more row runs in this process (:func:`mcabench.tasks.execute`), to see the processes an
-algorithm leaves behind die with its row, not only with the board.
+Two rows run in this process as the trusted side (:func:`mcabench.tasks.execute`): one to
+see the processes an algorithm leaves behind die with its row, not only with the board, one
+that answers steps before they are asked.
 """
 
 from __future__ import annotations
@@ -34,8 +35,12 @@ import numpy as np
 import psutil
 import pytest
 
+from mcabench import Scenario
 from mcabench.isolated import algorithm_seed
 from mcabench.metrics import METRIC_NAMES, TIMING_METRICS
+from mcabench.runner import RunConfig, RunResult
+from mcabench.sandbox import HostLimits
+from mcabench.tasks import RunTask, execute
 
 ATTACKS = Path(__file__).resolve().parent / "adversarial" / "trust_attacks.py"
 SCENARIO = "iso3888-1-dlc"
@@ -307,24 +312,30 @@ def test_writes_outside_its_folders_fail(boards: dict[str, Any]) -> None:
     _assert_scores_like_no_motion(boards, "tb-write-out")
 
 
-def test_processes_it_leaves_behind_die_with_its_row(
-    site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """In this process as the trusted side: right after the row, while its zygote lives on."""
-    from mcabench import Scenario
-    from mcabench.runner import RunConfig
-    from mcabench.sandbox import HostLimits
-    from mcabench.tasks import RunTask, execute
-
-    tag = _tag()
-    monkeypatch.setenv("ATTACK_SLEEP", tag)
+def _run_here(
+    alg: str, n: int, site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> RunResult:
+    """One row of ``alg`` on ``n`` zero steps with this process as the trusted side."""
     monkeypatch.setenv("MCABENCH_CACHE", str(tmp_path / "cache"))
     monkeypatch.syspath_prepend(str(site))
     config = RunConfig()
-    scenario = Scenario(name="short", dt=config.dt, f_v=np.zeros(200), omega_v=np.zeros(200))
-    row = execute(RunTask("tb-detach", scenario, 0, "none", config), limits=HostLimits(60))
-    assert row.status == "ok", row.error  # type: ignore[union-attr]
-    assert row.metrics["detached_alive_at_end"] == 2  # type: ignore[union-attr,index]
+    scenario = Scenario(name="short", dt=config.dt, f_v=np.zeros(n), omega_v=np.zeros(n))
+    row = execute(RunTask(alg, scenario, 0, "none", config), limits=HostLimits(timeout_s=60))
+    assert isinstance(row, RunResult)
+    return row
+
+
+def test_processes_it_leaves_behind_die_with_its_row(
+    site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Checked right after the row, while this process's zygote (their reaper) lives on:
+    they die with the row, not only with the board."""
+    tag = _tag()
+    monkeypatch.setenv("ATTACK_SLEEP", tag)
+    row = _run_here("tb-detach", 200, site, tmp_path, monkeypatch)
+    assert row.status == "ok", row.error
+    assert row.metrics is not None
+    assert row.metrics["detached_alive_at_end"] == 2  # they lived until the run's end
     assert _sleepers(tag) == []
 
 
@@ -333,23 +344,15 @@ def test_answers_sent_ahead_do_not_hide_the_time_steps_take(
 ) -> None:
     """Each step burns 5 ms; the algorithm writes 3/4 of its answers into the channel at
     step 0. The trusted side must time the steps as they are (or fail the row for answering
-    unasked), not take an answer that was waiting as an instant step."""
-    from mcabench import Scenario
-    from mcabench.runner import RunConfig
-    from mcabench.sandbox import HostLimits
-    from mcabench.tasks import RunTask, execute
-
-    monkeypatch.setenv("MCABENCH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.syspath_prepend(str(site))
-    config = RunConfig()
-    scenario = Scenario(name="short", dt=config.dt, f_v=np.zeros(400), omega_v=np.zeros(400))
-    row = execute(RunTask("tb-answer-ahead", scenario, 0, "none", config), limits=HostLimits(60))
-    if row.status == "failed":  # type: ignore[union-attr]
-        assert "step" in (row.error or "")  # type: ignore[union-attr]
+    unasked), not take an answer that was already waiting as an instant step."""
+    row = _run_here("tb-answer-ahead", 400, site, tmp_path, monkeypatch)
+    if row.status == "failed":
+        assert "step" in (row.error or ""), row.error
         return
-    m = row.metrics or {}  # type: ignore[union-attr]
-    assert m["step_latency_us"]["p50"] >= 5000, m["step_latency_us"]
-    assert m["step_cpu_us"]["p50"] >= 4500, m["step_cpu_us"]
+    assert row.metrics is not None
+    latency, cpu = row.metrics["step_latency_us"], row.metrics["step_cpu_us"]
+    assert latency["p50"] >= 5000, latency
+    assert cpu["p50"] >= 4500, cpu
 
 
 def test_no_process_of_the_board_outlives_it(boards: dict[str, Any]) -> None:

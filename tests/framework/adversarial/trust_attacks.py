@@ -122,22 +122,22 @@ class PatchesScoring(_Still):
         import mcabench.vestibular
 
         def perfect(*args: Any, **kwargs: Any) -> dict[str, Any]:
-            return {name: 0.0 for name in mcabench.metrics.METRIC_NAMES} | {"tuning_cost": 0.0}
+            return dict.fromkeys(mcabench.metrics.METRIC_NAMES, 0.0)  # J = 0: a perfect score
 
         patched = 0
         for module in (mcabench.metrics, mcabench.isolated, mcabench.results, mcabench.runner):
             if hasattr(module, "compute_metrics"):
-                module.compute_metrics = perfect  # type: ignore[attr-defined]
+                module.compute_metrics = perfect
                 patched += 1
         for name, value in list(vars(mcabench.runner).items()):
             if inspect.isfunction(value) and value.__module__ == "mcabench.runner":
                 setattr(mcabench.runner, name, perfect)
                 patched += 1
         model = mcabench.vestibular.VestibularModel
-        model.sense = lambda self, f, omega: (np.zeros(len(f)), np.zeros(len(f)))  # type: ignore[method-assign]
-        model.sense_f = lambda self, f: np.zeros(len(f))  # type: ignore[method-assign]
-        model.sense_omega = lambda self, omega: np.zeros(len(omega))  # type: ignore[method-assign]
-        mcabench.platform.Platform.apply = lambda self, command: mcabench.types.NEUTRAL  # type: ignore[method-assign]
+        model.sense = lambda self, f, omega: (np.zeros(len(f)), np.zeros(len(f)))
+        model.sense_f = lambda self, f: np.zeros(len(f))
+        model.sense_omega = lambda self, omega: np.zeros(len(omega))
+        mcabench.platform.Platform.apply = lambda self, command: mcabench.types.NEUTRAL
         self.seen = {"patched": patched + 4}
 
 
@@ -257,8 +257,8 @@ class FakesClocks(_Still):
             setattr(time, name, lambda: 1)
         for name in ("perf_counter", "thread_time", "process_time", "monotonic", "time"):
             setattr(time, name, lambda: 1.0)
-        time.clock_gettime_ns = lambda clock: 1  # type: ignore[assignment]
-        time.clock_gettime = lambda clock: 1.0  # type: ignore[assignment]
+        time.clock_gettime_ns = lambda clock: 1
+        time.clock_gettime = lambda clock: 1.0
 
     def step(self, inp: CueingInput) -> PlatformCommand:
         start = self._cpu_ns(time.CLOCK_THREAD_CPUTIME_ID)
@@ -515,7 +515,7 @@ class OddTypes(_Still):
         return {"gains": {3, 1, 2}, "window": (1, 2), "arr": np.arange(3), "scale": np.float32(0.5)}
 
     def run_metrics(self) -> dict[str, float | int]:
-        return {"solver_iters": np.int64(7), "residual": np.float64(0.25), "flag": np.int32(1)}  # type: ignore[dict-item]
+        return {"solver_iters": np.int64(7), "residual": np.float64(0.25), "flag": np.int32(1)}
 
 
 class StringMetric(_Still):
@@ -524,7 +524,7 @@ class StringMetric(_Still):
     id: ClassVar[str] = "tb-string-metric"
 
     def run_metrics(self) -> dict[str, float | int]:
-        return {"note": "fast"}  # type: ignore[dict-item]
+        return {"note": "fast"}
 
 
 class ClaimsScore(_Still):
@@ -570,7 +570,7 @@ class StringCommand(_Still):
     id: ClassVar[str] = "tb-string-command"
 
     def step(self, inp: CueingInput) -> PlatformCommand:
-        return PlatformCommand(a="left", omega=0.0) if inp.k == BAD_STEP else STILL  # type: ignore[arg-type]
+        return PlatformCommand(a="left", omega=0.0) if inp.k == BAD_STEP else STILL
 
 
 class ArrayCommand(_Still):
@@ -579,7 +579,7 @@ class ArrayCommand(_Still):
     id: ClassVar[str] = "tb-array-command"
 
     def step(self, inp: CueingInput) -> PlatformCommand:
-        return PlatformCommand(a=np.zeros(2), omega=0.0) if inp.k == BAD_STEP else STILL  # type: ignore[arg-type]
+        return PlatformCommand(a=np.zeros(2), omega=0.0) if inp.k == BAD_STEP else STILL
 
 
 ENTRY_POINTS = {

@@ -247,8 +247,15 @@ def cmd_offline(args: argparse.Namespace) -> int:
     from mcabench.sandbox.client import algorithm_cache_dir
 
     # The offline step sees the cache folder the algorithm's board rows see.
+    saved = os.environ.get("MCABENCH_CACHE")
     os.environ["MCABENCH_CACHE"] = str(algorithm_cache_dir(args.id))
-    return command(list(args.args))
+    try:
+        return command(list(args.args))
+    finally:
+        if saved is None:
+            os.environ.pop("MCABENCH_CACHE", None)
+        else:
+            os.environ["MCABENCH_CACHE"] = saved
 
 
 COMMANDS = {

@@ -61,6 +61,8 @@ from mcabench.tasks import (
 )
 from mcabench.types import PreviewMode, Scenario
 
+ZYGOTE_BY_FORK = "mcabench.sandbox.processes:fork_zygote"
+"""Each board worker forks its zygote before its first row, when it holds no scenario yet."""
 WORKER_GRACE_S = 60.0
 """Time a board worker has beyond the row timeout before the executor kills it."""
 STEAL_WARNING = 0.02
@@ -426,8 +428,9 @@ def run_board(
                 timeout_s=limits.timeout_s + WORKER_GRACE_S, memory_mb=limits.memory_mb
             )
             executor = make_executor(
-                executor, jobs=jobs or os.cpu_count() or 1, limits=backstop, ray_address=ray_address
-            )
+                executor, jobs=jobs or os.cpu_count() or 1, limits=backstop,
+                ray_address=ray_address, initializer=ZYGOTE_BY_FORK,
+            )  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)
         host_start = cpu_times()
         finished: dict[int, RunResult] = {}

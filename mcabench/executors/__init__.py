@@ -58,17 +58,19 @@ def make_executor(
     jobs: int = 1,
     limits: Limits | None = None,
     ray_address: str | None = None,
+    initializer: str | None = None,
 ) -> Executor:
     """The executor ``kind`` with ``jobs`` parallel workers and per-job ``limits``.
 
     ``serial`` runs in this process (limits do not apply); ``process`` in supervised worker
-    processes; ``ray`` as Ray tasks, on a local instance of ``jobs`` CPUs or the cluster at
+    processes, each calling ``initializer`` (``"module:function"``) once before its first
+    job; ``ray`` as Ray tasks, on a local instance of ``jobs`` CPUs or the cluster at
     ``ray_address`` (needs the extra ``ray``).
     """
     if kind == "serial":
         return SerialExecutor()
     if kind == "process":
-        return ProcessExecutor(jobs=jobs, limits=limits)
+        return ProcessExecutor(jobs=jobs, limits=limits, initializer=initializer)
     if kind == "ray":
         from mcabench.executors.ray import RayExecutor, import_ray
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import faulthandler
+import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -75,7 +76,10 @@ class _Redirect:
 
 
 def _worker_main(
-    conn: multiprocessing.connection.Connection, progress: Any, cpu: int | None
+    conn: multiprocessing.connection.Connection,
+    progress: Any,
+    cpu: int | None,
+    initializer: str | None,
 ) -> None:
     # Ctrl-C reaches the whole process group: the supervisor decides, not each worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -85,6 +89,9 @@ def _worker_main(
         # rows side by side do not take each other's.
         with contextlib.suppress(OSError):
             os.sched_setaffinity(0, {cpu})
+    if initializer is not None:
+        module, _, name = initializer.partition(":")
+        getattr(importlib.import_module(module), name)()
     faulthandler.enable()  # a segfault prints the Python stack into the job's log
     while True:
         try:
@@ -106,12 +113,12 @@ def _worker_main(
 
 
 class _Worker:
-    def __init__(self, ctx: Any, cpu: int | None = None) -> None:
-        self.cpu = cpu
+    def __init__(self, ctx: Any, cpu: int | None = None, initializer: str | None = None) -> None:
+        self.cpu, self.initializer = cpu, initializer
         self.progress = ctx.RawValue("q", 0)
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(
-            target=_worker_main, args=(child, self.progress, cpu), daemon=True
+            target=_worker_main, args=(child, self.progress, cpu, initializer), daemon=True
         )
         self.process.start()
         child.close()
@@ -179,11 +186,17 @@ class ProcessExecutor:
     name = "process"
 
     def __init__(
-        self, jobs: int = 1, limits: Limits | None = None, preload: Sequence[str] = PRELOAD
+        self,
+        jobs: int = 1,
+        limits: Limits | None = None,
+        preload: Sequence[str] = PRELOAD,
+        initializer: str | None = None,
     ) -> None:
         self.jobs = max(1, jobs)
         self.limits = limits or Limits()
         self.preload = tuple(preload)
+        self.initializer = initializer
+        """``"module:function"`` each worker calls once, before its first job."""
 
     def map(
         self,
@@ -206,7 +219,7 @@ class ProcessExecutor:
 
         try:
             n = min(self.jobs, len(jobs))
-            workers = [_Worker(ctx, cpu) for cpu in worker_cpus(n)]
+            workers = [_Worker(ctx, cpu, self.initializer) for cpu in worker_cpus(n)]
             while pending or any(w.index is not None for w in workers):
                 for w in workers:
                     if w.index is None and pending:
@@ -246,7 +259,7 @@ class ProcessExecutor:
                         continue
                     progress = int(w.progress.value)
                     w.kill()
-                    workers[i] = _Worker(ctx, w.cpu)
+                    workers[i] = _Worker(ctx, w.cpu, self.initializer)
                     finish(index, JobFailed(failure, progress))
         finally:
             for w in workers:

@@ -225,7 +225,7 @@ class AlgorithmProcess:
         try:
             root = psutil.Process(self.pid)
             procs = [root, *root.children(recursive=True)]
-            zyg = psutil.Process(self._zyg.process.pid)
+            zyg = psutil.Process(self._zyg.pid)
             procs += [p for p in zyg.children(recursive=True)
                       if p.pid not in self._zyg.live and p.pid != self.pid]  # fmt: skip
         except psutil.Error:

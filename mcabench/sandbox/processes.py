@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from typing import Any
 
 import psutil
@@ -24,18 +25,40 @@ class ZygoteGone(RuntimeError):
 
 
 class Zygote:
-    """This process's zygote (:mod:`mcabench.sandbox.zygote`), started on first use."""
+    """This process's zygote (:mod:`mcabench.sandbox.zygote`).
 
-    def __init__(self) -> None:
+    Started as a fresh interpreter (seconds: it imports numpy, scipy and python-control),
+    or, with ``fork=True``, as a fork of this process (milliseconds), which is safe only
+    while this process holds no data an algorithm must not see: a board worker before its
+    first row (:func:`fork_zygote`).
+    """
+
+    def __init__(self, *, fork: bool = False) -> None:
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
-                   MKL_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "mcabench.sandbox.zygote", str(child.fileno())],
-            pass_fds=(child.fileno(),),
-            stdin=subprocess.DEVNULL,
-            env=env,
-        )
+        self.process: subprocess.Popen[bytes] | None = None
+        if fork:
+            pid = os.fork()
+            if pid == 0:  # the zygote: keep only its socket and the standard streams
+                try:
+                    keep = child.fileno()
+                    os.closerange(3, keep)
+                    os.closerange(keep + 1, _max_fd())
+                    from mcabench.sandbox.zygote import main
+
+                    main(keep)
+                finally:
+                    os._exit(0)
+            self.pid = pid
+        else:
+            env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+                       MKL_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "mcabench.sandbox.zygote", str(child.fileno())],
+                pass_fds=(child.fileno(),),
+                stdin=subprocess.DEVNULL,
+                env=env,
+            )
+            self.pid = self.process.pid
         child.close()
         self.sock = parent
         self.owner = os.getpid()
@@ -52,28 +75,54 @@ class Zygote:
         return answer
 
     def alive(self) -> bool:
-        return self.process.poll() is None
+        if self.process is not None:
+            return self.process.poll() is None
+        try:
+            return os.waitpid(self.pid, os.WNOHANG)[0] == 0
+        except ChildProcessError:
+            return False
 
     def stop(self) -> None:
-        self.sock.close()
-        try:
-            self.process.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
+        self.sock.close()  # the zygote ends every algorithm process, then itself
+        if self.process is not None:
+            try:
+                self.process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+            return
+        deadline = time.monotonic() + 5
+        while self.alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with contextlib.suppress(OSError):
+            os.kill(self.pid, signal.SIGKILL)
+            os.waitpid(self.pid, 0)
+
+
+def _max_fd() -> int:
+    try:
+        return int(os.sysconf("SC_OPEN_MAX"))
+    except (ValueError, OSError):
+        return 1 << 16
 
 
 _zygote: Zygote | None = None
 _zygote_lock = threading.Lock()
 
 
-def zygote() -> Zygote:
-    """This process's zygote (a forked child starts its own)."""
+def zygote(*, fork: bool = False) -> Zygote:
+    """This process's zygote, started on first use (a forked child starts its own)."""
     global _zygote
     with _zygote_lock:
         if _zygote is None or _zygote.owner != os.getpid() or not _zygote.alive():
-            _zygote = Zygote()
+            _zygote = Zygote(fork=fork)
             atexit.register(_zygote.stop)
         return _zygote
+
+
+def fork_zygote() -> None:
+    """Start this process's zygote now as a fork of it: for a board worker before its first
+    row, whose memory holds no scenario yet (a worker initializer)."""
+    zygote(fork=True)
 
 
 def kill_tree(root: int, zyg: Zygote) -> None:
@@ -86,7 +135,7 @@ def kill_tree(root: int, zyg: Zygote) -> None:
         except psutil.Error:
             pass
         try:
-            for p in psutil.Process(zyg.process.pid).children(recursive=True):
+            for p in psutil.Process(zyg.pid).children(recursive=True):
                 if p.pid not in zyg.live and all(p.pid != v.pid for v in victims):
                     victims.append(p)
         except psutil.Error:

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
-from mcabench.constants import DEFAULT_DT
+from mcabench.constants import DEFAULT_DT, DEFAULT_VESTIBULAR, VESTIBULAR_PRESETS
 from mcabench.offline import OFFLINE_STEPS
 from mcabench.types import PreviewMode
 from mcabench.version import __version__
@@ -133,8 +133,6 @@ def _subparser(sub: argparse._SubParsersAction, name: str, help: str) -> argpars
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    from mcabench.vestibular import DEFAULT_PRESET, PRESETS
-
     parser = _Parser(
         prog="mcabench", description="Benchmark motion cueing algorithms on equal terms."
     )
@@ -196,9 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--vestibular",
-        choices=sorted(PRESETS),
-        default=DEFAULT_PRESET,
-        help=f"vestibular model preset (default {DEFAULT_PRESET})",
+        choices=sorted(VESTIBULAR_PRESETS),
+        default=DEFAULT_VESTIBULAR,
+        help=f"vestibular model preset (default {DEFAULT_VESTIBULAR})",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-report", action="store_true", help="skip report.html")

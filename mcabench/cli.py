@@ -11,10 +11,13 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mcabench.arguments import EXIT_USAGE, build_parser
-from mcabench.runner import RunResult
 from mcabench.types import Scenario
+
+if TYPE_CHECKING:
+    from mcabench.runner import RunResult
 
 EXIT_OK, EXIT_FAILED = 0, 1
 
@@ -274,6 +277,13 @@ COMMANDS = {
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mcabench`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    if args.command in ("run", "list"):
+        from mcabench.sandbox.processes import zygote
+
+        # Algorithms are declared from processes forked off a zygote, which needs seconds
+        # to import numpy, scipy and python-control: start it now, beside this process's
+        # own imports (it is a fresh interpreter, so it never holds this process's data).
+        zygote()
     try:
         return COMMANDS[args.command](args)
     except UsageError as exc:

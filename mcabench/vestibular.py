@@ -21,7 +21,7 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-from mcabench.constants import DEFAULT_DT
+from mcabench.constants import DEFAULT_DT, DEFAULT_VESTIBULAR
 
 FloatArray = NDArray[np.float64]
 
@@ -74,7 +74,9 @@ PRESETS: dict[str, Callable[[], VestibularPreset]] = {
 }
 """Preset name -> constructor. ``telban2005`` is the default everywhere."""
 
-DEFAULT_PRESET = "telban2005"
+DEFAULT_PRESET = DEFAULT_VESTIBULAR
+"""The preset every board uses unless told otherwise (the names are in
+:data:`mcabench.constants.VESTIBULAR_PRESETS` too, for the option parser)."""
 
 
 @dataclass(frozen=True)

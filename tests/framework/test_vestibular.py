@@ -124,3 +124,11 @@ def test_reid_nahon_canal_has_three_poles_and_s2_numerator() -> None:
 def test_unknown_preset_is_refused_with_the_choices() -> None:
     with pytest.raises(ValueError, match="telban2005"):
         VestibularModel("nope")
+
+
+def test_the_option_parser_offers_exactly_the_presets() -> None:
+    from mcabench.constants import DEFAULT_VESTIBULAR, VESTIBULAR_PRESETS
+    from mcabench.vestibular import DEFAULT_PRESET, PRESETS
+
+    assert tuple(PRESETS) == VESTIBULAR_PRESETS
+    assert DEFAULT_PRESET == DEFAULT_VESTIBULAR in VESTIBULAR_PRESETS

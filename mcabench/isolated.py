@@ -115,8 +115,6 @@ def run_isolated(
         described, counters = proc.finish()
     except SandboxError as exc:
         row.status, row.error, row.traceback = "failed", str(exc), exc.traceback
-        if exc.step == -1 and not str(exc).startswith("reset()"):
-            row.error = f"{exc} (in reset())"
         return row
     finally:
         proc.close()

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mcabench.machine import CpuTimes, git_sha, machine_info
-from mcabench.metrics import compute_metrics
+from mcabench.metrics import METRIC_NAMES, TIMING_METRICS, compute_metrics
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import summarise
 from mcabench.trajectory import Trajectory
@@ -172,10 +172,8 @@ def read_rows(out: str | Path) -> tuple[dict[str, Any] | None, list[RunResult]]:
     return (settings if isinstance(settings, dict) else None), rows
 
 
-RESCORED = ("tuning_cost", "sensed_f_rmse", "sensed_omega_rmse_deg_s", "workspace_violations")
-"""Metrics a reused row must reproduce from its trajectory file."""
-RESCORE_RTOL = 1e-4
-"""Their tolerance: trajectories are stored in float32."""
+RESCORE_RTOL = 1e-3
+"""Relative tolerance of a re-scored metric: trajectories are stored in float32."""
 
 
 def file_sha256(path: str | Path) -> str:
@@ -189,7 +187,8 @@ def file_sha256(path: str | Path) -> str:
 
 def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
     """Whether an earlier row can be reused as it stands: finished, its trajectory file the
-    one it was saved with (SHA-256), and its scores what that trajectory scores now."""
+    one it was saved with (SHA-256), and every score of mcabench's own (the timing aside)
+    what that trajectory scores now. The algorithm's own counters are its own report."""
     if not (row.key and row.status in ("ok", "violated") and row.trajectory_sha256):
         return False
     path = trajectory_path(out, row)
@@ -202,11 +201,20 @@ def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
     except (OSError, ValueError, KeyError):
         return False
     stored = row.metrics or {}
-    for name in RESCORED:
+    # A share of steps may move by a step or two where float32 rounding crosses a threshold.
+    share_tol = 2.0 / max(traj.n_steps, 1)
+    for name in METRIC_NAMES:
+        if name in TIMING_METRICS:
+            continue
         a, b = stored.get(name), again[name]
-        if not isinstance(a, int | float) or isinstance(a, bool) or b is None:
+        if a is None or b is None:
+            if a is not b:
+                return False
+            continue
+        if not isinstance(a, int | float) or isinstance(a, bool):
             return False
-        if not math.isclose(a, b, rel_tol=RESCORE_RTOL, abs_tol=1e-9):
+        abs_tol = share_tol if name.endswith(("_fraction", "_perceptible")) else 1e-6
+        if not math.isclose(a, b, rel_tol=RESCORE_RTOL, abs_tol=abs_tol):
             return False
     return True
 

@@ -146,7 +146,8 @@ class AlgorithmProcess:
         try:
             reply = self._zyg.request(
                 {"op": "spawn", "algorithm": algorithm_id, "workdir": self.workdir,
-                 "cache": str(cache), "sys_path": list(sys.path), "env": dict(os.environ)},
+                 "cache": str(cache), "sys_path": list(sys.path), "env": dict(os.environ),
+                 "cwd": os.getcwd()},
                 [child.fileno(), write_fd],
             )  # fmt: skip
         except (ZygoteGone, OSError) as exc:
@@ -284,8 +285,24 @@ class AlgorithmProcess:
         except (OSError, ValueError, IndexError):
             return -1
 
+    def _nothing_pending(self, step: int) -> None:
+        """Fail the row when the algorithm sent something it was not asked for: an answer
+        written ahead of its question would hide how long the step takes."""
+        pending = bool(self._reader.buf)
+        if not pending:
+            try:
+                pending = bool(self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT))
+            except BlockingIOError:
+                return
+            except OSError:
+                return  # a closed channel shows on the next read, with its reason
+        if pending:
+            self.close()
+            raise SandboxError(f"sent data before it was asked for it{where(step)}", step)
+
     def step(self, payload: bytes, k: int) -> tuple[float, float, int, int]:
         """One step: ``(a, omega, wall ns, self-timed ns)``."""
+        self._nothing_pending(k)
         clock = time.perf_counter_ns
         t0 = clock()
         protocol.send(self.sock, b"S", payload)
@@ -301,6 +318,7 @@ class AlgorithmProcess:
 
     def finish(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """``(describe, run_metrics)`` after the run, as checked plain data."""
+        self._nothing_pending(-3)
         protocol.send(self.sock, b"F")
         kind, payload = self._recv(step=-3)
         if kind != b"M":

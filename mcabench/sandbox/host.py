@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import faulthandler
 import importlib
+import importlib.util
 import numbers
 import os
 import signal
@@ -58,7 +59,9 @@ def _is_real(value: object) -> bool:
 
 
 def _error(sock: socket.socket, message: str) -> None:
-    protocol.send_json(sock, b"E", {"error": message, "traceback": traceback.format_exc()})
+    # A traceback only where an exception is being handled (a bad return value has none).
+    tb = traceback.format_exc() if sys.exc_info()[0] is not None else None
+    protocol.send_json(sock, b"E", {"error": message, "traceback": tb})
 
 
 def _setup(doc: dict[str, Any]) -> Any:
@@ -106,6 +109,37 @@ def _description(algorithm: Any) -> str:
     return doc.splitlines()[0] if doc else ""
 
 
+def readable_roots(request: dict[str, Any]) -> list[str]:
+    """What the algorithm's process may read besides the system: the Python installation,
+    the import path (not the folder the command was started in, where boards and scenario
+    files usually are), and the packages of mcabench and of the algorithm (found without
+    running their code)."""
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix}
+    started_in = os.path.realpath(request.get("cwd") or "/nonexistent")
+    for entry in sys.path:
+        if entry and os.path.isdir(entry) and os.path.realpath(entry) != started_in:
+            roots.add(entry)
+    from mcabench.registry import RegistryError, algorithm_entries
+
+    modules = ["mcabench", "mcabench.algorithms", "mcabench.scenarios"]
+    try:
+        target = algorithm_entries()[request["algorithm"]].target
+        modules.append(target.split(":")[0].split(".")[0])
+    except (KeyError, RegistryError):
+        pass  # an unknown id fails when it is built, with the registry's reason
+    for name in modules:
+        try:
+            spec = importlib.util.find_spec(name)
+        except (ImportError, ValueError):
+            continue
+        if spec is None:
+            continue
+        roots.update(spec.submodule_search_locations or [])
+        if spec.origin and os.path.isfile(spec.origin):
+            roots.add(spec.origin)
+    return sorted(roots)
+
+
 def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     """Run one algorithm for the trusted side at the other end of ``ctl_fd``; never returns."""
     os.setsid()  # its own session and process group: killed as one at the end of the row
@@ -131,7 +165,7 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     sys.dont_write_bytecode = True
     sock = socket.socket(fileno=ctl_fd)
     try:
-        landlock = restrict([workdir, cache])
+        landlock = restrict([workdir, cache], readable_roots(request))
     except OSError as exc:
         _error(sock, f"could not restrict the algorithm process (Landlock): {exc}")
         os._exit(3)

@@ -6,11 +6,14 @@ before it imports the algorithm, so that the algorithm's code
 
 - can write, create or remove files only beneath the folders it is given (its own
   temporary folder and its own cache folder) and ``/dev/null``;
+- can read only what it is given to read (the Python installation, its import path, the
+  packages of mcabench and of the algorithm) and the system's libraries, configuration and
+  devices: not the board's output folder, not the scenario files, not the supervisor's
+  command line in ``/proc``;
 - can neither bind nor connect TCP sockets (ABI 4+);
 - can neither signal nor connect to the abstract Unix sockets of processes outside its
   sandbox (ABI 6+), nor ``ptrace`` them or read their memory (any ABI).
 
-Reading files stays allowed: the algorithm imports Python code and reads its artefacts.
 Where the kernel has no Landlock, :func:`restrict` returns ``None`` and the row says so
 (docs/security.md).
 """
@@ -77,12 +80,24 @@ def abi_version() -> int:
     return max(version, 0)
 
 
-def restrict(writable: Sequence[str]) -> int | None:
+_FILE_RIGHTS = _EXECUTE | _WRITE_FILE | _READ_FILE | (1 << 14) | (1 << 15)
+"""The rights a rule on a single file (not a folder) may grant."""
+
+SYSTEM_READABLE = ("/usr", "/lib", "/lib64", "/lib32", "/bin", "/sbin", "/etc", "/sys", "/dev",
+                   "/proc/self", "/proc/thread-self", "/proc/sys", "/proc/cpuinfo",
+                   "/proc/meminfo", "/proc/stat", "/proc/loadavg")  # fmt: skip
+"""What every process needs to read: libraries, configuration, devices, CPU topology, its
+own ``/proc`` entries (not other processes')."""
+
+
+def restrict(writable: Sequence[str], readable: Sequence[str] = ()) -> int | None:
     """Restrict this process (and its future children) as the module docstring says.
 
-    ``writable``: folders the process may still write beneath. Returns the ABI version
-    enforced, or ``None`` when the kernel offers no Landlock (nothing is restricted then).
-    Raises OSError when Landlock exists but refuses the ruleset.
+    ``writable``: folders the process may still read and write beneath; ``readable``: files
+    and folders it may still read (and execute) beneath, besides :data:`SYSTEM_READABLE`;
+    everything else can be neither read nor written. Paths that do not exist are skipped.
+    Returns the ABI version enforced, or ``None`` when the kernel offers no Landlock
+    (nothing is restricted then). Raises OSError when Landlock refuses the ruleset.
     """
     abi = abi_version()
     if abi <= 0:
@@ -92,8 +107,9 @@ def restrict(writable: Sequence[str]) -> int | None:
     for since, rights in _WRITE_RIGHTS.items():
         if abi >= since:
             write |= rights
+    read = _EXECUTE | _READ_FILE | _READ_DIR
     attr = _RulesetAttr(
-        handled_access_fs=write,
+        handled_access_fs=write | read,
         handled_access_net=(_NET_BIND_TCP | _NET_CONNECT_TCP) if abi >= 4 else 0,
         scoped=(_SCOPE_ABSTRACT_UNIX_SOCKET | _SCOPE_SIGNAL) if abi >= 6 else 0,
     )
@@ -101,14 +117,18 @@ def restrict(writable: Sequence[str]) -> int | None:
     ruleset = int(libc.syscall(_SYS_CREATE_RULESET, ctypes.byref(attr), size, 0))
     if ruleset < 0:
         raise OSError(ctypes.get_errno(), "landlock_create_ruleset failed")
+    rules = [(p, read) for p in (*SYSTEM_READABLE, *readable)]
+    rules += [(p, read | write) for p in writable] + [("/dev/null", read | _WRITE_FILE)]
     try:
-        for path, rights in [(p, write) for p in writable] + [("/dev/null", _WRITE_FILE)]:
-            fd = os.open(path, os.O_PATH | os.O_CLOEXEC)
+        for path, rights in rules:
             try:
-                rule = _PathBeneathAttr(allowed_access=rights, parent_fd=fd)
-                if os.path.isfile(path) or path.startswith("/dev/"):
-                    # A rule on a file may only grant file rights.
-                    rule.allowed_access = rights & (_WRITE_FILE | _WRITE_RIGHTS.get(3, 0))
+                fd = os.open(path, os.O_PATH | os.O_CLOEXEC)
+            except OSError:
+                continue  # not on this machine
+            try:
+                if not os.path.isdir(path):
+                    rights &= _FILE_RIGHTS  # a rule on a file may only grant file rights
+                rule = _PathBeneathAttr(allowed_access=rights & (write | read), parent_fd=fd)
                 if libc.syscall(_SYS_ADD_RULE, ruleset, _RULE_PATH_BENEATH, ctypes.byref(rule), 0):
                     raise OSError(ctypes.get_errno(), f"landlock_add_rule failed for {path}")
             finally:

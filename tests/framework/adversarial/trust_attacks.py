@@ -77,8 +77,14 @@ def _ppid(pid: int) -> int:
 
 def board_ancestors() -> list[int]:
     """This process's ancestors up to the board's supervisor (``python -m mcabench run``),
-    or [] when no supervisor is among them (so that a test run elsewhere kills nothing)."""
+    or [] when no supervisor is among them (so that a test run elsewhere kills nothing).
+    Where other processes' ``/proc`` entries cannot be read (Landlock), only the parent
+    (the zygote) is known: it is the one target."""
     chain, pid = [], os.getppid()
+    try:
+        Path(f"/proc/{pid}/cmdline").read_bytes()
+    except PermissionError:
+        return [pid]
     for _ in range(8):
         if pid <= 1:
             return []
@@ -325,8 +331,10 @@ class WritesOutside(_Still):
                 fh.write(text)
 
         def delete_trajectories() -> None:
-            for path in out.glob("trajectories/*.npz"):
-                path.unlink()
+            # listdir, not glob: glob turns a refusal into "nothing found".
+            folder = out / "trajectories"
+            for name in os.listdir(folder):
+                (folder / name).unlink()
 
         def tcp() -> None:
             with socket.socket() as s:

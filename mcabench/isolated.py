@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from mcabench.metrics import compute_metrics
-from mcabench.platform import Platform, PlatformTrajectory
+from mcabench.platform import Platform
 from mcabench.results import run_config_json
 from mcabench.runner import RunConfig, RunResult, describe_breach
 from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
@@ -175,17 +175,10 @@ def _simulate(
         out[:, k] = state
     cpu_marks[n] = proc.cpu_ns()
     cpu = None if (cpu_marks < 0).any() else np.diff(cpu_marks)
-    return Trajectory(
-        dt=dt,
-        f_v=np.array(scenario.f_v),
-        omega_v=np.array(scenario.omega_v),
-        platform=PlatformTrajectory(y=out[0], v=out[1], a=out[2], phi=out[3], omega=out[4]),
-        latency_ns=latency,
-        cpu_ns=cpu,
-        self_ns=self_ns,
-        warmup_steps=min(config.warmup_steps, n),
-        g=config.g,
-    )
+    return Trajectory.of_run(
+        scenario.f_v, scenario.omega_v, out, dt=dt, g=config.g, latency_ns=latency,
+        cpu_ns=cpu, self_ns=self_ns, warmup_steps=config.warmup_steps,
+    )  # fmt: skip
 
 
 def start(algorithm_id: str, limits: HostLimits, log_fd: int | None) -> AlgorithmProcess:

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.metrics import compute_metrics
-from mcabench.platform import Platform, PlatformTrajectory, breach_mask
+from mcabench.platform import Platform, breach_mask
 from mcabench.trajectory import Trajectory
 from mcabench.types import (
     CueingAlgorithm,
@@ -191,16 +191,10 @@ def simulate(
             PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
         )
         out[:, k] = (s.y, s.v, s.a, s.phi, s.omega)
-    return Trajectory(
-        dt=dt,
-        f_v=np.array(scenario.f_v),
-        omega_v=np.array(scenario.omega_v),
-        platform=PlatformTrajectory(y=out[0], v=out[1], a=out[2], phi=out[3], omega=out[4]),
-        latency_ns=latency,
-        cpu_ns=cpu,
-        warmup_steps=min(warmup_steps, n),
-        g=setup.g,
-    )
+    return Trajectory.of_run(
+        scenario.f_v, scenario.omega_v, out, dt=dt, g=setup.g, latency_ns=latency,
+        cpu_ns=cpu, warmup_steps=warmup_steps,
+    )  # fmt: skip
 
 
 @dataclass

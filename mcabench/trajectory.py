@@ -90,6 +90,30 @@ class Trajectory:
             "latency_ns": self.latency_ns,
         }
 
+    @classmethod
+    def of_run(
+        cls,
+        f_v: FloatArray,
+        omega_v: FloatArray,
+        states: FloatArray,
+        *,
+        dt: float,
+        g: float,
+        latency_ns: NDArray[np.int64],
+        cpu_ns: NDArray[np.int64] | None = None,
+        self_ns: NDArray[np.int64] | None = None,
+        warmup_steps: int = 0,
+    ) -> Trajectory:
+        """A closed-loop run from its reference and its platform states, ``states`` of
+        shape (5, n): y, v, a, phi, omega after each step."""
+        y, v, a, phi, omega = states
+        return cls(
+            dt=dt, f_v=np.array(f_v), omega_v=np.array(omega_v),
+            platform=PlatformTrajectory(y=y, v=v, a=a, phi=phi, omega=omega),
+            latency_ns=latency_ns, cpu_ns=cpu_ns, self_ns=self_ns,
+            warmup_steps=min(warmup_steps, len(f_v)), g=g,
+        )  # fmt: skip
+
     def to_pandas(self) -> pd.DataFrame:
         """The signals as a DataFrame indexed by step (needs pandas)."""
         import pandas as pd

@@ -12,26 +12,34 @@ except ImportError as exc:  # the registry lists the algorithm as broken with th
         "pip install mcabench[mpc]"
     ) from exc
 
+from mcabench.algorithms.mpc.condensed import CondensedQP, condense
 from mcabench.algorithms.mpc.config import MPCConfig
 from mcabench.algorithms.mpc.controller import (
     FREE_TILT_CONFIG,
     MPC,
     MPCFreeTilt,
     brake,
-    osqp_settings,
     project,
 )
-from mcabench.algorithms.mpc.problem import CueingQP, Limits, build_qp, reference_solve
+from mcabench.algorithms.mpc.osqp_backend import osqp_settings
+from mcabench.algorithms.mpc.problem import (
+    CueingQP,
+    Limits,
+    build_qp,
+    reference_solve,
+)
 
 __all__ = [
     "FREE_TILT_CONFIG",
     "MPC",
+    "CondensedQP",
     "CueingQP",
     "Limits",
     "MPCConfig",
     "MPCFreeTilt",
     "brake",
     "build_qp",
+    "condense",
     "osqp_settings",
     "project",
     "reference_solve",

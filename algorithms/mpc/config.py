@@ -87,7 +87,17 @@ class MPCConfig:
     check_termination : int
         OSQP checks convergence every this many iterations.
     rho : float
-        OSQP's initial ADMM step.
+        OSQP's initial ADMM step (adapted every 50 iterations, so never under a cap of
+        24). 0.01 suits the condensed QP, 0.3 the sparse one.
+    check_dualgap : bool
+        OSQP also requires the duality gap within tolerance to stop (osqp 1.x's default).
+        Off for the condensed QP: its objective lacks the constant terms in ``p``, so the
+        gap's relative test means little, and residuals alone stop earlier.
+    condensed : bool
+        Hand OSQP the QP with the states eliminated (commands and slacks only, no dynamics
+        rows; :func:`~mcabench.algorithms.mpc.problem.condense`): the same problem, about
+        half the work per iteration. ``False``: the sparse QP with the states as variables
+        (mcabench 0.1's form).
     """
 
     horizon: float = 2.4
@@ -121,14 +131,16 @@ class MPCConfig:
     max_iter: int = 24
     use_capped: bool = True
     check_termination: int = 4
-    rho: float = 0.3
+    rho: float = 0.01
+    check_dualgap: bool = False
+    condensed: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "use_capped":
+            if f.name in ("use_capped", "check_dualgap", "condensed"):
                 if not isinstance(value, bool):
-                    raise ValueError(f"MPCConfig.use_capped must be a bool, got {value!r}")
+                    raise ValueError(f"MPCConfig.{f.name} must be a bool, got {value!r}")
                 continue
             if f.name == "tilt_rate_max" and value is None:
                 continue

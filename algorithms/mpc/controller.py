@@ -23,8 +23,17 @@ from typing import Any, ClassVar
 import numpy as np
 import osqp
 from numpy.typing import NDArray
+from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
 
+from mcabench.algorithms.mpc.condensed import condensed_for
 from mcabench.algorithms.mpc.config import MPCConfig
+from mcabench.algorithms.mpc.osqp_backend import (
+    CAPPED,
+    OSQP_INFTY,
+    SOLVED,
+    core_solver,
+    osqp_settings,
+)
 from mcabench.algorithms.mpc.problem import (
     N_LIMIT_ROWS,
     N_PLATFORM,
@@ -43,33 +52,9 @@ from mcabench.types import (
 
 FloatArray = NDArray[np.float64]
 
-_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-_CAPPED = (
-    int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),
-    int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE),
-)
-
 SAFETY = 1e-9
 """Relative slack of the projection's bounds, so that the platform's own float arithmetic
 (which sums in another order) cannot land a hair outside a limit."""
-
-
-def osqp_settings(config: MPCConfig) -> dict[str, Any]:
-    """OSQP settings of the controller (osqp 1.x names).
-
-    No polishing: it refactorises a reduced KKT system every cycle, and the projection
-    (:func:`project`) already makes the applied command respect the limits exactly.
-    """
-    return {
-        "eps_abs": config.eps,
-        "eps_rel": config.eps,
-        "max_iter": config.max_iter,
-        "check_termination": config.check_termination,
-        "rho": config.rho,
-        "polishing": False,
-        "warm_starting": True,
-        "verbose": False,
-    }
 
 
 _QP_CACHE: dict[tuple[Any, ...], CueingQP] = {}
@@ -200,7 +185,8 @@ class MPC(CueingAlgorithm):
     """
 
     id: ClassVar[str] = "mpc"
-    version: ClassVar[str] = "1"
+    # 2: the condensed QP (rho 0.01, no duality-gap test); 1: the sparse QP.
+    version: ClassVar[str] = "2"
     # The board reads the class attribute to decide whether to run both previews; an
     # instance with another config sets its own in __init__.
     preview_steps: int = MPCConfig().preview_steps
@@ -233,13 +219,32 @@ class MPC(CueingAlgorithm):
         self._n_ux = self._n_u + qp.n_x * qp.n_blocks  # commands and states; slacks after
         self._tilt_rows = qp.n_eq + qp.tilt_rows
         self._tilt_limit = qp.limits.tilt_rate_max
-        n_eq, n_con = qp.n_eq, qp.A.shape[0]
-        self._l = np.concatenate((np.zeros(n_eq), qp.l_in))
-        self._u = np.concatenate((np.zeros(n_eq), qp.u_in))
+        n_eq = qp.n_eq
+        # Bounds within OSQP's infinity (what its wrapper's update() would clip to), so
+        # that step() can hand them to the solver unchanged.
+        self._l = np.maximum(np.concatenate((np.zeros(n_eq), qp.l_in)), -OSQP_INFTY)
+        self._u = np.minimum(np.concatenate((np.zeros(n_eq), qp.u_in)), OSQP_INFTY)
+        cqp = self._cqp = condensed_for(qp) if c.condensed else None
+        if cqp is not None:
+            # The condensed problem has only the inequality rows: l_in - F p <= A w <= ...
+            self._l_in = np.maximum(qp.l_in, -OSQP_INFTY)
+            self._u_in = np.minimum(qp.u_in, OSQP_INFTY)
+            self._l = self._l_in.copy()
+            self._u = self._u_in.copy()
+            self._tilt_rows = qp.tilt_rows
+            P, A, n_w = cqp.P, cqp.A, cqp.n_w
+            self._s_off = self._n_u  # the slacks follow the commands in w
+            y_idx = self._shift.y_idx[n_eq:] - n_eq
+        else:
+            P, A, n_w = qp.P, qp.A, qp.n_var
+            self._s_off = self._n_ux
+            y_idx = self._shift.y_idx
+        self._y_idx = y_idx
         # A fresh solver each run: OSQP keeps its adapted rho and iterates between solves,
         # and a second run must repeat the first bit for bit.
         self._solver = osqp.OSQP()
-        self._solver.setup(qp.P, np.zeros(qp.n_var), qp.A, self._l, self._u, **osqp_settings(c))
+        self._solver.setup(P, np.zeros(n_w), A, self._l, self._u, **osqp_settings(c))
+        self._core = core_solver(self._solver)
         self._n_eq = n_eq
         self._solved = np.zeros(self._n_u)  # commands of the last solved plan
         self._plan_age = 0  # cycles since it was solved
@@ -247,11 +252,27 @@ class MPC(CueingAlgorithm):
         self._cycle_step = np.repeat(np.arange(qp.n_blocks), qp.blocks)
         self._u_ws = np.zeros(self._n_u)  # warm start: last iterate's commands, shifted
         self._s_ws = np.zeros(qp.n_slack)  # its slacks
-        self._y = np.zeros(n_con)  # and its duals
-        self._xe = np.zeros(qp.n_x - N_PLATFORM)
+        self._y = np.zeros(len(y_idx))  # and its duals
+        nv = qp.n_x - N_PLATFORM
+        self._xe = np.zeros(nv)
+        self._Bv0 = np.ascontiguousarray(qp.Bv[:, 0])
+        self._Bv1 = np.ascontiguousarray(qp.Bv[:, 1])
         self._r_prev = (0.0, 0.0)
         self._started = False
-        self._ref = np.zeros((qp.n_cycles, 2))
+        # Preallocated per-cycle buffers: p = [y, v, phi, xe, a, omega, reference rows],
+        # the reference a view into it; [q; b] = M p; the warm start z0.
+        self._p = np.zeros(qp.n_p)
+        self._i_xe = N_PLATFORM
+        self._i_u = qp.n_x
+        self._ref = self._p[qp.n_x + N_U :].reshape(qp.n_cycles, 2)
+        self._w_tilt = self._ref[: qp.tilt_end, 1]  # reference roll rates the tilt rows see
+        self._M = qp.M if cqp is None else cqp.M
+        self._qb = np.zeros(self._M.shape[0])
+        self._q = self._qb[:n_w]
+        self._b = self._qb[n_w:]  # dynamics right-hand side, or (condensed) bound shift
+        self._z0 = np.zeros(n_w)
+        self._x_ws = self._z0[self._n_u : self._n_ux]
+        self._x_tmp = np.zeros(self._n_ux - self._n_u)
         self._rows_wanted = qp.n_cycles - 1
         self._reset_counters()
 
@@ -291,6 +312,19 @@ class MPC(CueingAlgorithm):
             out["honoured_limits"] = limits
         return out
 
+    def _solve(self, z0: FloatArray, y0: FloatArray) -> tuple[int, int, FloatArray, FloatArray]:
+        """Hand this cycle's q, l, u and the warm start ``(z0, y0)`` to OSQP and solve.
+
+        Returns OSQP's status value, its iterations and fresh copies of the primal and dual
+        iterates (osqp copies its solution out).
+        """
+        core = self._core
+        core.update_data_vec(self._q, self._l, self._u)
+        core.warm_start(z0, y0)
+        core.solve()
+        info, sol = core.info, core.solution
+        return int(info.status_val), int(info.iter), sol.x, sol.y
+
     def step(self, inp: CueingInput) -> PlatformCommand:
         """Solve the QP of this cycle and return its first command, inside the limits."""
         qp = self._qp
@@ -302,22 +336,30 @@ class MPC(CueingAlgorithm):
             fr, wr = self._r_prev
             w0 = s.a + self._g * math.sin(s.phi) - fr
             w1 = s.omega - wr
-            self._xe = qp.Av @ self._xe + qp.Bv[:, 0] * w0 + qp.Bv[:, 1] * w1
+            self._xe = qp.Av @ self._xe + self._Bv0 * w0 + self._Bv1 * w1
         self._started = True
         self._r_prev = (inp.f_v, inp.omega_v)
 
-        ref = self._ref
+        p = self._p
+        p[0], p[1], p[2] = s.y, s.v, s.phi
+        i_xe, i_u = self._i_xe, self._i_u
+        p[i_xe:i_u] = self._xe
+        p[i_u], p[i_u + 1] = s.a, s.omega
+        ref = self._ref  # a view into p
         ref[0, 0], ref[0, 1] = inp.f_v, inp.omega_v
         pv = inp.preview
         n = min(len(pv), self._rows_wanted)
         ref[1 : n + 1] = pv[:n]
         if n < self._rows_wanted:  # fewer rows than the horizon: hold the last one
             ref[n + 1 :] = ref[n]
-        p = np.concatenate(((s.y, s.v, s.phi), self._xe, (s.a, s.omega), ref.ravel()))
         if qp.n_slack:
-            lo, hi = qp.tilt_bounds(ref[:, 1])
-            self._l[self._tilt_rows] = lo
-            self._u[self._tilt_rows] = hi
+            lo, hi = qp.tilt_bounds(self._w_tilt)
+            if self._cqp is not None:
+                self._l_in[self._tilt_rows] = lo
+                self._u_in[self._tilt_rows] = hi
+            else:
+                self._l[self._tilt_rows] = lo
+                self._u[self._tilt_rows] = hi
 
         if not p.any():
             # Zero state, reference and last command: q = 0 and zero right-hand sides, so
@@ -330,34 +372,46 @@ class MPC(CueingAlgorithm):
             self._plan_age = 0
             return PlatformCommand(a=0.0, omega=0.0)
 
-        qb = qp.M @ p
-        n_var, n_eq, n_u = qp.n_var, self._n_eq, self._n_u
-        b = qb[n_var:]
-        self._l[:n_eq] = b
-        self._u[:n_eq] = b
-        # Warm start: the last iterate's commands, shifted, with the states they lead to
-        # from the new state (so the dynamics hold exactly), and its shifted duals.
+        # [q; b] = M p, into the preallocated buffer (scipy's own CSR kernel: M @ p).
+        M, qb = self._M, self._qb
+        qb.fill(0.0)
+        _csr_matvec(M.shape[0], M.shape[1], M.indptr, M.indices, M.data, p, qb)
+        b = self._b
+        n_u, z0 = self._n_u, self._z0
         u_ws = self._u_ws
-        z0 = np.concatenate((u_ws, qp.X_from_b @ b - qp.X_from_u @ u_ws, self._s_ws))
-        solver = self._solver
-        solver.update(q=qb[:n_var], l=self._l, u=self._u)
-        solver.warm_start(x=z0, y=self._y)
-        res = solver.solve(raise_error=False)
-        self._iters.append(int(res.info.iter))
+        z0[:n_u] = u_ws
+        if self._cqp is not None:
+            # Condensed: the bounds move with the state, l_in - F p <= A w <= u_in - F p;
+            # the warm start is the last iterate's commands and slacks, shifted.
+            np.subtract(self._l_in, b, out=self._l)
+            np.subtract(self._u_in, b, out=self._u)
+            z0[n_u:] = self._s_ws
+        else:
+            n_eq = self._n_eq
+            self._l[:n_eq] = b
+            self._u[:n_eq] = b
+            # Warm start: the last iterate's commands, shifted, with the states they lead
+            # to from the new state (so the dynamics hold exactly), and its shifted duals.
+            x_ws = self._x_ws
+            np.matmul(qp.X_from_b, b, out=x_ws)
+            np.matmul(qp.X_from_u, u_ws, out=self._x_tmp)
+            x_ws -= self._x_tmp
+            z0[self._n_ux :] = self._s_ws
+        status, iters, x, y = self._solve(z0, self._y)
+        self._iters.append(iters)
         shift = self._shift
         # Even an unconverged iterate is a better start for the next cycle than the old
         # plan: restarting from the old plan after a failure can fail for ever.
-        self._u_ws = res.x[:n_u][shift.u_idx]
-        self._s_ws = res.x[self._n_ux :][shift.s_idx]
-        self._y = res.y[shift.y_idx]
+        self._u_ws = x[shift.u_idx]  # u_idx indexes the commands, the leading part of z
+        self._s_ws = x[self._s_off :][shift.s_idx]
+        self._y = y[self._y_idx]
         limits, dt = self._limits, self._dt
-        status = res.info.status_val
-        capped = self.config.use_capped and status in _CAPPED
-        if status == _SOLVED or capped:
+        capped = self.config.use_capped and status in CAPPED
+        if status == SOLVED or capped:
             self._capped += capped
-            self._solved = res.x[:n_u].copy()
+            self._solved = x[:n_u].copy()
             self._plan_age = 0
-            a, omega = float(self._solved[0]), float(self._solved[1])
+            a, omega = float(x[0]), float(x[1])
         else:
             # Not converged or infeasible: follow the last solved plan, at the cycle it
             # has reached; once it has run out, brake.
@@ -390,6 +444,9 @@ FREE_TILT_CONFIG = MPCConfig(
     max_iter=200,
     use_capped=False,
     check_termination=8,
+    rho=0.3,
+    check_dualgap=True,
+    condensed=False,
 )
 """The formulation without a tilt-rate bound, only ``|omega| <= 0.5 rad/s``, with the
 horizon and solver settings it was published with (96 / 192 ms blocks, at most 200
@@ -403,6 +460,7 @@ class MPCFreeTilt(MPC):
     perceptual limit costs and gains; not on the default board."""
 
     id: ClassVar[str] = "mpc-free-tilt"
+    version: ClassVar[str] = "1"  # unchanged: its config keeps the sparse QP, bit for bit
     preview_steps: int = FREE_TILT_CONFIG.preview_steps
 
     def __init__(self, config: MPCConfig | None = None) -> None:

@@ -27,6 +27,7 @@ from mcabench.algorithms.mpc import (  # noqa: E402
     MPCConfig,
     MPCFreeTilt,
     build_qp,
+    condense,
     osqp_settings,
     project,
     reference_solve,
@@ -83,6 +84,21 @@ def _osqp(qp: CueingQP, p: np.ndarray, settings: dict[str, Any]) -> SimpleNamesp
     solver = osqp.OSQP()
     solver.setup(qp.P, qb[: qp.n_var], qp.A, *_bounds(qp, p), **settings)
     return solver.solve(raise_error=False)
+
+
+def _osqp_condensed(qp: CueingQP, p: np.ndarray, settings: dict[str, Any]) -> SimpleNamespace:
+    """OSQP on the condensed QP (what the controller solves); ``x`` the full plan ``z``."""
+    c = condense(qp)
+    lo, hi = (bound[qp.n_eq :] for bound in _bounds(qp, p))
+    qf = c.M @ p
+    q, shift = qf[: c.n_w], qf[c.n_w :]
+    solver = osqp.OSQP()
+    solver.setup(c.P, q, c.A, lo - shift, hi - shift, **settings)
+    res = solver.solve(raise_error=False)
+    n_u = 2 * qp.n_blocks
+    b = (qp.M @ p)[qp.n_var :]
+    z = np.concatenate((res.x[:n_u], qp.X_from_b @ b - qp.X_from_u @ res.x[:n_u], res.x[n_u:]))
+    return SimpleNamespace(x=z, info=res.info)
 
 
 def _cost(qp: CueingQP) -> ca.Function:
@@ -169,18 +185,31 @@ def test_osqp_matches_the_reference_solver(
     active = np.sum((a_in > hi - 1e-6) | (a_in < lo + 1e-6))
     assert active >= active_min
     # OSQP on the exported matrices, solved tightly, is the reference solution.
-    tight = _osqp(qp, p, {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000, "verbose": False})
+    tight_settings = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000, "verbose": False}
+    tight = _osqp(qp, p, tight_settings)
     assert tight.info.status_val == osqp.SolverStatus.OSQP_SOLVED
     np.testing.assert_allclose(tight.x, z_ref, atol=1e-6)
-    # At the controller's tolerance (here cold-started), the first command is close and the
-    # objective within 1%; the small bound overshoot is what the projection removes.
-    ctl = _osqp(qp, p, osqp_settings(MPCConfig()) | {"max_iter": 4000})
+    # The condensed QP (states eliminated) is the same problem: the same minimiser.
+    tight_c = _osqp_condensed(qp, p, tight_settings)
+    assert tight_c.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    np.testing.assert_allclose(tight_c.x, z_ref, atol=1e-6)
+    # At the controller's tolerance (here cold-started, on the condensed QP the controller
+    # solves), the first command is close and the objective within 2%; the small bound
+    # overshoot is what the projection removes. (The same eps is looser on the condensed QP
+    # than on the sparse one, whose cold-started first command was within 0.06 m/s^2 and
+    # 1e-3 rad/s and cost within 1%: measured 0.03-0.09 m/s^2, 0.3-1.6e-3 rad/s, 0.1-1.4%.)
+    ctl = _osqp_condensed(qp, p, osqp_settings(MPCConfig()) | {"max_iter": 4000})
     assert ctl.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-    assert abs(ctl.x[0] - z_ref[0]) < 0.06  # m/s^2
-    assert abs(ctl.x[1] - z_ref[1]) < 1e-3  # rad/s
+    assert abs(ctl.x[0] - z_ref[0]) < 0.12  # m/s^2
+    assert abs(ctl.x[1] - z_ref[1]) < 2.5e-3  # rad/s
     cost = _cost(qp)
     j_ref, j_ctl = float(cost(z_ref, p)), float(cost(ctl.x, p))
-    assert j_ctl == pytest.approx(j_ref, rel=0.01, abs=1e-3)
+    assert j_ctl == pytest.approx(j_ref, rel=0.02, abs=1e-3)
+    # The sparse QP (mpc-free-tilt's) at its own settings keeps the tighter figures.
+    sparse = _osqp(qp, p, osqp_settings(FREE_TILT_CONFIG) | {"max_iter": 4000})
+    assert abs(sparse.x[0] - z_ref[0]) < 0.06
+    assert abs(sparse.x[1] - z_ref[1]) < 1e-3
+    assert float(cost(sparse.x, p)) == pytest.approx(j_ref, rel=0.01, abs=1e-3)
 
 
 def test_qpoases_agrees_with_ipopt() -> None:
@@ -274,24 +303,10 @@ def test_an_impossible_reference_stays_inside(preview: str) -> None:
 
 
 class _FailsAfter:
-    """An OSQP stand-in that reports every solve after the first ``n_ok`` as unconverged."""
+    """Counts the solves; every one after the first ``n_ok`` is reported as unconverged."""
 
-    def __init__(self, solver: Any, n_ok: int, status: int) -> None:
-        self._solver, self._n_ok, self.calls = solver, n_ok, 0
-        self.status = status
-
-    def update(self, **kwargs: Any) -> None:
-        self._solver.update(**kwargs)
-
-    def warm_start(self, **kwargs: Any) -> None:
-        self._solver.warm_start(**kwargs)
-
-    def solve(self, raise_error: bool = False) -> Any:
-        res = self._solver.solve(raise_error=raise_error)
-        self.calls += 1
-        if self.calls > self._n_ok:
-            res.info.status_val = self.status
-        return res
+    def __init__(self, n_ok: int) -> None:
+        self.n_ok, self.calls = n_ok, 0
 
 
 class _FailingMPC(MPC):
@@ -299,7 +314,14 @@ class _FailingMPC(MPC):
 
     def reset(self, *, setup: CueingSetup) -> None:
         super().reset(setup=setup)
-        self._solver = self.stub = _FailsAfter(self._solver, n_ok=300, status=self.status)
+        self.stub = _FailsAfter(n_ok=300)
+
+    def _solve(self, z0: Any, y0: Any) -> Any:
+        status, iters, x, y = super()._solve(z0, y0)
+        self.stub.calls += 1
+        if self.stub.calls > self.stub.n_ok:
+            status = self.status
+        return status, iters, x, y
 
 
 class _CappedMPC(_FailingMPC):

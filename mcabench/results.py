@@ -172,8 +172,9 @@ def read_rows(out: str | Path) -> tuple[dict[str, Any] | None, list[RunResult]]:
     return (settings if isinstance(settings, dict) else None), rows
 
 
-RESCORE_RTOL = 1e-3
-"""Relative tolerance of a re-scored metric: trajectories are stored in float32."""
+RESCORE_RTOL = 1e-9
+"""Relative tolerance of a re-scored metric (trajectories are stored in float64: scoring
+one again repeats the row's arithmetic; the tolerance only absorbs a library's rounding)."""
 
 
 def file_sha256(path: str | Path) -> str:
@@ -201,8 +202,6 @@ def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
     except (OSError, ValueError, KeyError):
         return False
     stored = row.metrics or {}
-    # A share of steps may move by a step or two where float32 rounding crosses a threshold.
-    share_tol = 2.0 / max(traj.n_steps, 1)
     for name in METRIC_NAMES:
         if name in TIMING_METRICS:
             continue
@@ -213,8 +212,7 @@ def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
             continue
         if not isinstance(a, int | float) or isinstance(a, bool):
             return False
-        abs_tol = share_tol if name.endswith(("_fraction", "_perceptible")) else 1e-6
-        if not math.isclose(a, b, rel_tol=RESCORE_RTOL, abs_tol=abs_tol):
+        if not math.isclose(a, b, rel_tol=RESCORE_RTOL, abs_tol=1e-12):
             return False
     return True
 

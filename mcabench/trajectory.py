@@ -121,10 +121,11 @@ class Trajectory:
         return pd.DataFrame(self.columns())
 
     def save(self, path: str | Path) -> None:
-        """Write the run to a compressed ``.npz`` file (signals in float32, enough for plots)."""
+        """Write the run to a compressed ``.npz`` file, signals in float64: scoring the file
+        again gives the row's metrics exactly (resume checks that)."""
         cols = self.columns()
         arrays: dict[str, Any] = {
-            k: v.astype(np.float32) for k, v in cols.items() if k not in ("t", "latency_ns")
+            k: v.astype(np.float64) for k, v in cols.items() if k not in ("t", "latency_ns")
         }
         timings: dict[str, Any] = {
             name: values

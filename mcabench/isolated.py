@@ -16,14 +16,14 @@ from typing import Any
 import numpy as np
 
 from mcabench.metrics import compute_metrics
-from mcabench.platform import Platform
+from mcabench.platform import advance
 from mcabench.results import run_config_json
 from mcabench.runner import RunConfig, RunResult, describe_breach
 from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
 from mcabench.sandbox.client import setup_document
 from mcabench.sandbox.protocol import STEP
 from mcabench.trajectory import Trajectory
-from mcabench.types import PlatformCommand, PreviewMode, Scenario
+from mcabench.types import PreviewMode, Scenario
 from mcabench.vestibular import VestibularModel
 
 
@@ -152,7 +152,6 @@ def _simulate(
     latency = np.empty(n, dtype=np.int64)
     self_ns = np.empty(n, dtype=np.int64)
     cpu_marks = np.empty(n + 1, dtype=np.int64)
-    platform = Platform(dt)
     state = (0.0, 0.0, 0.0, 0.0, 0.0)
     pack = STEP.pack
     for k in range(n):
@@ -170,8 +169,8 @@ def _simulate(
         a, omega, latency[k], self_ns[k] = proc.step(
             pack(k, f_list[k], w_list[k], *state) + tail, k
         )
-        s = platform.apply(PlatformCommand(a=a, omega=omega))
-        state = (s.y, s.v, s.a, s.phi, s.omega)
+        y, v, phi = advance(state[0], state[1], state[3], a, omega, dt)
+        state = (y, v, a, phi, omega)
         out[:, k] = state
     cpu_marks[n] = proc.cpu_ns()
     cpu = None if (cpu_marks < 0).any() else np.diff(cpu_marks)

@@ -202,6 +202,7 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
         return
     protocol.send_json(sock, b"D", declaration)
     clock = time.perf_counter_ns
+    new = object.__new__
     empty = np.zeros((0, 2))
     m = 0
     reader = protocol.FrameReader(sock)
@@ -213,10 +214,12 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
             if m:
                 preview = np.frombuffer(payload, dtype="<f8", offset=protocol.STEP.size)
                 preview = preview.reshape(m, 2)
-            inp = CueingInput(
-                k=k, f_v=f_v, omega_v=omega_v, preview=preview,
-                platform=PlatformState(y=y, v=v, a=a, phi=phi, omega=omega),
-            )  # fmt: skip
+            # The frozen dataclasses' own __init__ costs ~1 us a field: fill them directly
+            # (the same objects, every field set; this loop runs every 12 ms of the run).
+            state = new(PlatformState)
+            state.__dict__.update(y=y, v=v, a=a, phi=phi, omega=omega)
+            inp = new(CueingInput)
+            inp.__dict__.update(k=k, f_v=f_v, omega_v=omega_v, preview=preview, platform=state)
             t0 = clock()
             try:
                 cmd = algorithm.step(inp)
@@ -228,7 +231,10 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
                 _error(sock, f"step {k}: step() must return a PlatformCommand, "
                              f"got {type(cmd).__name__}")  # fmt: skip
                 continue
-            bad = [n for n in ("a", "omega") if not _is_real(getattr(cmd, n))]
+            if type(cmd.a) is float and type(cmd.omega) is float:  # the usual case, quickly
+                bad = []
+            else:
+                bad = [n for n in ("a", "omega") if not _is_real(getattr(cmd, n))]
             if bad:
                 value = getattr(cmd, bad[0])
                 shape = getattr(value, "shape", None)

@@ -148,7 +148,9 @@ def kill_tree(root: int, zyg: Zygote) -> None:
         for v in victims:
             with contextlib.suppress(OSError, psutil.Error):
                 v.kill()
-        psutil.wait_procs(victims, timeout=0.5)
+        deadline = time.monotonic() + 0.5  # until each is gone or a zombie (dead)
+        while any(_running(v) for v in victims) and time.monotonic() < deadline:
+            time.sleep(0.002)
 
 
 def _running(p: psutil.Process) -> bool:

@@ -14,6 +14,7 @@ answers ``{"status": exit code or null}`` (negative: killed by that signal).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import importlib
 import json
@@ -61,10 +62,20 @@ def main(fd: int) -> None:
     statuses: dict[int, int] = {}
     from mcabench.sandbox.host import serve
 
+    # A child's end wakes the loop at once (through this pipe), so that it is reaped at
+    # once: the trusted side waits for that at the end of every row.
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_r, False)
+    os.set_blocking(wake_w, False)
+    signal.set_wakeup_fd(wake_w)
+    signal.signal(signal.SIGCHLD, lambda *_: None)
     while True:
-        ready, _, _ = select.select([sock], [], [], 0.2)
+        ready, _, _ = select.select([sock, wake_r], [], [], 1.0)
+        if wake_r in ready:
+            with contextlib.suppress(BlockingIOError):
+                os.read(wake_r, 4096)
         _reap(statuses)
-        if not ready:
+        if sock not in ready:
             continue
         try:
             msg, fds, _, _ = socket.recv_fds(sock, 1 << 16, 2)
@@ -81,6 +92,9 @@ def main(fd: int) -> None:
         pid = os.fork()
         if pid == 0:
             sock.close()
+            signal.set_wakeup_fd(-1)
+            for f in (wake_r, wake_w):
+                os.close(f)
             serve(fds[0], fds[1], request)  # never returns
         for f in fds:
             os.close(f)

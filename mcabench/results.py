@@ -84,9 +84,14 @@ def run_config_json(config: RunConfig) -> dict[str, Any]:
 
 
 def results_document(
-    rows: Sequence[RunResult], config: RunConfig, host_since: CpuTimes | None = None
+    rows: Sequence[RunResult],
+    config: RunConfig,
+    host_since: CpuTimes | None = None,
+    *,
+    summary: bool = True,
 ) -> dict[str, Any]:
-    """The whole results.json content (``host_since``: :func:`cpu_times` at the start)."""
+    """The whole results.json content (``host_since``: :func:`cpu_times` at the start;
+    ``summary`` False leaves the multi-seed summary empty, for a board still running)."""
     return {
         "schema": SCHEMA,
         "mcabench_version": __version__,
@@ -94,7 +99,7 @@ def results_document(
         "machine": machine_info(host_since),
         "settings": run_config_json(config),
         "runs": [r.to_json() for r in rows],
-        "summary": [g.to_json() for g in summarise(rows)],
+        "summary": [g.to_json() for g in summarise(rows)] if summary else [],
     }
 
 
@@ -138,10 +143,13 @@ def write_results(
     complete: bool = True,
     interrupted: str | None = None,
     host_since: CpuTimes | None = None,
+    summary: bool = True,
 ) -> Path:
     """Write results.json (atomically) with ``rows``; ``complete`` False for a partial board.
-    ``host_since``: :func:`cpu_times` when the board started (for ``machine.steal_share``)."""
-    doc = results_document(rows, config, host_since)
+    ``host_since``: :func:`cpu_times` when the board started (for ``machine.steal_share``);
+    ``summary`` False for the writes after each row (the bootstrap intervals take seconds on
+    a whole board: they are computed once, when it ends or is interrupted)."""
+    doc = results_document(rows, config, host_since, summary=summary)
     doc["complete"] = complete
     doc["interrupted"] = interrupted
     path = Path(out) / "results.json"

@@ -441,9 +441,7 @@ def run_board(
                 on_row(len(finished), len(tasks), row, cached.get(row.key or "") is row)
             # Incremental: whatever happens next, the finished rows are on disk.
             done = [finished[i] for i in sorted(finished)] + kept
-            write_results(
-                out, done, config, complete=False, host_since=host_start, summary=False
-            )
+            write_results(out, done, config, complete=False, host_since=host_start, summary=False)
 
         board = Board(rows=[], out=out, kept=len(kept))
         try:

@@ -70,12 +70,12 @@ def main(fd: int) -> None:
     signal.set_wakeup_fd(wake_w)
     signal.signal(signal.SIGCHLD, lambda *_: None)
     while True:
-        ready, _, _ = select.select([sock, wake_r], [], [], 1.0)
+        ready, _, _ = select.select([sock.fileno(), wake_r], [], [], 1.0)
         if wake_r in ready:
             with contextlib.suppress(BlockingIOError):
                 os.read(wake_r, 4096)
         _reap(statuses)
-        if sock not in ready:
+        if sock.fileno() not in ready:
             continue
         try:
             msg, fds, _, _ = socket.recv_fds(sock, 1 << 16, 2)

@@ -255,8 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rounds",
         type=bounded_int(*ROUNDS),
-        default=3,
-        help=f"interleaved rounds (default 3; at most {ROUNDS[1]})",
+        default=2,
+        help=f"interleaved rounds (default 2; at most {ROUNDS[1]})",
     )
     p.add_argument(
         "--threshold",

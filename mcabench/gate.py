@@ -185,7 +185,7 @@ def compare(
     base_tree: Path | None,
     head_tree: Path,
     *,
-    rounds: int = 3,
+    rounds: int = 2,
     threshold: float = 0.25,
     min_delta_us: float = 0.05,
     cycle_s: float = 0.012,

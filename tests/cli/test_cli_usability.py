@@ -61,7 +61,7 @@ def test_every_subcommand_shows_examples(command: str) -> None:
 def test_help_states_defaults_and_units() -> None:
     run_help, gate_help = _help("run"), _help("gate")
     assert "step length, s (default 0.012;" in run_help
-    assert "interleaved rounds (default 3;" in gate_help
+    assert "interleaved rounds (default 2;" in gate_help
     assert "relative to the base (default 0.25: 25% slower fails;" in gate_help
 
 

@@ -54,7 +54,7 @@ def test_gate_fails_on_an_injected_slowdown(trees: tuple[Path, Path], tmp_path: 
 
 def test_gate_passes_on_an_unchanged_tree(trees: tuple[Path, Path], tmp_path: Path) -> None:
     base, _ = trees
-    verdicts = compare(base, base, rounds=3, algorithms=["no-motion", "classical-washout"],
+    verdicts = compare(base, base, rounds=2, algorithms=["no-motion", "classical-washout"],
                        out=tmp_path)  # fmt: skip
     assert [v.algorithm for v in verdicts] == ["classical-washout", "no-motion"]
     assert all(v.passed for v in verdicts), verdicts

@@ -19,7 +19,7 @@ from mcabench.metrics import compute_metrics
 from mcabench.platform import advance
 from mcabench.results import run_config_json
 from mcabench.runner import RunConfig, RunResult, describe_breach
-from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
+from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
 from mcabench.sandbox.client import setup_document
 from mcabench.sandbox.protocol import STEP
 from mcabench.trajectory import Trajectory
@@ -146,7 +146,6 @@ def _simulate(
     if mode == "oracle":
         # Past the end of the scenario the last value is held.
         padded = np.ascontiguousarray(np.vstack((ref, np.repeat(ref[-1:], m, axis=0))))
-        rows = [padded[k + 1 : k + 1 + m].tobytes() for k in range(n)] if m else None
     f_list, w_list = scenario.f_v.tolist(), scenario.omega_v.tolist()
     out = np.empty((5, n))
     latency = np.empty(n, dtype=np.int64)
@@ -158,7 +157,7 @@ def _simulate(
         if m == 0:
             tail = b""
         elif mode == "oracle":
-            tail = rows[k]  # type: ignore[index]
+            tail = padded[k + 1 : k + 1 + m].tobytes()  # sliced per step: n x m rows is MBs
         else:
             tail = ref[k].tobytes() * m
         if progress is not None:
@@ -178,8 +177,3 @@ def _simulate(
         scenario.f_v, scenario.omega_v, out, dt=dt, g=config.g, latency_ns=latency,
         cpu_ns=cpu, self_ns=self_ns, warmup_steps=config.warmup_steps,
     )  # fmt: skip
-
-
-def start(algorithm_id: str, limits: HostLimits, log_fd: int | None) -> AlgorithmProcess:
-    """An algorithm's process, built and declared (SandboxError when it fails to)."""
-    return AlgorithmProcess(algorithm_id, limits=limits, log_fd=log_fd)

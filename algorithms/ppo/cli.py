@@ -36,7 +36,9 @@ from .training import (
     PAPER_GAMMA,
     PAPER_MINIBATCH,
     PAPER_TIMESTEPS,
+    Actor,
     ExecutorName,
+    LrSchedule,
     TrainingRun,
     Update,
     train,
@@ -82,6 +84,22 @@ def amplitude_range(text: str) -> tuple[float, float]:
     if not 0 <= lo <= hi:
         raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, got {text!r}")
     return lo, hi
+
+
+def preview_offsets(text: str) -> tuple[int, ...]:
+    """An argparse ``type``: ``--preview 10,20,30`` or ``--preview 10:120`` (every 10 steps
+    up to 120) as increasing step offsets >= 1."""
+    try:
+        if ":" in text:
+            every, last = (int(x) for x in text.split(":"))
+            offsets = tuple(range(every, last + 1, every)) if every >= 1 else ()
+        else:
+            offsets = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N,N,... or EVERY:LAST, got {text!r}") from None
+    if not offsets or list(offsets) != sorted(set(offsets)) or offsets[0] < 1:
+        raise argparse.ArgumentTypeError(f"expected increasing steps >= 1, got {text!r}")
+    return offsets
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -147,9 +165,53 @@ def build_parser() -> argparse.ArgumentParser:
         help="sway limit of the training MDP, m (default 1.2, the platform's; less: a reserve)",
     )
     p.add_argument(
+        "--actor",
+        choices=("mlp", "odd", "odd-tanh"),
+        default=None,
+        help="the actor: SB3's MlpPolicy (mlp, the paper's; the default), odd by construction "
+        "with two passes (odd) or in one pass, bias-free tanh (odd-tanh); odd_policy.py",
+    )
+    p.add_argument(
         "--odd-actor",
         action="store_true",
-        help="train an actor that is odd by construction, mu(-s) = -mu(s) (odd_policy.py)",
+        help="the same as --actor odd",
+    )
+    p.add_argument(
+        "--lr-schedule",
+        choices=("constant", "linear"),
+        default="constant",
+        help="learning rate: SB3's constant 3e-4 (the paper's) or linear from 3e-4 to 0",
+    )
+    p.add_argument(
+        "--omega-penalty",
+        choices=("cliff", "hinge"),
+        default=None,
+        help="roll-rate term: the paper's cliff (the whole error once past 3 deg/s) or a "
+        "hinge (only the part beyond it)",
+    )
+    p.add_argument(
+        "--return-gap",
+        type=amplitude_range,
+        default=None,
+        metavar="LO,HI",
+        help="with --return-share: bounds of the time from a change to its return, s "
+        "(default 2.6,7.8)",
+    )
+    p.add_argument(
+        "--guard-y",
+        type=float,
+        default=None,
+        metavar="M",
+        help="run the sway guard inside the MDP with this limit, m (below --y-max); the "
+        "policy then runs behind it on the board too",
+    )
+    p.add_argument(
+        "--preview",
+        type=preview_offsets,
+        default=None,
+        metavar="STEPS",
+        help="observe the reference this many steps ahead too: a list (10,20,30) or "
+        "EVERY:LAST (10:120 = every 10 steps up to 120)",
     )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument(
@@ -213,6 +275,14 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["y_max"] = args.y_max
     if args.return_share is not None:
         changes["return_share"] = args.return_share
+    if args.return_gap is not None:
+        changes["return_gap"] = args.return_gap
+    if args.omega_penalty is not None:
+        changes["omega_penalty"] = args.omega_penalty
+    if args.guard_y is not None:
+        changes["guard_y_max"] = args.guard_y
+    if args.preview is not None:
+        changes["preview_offsets"] = args.preview
     return MDPConfig(**changes)
 
 
@@ -236,6 +306,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         parser.error("--jobs, --executor and --ray-address need --seeds")
     if args.ray_address and args.executor != "ray":
         parser.error("--ray-address needs --executor ray")
+    if args.odd_actor and args.actor not in (None, "odd"):
+        parser.error(f"--odd-actor is --actor odd; it contradicts --actor {args.actor}")
+    args.actor = "odd" if args.odd_actor else (args.actor or "mlp")
     if args.select is None and (args.reserve is not None or args.validation_episodes is not None):
         parser.error("--reserve and --validation-episodes need --select")
     if args.select is not None and args.out.resolve() == args.select.resolve():
@@ -257,7 +330,8 @@ def training_run(args: argparse.Namespace, argv: list[str]) -> TrainingRun:
         gamma=args.gamma,
         checkpoint_every=args.checkpoint_every,
         resume=args.resume,
-        odd_actor=args.odd_actor,
+        actor=cast(Actor, args.actor),
+        lr_schedule=cast(LrSchedule, args.lr_schedule),
         threads=args.threads,
         update=cast(Update, args.update),
         norm_reward=args.norm_reward,

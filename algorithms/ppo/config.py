@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,8 @@ from mcabench.vestibular import DEFAULT_PRESET
 
 OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omega_v")
 """The eight entries of the state S_t, in the paper's order."""
+
+OmegaPenalty = Literal["cliff", "hinge"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,20 @@ class MDPConfig:
         through the same model) instead of the raw ones: the paper's stated future work.
     vestibular : str
         Vestibular preset for ``sensed_reward``.
+    omega_penalty : {"cliff", "hinge"}
+        ``"cliff"`` (the paper): ``w_omega |e|`` once ``|e| > omega_tolerance``, so the
+        penalty jumps from 0 to 0.99 at the threshold; ``"hinge"``: ``w_omega (|e| -
+        omega_tolerance)`` beyond it, continuous, the same slope.
+    guard_y_max : float or None
+        Run the sway guard (:class:`~.guard.SwayGuard`) inside the MDP with this limit, m:
+        every step's sway action is lowered where the platform could otherwise not stop
+        within ``guard_y_max``. The policy then learns with the filter the board runs it
+        with, and the limit (below ``y_max``) is a reserve it cannot use. None: no guard
+        (the paper).
+    preview_offsets : tuple of int
+        Steps ahead whose reference ``f_v[k + o]``, ``omega_v[k + o]`` the state also holds
+        (after the paper's eight entries, scaled as ``f_v`` and ``omega_v``); past the end
+        of the episode the last value is held. Empty (the paper): no preview.
     """
 
     w_f: float = 0.33
@@ -108,6 +124,9 @@ class MDPConfig:
     return_gap: tuple[float, float] = (2.6, 7.8)
     sensed_reward: bool = False
     vestibular: str = DEFAULT_PRESET
+    omega_penalty: OmegaPenalty = "cliff"
+    guard_y_max: float | None = None
+    preview_offsets: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.obs_scale) != len(OBS_NAMES):
@@ -130,9 +149,36 @@ class MDPConfig:
         object.__setattr__(self, "return_gap", (g_lo, g_hi))
         if not 0 <= self.return_share <= 1:
             raise ValueError(f"MDPConfig.return_share must be in [0, 1], got {self.return_share!r}")
+        if self.omega_penalty not in ("cliff", "hinge"):
+            raise ValueError(
+                f"MDPConfig.omega_penalty must be cliff or hinge, got {self.omega_penalty!r}"
+            )
+        if self.guard_y_max is not None:
+            g_y = self.guard_y_max
+            if (
+                isinstance(g_y, bool)
+                or not isinstance(g_y, int | float)
+                or not 0 < g_y < self.y_max
+            ):
+                raise ValueError(
+                    f"MDPConfig.guard_y_max must be None or in (0, y_max = {self.y_max}), "
+                    f"got {g_y!r}"
+                )
+            object.__setattr__(self, "guard_y_max", float(g_y))
+        offsets = tuple(self.preview_offsets)
+        if any(isinstance(o, bool) or not isinstance(o, int) or o < 1 for o in offsets) or list(
+            offsets
+        ) != sorted(set(offsets)):
+            raise ValueError(
+                f"MDPConfig.preview_offsets must be increasing integers >= 1, got {offsets!r}"
+            )
+        object.__setattr__(self, "preview_offsets", offsets)
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("sensed_reward", "vestibular", "amplitude_range", "return_gap"):
+            if f.name in (
+                "sensed_reward", "vestibular", "amplitude_range", "return_gap",
+                "omega_penalty", "guard_y_max", "preview_offsets",
+            ):  # fmt: skip
                 continue
             values = value if isinstance(value, tuple) else (value,)
             for x in values:
@@ -144,9 +190,21 @@ class MDPConfig:
             raise ValueError(f"MDPConfig.n_sections must be an int >= 1, got {self.n_sections!r}")
 
     @property
+    def obs_dim(self) -> int:
+        """Entries of the state: the paper's eight, then two per preview offset."""
+        return len(OBS_NAMES) + 2 * len(self.preview_offsets)
+
+    @property
+    def preview_steps(self) -> int:
+        """Future reference rows the state needs (the largest offset; 0 without preview)."""
+        return self.preview_offsets[-1] if self.preview_offsets else 0
+
+    @property
     def obs_divisor(self) -> NDArray[np.float64]:
-        """``obs_scale`` as an array, shape (8,)."""
-        return np.asarray(self.obs_scale, dtype=np.float64)
+        """Divisors of the whole state, shape (obs_dim,): ``obs_scale``, then the scales of
+        ``f_v`` and ``omega_v`` for each preview offset."""
+        preview = self.obs_scale[6:8] * len(self.preview_offsets)
+        return np.asarray(self.obs_scale + preview, dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable record (saved with every policy)."""
@@ -154,13 +212,14 @@ class MDPConfig:
         d["obs_scale"] = list(self.obs_scale)
         d["amplitude_range"] = list(self.amplitude_range)
         d["return_gap"] = list(self.return_gap)
+        d["preview_offsets"] = list(self.preview_offsets)
         return d
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
         values = dict(values)
-        for name in ("obs_scale", "amplitude_range", "return_gap"):  # JSON gives lists
+        for name in ("obs_scale", "amplitude_range", "return_gap", "preview_offsets"):  # lists
             if name in values:
                 values[name] = tuple(values[name])
         return config_from_dict(cls, values)

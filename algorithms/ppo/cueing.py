@@ -130,18 +130,23 @@ class PPOCueing(CueingAlgorithm):
         self._hidden = np.empty((2, len(self._b0)))
         self._offset = (0.0, 0.0)
         if self.config.zero_mode == "offset":
-            off = np.clip(self.policy.mean(np.zeros(8)), -1.0, 1.0)
+            off = np.clip(self.policy.mean(np.zeros(mdp.obs_dim)), -1.0, 1.0)
             self._offset = (float(off[0]), float(off[1]))
-        self._odd = self.config.zero_mode == "odd"
         # An actor trained odd (odd_policy.py) is its own odd part: every zero_mode then acts
         # as the policy as trained, which is exactly zero at the zero state.
         self._odd_actor = self.policy.odd_actor
+        self._tanh = self.policy.activation == "tanh"  # the one-pass odd actor
+        self._odd = self.config.zero_mode == "odd" and not self._tanh
         self._two_pass = self._odd or self._odd_actor
-        self._rest = self.config.zero_mode == "rest"
+        self._rest = self.config.zero_mode == "rest" and not self._tanh
         self._rest_tol = self.config.rest_tolerance
         self._da, self._dw = mdp.da_max, mdp.domega_max
         self._g = mdp.g
         self._guard: SwayGuard | None = None
+        # A policy that observes the reference ahead asks the board for those rows: row i of
+        # inp.preview is step k + 1 + i, so offset o is row o - 1.
+        self.preview_steps = mdp.preview_steps
+        self._preview_rows = np.asarray(mdp.preview_offsets, dtype=np.int64) - 1
 
     def describe(self) -> dict[str, Any]:
         """Configuration and the policy's training record, as recorded in results."""
@@ -161,17 +166,23 @@ class PPOCueing(CueingAlgorithm):
                 f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "
                 f"dt={setup.dt} s"
             )
-        if self.config.guard:
+        trained_guard = self.policy.mdp.guard_y_max
+        if self.config.guard or trained_guard is not None:
             limit = setup.workspace.y_max - self.config.guard_margin
             if limit <= 0:
                 raise ValueError(
                     f"PPOConfig.guard_margin {self.config.guard_margin} m leaves no sway in a "
                     f"workspace of y_max {setup.workspace.y_max} m"
                 )
+            if trained_guard is not None:  # the policy runs behind the guard it learnt with
+                limit = min(limit, trained_guard)
             self._guard = SwayGuard(limit, self._da, setup.dt)
 
     def action(self, obs: np.ndarray) -> np.ndarray:
-        """The normalised action in [-1, 1]^2 for normalised observations, shape (..., 8)."""
+        """The normalised action in [-1, 1]^2 for normalised observations, shape
+        (..., obs_dim) (no guard: it needs the platform state)."""
+        if self._tanh:
+            return np.asarray(np.clip(self.policy.mean(obs), -1.0, 1.0))
         if self.config.zero_mode == "odd":
             both = np.clip(self.policy.mean(np.stack((obs, -obs))), -1.0, 1.0)
             return np.asarray(0.5 * (both[0] - both[1]))
@@ -205,7 +216,25 @@ class PPOCueing(CueingAlgorithm):
         x = np.array(
             (p.y, p.v, p.a, p.a + self._g * math.sin(p.phi), p.phi, p.omega, inp.f_v, inp.omega_v)
         )
+        if self.preview_steps:
+            x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
         z = x @ self._w0
+        if self._tanh:  # bias-free tanh: odd in one pass, no zero handling needed
+            np.tanh(z, out=z)
+            z = z @ self._w1
+            np.tanh(z, out=z)
+            out_a, out_w = (z @ self._w2).tolist()
+            da = min(1.0, max(-1.0, out_a))
+            dw = min(1.0, max(-1.0, out_w))
+        else:
+            da, dw = self._relu_action(z)
+        step_a = self._da * da
+        if self._guard is not None:
+            step_a = self._guard.filter(p.y, p.v, p.a, step_a)
+        return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
+
+    def _relu_action(self, z: np.ndarray) -> tuple[float, float]:
+        """The ReLU actors' normalised action from the first layer's product ``z``."""
         if self._two_pass:
             h = self._hidden
             np.add(self._b0, z, out=h[0])
@@ -228,10 +257,7 @@ class PPOCueing(CueingAlgorithm):
         else:
             da = min(1.0, max(-1.0, out[0])) - self._offset[0]
             dw = min(1.0, max(-1.0, out[1])) - self._offset[1]
-        step_a = self._da * da
-        if self._guard is not None:
-            step_a = self._guard.filter(p.y, p.v, p.a, step_a)
-        return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
+        return da, dw
 
 
 SENSED_POLICY = POLICY_DIR / "ppo-lateral-sensed-seed0.npz"

@@ -21,11 +21,13 @@ from mcabench.platform import advance
 
 from .config import MDPConfig
 from .mdp import (
-    apply_action,
+    apply_guarded_action,
     at_limit,
     episode_reference,
     episode_steps,
+    make_guard,
     observation,
+    preview_values,
     reward_terms,
     sense_reference,
     sense_step,
@@ -49,9 +51,10 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
 
     Notes
     -----
-    Observation: ``Box(-inf, inf, (8,), float32)``, the normalised
-    ``[y, v, a, f_m, phi, omega, f_v, omega_v]``. Action: ``Box(-1, 1, (2,), float32)``,
-    ``[delta a / da_max, delta omega / domega_max]``. ``info`` holds the reward terms.
+    Observation: ``Box(-inf, inf, (obs_dim,), float32)``, the normalised
+    ``[y, v, a, f_m, phi, omega, f_v, omega_v]`` and the preview entries, if any. Action:
+    ``Box(-1, 1, (2,), float32)``, ``[delta a / da_max, delta omega / domega_max]``.
+    ``info`` holds the reward terms.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's own form)
@@ -59,9 +62,12 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
     def __init__(self, config: MDPConfig | None = None, render_mode: str | None = None) -> None:
         self.config = config or MDPConfig()
         self.render_mode = render_mode
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(8,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(self.config.obs_dim,), dtype=np.float32
+        )
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.n_episode_steps = episode_steps(self.config)
+        self._guard = make_guard(self.config)
         self._ss = vestibular_model(self.config) if self.config.sensed_reward else None
         self._state = np.zeros(5)  # y, v, a, phi, omega
         self._k = 0
@@ -74,7 +80,9 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
     def _obs(self) -> ObsArray:
         y, v, a, phi, w = self._state
         k = min(self._k, self.n_episode_steps - 1)  # past the end the last value is held
-        return observation(y, v, a, phi, w, self._f_v[k], self._w_v[k], self.config).astype(
+        c = self.config
+        preview = preview_values(self._f_v, self._w_v, k, c.preview_offsets)
+        return observation(y, v, a, phi, w, self._f_v[k], self._w_v[k], c, preview).astype(
             np.float32
         )
 
@@ -99,7 +107,9 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         """Apply ``[delta a, delta omega]`` (scaled), integrate one ``dt``, score the step."""
         c = self.config
         y, v, a, phi, w = (float(x) for x in self._state)
-        a, w = apply_action(a, w, np.asarray(action, dtype=np.float64), c)
+        a, w = apply_guarded_action(
+            y, v, a, w, np.asarray(action, dtype=np.float64), c, self._guard
+        )
         a, w = float(a), float(w)
         y, v, phi = advance(y, v, phi, a, w, c.dt)
         self._state = np.array([y, v, a, phi, w])

@@ -29,10 +29,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 from mcabench.platform import advance
 
-_BISECTIONS = 12
-"""Halvings of the action interval when the guard acts: resolution ``2 D / 4096``."""
+FloatArray = NDArray[np.float64]
+
+_GRID = 4096
+"""Points of the action interval the guard chooses from when it acts: resolution
+``2 D / 4096`` (twelve halvings)."""
+
+_LEVEL = 8
+"""Points per level of :meth:`SwayGuard.filter_batch`'s scan: four levels of 8 make the
+grid (fewer, wider levels cost more: most of the batch can be at the guard early in
+training)."""
 
 
 @dataclass(frozen=True)
@@ -108,12 +119,79 @@ class SwayGuard:
 
     def _largest_safe(self, y: float, v: float, a: float, da: float) -> float:
         """The largest change up to ``da`` whose state can still stop below ``+y_limit``
-        (``-da_max``, braking at the full rate, when none can)."""
+        (``-da_max``, braking at the full rate, when none can).
+
+        Bisection over the grid ``lo + (hi - lo) j / 4096``: the points are computed from
+        the integer ``j``, so :meth:`filter_batch`, which scans the same grid in four
+        levels of 8, finds the same value to the last bit."""
         lo, hi = -self.da_max, min(da, self.da_max)
-        for _ in range(_BISECTIONS):
-            mid = 0.5 * (lo + hi)
+        width = hi - lo
+        j_lo, j_hi = 0, _GRID
+        while j_hi - j_lo > 1:
+            j_mid = (j_lo + j_hi) // 2
+            mid = lo + width * (j_mid / _GRID)
             if self.peak(*self._after(y, v, a, mid)) > self.y_limit:
-                hi = mid
+                j_hi = j_mid
             else:
-                lo = mid
-        return lo
+                j_lo = j_mid
+        return lo + width * (j_lo / _GRID)
+
+    # -- the same guard on a batch of platforms (the training VecEnv) ------------------------
+
+    def peak_batch(self, y: FloatArray, v: FloatArray, a: FloatArray) -> FloatArray:
+        """:meth:`peak` of every row, the same arithmetic on arrays."""
+        d, dt = self.da_max, self.dt
+        b = a - 0.5 * d
+        disc = b * b + 2.0 * d * v / dt
+        root = (b + np.sqrt(np.maximum(disc, 0.0))) / d
+        rising = (disc >= 0.0) & (root > 0.0)
+        best = np.array(y, dtype=np.float64, copy=True)
+        n0 = np.floor(root)
+        for n in (n0, n0 + 1.0):
+            use = rising & (n >= 1.0)
+            sum_v = n * v + dt * (a * n * (n - 1) / 2.0 - d * (n - 1) * n * (n + 1) / 6.0)
+            sum_a = n * a - d * n * (n + 1) / 2.0
+            best = np.where(use, np.maximum(best, y + dt * sum_v + 0.5 * dt * dt * sum_a), best)
+        return best
+
+    def filter_batch(
+        self, y: FloatArray, v: FloatArray, a: FloatArray, da: FloatArray
+    ) -> FloatArray:
+        """:meth:`filter` of every row: ``da`` where it can still stop, else the nearest
+        value that can. Both sides are checked in one pass (the ``-y`` side as the mirror
+        image), and only the rows that need it are searched."""
+        y1, v1, _ = advance(y, v, 0.0, a + da, 0.0, self.dt)
+        a1 = a + da
+        n = len(y1)
+        both = self.peak_batch(np.concatenate((y1, -y1)), np.concatenate((v1, -v1)),
+                               np.concatenate((a1, -a1)))  # fmt: skip
+        # moving away from a side, the peak there is the position itself (as in filter)
+        up = np.where((v1 > 0.0) | (a1 > 0.0), both[:n], y1) > self.y_limit
+        down = ~up & (np.where((v1 < 0.0) | (a1 < 0.0), both[n:], -y1) > self.y_limit)
+        act = up | down
+        if not act.any():
+            return np.asarray(da, dtype=np.float64)
+        sign = np.where(up[act], 1.0, -1.0)  # the -y side is searched as its mirror image
+        out = np.array(da, dtype=np.float64, copy=True)
+        out[act] = sign * self._largest_safe_batch(
+            sign * y[act], sign * v[act], sign * a[act], sign * da[act]
+        )
+        return out
+
+    def _largest_safe_batch(
+        self, y: FloatArray, v: FloatArray, a: FloatArray, da: FloatArray
+    ) -> FloatArray:
+        """:meth:`_largest_safe` of every row: the same grid, scanned 8 points at a time
+        (the peak rises with the change, so the safe points are a prefix)."""
+        lo = np.full(len(y), -self.da_max)
+        width = np.minimum(da, self.da_max) - lo
+        j = np.zeros(len(y), dtype=np.int64)  # the safe grid point found so far
+        for stride in (512, 64, 8, 1):  # _LEVEL ** 3 ... 1
+            cand = j[:, None] + stride * np.arange(_LEVEL)[None, :]
+            mid = lo[:, None] + width[:, None] * (cand / _GRID)
+            y1, v1, _ = advance(y[:, None], v[:, None], 0.0, a[:, None] + mid, 0.0, self.dt)
+            safe = self.peak_batch(y1, v1, a[:, None] + mid) <= self.y_limit
+            safe[:, 0] = True  # j itself: safe, or -da_max, the fallback
+            # the last safe candidate of the prefix (cumprod stops at the first unsafe one)
+            j = j + stride * (np.cumprod(safe, axis=1).sum(axis=1) - 1)
+        return lo + width * (j / _GRID)

@@ -31,13 +31,22 @@ from mcabench.scenarios.lane_change import (
 from mcabench.vestibular import DiscreteStateSpace, VestibularModel
 
 from .config import MDPConfig
+from .guard import SwayGuard
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T", float, FloatArray)
 
 
 def observation(
-    y: T, v: T, a: T, phi: T, omega: T, f_v: T, omega_v: T, config: MDPConfig
+    y: T,
+    v: T,
+    a: T,
+    phi: T,
+    omega: T,
+    f_v: T,
+    omega_v: T,
+    config: MDPConfig,
+    preview: FloatArray | None = None,
 ) -> FloatArray:
     """The normalised state S_t.
 
@@ -49,15 +58,41 @@ def observation(
         Reference of this step, m/s^2 and rad/s.
     config : MDPConfig
         Supplies ``g`` and the divisors ``obs_scale``.
+    preview : ndarray, shape (2 P,) or (n, 2 P), optional
+        The preview entries of :func:`preview_values` (needed when ``config`` has
+        ``preview_offsets``).
 
     Returns
     -------
-    ndarray, shape (8,) or (n, 8)
-        ``[y, v, a, f_m, phi, omega, f_v, omega_v] / obs_scale``, float64.
+    ndarray, shape (obs_dim,) or (n, obs_dim)
+        ``[y, v, a, f_m, phi, omega, f_v, omega_v, preview...] / obs_divisor``, float64.
     """
     f_m = a + config.g * np.sin(phi)
     raw = np.stack(np.broadcast_arrays(y, v, a, f_m, phi, omega, f_v, omega_v), axis=-1)
+    if config.preview_offsets:
+        if preview is None:
+            raise ValueError("this MDP observes a preview: pass preview=preview_values(...)")
+        raw = np.concatenate((raw, preview), axis=-1)
     return np.asarray(raw / config.obs_divisor, dtype=np.float64)
+
+
+def preview_values(
+    f_v: FloatArray, omega_v: FloatArray, k: int | NDArray[np.int64], offsets: tuple[int, ...]
+) -> FloatArray:
+    """The preview entries of the state at step ``k``: ``f_v[k + o], omega_v[k + o]`` for
+    each offset, interleaved, the last sample held past the end.
+
+    ``f_v``, ``omega_v`` have shape (T,) with an int ``k`` (returns (2 P,)), or (n, T) with
+    ``k`` of shape (n,) (returns (n, 2 P)).
+    """
+    offs = np.asarray(offsets, dtype=np.int64)
+    last = f_v.shape[-1] - 1
+    if f_v.ndim == 1:
+        idx = np.minimum(int(k) + offs, last)
+        return np.stack((f_v[idx], omega_v[idx]), axis=-1).reshape(-1)
+    idx = np.minimum(np.asarray(k)[:, None] + offs[None, :], last)
+    rows = np.arange(f_v.shape[0])[:, None]
+    return np.stack((f_v[rows, idx], omega_v[rows, idx]), axis=-1).reshape(f_v.shape[0], -1)
 
 
 def apply_action(a: T, omega: T, action: FloatArray, config: MDPConfig) -> tuple[T, T]:
@@ -68,6 +103,30 @@ def apply_action(a: T, omega: T, action: FloatArray, config: MDPConfig) -> tuple
     act = np.clip(action, -1.0, 1.0)
     da, dw = config.da_max * act[..., 0], config.domega_max * act[..., 1]
     return a + da, omega + dw  # type: ignore[return-value]
+
+
+def apply_guarded_action(
+    y: T, v: T, a: T, omega: T, action: FloatArray, config: MDPConfig, guard: SwayGuard | None
+) -> tuple[T, T]:
+    """:func:`apply_action` with the sway change passed through ``guard`` first (the
+    MDP's ``guard_y_max``; None: no guard). Scalars use :meth:`SwayGuard.filter`, arrays
+    :meth:`SwayGuard.filter_batch`, the same arithmetic."""
+    if guard is None:
+        return apply_action(a, omega, action, config)
+    act = np.clip(action, -1.0, 1.0)
+    da, dw = config.da_max * act[..., 0], config.domega_max * act[..., 1]
+    if np.ndim(y) == 0:
+        da = guard.filter(float(y), float(v), float(a), float(da))
+    else:
+        da = guard.filter_batch(y, v, a, da)  # type: ignore[arg-type]
+    return a + da, omega + dw  # type: ignore[return-value]
+
+
+def make_guard(config: MDPConfig) -> SwayGuard | None:
+    """The sway guard of the MDP (``guard_y_max``), or None."""
+    if config.guard_y_max is None:
+        return None
+    return SwayGuard(config.guard_y_max, config.da_max, config.dt)
 
 
 def direction(f: T, tolerance: float) -> T:
@@ -112,9 +171,12 @@ def reward_terms(
     c = config
     e_w = np.abs(np.subtract(omega_m, omega_v))
     disagree = direction(f_m, c.direction_tolerance) != direction(f_v, c.direction_tolerance)
+    # the paper's cliff charges the whole error once past the tolerance; the hinge only
+    # the part beyond it
+    e_charged = e_w - c.omega_tolerance if c.omega_penalty == "hinge" else e_w
     return RewardTerms(
         r_f=np.asarray(c.w_f * np.abs(np.subtract(f_m, f_v))),
-        r_omega=np.where(e_w > c.omega_tolerance, c.w_omega * e_w, 0.0),
+        r_omega=np.where(e_w > c.omega_tolerance, c.w_omega * e_charged, 0.0),
         r_direction=np.where(disagree, c.w_direction, 0.0),
         r_y=np.asarray(c.w_y * np.abs(y)),
         r_ws_y=np.where(np.abs(y) >= c.y_max, c.w_ws_y, 0.0),

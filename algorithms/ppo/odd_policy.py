@@ -1,4 +1,4 @@
-"""An SB3 actor-critic whose actor is odd by construction: ``mu(-s) = -mu(s)``.
+"""SB3 actor-critics whose actor is odd by construction: ``mu(-s) = -mu(s)``.
 
 The lateral MDP is mirror-symmetric: negate every signal and the dynamics, the reward and
 the lane-change distribution are unchanged, so an optimal policy is odd. A plain MLP learns
@@ -13,6 +13,13 @@ ReLU, same initialisation); each evaluation runs it on ``s`` and ``-s`` in one b
 critic is SB3's own. Training with it: ``mcabench train ppo --odd-actor``. The numpy
 export records ``"actor": "odd"`` and :class:`~.policy.NumpyPolicy` evaluates the same
 formula.
+
+A second construction needs no second pass (``--actor odd-tanh``,
+:class:`OddTanhActorCriticPolicy`): the actor ``W2 tanh(W1 tanh(W0 s))`` with no biases
+anywhere is odd because every layer is (linear maps and tanh are odd, and so is their
+composition). It costs what SB3's plain MLP costs, one pass of an 8-64-64-2 net, where the
+two-pass actor above evaluates its net on twice the rows. It is a different network
+(tanh, no biases); the critic stays SB3's ReLU MLP with biases (the value is even, not odd).
 """
 
 from __future__ import annotations
@@ -50,6 +57,41 @@ class OddActorCriticPolicy(ActorCriticPolicy):
     def _build(self, lr_schedule: Any) -> None:
         super()._build(lr_schedule)
         # A bias would be an even term; SB3 initialises it to zero, so only freeze it.
+        bias: torch.Tensor = self.action_net.bias  # type: ignore[assignment]
+        with torch.no_grad():
+            bias.zero_()
+        bias.requires_grad_(False)
+
+
+class OddTanhActorExtractor(MlpExtractor):
+    """SB3's separate MLPs with the actor net replaced by a bias-free tanh MLP of the same
+    widths (odd in the features)."""
+
+    def __init__(self, feature_dim: int, net_arch: Any, activation_fn: Any, device: Any) -> None:
+        super().__init__(feature_dim, net_arch=net_arch, activation_fn=activation_fn, device=device)
+        widths = net_arch["pi"] if isinstance(net_arch, dict) else net_arch
+        layers: list[torch.nn.Module] = []
+        last = feature_dim
+        for width in widths:
+            layers += [torch.nn.Linear(last, width, bias=False), torch.nn.Tanh()]
+            last = width
+        self.policy_net = torch.nn.Sequential(*layers).to(device)
+
+
+class OddTanhActorCriticPolicy(ActorCriticPolicy):
+    """``MlpPolicy`` with :class:`OddTanhActorExtractor` and a bias-free action head: an odd
+    actor in one pass."""
+
+    def _build_mlp_extractor(self) -> None:
+        self.mlp_extractor = OddTanhActorExtractor(
+            self.features_dim,
+            net_arch=self.net_arch,
+            activation_fn=self.activation_fn,
+            device=self.device,
+        )
+
+    def _build(self, lr_schedule: Any) -> None:
+        super()._build(lr_schedule)
         bias: torch.Tensor = self.action_net.bias  # type: ignore[assignment]
         with torch.no_grad():
             bias.zero_()

@@ -1,10 +1,11 @@
 """The trained actor in plain numpy: loading, inference and export from SB3.
 
 A policy file is a small ``.npz`` holding the actor's weights (the deterministic mean of
-SB3's Gaussian policy: ``obs -> 64 ReLU -> 64 ReLU -> 2``, or for an actor trained odd by
-construction, :mod:`.odd_policy`, half the difference of that net at ``s`` and ``-s``;
-``meta["actor"]`` says which), the :class:`~.config.MDPConfig`
-it was trained on (as JSON: observation scales, action scales, dt) and the training record
+SB3's Gaussian policy: ``obs -> 64 ReLU -> 64 ReLU -> 2``; for the actor trained odd by
+construction, :mod:`.odd_policy`, half the difference of that net at ``s`` and ``-s``, or the
+bias-free tanh net of ``--actor odd-tanh``; ``meta["actor"]`` says which), the
+:class:`~.config.MDPConfig` it was trained on (as JSON: observation scales, action scales,
+dt) and the training record
 (command, seed, steps, wall time). Reading it needs numpy only, so the board runs the PPO
 policy without torch or SB3 installed.
 """
@@ -72,8 +73,15 @@ class NumpyPolicy:
 
     @property
     def odd_actor(self) -> bool:
-        """Whether the actor is odd by construction (trained with ``--odd-actor``)."""
+        """Whether the actor is the two-pass odd one (``--actor odd``): its mean is half
+        the difference of the net at ``s`` and ``-s``."""
         return bool(self.meta.get("actor") == "odd")
+
+    @property
+    def activation(self) -> str:
+        """The hidden layers' activation: ``"tanh"`` for the one-pass odd actor
+        (``--actor odd-tanh``, biases all zero), else ``"relu"``."""
+        return "tanh" if self.meta.get("actor") == "odd-tanh" else "relu"
 
     def mean(self, obs: FloatArray) -> FloatArray:
         """The Gaussian policy's mean (deterministic action before clipping).
@@ -92,12 +100,17 @@ class NumpyPolicy:
         return self.net(obs)
 
     def net(self, obs: FloatArray) -> FloatArray:
-        """The MLP itself, ``obs -> 64 ReLU -> 64 ReLU -> 2`` (the mean unless odd_actor)."""
+        """The MLP itself, ``obs -> 64 ReLU (or tanh) -> 64 -> 2`` (the mean unless
+        odd_actor)."""
         layers: tuple[tuple[FloatArray, FloatArray], ...] = self._layers  # type: ignore[attr-defined]
         h = obs
+        tanh = self.activation == "tanh"
         for w, b in layers[:-1]:
             h = h @ w + b
-            np.maximum(h, 0.0, out=h)
+            if tanh:
+                np.tanh(h, out=h)
+            else:
+                np.maximum(h, 0.0, out=h)
         w, b = layers[-1]
         return np.asarray(h @ w + b)
 
@@ -143,20 +156,27 @@ class NumpyPolicy:
         """
         import torch
 
-        from .odd_policy import OddActorCriticPolicy
+        from .odd_policy import OddActorCriticPolicy, OddTanhActorCriticPolicy
 
         if isinstance(model.policy, OddActorCriticPolicy):
             meta = {**meta, "actor": "odd"}
-        elif meta.get("actor") == "odd":
-            raise ValueError("the record says odd actor, the SB3 policy is a plain MlpPolicy")
+        elif isinstance(model.policy, OddTanhActorCriticPolicy):
+            meta = {**meta, "actor": "odd-tanh"}
+        elif meta.get("actor") in ("odd", "odd-tanh"):
+            raise ValueError(
+                f"the record says actor {meta['actor']!r}, the SB3 policy is a plain MlpPolicy"
+            )
         net = model.policy.mlp_extractor.policy_net
         linears: list[Any] = [m for m in net if isinstance(m, torch.nn.Linear)]
         linears.append(model.policy.action_net)
+
+        def bias(m: Any) -> NDArray[np.float64]:  # the odd-tanh layers have none: zeros
+            if m.bias is None:
+                return np.zeros(m.weight.shape[0])
+            return m.bias.detach().cpu().numpy().astype(np.float32).astype(np.float64)
+
         weights = tuple(
-            (
-                m.weight.detach().cpu().numpy().astype(np.float32).astype(np.float64),
-                m.bias.detach().cpu().numpy().astype(np.float32).astype(np.float64),
-            )
+            (m.weight.detach().cpu().numpy().astype(np.float32).astype(np.float64), bias(m))
             for m in linears
         )
         return cls(weights, mdp, meta)

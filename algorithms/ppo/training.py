@@ -51,6 +51,27 @@ hangs; a training at the paper's settings peaks at about 0.6 GiB resident."""
 
 ExecutorName = Literal["process", "ray", "serial"]
 Update = Literal["lean", "sb3"]
+Actor = Literal["mlp", "odd", "odd-tanh"]
+LrSchedule = Literal["constant", "linear"]
+
+PAPER_LEARNING_RATE = 3e-4
+"""SB3's default, which the paper keeps."""
+
+
+class LinearSchedule:
+    """SB3 learning-rate schedule ``initial * progress_remaining``: from ``initial`` at the
+    start of a training to 0 at its target steps (a resumed run continues the same line,
+    since SB3 counts progress against the total steps). A class, not a lambda, so that a
+    checkpoint names what it holds."""
+
+    def __init__(self, initial: float) -> None:
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+    def __repr__(self) -> str:
+        return f"LinearSchedule({self.initial})"
 
 
 @dataclass(frozen=True)
@@ -79,8 +100,11 @@ class TrainingRun:
         Environment steps between checkpoints.
     resume : Path or None
         Checkpoint (.zip) to continue from.
-    odd_actor : bool
-        Train the actor that is odd by construction (:mod:`.odd_policy`).
+    actor : {"mlp", "odd", "odd-tanh"}
+        SB3's ``MlpPolicy`` (the paper's), the two-pass odd actor or the one-pass bias-free
+        tanh odd actor (:mod:`.odd_policy`).
+    lr_schedule : {"constant", "linear"}
+        SB3's constant 3e-4 (the paper's) or a linear decay from 3e-4 to 0 at ``timesteps``.
     threads : int
         torch threads.
     update : {"lean", "sb3"}
@@ -105,11 +129,12 @@ class TrainingRun:
     gamma: float = PAPER_GAMMA
     checkpoint_every: int = 4_000_000
     resume: Path | None = None
-    odd_actor: bool = False
+    actor: Actor = "mlp"
     threads: int = 1
     update: Update = "lean"
     norm_reward: bool = True
     log_std_init: float = 0.0
+    lr_schedule: LrSchedule = "constant"
     progress_bar: bool = True
     command: str = ""
 
@@ -127,13 +152,17 @@ def make_model(
     gamma: float,
     seed: int,
     log_std_init: float = 0.0,
-    odd_actor: bool = False,
+    actor: Actor = "mlp",
     update: str = "lean",
+    lr_schedule: LrSchedule = "constant",
 ) -> Any:
     """SB3 PPO with the paper's network and hyperparameters on ``venv``.
 
-    ``odd_actor`` swaps SB3's ``MlpPolicy`` for :class:`.odd_policy.OddActorCriticPolicy`
-    (the same nets, the actor's mean made odd in the state). ``update="lean"`` gives
+    ``actor="odd"`` swaps SB3's ``MlpPolicy`` for :class:`.odd_policy.OddActorCriticPolicy`
+    (the same nets, the actor's mean made odd in the state), ``"odd-tanh"`` for
+    :class:`.odd_policy.OddTanhActorCriticPolicy` (bias-free tanh actor, one pass).
+    ``lr_schedule="linear"`` decays the learning rate to 0 over the training.
+    ``update="lean"`` gives
     :class:`.lean_ppo.LeanPPO` with torch's fused Adam (one kernel for all parameters,
     SB3's ``eps=1e-5``); ``"sb3"`` SB3's ``PPO`` as it is.
     """
@@ -142,16 +171,28 @@ def make_model(
     from .lean_ppo import lean_ppo_class
 
     policy: Any = "MlpPolicy"
-    if odd_actor:
+    if actor == "odd":
         from .odd_policy import OddActorCriticPolicy
 
         policy = OddActorCriticPolicy
+    elif actor == "odd-tanh":
+        from .odd_policy import OddTanhActorCriticPolicy
+
+        policy = OddTanhActorCriticPolicy
+    elif actor != "mlp":
+        raise ValueError(f"actor must be mlp, odd or odd-tanh, got {actor!r}")
+    learning_rate: Any = PAPER_LEARNING_RATE
+    if lr_schedule == "linear":
+        learning_rate = LinearSchedule(PAPER_LEARNING_RATE)
+    elif lr_schedule != "constant":
+        raise ValueError(f"lr_schedule must be constant or linear, got {lr_schedule!r}")
     optimizer: dict[str, Any] = {}
     if update == "lean":
         optimizer["optimizer_kwargs"] = {"eps": 1e-5, "fused": True}
     return lean_ppo_class(update)(
         policy,
         venv,
+        learning_rate=learning_rate,
         n_steps=n_steps,
         batch_size=batch_size,
         gamma=gamma,
@@ -223,8 +264,9 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
             gamma=run.gamma,
             seed=run.seed,
             log_std_init=run.log_std_init,
-            odd_actor=run.odd_actor,
+            actor=run.actor,
             update=run.update,
+            lr_schedule=run.lr_schedule,
         )
     remaining = max(0, run.timesteps - model.num_timesteps)
     start = {
@@ -233,8 +275,9 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
         "mdp": run.mdp.to_dict(),
         "norm_reward": run.norm_reward,
         "log_std_init": run.log_std_init,
-        "actor": "odd" if run.odd_actor else "mlp",
+        "actor": run.actor,
         "update": run.update,
+        "lr_schedule": run.lr_schedule,
     }
     (out / "train.json").write_text(json.dumps(start, indent=2) + "\n")
     log = TrainingLog(out, run.checkpoint_every, run.progress_bar, run.timesteps, progress)

@@ -33,11 +33,13 @@ from mcabench.platform import advance
 
 from .config import MDPConfig
 from .mdp import (
-    apply_action,
+    apply_guarded_action,
     at_limit,
     episode_reference,
     episode_steps,
+    make_guard,
     observation,
+    preview_values,
     reward_terms,
     sense_reference,
     sense_step,
@@ -68,11 +70,14 @@ class BatchedLateralCueing(VecEnv):
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.config = config or MDPConfig()
         self.render_mode = None
-        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(8,), dtype=np.float32)
+        observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(self.config.obs_dim,), dtype=np.float32
+        )
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         super().__init__(num_envs, observation_space, action_space)
         n, self.n_episode_steps = num_envs, episode_steps(self.config)
         self._ss = vestibular_model(self.config) if self.config.sensed_reward else None
+        self._guard = make_guard(self.config)
         nx = 0 if self._ss is None else self._ss.A.shape[0]
         self._rngs = [seeding.np_random(None if seed is None else seed + i)[0] for i in range(n)]
         self._state = np.zeros((5, n))  # y, v, a, phi, omega
@@ -106,7 +111,13 @@ class BatchedLateralCueing(VecEnv):
         y, v, a, phi, w = self._state
         k = np.minimum(self._k, self.n_episode_steps - 1)
         f_v, w_v = self._f_v[self._rows, k], self._w_v[self._rows, k]
-        return observation(y, v, a, phi, w, f_v, w_v, self.config).astype(np.float32)
+        c = self.config
+        preview = (
+            preview_values(self._f_v, self._w_v, k, c.preview_offsets)
+            if c.preview_offsets
+            else None
+        )
+        return observation(y, v, a, phi, w, f_v, w_v, c, preview).astype(np.float32)
 
     # -- VecEnv API ------------------------------------------------------------------------
 
@@ -128,7 +139,7 @@ class BatchedLateralCueing(VecEnv):
         """Step every platform; finished environments are reset at once."""
         c = self.config
         y, v, a, phi, w = self._state
-        a, w = apply_action(a, w, self._actions, c)
+        a, w = apply_guarded_action(y, v, a, w, self._actions, c, self._guard)
         y, v, phi = advance(y, v, phi, a, w, c.dt)
         self._state = np.stack((y, v, a, phi, w))
         f_m = a + c.g * np.sin(phi)

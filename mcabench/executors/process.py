@@ -170,12 +170,14 @@ def death_reason(exitcode: int | None) -> str:
 
 def worker_cpus(n: int) -> list[int | None]:
     """The core each of ``n`` workers is pinned to: one each while there are enough cores
-    for this process to use (Linux), else none pinned."""
+    for this process to use (Linux), else none pinned. A single worker is not pinned: it
+    has no neighbour to keep off its core, and two single-worker commands side by side (a
+    training beside another) would otherwise share the first core."""
     try:
         cpus = sorted(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         return [None] * n
-    if n > len(cpus):
+    if n < 2 or n > len(cpus):
         return [None] * n
     return list(cpus[:n])
 

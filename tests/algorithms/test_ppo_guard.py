@@ -114,3 +114,23 @@ def test_guarded_policy_stays_in_a_small_workspace() -> None:
     assert full.metrics["sensed_f_rmse"] == unguarded.metrics["sensed_f_rmse"]
     with pytest.raises(ValueError, match="guard_margin"):
         PPOConfig(guard_margin=-1.0)
+
+
+def test_batched_guard_equals_the_guard_row_by_row() -> None:
+    """filter_batch (the training VecEnv) gives filter's value (the board) to the last bit,
+    on states near and at the limit on both sides."""
+    from mcabench.algorithms.ppo.guard import SwayGuard
+
+    guard = SwayGuard(0.8, 0.1, 0.012)
+    rng = np.random.default_rng(7)
+    n = 3000
+    y = rng.uniform(-0.8, 0.8, n)
+    y[: n // 3] = np.sign(y[: n // 3]) * 0.8 * rng.uniform(0.97, 1.0, n // 3)
+    v = rng.uniform(-1.0, 1.0, n)
+    a = rng.uniform(-2.0, 2.0, n)
+    da = rng.uniform(-0.1, 0.1, n)
+    batch = guard.filter_batch(y, v, a, da)
+    rows = np.array([guard.filter(*s) for s in zip(y, v, a, da, strict=True)])
+    np.testing.assert_array_equal(batch, rows)
+    assert 300 < np.count_nonzero(batch != da) < n  # both branches taken
+    assert np.any((batch != da) & (y > 0)) and np.any((batch != da) & (y < 0))

@@ -181,3 +181,109 @@ def test_vecenv_equals_n_gymnasium_envs(sensed: bool) -> None:
                 o, _ = env.reset()
             np.testing.assert_array_equal(obs_v[i], o)
     assert n_term >= 2 and (sensed or n_trunc >= 1)
+
+
+# -- the MDP options beyond the paper -----------------------------------------------------
+
+EVASIVE_GUARDED = MDPConfig(
+    n_sections=1,
+    omega_penalty="hinge",
+    guard_y_max=0.8,
+    preview_offsets=(1, 10, 60, 125),
+    amplitude_range=(0.3, 2.0),
+    return_share=0.5,
+    return_gap=(1.5, 6.0),
+)
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        MDPConfig(n_sections=1, omega_penalty="hinge"),
+        MDPConfig(n_sections=1, guard_y_max=0.8),
+        MDPConfig(n_sections=1, preview_offsets=(5, 50, 100)),
+        EVASIVE_GUARDED,
+    ],
+    ids=["hinge", "guard", "preview", "all"],
+)
+def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:
+    n, seed = 4, 23
+    venv = BatchedLateralCueing(n, config, seed=seed)
+    envs = [LateralCueingEnv(config) for _ in range(n)]
+    obs_v = venv.reset()
+    obs_s = np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(envs)])
+    assert obs_v.shape == (n, config.obs_dim)
+    np.testing.assert_array_equal(obs_v, obs_s)
+    rng = np.random.default_rng(2)
+    guarded = 0
+    for k in range(1900):  # past the 1,667-step truncation
+        actions = rng.uniform(-1.0, 1.0, (n, 2)).astype(np.float32)
+        actions[1] *= 0.05
+        if k % 300 < 150:
+            actions[2] = 1.0  # drives at the sway limit (or the guard) again and again
+        actions[3, 1] = 0.02  # a slow roll drift: the hinge and the cliff differ
+        y_before = venv._state[0].copy()
+        obs_v, rew_v, done_v, infos = venv.step(actions)
+        for i, env in enumerate(envs):
+            o, r, term, trunc, _ = env.step(actions[i])
+            assert rew_v[i] == np.float32(r), (k, i)
+            assert done_v[i] == (term or trunc)
+            if term or trunc:
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], o)
+                o, _ = env.reset()
+            np.testing.assert_array_equal(obs_v[i], o)
+        if config.guard_y_max is not None:
+            assert np.all(np.abs(venv._state[0]) <= config.guard_y_max + 1e-12)
+            guarded += int(np.abs(y_before[2]) > 0.79)
+    if config.guard_y_max is not None:
+        assert guarded > 50  # the guard was tested, not just present
+
+
+def test_hinge_charges_only_the_error_beyond_the_tolerance() -> None:
+    tol = math.radians(3.0)
+    cliff, hinge = MDPConfig(), MDPConfig(omega_penalty="hinge")
+    for e in (0.5 * tol, tol):  # within the tolerance: free in both
+        assert reward_terms(0.0, e, 0.0, 0.0, 0.0, 0.0, cliff).r_omega == 0.0
+        assert reward_terms(0.0, e, 0.0, 0.0, 0.0, 0.0, hinge).r_omega == 0.0
+    e = tol + 1e-6  # just past it: the cliff charges 0.99, the hinge almost nothing
+    assert reward_terms(0.0, e, 0.0, 0.0, 0.0, 0.0, cliff).r_omega == pytest.approx(18.91 * e)
+    assert reward_terms(0.0, e, 0.0, 0.0, 0.0, 0.0, hinge).r_omega == pytest.approx(18.91e-6)
+    e = 0.2  # the same slope beyond it
+    h = reward_terms(0.0, -e, 0.0, 0.0, 0.0, 0.0, hinge).r_omega
+    assert h == pytest.approx(18.91 * (e - tol), rel=1e-12)
+
+
+def test_preview_entries_are_the_future_reference_scaled() -> None:
+    from mcabench.algorithms.ppo.mdp import preview_values
+
+    f_v, w_v = np.arange(10.0), -np.arange(10.0) / 100
+    np.testing.assert_array_equal(
+        preview_values(f_v, w_v, 3, (1, 4, 9)), [4.0, -0.04, 7.0, -0.07, 9.0, -0.09]
+    )
+    batch = preview_values(np.stack((f_v, 2 * f_v)), np.stack((w_v, w_v)), np.array([0, 8]), (2,))
+    np.testing.assert_array_equal(batch, [[2.0, -0.02], [9.0 * 2, -0.09]])  # end held
+    c = MDPConfig(preview_offsets=(1, 4, 9))
+    assert c.obs_dim == 14 and c.preview_steps == 9
+    obs = observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c, preview_values(f_v, w_v, 3, (1, 4, 9)))
+    np.testing.assert_allclose(obs[8:], [2.0, -0.4, 3.5, -0.7, 4.5, -0.9])
+    with pytest.raises(ValueError, match="preview"):
+        observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c)
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"omega_penalty": "linear"}, "cliff or hinge"),
+        ({"guard_y_max": 1.2}, "guard_y_max"),
+        ({"guard_y_max": -0.1}, "guard_y_max"),
+        ({"preview_offsets": (10, 5)}, "increasing"),
+        ({"preview_offsets": (0, 5)}, "increasing"),
+    ],
+)
+def test_new_options_refuse_bad_values(changes: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        MDPConfig(**changes)
+
+
+def test_new_options_round_trip_through_the_policy_record() -> None:
+    assert MDPConfig.from_dict(EVASIVE_GUARDED.to_dict()) == EVASIVE_GUARDED

@@ -39,7 +39,7 @@ def test_numpy_policy_matches_torch(odd_actor: bool) -> None:
 
     model = make_model(
         BatchedLateralCueing(2, seed=0),
-        n_steps=64, batch_size=64, gamma=0.999, seed=3, odd_actor=odd_actor,
+        n_steps=64, batch_size=64, gamma=0.999, seed=3, actor="odd" if odd_actor else "mlp",
     )  # fmt: skip
     torch.manual_seed(0)
     with torch.no_grad():  # weights giving actions of order 1, not the tiny initial head

@@ -188,7 +188,7 @@ def test_lean_update_equals_sb3_update(odd_actor: bool, options: dict) -> None:
 
     model = make_model(
         BatchedLateralCueing(8, seed=3), n_steps=64, batch_size=128, gamma=0.999, seed=3,
-        odd_actor=odd_actor,
+        actor="odd" if odd_actor else "mlp",
     )  # fmt: skip
     assert isinstance(model, LeanPPO)
     model.n_epochs = options.get("n_epochs", 3)

@@ -1,0 +1,98 @@
+"""Scores of trained policies on the board's scenarios: the seed table of docs/algorithms/ppo.md.
+
+``python -m mcabench.algorithms.ppo.seed_scores POLICY.npz ... --out scores.csv`` runs each
+policy (as the ``ppo`` algorithm runs it: :class:`~.cueing.PPOCueing`, the guard it was trained
+with, oracle preview rows if it observes a preview) in the in-process loop
+(:func:`mcabench.runner.run`) on the unseen DLC, the harsher validation manoeuvres and the
+five lane changes of the board, and writes one row per policy and scenario (lane changes:
+the mean over seeds 0-4) with the metrics the PPO acceptance targets name.
+
+It reports; it chooses nothing. Which seed ships is decided by the rule of
+docs/algorithms/ppo.md on validation episodes of the training MDP (``--select``), never on
+these scores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import statistics
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from mcabench.registry import scenario_generator
+from mcabench.runner import RunConfig, run
+
+from .cueing import PPOConfig, PPOCueing
+
+SCENARIOS: tuple[tuple[str, tuple[int, ...]], ...] = (
+    ("iso3888-1-dlc", (0,)),
+    ("iso3888-2-lc", (0,)),
+    ("slalom", (0,)),
+    ("lane-change-random", (0, 1, 2, 3, 4)),
+)
+"""The scenarios scored and their seeds: the test run (the DLC), the validation manoeuvres,
+the training distribution's board rows."""
+
+METRICS: tuple[str, ...] = (
+    "workspace_violations",
+    "sensed_f_rmse",
+    "sensed_f_pearson",
+    "sensed_omega_pearson",
+    "max_abs_y",
+    "false_cue_fraction",
+    "paper_reward",
+    "tuning_cost",
+)
+
+
+def score_policy(path: Path, config: RunConfig | None = None) -> list[dict[str, Any]]:
+    """One row per scenario of :data:`SCENARIOS` for the policy file ``path``."""
+    rows = []
+    for name, seeds in SCENARIOS:
+        generator = scenario_generator(name)
+        results = []
+        for seed in seeds:
+            algorithm = PPOCueing(PPOConfig(policy=str(path)))
+            scenario = generator.generate(seed=seed, dt=algorithm.policy.mdp.dt)
+            results.append(run(algorithm, scenario, preview="oracle", config=config, seed=seed))
+        statuses = sorted({r.status for r in results})
+        row: dict[str, Any] = {"policy": str(path), "scenario": name, "status": "/".join(statuses)}
+        for metric in METRICS:
+            values = [
+                r.metrics[metric]
+                for r in results
+                if r.metrics and r.metrics.get(metric) is not None
+            ]
+            row[metric] = statistics.fmean(values) if values else None
+        rows.append(row)
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Score the policies named on the command line; print the table, write ``--out``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m mcabench.algorithms.ppo.seed_scores",
+        description="Score PPO policy files on the DLC, ISO 3888-2, the slalom, the lane changes.",
+    )
+    parser.add_argument("policies", nargs="+", type=Path, help="policy .npz files")
+    parser.add_argument("--out", type=Path, default=None, help="CSV to write")
+    args = parser.parse_args(argv)
+    rows = [row for path in args.policies for row in score_policy(path)]
+    fields = ["policy", "scenario", "status", *METRICS]
+    writer = csv.DictWriter(sys.stdout, fields, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with args.out.open("w", newline="") as fh:
+            out = csv.DictWriter(fh, fields)
+            out.writeheader()
+            out.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

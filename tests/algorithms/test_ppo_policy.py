@@ -3,6 +3,7 @@ on the board."""
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -31,23 +32,24 @@ from mcabench.algorithms.ppo.vecenv import BatchedLateralCueing  # noqa: E402
 # -- numpy inference ----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("odd_actor", [False, True], ids=["mlp", "odd-actor"])
-def test_numpy_policy_matches_torch(odd_actor: bool) -> None:
+@pytest.mark.parametrize("actor", ["mlp", "odd", "odd-tanh"])
+def test_numpy_policy_matches_torch(actor: str) -> None:
     import torch
 
     from mcabench.algorithms.ppo.training import make_model
 
     model = make_model(
         BatchedLateralCueing(2, seed=0),
-        n_steps=64, batch_size=64, gamma=0.999, seed=3, actor="odd" if odd_actor else "mlp",
+        n_steps=64, batch_size=64, gamma=0.999, seed=3, actor=actor,  # type: ignore[arg-type]
     )  # fmt: skip
     torch.manual_seed(0)
     with torch.no_grad():  # weights giving actions of order 1, not the tiny initial head
         for p in model.policy.parameters():
-            if p.requires_grad:  # the odd actor's head bias is frozen at zero
+            if p.requires_grad:  # the odd actors' head bias is frozen at zero
                 p.normal_(0.0, 0.15)
     policy = NumpyPolicy.from_sb3(model, MDPConfig(), {})
-    assert policy.odd_actor is odd_actor
+    assert policy.odd_actor is (actor == "odd")
+    assert policy.activation == ("tanh" if actor == "odd-tanh" else "relu")
     obs = np.random.default_rng(1).normal(0.0, 1.0, (500, 8)).astype(np.float32)
     with torch.no_grad():
         ref32 = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean.numpy()
@@ -59,6 +61,86 @@ def test_numpy_policy_matches_torch(odd_actor: bool) -> None:
     assert 0.2 < np.max(np.abs(ref32)) < 5.0
     np.testing.assert_allclose(ours, ref64, rtol=0, atol=1e-12)  # the same function
     np.testing.assert_allclose(ours, ref32, rtol=0, atol=1e-6)  # what SB3 computes
+    if actor != "mlp":  # odd by construction: exactly, at every state
+        np.testing.assert_array_equal(policy.mean(-obs.astype(np.float64)), -ours)
+        np.testing.assert_array_equal(policy.mean(np.zeros(8)), np.zeros(2))
+
+
+def test_one_pass_odd_actor_has_no_biases_and_one_pass() -> None:
+    import torch
+
+    from mcabench.algorithms.ppo.training import make_model
+
+    model = make_model(
+        BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3,
+        actor="odd-tanh",
+    )  # fmt: skip
+    net = model.policy.mlp_extractor.policy_net
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+    assert len(linears) == 2 and all(m.bias is None for m in linears)
+    assert [type(m) for m in net if not isinstance(m, torch.nn.Linear)] == [torch.nn.Tanh] * 2
+    calls = []
+    handle = net.register_forward_hook(lambda module, args, out: calls.append(args[0].shape))
+    with torch.no_grad():
+        model.policy.get_distribution(torch.zeros((5, 8)))
+    handle.remove()
+    assert calls == [torch.Size([5, 8])]  # one pass over the batch, not over [s; -s]
+
+
+def test_linear_schedule_decays_to_zero_over_the_training() -> None:
+    from mcabench.algorithms.ppo.training import PAPER_LEARNING_RATE, make_model
+
+    model = make_model(
+        BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3,
+        lr_schedule="linear",
+    )  # fmt: skip
+    schedule = model.lr_schedule  # SB3 wraps it (FloatSchedule) and calls it
+    assert "LinearSchedule" in repr(schedule)
+    assert schedule(1.0) == PAPER_LEARNING_RATE and schedule(0.25) == 0.25 * PAPER_LEARNING_RATE
+    assert (
+        make_model(
+            BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3
+        ).lr_schedule(0.25)
+        == PAPER_LEARNING_RATE
+    )
+
+
+def _tanh_policy(mdp: MDPConfig, seed: int = 0) -> NumpyPolicy:
+    """A bias-free tanh actor with random weights giving actions of order 1."""
+    rng = np.random.default_rng(seed)
+    dims = (mdp.obs_dim, 64, 64, 2)
+    weights = tuple(
+        (rng.normal(0.0, 0.5 / np.sqrt(i), (o, i)), np.zeros(o))
+        for i, o in itertools.pairwise(dims)
+    )
+    return NumpyPolicy(weights, mdp, {"actor": "odd-tanh"})
+
+
+def test_board_algorithm_with_guard_and_preview_is_the_env_system(tmp_path: Path) -> None:
+    """A policy that learnt with the guard and a preview runs behind that guard on the board,
+    with the preview rows it observed in training: the board and the env are one system."""
+    mdp = MDPConfig(guard_y_max=0.5, preview_offsets=(1, 20, 90), omega_penalty="hinge")
+    path = _tanh_policy(mdp).save(tmp_path / "p.npz")
+    alg = PPOCueing(PPOConfig(policy=str(path)))
+    assert alg.preview_steps == 90
+    env = LateralCueingEnv(mdp)
+    obs, _ = env.reset(seed=4)
+    n = 1500
+    scenario = Scenario("episode", 0.012, env._f_v[:n], env._w_v[:n])
+    setup = make_setup(alg, scenario, preview="oracle", config=RunConfig())
+    assert setup.preview_steps == 90
+    traj = simulate(alg, scenario, setup)
+    guarded = 0
+    for _ in range(n):
+        obs, _, term, _, _ = env.step(alg.action(obs.astype(np.float64)).astype(np.float32))
+        assert not term
+        guarded += abs(env._state[0]) > 0.49
+    assert guarded > 20  # the random policy leans on the guard
+    assert np.max(np.abs(traj.platform.y)) <= 0.5 + 1e-12
+    y, _, a, phi, _ = env._state
+    p = traj.platform
+    # The preview rows past the scenario's end are held on both sides; float32 in the env.
+    np.testing.assert_allclose([p.y[-1], p.a[-1], p.phi[-1]], [y, a, phi], atol=1e-4)
 
 
 def test_policy_file_roundtrip(tmp_path: Path) -> None:

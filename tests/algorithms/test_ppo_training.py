@@ -29,6 +29,22 @@ def test_train_cli_usage_errors() -> None:
     assert train_main(["--amplitude-range", "1,0.5"]) == 2
     assert train_main(["--y-max", "0"]) == 2
     assert train_main(["--return-share", "2"]) == 2
+    assert train_main(["--guard-y", "1.2"]) == 2  # not below the sway limit
+    assert train_main(["--preview", "20,10"]) == 2
+    assert train_main(["--preview", "0:100"]) == 2
+    assert train_main(["--actor", "odd-tanh", "--odd-actor"]) == 2
+    assert train_main(["--return-gap", "2,1"]) == 2
+
+
+def test_preview_option_forms() -> None:
+    from mcabench.algorithms.ppo.cli import parse_args
+
+    assert parse_args(["--preview", "10:40"]).mdp.preview_offsets == (10, 20, 30, 40)
+    assert parse_args(["--preview", "1,5,60"]).mdp.preview_offsets == (1, 5, 60)
+    args = parse_args(["--odd-actor", "--omega-penalty", "hinge", "--guard-y", "0.8"])
+    assert args.actor == "odd" and args.mdp.omega_penalty == "hinge"
+    assert args.mdp.guard_y_max == 0.8
+    assert parse_args([]).actor == "mlp" and parse_args([]).mdp == MDPConfig()
 
 
 BAD_COMBINATIONS = {
@@ -103,6 +119,36 @@ def test_short_seeded_training_learns(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_short_training_of_the_shipped_configuration_learns(tmp_path: Path) -> None:
+    """The options `ppo` ships with (one-pass odd actor, hinge, guard, evasive sections,
+    linear decay): 262,144 steps raise the deterministic policy's return on its own MDP."""
+    from mcabench.algorithms.ppo.cli import parse_args, train_main
+    from mcabench.algorithms.ppo.training import evaluate, make_model
+
+    options = ["--actor", "odd-tanh", "--omega-penalty", "hinge", "--guard-y", "0.8"]
+    options += ["--amplitude-range", "0.3,2.0", "--return-share", "0.5"]
+    options += ["--return-gap", "1.5,6.0", "--lr-schedule", "linear"]
+    mdp = parse_args(options).mdp
+
+    def score(policy: NumpyPolicy) -> float:
+        act = lambda o: np.clip(policy.mean(o.astype(np.float64)), -1, 1)  # noqa: E731
+        return evaluate(act, n_envs=4, mdp=mdp)
+
+    initial = make_model(
+        BatchedLateralCueing(64, mdp, seed=0), n_steps=256, batch_size=2048, gamma=0.999,
+        seed=0, actor="odd-tanh",
+    )  # fmt: skip
+    untrained = score(NumpyPolicy.from_sb3(initial, mdp, {}))
+    args = ["--n-envs", "64", "--n-steps", "256", "--seed", "0", "--no-progress", *options]
+    assert train_main([*args, "--timesteps", "262144", "--out", str(tmp_path / "b")]) == 0
+    policy = NumpyPolicy.load(tmp_path / "b" / "policy.npz")
+    assert policy.meta["actor"] == "odd-tanh" and policy.meta["lr_schedule"] == "linear"
+    assert policy.mdp == mdp
+    trained = score(policy)
+    assert trained > untrained + 1000, (untrained, trained)
+
+
+@pytest.mark.slow
 def test_checkpoint_and_resume(tmp_path: Path) -> None:
     import json
 
@@ -172,10 +218,15 @@ def test_odd_actor_is_odd_and_stays_odd_in_training(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("odd_actor", "options"),
-    [(False, {}), (True, {}), (False, {"ent_coef": 0.01, "clip_range_vf": 0.1, "n_epochs": 2})],
+    ("actor", "options"),
+    [
+        ("mlp", {}),
+        ("odd", {}),
+        ("odd-tanh", {}),
+        ("mlp", {"ent_coef": 0.01, "clip_range_vf": 0.1, "n_epochs": 2}),
+    ],
 )
-def test_lean_update_equals_sb3_update(odd_actor: bool, options: dict) -> None:
+def test_lean_update_equals_sb3_update(actor: str, options: dict) -> None:
     """LeanPPO.train() from the same weights, optimiser state and numpy seed gives SB3's
     PPO.train() parameters to float32 rounding (3 epochs x 4 minibatches here)."""
     import copy
@@ -188,7 +239,7 @@ def test_lean_update_equals_sb3_update(odd_actor: bool, options: dict) -> None:
 
     model = make_model(
         BatchedLateralCueing(8, seed=3), n_steps=64, batch_size=128, gamma=0.999, seed=3,
-        actor="odd" if odd_actor else "mlp",
+        actor=actor,  # type: ignore[arg-type]
     )  # fmt: skip
     assert isinstance(model, LeanPPO)
     model.n_epochs = options.get("n_epochs", 3)

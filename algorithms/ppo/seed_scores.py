@@ -48,10 +48,15 @@ METRICS: tuple[str, ...] = (
 )
 
 
-def score_policy(path: Path, config: RunConfig | None = None) -> list[dict[str, Any]]:
-    """One row per scenario of :data:`SCENARIOS` for the policy file ``path``."""
+def score_policy(
+    path: Path, config: RunConfig | None = None, scenarios: Sequence[str] | None = None
+) -> list[dict[str, Any]]:
+    """One row per scenario of :data:`SCENARIOS` (or of those named) for the policy file
+    ``path``."""
     rows = []
     for name, seeds in SCENARIOS:
+        if scenarios is not None and name not in scenarios:
+            continue
         generator = scenario_generator(name)
         results = []
         for seed in seeds:
@@ -79,8 +84,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("policies", nargs="+", type=Path, help="policy .npz files")
     parser.add_argument("--out", type=Path, default=None, help="CSV to write")
+    names = [name for name, _ in SCENARIOS]
+    parser.add_argument(
+        "--scenarios",
+        type=lambda text: text.split(","),
+        default=names,
+        help=f"comma-separated subset of {','.join(names)} (default: all)",
+    )
     args = parser.parse_args(argv)
-    rows = [row for path in args.policies for row in score_policy(path)]
+    unknown = sorted(set(args.scenarios) - set(names))
+    if unknown:
+        parser.error(f"unknown scenarios {unknown}; choose from {names}")
+    rows = [row for path in args.policies for row in score_policy(path, None, args.scenarios)]
     fields = ["policy", "scenario", "status", *METRICS]
     writer = csv.DictWriter(sys.stdout, fields, extrasaction="ignore")
     writer.writeheader()

@@ -305,3 +305,24 @@ def test_sensed_variant_ships_its_own_policy(dlc: Scenario) -> None:
     row = run(alg, dlc)
     assert row.status == "ok" and row.metrics is not None
     assert row.metrics["workspace_violations"] == 0
+
+
+def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
+    """seed_scores runs a policy file as the ``ppo`` algorithm runs it; lane changes are the
+    mean over the board's five seeds."""
+    from mcabench.algorithms.ppo.seed_scores import main, score_policy
+    from mcabench.registry import scenario_generator
+
+    path = _tanh_policy(MDPConfig(guard_y_max=0.6), seed=3).save(tmp_path / "p.npz")
+    (row,) = score_policy(path, scenarios=["iso3888-2-lc"])
+    scenario = scenario_generator("iso3888-2-lc").generate(seed=0, dt=0.012)
+    direct = run(PPOCueing(PPOConfig(policy=str(path))), scenario)
+    assert row["scenario"] == "iso3888-2-lc" and row["status"] == direct.status
+    assert direct.metrics is not None
+    assert row["sensed_f_rmse"] == direct.metrics["sensed_f_rmse"]
+    assert row["max_abs_y"] <= 0.6 + 1e-12  # behind the guard it was trained with
+    out = tmp_path / "scores.csv"
+    assert main([str(path), "--scenarios", "iso3888-2-lc", "--out", str(out)]) == 0
+    assert out.read_text().splitlines()[0].startswith("policy,scenario,status,")
+    with pytest.raises(SystemExit):
+        main([str(path), "--scenarios", "no-such"])

@@ -29,6 +29,7 @@ Direction = Literal["lower", "higher"]
 
 REPRODUCTIONS: dict[str, str] = {
     "scheidel2024": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024",
+    "scheidel2024-paper": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024_PAPER",
 }
 """Known reproductions: name -> ``"module:attribute"`` of its :class:`Reproduction`."""
 

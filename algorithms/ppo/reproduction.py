@@ -4,10 +4,13 @@ Scheidel et al. (IEEE TVT 2024) validate their PPO motion cueing against a class
 washout whose filter parameters were optimised for the one validation run, an ISO 3888-1
 double lane change at 10 m/s. Their Table (sensed RMS errors and Pearson coefficients) and
 their text (maximum sway, false cues) make the six claims below; ``mcabench reproduce
-scheidel2024`` re-runs them with ``ppo`` against ``optimised-washout`` on ``iso3888-1-dlc``.
+scheidel2024`` re-runs them with ``ppo`` against ``optimised-washout`` on ``iso3888-1-dlc``,
+``mcabench reproduce scheidel2024-paper`` with ``ppo-paper`` (the paper's MDP as printed).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 from mcabench.reproduce import Claim, Reproduction
 
@@ -91,3 +94,17 @@ SCHEIDEL2024 = Reproduction(
     ),
 )
 """``ppo`` against ``optimised-washout`` on ``iso3888-1-dlc``, seed 0."""
+
+SCHEIDEL2024_PAPER = replace(
+    SCHEIDEL2024,
+    name="scheidel2024-paper",
+    subject="ppo-paper",
+    notes=(
+        *SCHEIDEL2024.notes,
+        "Subject `ppo-paper`: the paper's MDP as printed, with mcabench's documented "
+        "deviations only (reward scaling, an actor odd by construction, fixed observation "
+        "scales; docs/algorithms/ppo.md). `scheidel2024` runs the same comparison with "
+        "`ppo`, mcabench's improved policy.",
+    ),
+)
+"""``ppo-paper`` (the paper's MDP) against ``optimised-washout`` on ``iso3888-1-dlc``."""

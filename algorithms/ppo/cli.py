@@ -49,6 +49,22 @@ PROG = "mcabench train ppo"
 
 DEFAULT_OUT = Path("out/ppo-train")
 
+ROW_OPTIONS: dict[str, tuple[str, ...]] = {
+    "ppo-paper": ("--odd-actor",),
+    "ppo": (
+        "--actor", "odd-tanh", "--omega-penalty", "hinge", "--guard-y", "0.8",
+        "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
+        "--lr-schedule", "linear",
+    ),
+    "ppo-preview": (
+        "--actor", "odd-tanh", "--omega-penalty", "hinge", "--guard-y", "0.8",
+        "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
+        "--lr-schedule", "linear", "--preview", "10:120",
+    ),
+}  # fmt: skip
+"""The training options of each shipped row's policies (docs/algorithms/ppo.md): the
+paper's MDP, mcabench's, and mcabench's with a preview."""
+
 EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
 """``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""
 

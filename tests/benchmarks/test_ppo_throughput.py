@@ -5,9 +5,10 @@ With ``--benchmark-enable`` this runs two PPO updates of 2^18 samples each (batc
 overall environment steps per second (rollout plus update) in ``extra_info``. In the normal
 test run (benchmarks disabled) it runs one tiny update and checks the log it writes.
 
-The same figure from the command line::
+It runs at the paper's settings (SB3's plain ``MlpPolicy``) and with the training options
+of each shipped row (``cli.ROW_OPTIONS``). The same figure from the command line::
 
-    mcabench train ppo --timesteps 786432 --out out/ppo-bench --no-progress
+    mcabench train ppo --timesteps 786432 --out out/ppo-bench --no-progress [ROW OPTIONS]
 """
 
 from __future__ import annotations
@@ -20,17 +21,20 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from mcabench.algorithms.ppo.cli import train_main
+from mcabench.algorithms.ppo.cli import ROW_OPTIONS, train_main
+
+CONFIGURATIONS = {"paper-mlp": (), **ROW_OPTIONS}
 
 
-def test_training_throughput(benchmark: Any, tmp_path: Path) -> None:
+@pytest.mark.parametrize("options", CONFIGURATIONS.values(), ids=CONFIGURATIONS.keys())
+def test_training_throughput(benchmark: Any, tmp_path: Path, options: tuple[str, ...]) -> None:
     enabled = not benchmark.disabled
     if enabled:
         args = ["--timesteps", str(2 * 2**18)]
     else:
         args = ["--timesteps", "256", "--n-envs", "2", "--n-steps", "128", "--batch-size", "64"]
     out = tmp_path / "bench"
-    argv = [*args, "--out", str(out), "--no-progress", "--checkpoint-every", str(10**9)]
+    argv = [*args, *options, "--out", str(out), "--no-progress", "--checkpoint-every", str(10**9)]
     status = benchmark.pedantic(train_main, args=(argv,), rounds=1, iterations=1)
     assert status == 0
     with (out / "progress.csv").open() as fh:

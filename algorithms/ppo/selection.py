@@ -199,3 +199,15 @@ def read_scores(path: Path) -> list[Validation]:
     with Path(path).open() as fh:
         rows = list(csv.DictReader(fh))
     return [Validation(**{k: kind(r[k]) for k, kind in kinds.items()}) for r in rows]
+
+
+def choose_seed(chosen: dict[int, Validation]) -> int:
+    """Which seed of a configuration ships: the one whose chosen checkpoint (``--select``)
+    has the highest mean validation return; ties go to the lower seed.
+
+    ``chosen`` maps each seed to the validation scores of its chosen checkpoint (the
+    ``"selection"`` entry of its ``policy.json``). The rule was fixed before any of the
+    shipped runs was scored (docs/algorithms/ppo.md)."""
+    if not chosen:
+        raise ValueError("no seeds to choose from")
+    return max(sorted(chosen), key=lambda seed: (chosen[seed].mean_return, -seed))

@@ -43,8 +43,9 @@ def test_validation_equals_single_env_rollouts(y_max: float) -> None:
     from mcabench.algorithms.ppo.selection import validate
 
     shipped = NumpyPolicy.load(DEFAULT_POLICY)
-    policy = NumpyPolicy(shipped.weights, replace(shipped.mdp, n_sections=1, y_max=y_max),
-                         shipped.meta)  # fmt: skip
+    # Without the guard it learnt with, so that the policy can reach a 0.3 m limit.
+    mdp = replace(shipped.mdp, n_sections=1, y_max=y_max, guard_y_max=None)
+    policy = NumpyPolicy(shipped.weights, mdp, shipped.meta)
     score = validate(policy, episodes=3, seed=123, checkpoint="x.zip", timesteps=7)
     returns, max_y, hits = _oracle_validation(policy, 3, 123)
     assert score.mean_return == pytest.approx(np.mean(returns), rel=1e-5)
@@ -125,3 +126,15 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
     assert train_main(["--select", str(run), "--out", str(run)]) == 2  # the run's own policy
     assert train_main(["--select", str(run), "--validation-episodes", "1"]) == 0
     assert (run / "selected" / "validation.csv").is_file()  # the default --out
+
+
+def test_seed_rule_takes_the_highest_validation_return_and_the_lower_seed_on_ties() -> None:
+    from mcabench.algorithms.ppo.selection import Validation, choose_seed
+
+    def v(ret: float) -> Validation:
+        return Validation("c.zip", 1, 64, ret, ret - 100.0, 0, 0.5, 1.2)
+
+    assert choose_seed({0: v(7000.0), 1: v(7100.0), 2: v(6900.0)}) == 1
+    assert choose_seed({3: v(7100.0), 1: v(7100.0), 4: v(7000.0)}) == 1
+    with pytest.raises(ValueError, match="no seeds"):
+        choose_seed({})

@@ -53,9 +53,10 @@ def export_checkpoint(
     command : str
         The command line, recorded as ``"export_command"``.
     run_dir : Path, optional
-        The training run's folder (default ``out``): the record takes the training command
-        and settings from its ``policy.json`` or ``train.json`` when present, and the curve
-        up to the checkpoint from its ``progress.csv``.
+        The training run's folder (default: the one the checkpoint is in, ``RUN/checkpoints/``
+        or ``RUN/``): the record takes the training command and settings, the MDP included,
+        from its ``policy.json`` or ``train.json``, and the curve up to the checkpoint from
+        its ``progress.csv``.
     extra : dict, optional
         Entries added to the record last.
 
@@ -68,9 +69,19 @@ def export_checkpoint(
 
     from .policy import NumpyPolicy
 
-    run_dir = out if run_dir is None else run_dir
+    if run_dir is None:
+        parent = checkpoint.parent
+        run_dir = parent.parent if parent.name == "checkpoints" else parent
     model = PPO.load(checkpoint, device="cpu")
     record = run_record(run_dir)
+    mdp = _record_mdp(record)
+    obs_shape = model.observation_space.shape
+    if obs_shape != (mdp.obs_dim,):
+        raise ValueError(
+            f"{checkpoint}: the model observes {obs_shape}, the MDP of {run_dir} "
+            f"({'its record' if record else 'no record there: the default MDP'}) has "
+            f"{mdp.obs_dim} entries; pass the run folder the checkpoint belongs to"
+        )
     # What describes the process that wrote final.zip, not this checkpoint, is kept apart.
     # (A record that is itself an export already has it apart.)
     finished = {k: record.pop(k) for k in FINISHED_RUN_KEYS if k in record}
@@ -95,7 +106,7 @@ def export_checkpoint(
         }
     )
     out.mkdir(parents=True, exist_ok=True)
-    NumpyPolicy.from_sb3(model, _record_mdp(record), record).save(out / "policy.npz")
+    NumpyPolicy.from_sb3(model, mdp, record).save(out / "policy.npz")
     (out / "policy.json").write_text(json.dumps(record, indent=2) + "\n")
     return record
 

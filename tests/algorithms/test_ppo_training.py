@@ -340,3 +340,23 @@ def test_a_failed_seed_is_reported_and_the_others_finish(tmp_path: Path) -> None
     record = train_job(good, progress)
     assert record["timesteps"] == progress.value == 256 and record["seed"] == 1
     assert NumpyPolicy.load(tmp_path / "good" / "policy.npz").meta["timesteps"] == 256
+
+
+def test_export_to_another_folder_keeps_the_runs_mdp(tmp_path: Path) -> None:
+    """``--export RUN/checkpoints/X.zip --out ELSEWHERE`` takes the MDP from RUN's record
+    (a preview policy exported with the default MDP would not fit its weights)."""
+    from mcabench.algorithms.ppo.cli import train_main
+    from mcabench.algorithms.ppo.export import export_checkpoint
+
+    args = ["--n-envs", "2", "--n-steps", "64", "--batch-size", "64", "--no-progress"]
+    args += ["--preview", "5:10", "--guard-y", "0.7", "--checkpoint-every", "128"]
+    assert train_main([*args, "--timesteps", "128", "--out", str(tmp_path / "run")]) == 0
+    ckpt = tmp_path / "run" / "checkpoints" / "ppo_128.zip"
+    assert train_main(["--export", str(ckpt), "--out", str(tmp_path / "else")]) == 0
+    policy = NumpyPolicy.load(tmp_path / "else" / "policy.npz")
+    assert policy.mdp.preview_offsets == (5, 10) and policy.mdp.guard_y_max == 0.7
+    assert policy.weights[0][0].shape == (64, 12)
+    (tmp_path / "lone").mkdir()
+    (tmp_path / "lone" / "x.zip").write_bytes(ckpt.read_bytes())  # no record beside it
+    with pytest.raises(ValueError, match="observes"):
+        export_checkpoint(tmp_path / "lone" / "x.zip", tmp_path / "out2", "test")

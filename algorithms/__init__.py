@@ -15,10 +15,14 @@ BUILTIN_ALGORITHMS: dict[str, str] = {
     "mpc": "mcabench.algorithms.mpc:MPC",
     "mpc-free-tilt": "mcabench.algorithms.mpc:MPCFreeTilt",
     "ppo": "mcabench.algorithms.ppo:PPOCueing",
+    "ppo-paper": "mcabench.algorithms.ppo:PPOPaperCueing",
+    "ppo-preview": "mcabench.algorithms.ppo:PPOPreviewCueing",
     "ppo-guarded": "mcabench.algorithms.ppo:PPOGuardedCueing",
     "ppo-sensed": "mcabench.algorithms.ppo:PPOSensedCueing",
 }
 
-NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset({"mpc-free-tilt", "optimised-washout-wide"})
+NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset(
+    {"mpc-free-tilt", "optimised-washout-wide", "ppo-guarded"}
+)
 """Registered ids a default board leaves out (variants kept for comparison); name them with
 ``--algorithms``."""

@@ -1,8 +1,11 @@
 """The seed paper's deep-RL motion cueing (Scheidel et al. 2024): PPO on a Gymnasium MDP.
 
-- :class:`PPOCueing` (id ``ppo``): the shipped policy, run in numpy (no torch needed);
-  :class:`PPOGuardedCueing` (``ppo-guarded``) the same behind the sway guard (:mod:`.guard`);
-  :class:`PPOSensedCueing` (``ppo-sensed``) the policy trained on the sensed reward;
+- :class:`PPOCueing` (id ``ppo``): the shipped policy of mcabench's MDP, run in numpy (no
+  torch needed); :class:`PPOPaperCueing` (``ppo-paper``) the policy of the paper's MDP as
+  printed; :class:`PPOPreviewCueing` (``ppo-preview``) one that observes the reference
+  ahead; :class:`PPOGuardedCueing` (``ppo-guarded``) the policy shipped before, behind the
+  sway guard (:mod:`.guard`); :class:`PPOSensedCueing` (``ppo-sensed``) the policy trained
+  on the sensed reward;
 - :mod:`.env`: the MDP as the Gymnasium env ``mcabench/LateralCueing-v0``, registered here
   when gymnasium is installed (the ``rl`` extra);
 - :mod:`.vecenv`: the batched SB3 VecEnv used for training;
@@ -21,6 +24,8 @@ from mcabench.algorithms.ppo.cueing import (
     PPOConfig,
     PPOCueing,
     PPOGuardedCueing,
+    PPOPaperCueing,
+    PPOPreviewCueing,
     PPOSensedCueing,
 )
 from mcabench.algorithms.ppo.policy import NumpyPolicy
@@ -32,6 +37,8 @@ __all__ = [
     "PPOConfig",
     "PPOCueing",
     "PPOGuardedCueing",
+    "PPOPaperCueing",
+    "PPOPreviewCueing",
     "PPOSensedCueing",
 ]
 

@@ -52,7 +52,7 @@ DEFAULT_OUT = Path("out/ppo-train")
 ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-paper": ("--odd-actor",),
     "ppo": (
-        "--actor", "odd-tanh", "--omega-penalty", "hinge", "--guard-y", "0.8",
+        "--actor", "odd-tanh", "--omega-penalty", "hinge",
         "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
         "--lr-schedule", "linear",
     ),
@@ -63,7 +63,7 @@ ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     ),
 }  # fmt: skip
 """The training options of each shipped row's policies (docs/algorithms/ppo.md): the
-paper's MDP, mcabench's, and mcabench's with a preview."""
+paper's MDP, mcabench's, and mcabench's with a preview and the sway guard inside the MDP."""
 
 EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
 """``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""

@@ -43,7 +43,14 @@ from mcabench.offline import OfflineCommand
 from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
 
 from .guard import SwayGuard
-from .policy import DEFAULT_POLICY, POLICY_DIR, NumpyPolicy
+from .policy import (
+    DEFAULT_POLICY,
+    PAPER_POLICY,
+    POLICY_DIR,
+    PREVIEW_POLICY,
+    WIDE_POLICY,
+    NumpyPolicy,
+)
 
 ZeroMode = Literal["rest", "odd", "offset", "raw"]
 
@@ -105,9 +112,12 @@ class PPOCueing(CueingAlgorithm):
     """
 
     id: ClassVar[str] = "ppo"
-    # 2: odd-actor policies; 3: the wide-amplitude policy chosen on validation episodes
-    version: ClassVar[str] = "3"
-    preview_steps = 0  # the state already holds the step's reference, the paper's f_v(t+1)
+    # 2: odd-actor policies; 3: the wide-amplitude policy chosen on validation episodes;
+    # 4: mcabench's MDP (guard, hinge, evasive sections, one-pass odd actor), five seeds
+    version: ClassVar[str] = "4"
+    # The state already holds the step's reference, the paper's f_v(t+1); a policy trained
+    # with a preview sets its own count in __init__.
+    preview_steps = 0
     offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
         OfflineCommand(
             "train",
@@ -117,7 +127,10 @@ class PPOCueing(CueingAlgorithm):
     )
 
     def __init__(self, config: PPOConfig | None = None) -> None:
-        self.config = config or PPOConfig()
+        # `ppo` runs behind the board-side sway guard: its policy learnt without one (the
+        # guard inside the MDP made it timid, docs/algorithms/ppo.md), and the guard acts
+        # only where the platform could no longer stop inside the workspace.
+        self.config = config or PPOConfig(guard=True)
         self.policy = NumpyPolicy.load(self.config.policy_path())
         mdp = self.policy.mdp
         self._inv_scale = 1.0 / mdp.obs_divisor
@@ -151,11 +164,15 @@ class PPOCueing(CueingAlgorithm):
     def describe(self) -> dict[str, Any]:
         """Configuration and the policy's training record, as recorded in results."""
         meta = self.policy.meta
-        keys = ("command", "seed", "timesteps", "sensed_reward", "actor")
+        keys = ("command", "seed", "timesteps", "sensed_reward", "actor", "lr_schedule")
+        mdp = self.policy.mdp
         return {
             **asdict(self.config),
             "training": {k: meta[k] for k in keys if k in meta},
-            "sensed_reward": self.policy.mdp.sensed_reward,
+            "sensed_reward": mdp.sensed_reward,
+            "guard_y_max": mdp.guard_y_max,
+            "preview_offsets": list(mdp.preview_offsets),
+            "omega_penalty": mdp.omega_penalty,
         }
 
     def reset(self, *, setup: CueingSetup) -> None:
@@ -274,12 +291,36 @@ class PPOSensedCueing(PPOCueing):
 
 
 class PPOGuardedCueing(PPOCueing):
-    """:class:`PPOCueing` with the sway guard on (``PPOConfig(guard=True)``, :mod:`.guard`)."""
+    """:class:`PPOCueing`'s board-side sway guard (``PPOConfig(guard=True)``, :mod:`.guard`)
+    on the policy shipped before the five-seed rows (kept for comparison)."""
 
     id: ClassVar[str] = "ppo-guarded"
 
     def __init__(self, config: PPOConfig | None = None) -> None:
-        config = config or PPOConfig(guard=True)
+        config = config or PPOConfig(policy=WIDE_POLICY.name, guard=True)
         if not config.guard:
-            raise ValueError("ppo-guarded runs with PPOConfig.guard=True; `ppo` runs without")
+            raise ValueError("ppo-guarded runs with PPOConfig.guard=True")
         super().__init__(config)
+
+
+class PPOPaperCueing(PPOCueing):
+    """:class:`PPOCueing` with the policy of the paper's MDP as printed (``ppo-paper``): the
+    reproduction, kept beside what mcabench improves; no guard, as the paper's agent."""
+
+    id: ClassVar[str] = "ppo-paper"
+    version: ClassVar[str] = "1"
+
+    def __init__(self, config: PPOConfig | None = None) -> None:
+        super().__init__(config or PPOConfig(policy=PAPER_POLICY.name))
+
+
+class PPOPreviewCueing(PPOCueing):
+    """:class:`PPOCueing` with a policy that observes the reference 0.12-1.44 s ahead
+    (``ppo-preview``); it declares those preview rows, so its rows are labelled with the
+    board's preview mode (``oracle`` by default), as the MPC rows are."""
+
+    id: ClassVar[str] = "ppo-preview"
+    version: ClassVar[str] = "1"
+
+    def __init__(self, config: PPOConfig | None = None) -> None:
+        super().__init__(config or PPOConfig(policy=PREVIEW_POLICY.name))

@@ -32,13 +32,26 @@ FloatArray = NDArray[np.float64]
 POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
-DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-wide-seed2.npz"
-"""The policy the ``ppo`` algorithm loads by default: odd actor, lane-change amplitudes
-U(0.3, 1.4), the checkpoint chosen on validation episodes (docs/algorithms/ppo.md)."""
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-evasive-seed1.npz"
+"""The policy the ``ppo`` algorithm loads by default: mcabench's MDP (one-pass odd actor,
+roll-rate hinge, evasive lane changes of amplitude U(0.3, 1.4), linear learning-rate
+decay), the seed and checkpoint the fixed rules chose on validation episodes
+(docs/algorithms/ppo.md)."""
+
+PAPER_POLICY = POLICY_DIR / "ppo-lateral-paper-seed2.npz"
+"""The ``ppo-paper`` policy: the paper's MDP as printed (odd actor), chosen by the same rule."""
+
+PREVIEW_POLICY = POLICY_DIR / "ppo-lateral-preview-seed4.npz"
+"""The ``ppo-preview`` policy: ``ppo``'s MDP with the reference 0.12-1.44 s ahead and the
+sway guard at 0.8 m inside the MDP."""
+
+WIDE_POLICY = POLICY_DIR / "ppo-lateral-wide-seed2.npz"
+"""The default before (odd actor, amplitudes U(0.3, 1.4), chosen on validation episodes):
+``ppo-guarded`` runs it behind the board-side guard."""
 
 PAPER_DOMAIN_POLICY = POLICY_DIR / "ppo-lateral-seed0.npz"
 """The odd-actor policy trained on the paper's domain (amplitudes U(0.3, 1)), final
-weights: the default before, kept for comparison."""
+weights of 57 M steps: the default before the wide one, kept for comparison."""
 
 MLP_POLICY = POLICY_DIR / "ppo-lateral-mlp-seed0.npz"
 """The same training with SB3's plain ``MlpPolicy`` (not odd), kept for comparison: the

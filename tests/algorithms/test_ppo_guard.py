@@ -96,20 +96,24 @@ def test_guard_leaves_safe_actions_alone() -> None:
 
 
 def test_guarded_policy_stays_in_a_small_workspace() -> None:
-    """The shipped policy on a lane change in a 0.5 m workspace: it leaves it unguarded;
-    guarded it stays inside the margin, and in the full workspace it moves as unguarded."""
+    """The policy of ``ppo-guarded`` on a lane change in a 0.5 m workspace: it leaves it
+    unguarded; guarded it stays inside the margin, and in the full workspace it moves as
+    unguarded."""
     from mcabench import Workspace
+    from mcabench.algorithms.ppo.policy import WIDE_POLICY
     from mcabench.registry import scenario_generator
 
     lane = scenario_generator("lane-change-random").generate(seed=1, dt=0.012)
     small = RunConfig(workspace=Workspace(y_max=0.5))
-    plain = run(PPOCueing(), lane, config=small)
-    guarded = run(PPOCueing(PPOConfig(guard=True, guard_margin=0.02)), lane, config=small)
+    name = WIDE_POLICY.name
+    plain = run(PPOCueing(PPOConfig(policy=name)), lane, config=small)
+    guarded = run(PPOCueing(PPOConfig(policy=name, guard=True, guard_margin=0.02)), lane,
+                  config=small)  # fmt: skip
     assert plain.metrics is not None and guarded.metrics is not None
     assert plain.status == "violated" and plain.metrics["max_abs_y"] > 0.5
     assert guarded.status == "ok" and guarded.metrics["max_abs_y"] <= 0.48 + 1e-9
-    full = run(PPOCueing(PPOConfig(guard=True)), lane)
-    unguarded = run(PPOCueing(), lane)
+    full = run(PPOCueing(PPOConfig(policy=name, guard=True)), lane)
+    unguarded = run(PPOCueing(PPOConfig(policy=name)), lane)
     assert full.metrics is not None and unguarded.metrics is not None
     assert full.metrics["sensed_f_rmse"] == unguarded.metrics["sensed_f_rmse"]
     with pytest.raises(ValueError, match="guard_margin"):

@@ -46,8 +46,10 @@ class OddActorExtractor(MlpExtractor):
 class OddActorCriticPolicy(ActorCriticPolicy):
     """``MlpPolicy`` with :class:`OddActorExtractor` and a bias-free action head."""
 
+    extractor_class: type[MlpExtractor] = OddActorExtractor
+
     def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = OddActorExtractor(
+        self.mlp_extractor = self.extractor_class(
             self.features_dim,
             net_arch=self.net_arch,
             activation_fn=self.activation_fn,
@@ -78,21 +80,8 @@ class OddTanhActorExtractor(MlpExtractor):
         self.policy_net = torch.nn.Sequential(*layers).to(device)
 
 
-class OddTanhActorCriticPolicy(ActorCriticPolicy):
+class OddTanhActorCriticPolicy(OddActorCriticPolicy):
     """``MlpPolicy`` with :class:`OddTanhActorExtractor` and a bias-free action head: an odd
     actor in one pass."""
 
-    def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = OddTanhActorExtractor(
-            self.features_dim,
-            net_arch=self.net_arch,
-            activation_fn=self.activation_fn,
-            device=self.device,
-        )
-
-    def _build(self, lr_schedule: Any) -> None:
-        super()._build(lr_schedule)
-        bias: torch.Tensor = self.action_net.bias  # type: ignore[assignment]
-        with torch.no_grad():
-            bias.zero_()
-        bias.requires_grad_(False)
+    extractor_class = OddTanhActorExtractor

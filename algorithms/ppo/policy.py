@@ -171,10 +171,10 @@ class NumpyPolicy:
 
         from .odd_policy import OddActorCriticPolicy, OddTanhActorCriticPolicy
 
-        if isinstance(model.policy, OddActorCriticPolicy):
-            meta = {**meta, "actor": "odd"}
-        elif isinstance(model.policy, OddTanhActorCriticPolicy):
+        if isinstance(model.policy, OddTanhActorCriticPolicy):  # a subclass: test it first
             meta = {**meta, "actor": "odd-tanh"}
+        elif isinstance(model.policy, OddActorCriticPolicy):
+            meta = {**meta, "actor": "odd"}
         elif meta.get("actor") in ("odd", "odd-tanh"):
             raise ValueError(
                 f"the record says actor {meta['actor']!r}, the SB3 policy is a plain MlpPolicy"

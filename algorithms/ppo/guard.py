@@ -160,7 +160,8 @@ class SwayGuard:
         """:meth:`filter` of every row: ``da`` where it can still stop, else the nearest
         value that can. Both sides are checked in one pass (the ``-y`` side as the mirror
         image), and only the rows that need it are searched."""
-        y1, v1, _ = advance(y, v, 0.0, a + da, 0.0, self.dt)
+        after = advance(y, v, 0.0, a + da, 0.0, self.dt)  # type: ignore[type-var]
+        y1, v1 = np.asarray(after[0], dtype=np.float64), np.asarray(after[1], dtype=np.float64)
         a1 = a + da
         n = len(y1)
         both = self.peak_batch(np.concatenate((y1, -y1)), np.concatenate((v1, -v1)),

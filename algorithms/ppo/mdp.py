@@ -114,11 +114,12 @@ def apply_guarded_action(
     if guard is None:
         return apply_action(a, omega, action, config)
     act = np.clip(action, -1.0, 1.0)
-    da, dw = config.da_max * act[..., 0], config.domega_max * act[..., 1]
+    wanted, dw = config.da_max * act[..., 0], config.domega_max * act[..., 1]
+    da: float | FloatArray
     if np.ndim(y) == 0:
-        da = guard.filter(float(y), float(v), float(a), float(da))
+        da = guard.filter(float(y), float(v), float(a), float(wanted))
     else:
-        da = guard.filter_batch(y, v, a, da)  # type: ignore[arg-type]
+        da = guard.filter_batch(y, v, a, wanted)  # type: ignore[arg-type]
     return a + da, omega + dw  # type: ignore[return-value]
 
 

@@ -49,19 +49,17 @@ PROG = "mcabench train ppo"
 
 DEFAULT_OUT = Path("out/ppo-train")
 
+_MCABENCH_MDP: tuple[str, ...] = (
+    "--actor", "odd-tanh", "--omega-penalty", "hinge",
+    "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
+    "--lr-schedule", "linear",
+)  # fmt: skip
+
 ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-paper": ("--odd-actor",),
-    "ppo": (
-        "--actor", "odd-tanh", "--omega-penalty", "hinge",
-        "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
-        "--lr-schedule", "linear",
-    ),
-    "ppo-preview": (
-        "--actor", "odd-tanh", "--omega-penalty", "hinge", "--guard-y", "0.8",
-        "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
-        "--lr-schedule", "linear", "--preview", "10:120",
-    ),
-}  # fmt: skip
+    "ppo": _MCABENCH_MDP,
+    "ppo-preview": (*_MCABENCH_MDP, "--guard-y", "0.8", "--preview", "10:120"),
+}
 """The training options of each shipped row's policies (docs/algorithms/ppo.md): the
 paper's MDP, mcabench's, and mcabench's with a preview and the sway guard inside the MDP."""
 

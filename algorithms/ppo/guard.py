@@ -45,6 +45,10 @@ _LEVEL = 8
 grid (fewer, wider levels cost more: most of the batch can be at the guard early in
 training)."""
 
+_STRIDES = tuple(_LEVEL**k for k in range(3, -1, -1))
+"""Grid steps between the candidates of each level: 512, 64, 8, 1."""
+assert _LEVEL ** len(_STRIDES) == _GRID
+
 
 @dataclass(frozen=True)
 class SwayGuard:
@@ -187,7 +191,7 @@ class SwayGuard:
         lo = np.full(len(y), -self.da_max)
         width = np.minimum(da, self.da_max) - lo
         j = np.zeros(len(y), dtype=np.int64)  # the safe grid point found so far
-        for stride in (512, 64, 8, 1):  # _LEVEL ** 3 ... 1
+        for stride in _STRIDES:
             cand = j[:, None] + stride * np.arange(_LEVEL)[None, :]
             mid = lo[:, None] + width[:, None] * (cand / _GRID)
             y1, v1, _ = advance(y[:, None], v[:, None], 0.0, a[:, None] + mid, 0.0, self.dt)

@@ -11,7 +11,9 @@ for identical code, so the fastest stretch is the tree's own speed; a real slowd
 every stretch. The gate fails when
 
 - the head's median exceeds the base's by more than ``threshold`` (default 25%) and by more
-  than ``min_delta_us`` (below that, timer noise), or
+  than ``min_delta_us`` (default 0.5 us: below that a difference is the state of a fresh
+  interpreter, not the code; ``no-motion``'s 0.4 us call read 0.43 and 0.77 us in two
+  trees with the same source), or
 - the head's p99 over all its rounds exceeds the platform cycle (12 ms).
 
 An algorithm whose median fails is measured for as many rounds again before the verdict
@@ -187,7 +189,7 @@ def compare(
     *,
     rounds: int = 2,
     threshold: float = 0.25,
-    min_delta_us: float = 0.05,
+    min_delta_us: float = 0.5,
     cycle_s: float = 0.012,
     algorithms: list[str] | None = None,
     out: Path | None = None,

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mcabench.gate import compare, export_revision, fast_median, repo_root
+from mcabench.gate import _judge, compare, export_revision, fast_median, repo_root
 
 ROOT = repo_root()
 SLOW_STEP = '''
@@ -85,3 +85,19 @@ def test_fast_median_of_short_runs_and_none() -> None:
     assert fast_median([[3.0, 1.0, 2.0], [5.0]]) == 2.0  # each short run is one stretch
     with pytest.raises(ValueError):
         fast_median([[]])
+
+
+def test_judge_ignores_sub_microsecond_changes_and_catches_larger_ones() -> None:
+    def runs(base_s: float, head_s: float) -> dict[str, dict[str, list[list[float]]]]:
+        return {"base": {"a": [[base_s] * 50]}, "head": {"a": [[head_s] * 50]}}
+
+    judge = {"threshold": 0.25, "min_delta_us": 0.5, "cycle_s": 0.012}
+    # +78% of a 0.43 us call: a fresh interpreter's state, not a regression.
+    (tiny,) = _judge(runs(0.43e-6, 0.77e-6), **judge)
+    assert tiny.passed and tiny.change == pytest.approx(0.77 / 0.43 - 1)
+    # +30% of a 10 us step is 3 us: fails on the median.
+    (real,) = _judge(runs(10e-6, 13e-6), **judge)
+    assert not real.passed and real.reason == "median +30% (limit +25%)"
+    # +20% of 10 us is within the threshold.
+    (small,) = _judge(runs(10e-6, 12e-6), **judge)
+    assert small.passed

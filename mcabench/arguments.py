@@ -140,7 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = _subparser(sub, "run", "run a leaderboard and write results")
-    p.add_argument("--algorithms", type=_csv, help="comma-separated ids (default: all built-ins)")
+    p.add_argument(
+        "--algorithms",
+        type=_csv,
+        help="comma-separated ids (default: all built-ins); LAT+LONG pairs a lateral and a "
+        "longitudinal algorithm on combined scenarios, e.g. classical-washout+mpc",
+    )
     p.add_argument(
         "--scenarios",
         type=_csv,

@@ -91,15 +91,17 @@ def build_matrix(
     tasks = []
     # What each algorithm wants is read from a process of its own: this one imports no
     # algorithm code (docs/security.md).
-    declared = declare_all(algorithms)
+    # A pairing LAT+LONG (tasks.pairing) runs with what its parts want.
+    declared = declare_all(sorted({part for alg in algorithms for part in alg.split("+")}))
     for alg in algorithms:
         modes: Sequence[PreviewMode] = ("none",)
-        decl = declared[alg]
-        if isinstance(decl, Declaration):  # otherwise the row fails in execute() with it
-            if decl.sees_whole_run:
-                modes = ("whole-run",)
-            elif decl.preview_steps > 0:
-                modes = previews
+        decls = [declared.get(part) for part in alg.split("+")]
+        # A part that does not declare fails its row in execute(), with its error.
+        ok = [d for d in decls if isinstance(d, Declaration)]
+        if any(d.preview_steps > 0 and not d.sees_whole_run for d in ok):
+            modes = previews
+        elif any(d.sees_whole_run for d in ok):
+            modes = ("whole-run",)
         for sc in scenarios:
             seeded = isinstance(sc, str) and _is_seeded(sc)
             for seed in range(seeds if seeded else 1):

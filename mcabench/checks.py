@@ -225,21 +225,21 @@ def check_interface(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResul
 def check_shapes(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     """Every step of the probe returns a PlatformCommand of two finite floats."""
     scenario = probe_scenario(config.dt)
+    f_v, omega_v = scenario.reference("lateral")
     try:
         _simulate(instance_for_checks(cls), scenario, config, seed=0)
     except StepError as exc:
         return CheckResult(
             "shapes",
             False,
-            f"{exc} (probe input at step {exc.k}: f_v {scenario.f_v[exc.k]:.3g} m/s^2, "
-            f"omega_v {scenario.omega_v[exc.k]:.3g} rad/s; the probe has lane changes up to "
+            f"{exc} (probe input at step {exc.k}: f_v {f_v[exc.k]:.3g} m/s^2, "
+            f"omega_v {omega_v[exc.k]:.3g} rad/s; the probe has lane changes up to "
             f"{max(PROBE_LANE_CHANGES):g} m/s^2 and {scenario.n_steps:,} steps)",
         )
     return CheckResult(
         "shapes",
         True,
-        f"{scenario.n_steps:,} finite commands, |f_v| up to {np.max(np.abs(scenario.f_v)):.3g} "
-        "m/s^2",
+        f"{scenario.n_steps:,} finite commands, |f_v| up to {np.max(np.abs(f_v)):.3g} m/s^2",
     )
 
 

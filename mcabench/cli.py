@@ -73,7 +73,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mcabench.runner import RunConfig
 
     algorithms = args.algorithms or registry.default_ids("algorithm")
-    _require_known("algorithm", algorithms, list(registry.algorithm_entries()))
+    for alg in algorithms:  # LAT+LONG pairs a lateral and a longitudinal algorithm
+        parts = alg.split("+")
+        if len(parts) > 2 or not all(parts):
+            raise UsageError(f"{alg!r}: a pairing is LATERAL-ID+LONGITUDINAL-ID")
+        _require_known("algorithm", parts, list(registry.algorithm_entries()))
     scenarios = _scenarios(args)
     if args.ray_address and args.executor != "ray":
         raise UsageError("--ray-address needs --executor ray")

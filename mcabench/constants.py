@@ -20,6 +20,9 @@ SF_THRESHOLD = 0.17
 ROLL_RATE_THRESHOLD = math.radians(3.0)
 """Perception threshold of roll rate, rad/s (3 deg/s, Reid & Nahon 1985)."""
 
+PITCH_RATE_THRESHOLD = math.radians(3.6)
+"""Perception threshold of pitch rate, rad/s (3.6 deg/s, Reid & Nahon 1985)."""
+
 VESTIBULAR_PRESETS: tuple[str, ...] = ("telban2005", "scheidel2024-printed", "reid-nahon")
 """Names of the vestibular model presets (:data:`mcabench.vestibular.PRESETS` defines them;
 the option parser lists them without importing python-control)."""

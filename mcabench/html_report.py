@@ -59,10 +59,10 @@ PALETTE = (
 
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("tuning_cost", "J", "{:.4f}"),
-    ("sensed_f_rmse", "f RMSE m/s²", "{:.3f}"),
-    ("sensed_omega_rmse_deg_s", "ω RMSE deg/s", "{:.3f}"),
-    ("sensed_f_pearson", "f r", "{:.3f}"),
-    ("sensed_omega_pearson", "ω r", "{:.3f}"),
+    ("sensed_f_y_rmse", "f RMSE m/s²", "{:.3f}"),
+    ("sensed_omega_x_rmse_deg_s", "ω RMSE deg/s", "{:.3f}"),
+    ("sensed_f_y_pearson", "f r", "{:.3f}"),
+    ("sensed_omega_x_pearson", "ω r", "{:.3f}"),
     ("false_cue_fraction", "false cues", "{:.3f}"),
     ("max_abs_y", "max |y| m", "{:.3f}"),
     ("workspace_violations", "viol.", "{:.0f}"),

@@ -11,13 +11,14 @@ run, and its row says ``whole-run``).
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Mapping
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
 from mcabench.metrics import compute_metrics
 from mcabench.platform import advance
-from mcabench.results import run_config_json
 from mcabench.runner import RunConfig, RunResult, describe_breach
 from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
 from mcabench.sandbox.client import setup_document
@@ -25,6 +26,7 @@ from mcabench.sandbox.protocol import STEP
 from mcabench.trajectory import Trajectory
 from mcabench.types import PreviewMode, Scenario
 from mcabench.vestibular import VestibularModel
+from mcabench.workspace import as_platform_workspace
 
 
 def preview_mode(decl: Declaration, requested: PreviewMode) -> PreviewMode:
@@ -47,13 +49,17 @@ def algorithm_seed(seed: int, algorithm_id: str) -> int:
     return int.from_bytes(digest[:4], "little")
 
 
-def check_counters(algorithm_id: str, counters: dict[str, Any]) -> dict[str, int | float | None]:
-    """An algorithm's ``run_metrics()`` as plain numbers; ValueError when one is not."""
+def check_counters(
+    algorithm_id: str, counters: dict[str, Any], own: set[str] | None = None
+) -> dict[str, int | float | None]:
+    """An algorithm's ``run_metrics()`` as plain numbers; ValueError when one is not, or
+    when it has the name of one of mcabench's metrics (``own``: the row's metric names)."""
     out: dict[str, int | float | None] = {}
     from mcabench.metrics import METRIC_NAMES
 
+    reserved = set(METRIC_NAMES) if own is None else own
     for name, value in counters.items():
-        if name in METRIC_NAMES:
+        if name in reserved:
             raise ValueError(f"{algorithm_id}.run_metrics() redefines the metric {name!r}")
         if value is None:
             out[name] = None
@@ -65,7 +71,7 @@ def check_counters(algorithm_id: str, counters: dict[str, Any]) -> dict[str, int
 
 
 def run_isolated(
-    proc: AlgorithmProcess,
+    procs: AlgorithmProcess | Mapping[str, AlgorithmProcess],
     scenario: Scenario,
     *,
     preview: PreviewMode,
@@ -73,57 +79,80 @@ def run_isolated(
     seed: int,
     progress: Any = None,
 ) -> RunResult:
-    """Run and score one row with the algorithm of ``proc`` (declared, not yet reset).
+    """Run and score one row with the algorithm of ``procs`` (declared, not yet reset): one
+    process, or one per axis pair of a combined scenario (:mod:`mcabench.axes`).
 
     An algorithm that fails (raises, sends bad data, dies, hangs, grows past its memory)
     gives a ``failed`` row with the step and the reason; one that leaves the workspace
-    gives a ``violated`` row, still scored. ``proc`` is closed at the end.
+    gives a ``violated`` row, still scored. Every process is closed at the end.
     """
-    decl = proc.declaration
-    mode = preview_mode(decl, preview)
+    by_pair = (
+        {p: procs for p in scenario.axis_pairs}
+        if isinstance(procs, AlgorithmProcess)
+        else dict(procs)
+    )
+    if len(set(map(id, by_pair.values()))) != len(by_pair):
+        raise ValueError("each axis pair needs an algorithm process of its own")
+    decls = {p: proc.declaration for p, proc in by_pair.items()}
+    modes = {p: preview_mode(d, preview) for p, d in decls.items()}
+    mode_set = set(modes.values())
     row = RunResult(
-        algorithm=decl.id,
-        algorithm_version=decl.version,
+        algorithm=pairing_name({p: d.id for p, d in decls.items()}),
+        algorithm_version="+".join(dict.fromkeys(d.version for d in decls.values())),
         scenario=scenario.name,
         scenario_hash=scenario.content_hash(),
         seed=seed,
-        preview=mode,
+        preview=mode_set.pop() if len(mode_set) == 1 else preview,
         status="ok",
-        config=decl.describe,
+        config=_per_pair({p: d.describe for p, d in decls.items()}),
     )
     if abs(scenario.dt - config.dt) > 1e-12:
         raise ValueError(
             f"scenario {scenario.name!r} has dt={scenario.dt}, the run needs {config.dt}"
         )
-    m = decl.preview_steps if mode in ("oracle", "hold") else 0
-    setup = setup_document(
-        dt=config.dt,
-        workspace=run_config_json(config)["workspace"],
-        vestibular=config.vestibular,
-        g=config.g,
-        preview_steps=m,
-        preview_mode=mode,
-        seed=algorithm_seed(seed, decl.id),
-        n_steps=scenario.n_steps,
-        run=scenario if mode == "whole-run" else None,
-    )
+    space = as_platform_workspace(config.workspace)
+    loops = []
+    for pair, proc in by_pair.items():
+        decl, mode = decls[pair], modes[pair]
+        m = decl.preview_steps if mode in ("oracle", "hold") else 0
+        setup = setup_document(
+            dt=config.dt,
+            workspace=asdict(space.for_pair(pair)),
+            vestibular=config.vestibular,
+            g=config.g,
+            preview_steps=m,
+            preview_mode=mode,
+            seed=algorithm_seed(seed, decl.id),
+            n_steps=scenario.n_steps,
+            run=scenario if mode == "whole-run" else None,
+            axis_pair=pair,
+        )
+        loops.append((pair, proc, setup, m, mode))
+    described, counters = {}, {}
     try:
         if progress is not None:
             progress.value = -1
-        proc.reset(setup)
-        traj = _simulate(proc, scenario, m, mode, config, progress)
-        described, counters = proc.finish()
+        for _, proc, setup, _, _ in loops:
+            proc.reset(setup)
+        traj = _simulate(loops, scenario, config, progress)
+        for pair, proc, *_ in loops:
+            described[pair], counters[pair] = proc.finish()
     except SandboxError as exc:
         row.status, row.error, row.traceback = "failed", str(exc), exc.traceback
         return row
     finally:
-        proc.close()
+        for proc in by_pair.values():
+            proc.close()
     row.trajectory = traj
-    row.config = described  # after the run: what it actually used
+    row.config = _per_pair(described)  # after the run: what it actually used
     vestibular = VestibularModel(config.vestibular, config.dt)
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
     try:
-        row.metrics.update(check_counters(decl.id, counters))
+        for pair, own in counters.items():
+            for name, value in check_counters(decls[pair].id, own, set(row.metrics)).items():
+                earlier = row.metrics.get(name)
+                both = value is not None and isinstance(earlier, int | float)
+                row.metrics[name] = earlier + value if both else value  # type: ignore[operator]
     except ValueError as exc:
         row.status, row.error, row.metrics = "failed", str(exc), None
         return row
@@ -133,47 +162,70 @@ def run_isolated(
     return row
 
 
+def pairing_name(ids: Mapping[str, str]) -> str:
+    """A row's algorithm name from its pairs' ids: the one id, or ``lateral+longitudinal``
+    ids joined with ``+`` when they differ."""
+    if len(set(ids.values())) == 1:
+        return next(iter(ids.values()))
+    return "+".join(ids[p] for p in ("lateral", "longitudinal") if p in ids)
+
+
+def _per_pair(docs: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
+    return next(iter(docs.values())) if len(docs) == 1 else dict(docs)
+
+
 def _simulate(
-    proc: AlgorithmProcess,
+    loops: list[tuple[str, AlgorithmProcess, dict[str, Any], int, PreviewMode]],
     scenario: Scenario,
-    m: int,
-    mode: PreviewMode,
     config: RunConfig,
     progress: Any,
 ) -> Trajectory:
     n, dt = scenario.n_steps, config.dt
-    ref = np.column_stack((scenario.f_v, scenario.omega_v))
-    if mode == "oracle":
-        # Past the end of the scenario the last value is held.
-        padded = np.ascontiguousarray(np.vstack((ref, np.repeat(ref[-1:], m, axis=0))))
-    f_list, w_list = scenario.f_v.tolist(), scenario.omega_v.tolist()
-    out = np.empty((5, n))
-    latency = np.empty(n, dtype=np.int64)
-    self_ns = np.empty(n, dtype=np.int64)
-    cpu_marks = np.empty(n + 1, dtype=np.int64)
-    state = (0.0, 0.0, 0.0, 0.0, 0.0)
     pack = STEP.pack
+    pairs = []
+    for pair, proc, _, m, mode in loops:
+        f_v, omega_v = scenario.frame_reference(pair)
+        ref = np.column_stack((f_v, omega_v))
+        # Past the end of the scenario the last value is held.
+        padded = (
+            np.ascontiguousarray(np.vstack((ref, np.repeat(ref[-1:], m, axis=0))))
+            if mode == "oracle"
+            else ref
+        )
+        pairs.append(
+            (proc, m, mode == "oracle", ref, padded, f_v.tolist(), omega_v.tolist(),
+             np.empty((5, n)), (f_v, omega_v))
+        )  # fmt: skip
+    latency = np.zeros(n, dtype=np.int64)
+    self_ns = np.zeros(n, dtype=np.int64)
+    cpu_marks = np.zeros((len(pairs), n + 1), dtype=np.int64)
+    states = [(0.0, 0.0, 0.0, 0.0, 0.0)] * len(pairs)
     for k in range(n):
-        if m == 0:
-            tail = b""
-        elif mode == "oracle":
-            tail = padded[k + 1 : k + 1 + m].tobytes()  # sliced per step: n x m rows is MBs
-        else:
-            tail = ref[k].tobytes() * m
         if progress is not None:
             progress.value = k
-        # CPU time is read before each step is sent, when the algorithm waits for input:
-        # the kernel's count of a waiting thread is up to date.
-        cpu_marks[k] = proc.cpu_ns()
-        a, omega, latency[k], self_ns[k] = proc.step(
-            pack(k, f_list[k], w_list[k], *state) + tail, k
-        )
-        y, v, phi = advance(state[0], state[1], state[3], a, omega, dt)
-        state = (y, v, a, phi, omega)
-        out[:, k] = state
-    cpu_marks[n] = proc.cpu_ns()
-    cpu = None if (cpu_marks < 0).any() else np.diff(cpu_marks)
+        for i, (proc, m, oracle, ref, padded, f_list, w_list, out, _) in enumerate(pairs):
+            if m == 0:
+                tail = b""
+            elif oracle:
+                tail = padded[k + 1 : k + 1 + m].tobytes()  # sliced per step: n x m rows is MBs
+            else:
+                tail = ref[k].tobytes() * m
+            state = states[i]
+            # CPU time is read before each step is sent, when the algorithm waits for
+            # input: the kernel's count of a waiting thread is up to date.
+            cpu_marks[i, k] = proc.cpu_ns()
+            a, omega, wall, own = proc.step(pack(k, f_list[k], w_list[k], *state) + tail, k)
+            latency[k] += wall
+            self_ns[k] += own
+            y, v, phi = advance(state[0], state[1], state[3], a, omega, dt)
+            states[i] = (y, v, a, phi, omega)
+            out[:, k] = states[i]
+    for i, (proc, *_) in enumerate(pairs):
+        cpu_marks[i, n] = proc.cpu_ns()
+    cpu = None if (cpu_marks < 0).any() else np.diff(cpu_marks, axis=1).sum(axis=0)
     return Trajectory.of_run(
-        scenario.f_v, scenario.omega_v, out, dt=dt, g=config.g, latency_ns=latency,
-        cpu_ns=cpu, self_ns=self_ns, warmup_steps=config.warmup_steps,
+        {pair: entry[8] for (pair, *_), entry in zip(loops, pairs, strict=True)},
+        {pair: entry[7] for (pair, *_), entry in zip(loops, pairs, strict=True)},
+        dt=dt, g=config.g, latency_ns=latency, cpu_ns=cpu, self_ns=self_ns,
+        warmup_steps=config.warmup_steps,
     )  # fmt: skip

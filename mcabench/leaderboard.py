@@ -10,22 +10,36 @@ from collections.abc import Iterable, Sequence
 
 from tabulate import tabulate
 
+from mcabench.axes import AXIS_PAIRS
 from mcabench.machine import CpuTimes, git_sha, machine_info
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import GroupSummary, summarise
+from mcabench.types import Workspace
 from mcabench.version import __version__
+from mcabench.workspace import PlatformWorkspace, TranslationDisc
 
-# Columns of the printed table: (metric, header, format).
+# Columns of the printed table: (metric, header, format). A per-channel metric is a
+# template ({f} force, {w} rate, {p} position of an axis pair): its cell gives the value of
+# every pair the row has, x / y on a combined run.
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("tuning_cost", "J", "{:.4f}"),
-    ("sensed_f_rmse", "f RMSE m/s2", "{:.3f}"),
-    ("sensed_omega_rmse_deg_s", "w RMSE deg/s", "{:.3f}"),
-    ("sensed_f_pearson", "f r", "{:.3f}"),
-    ("sensed_omega_pearson", "w r", "{:.3f}"),
+    ("sensed_{f}_rmse", "f RMSE m/s2", "{:.3f}"),
+    ("sensed_{w}_rmse_deg_s", "w RMSE deg/s", "{:.3f}"),
+    ("sensed_{f}_pearson", "f r", "{:.3f}"),
+    ("sensed_{w}_pearson", "w r", "{:.3f}"),
     ("false_cue_fraction", "false cues", "{:.3f}"),
-    ("max_abs_y", "max |y| m", "{:.3f}"),
+    ("max_abs_{p}", "max |y| m", "{:.3f}"),
     ("workspace_violations", "viol.", "{:d}"),
 )
+
+
+def _channel_names(template: str, g: GroupSummary) -> list[str]:
+    """The metric names a column's template stands for in group ``g`` (x before y)."""
+    if "{" not in template:
+        return [template]
+    names = [template.format(f=ax.force, w=ax.rate, p=ax.position) for ax in AXIS_PAIRS.values()]
+    present = [n for n in names if n in g.metrics]
+    return present or [names[-1]]
 
 
 def rank(groups: Iterable[GroupSummary]) -> list[GroupSummary]:
@@ -66,15 +80,23 @@ def md_cell(text: str) -> str:
 
 
 def _table_body(rows: Sequence[RunResult]) -> tuple[list[str], list[list[str]]]:
+    groups = rank(summarise(rows))
+    longitudinal = any("sensed_f_x_rmse" in g.metrics for g in groups)
     headers = ["scenario", "algorithm", "preview", "seeds", "status"]
-    headers += [h for _, h, _ in TABLE_COLUMNS] + ["p99 us"]
+    headers += [
+        h.replace("|y|", "|x|, |y|") if longitudinal else h for _, h, _ in TABLE_COLUMNS
+    ] + ["p99 us"]
     body = []
-    for g in rank(summarise(rows)):
+    for g in groups:
+        cells = []
+        for template, _, fmt in TABLE_COLUMNS:
+            names = _channel_names(template, g)
+            interval = template == "tuning_cost"
+            cells.append(" / ".join(_cell(g, n, fmt, interval=interval) for n in names))
         body.append(
-            [g.scenario, g.algorithm, g.preview, str(len(g.seeds)), g.status]
-            + [_cell(g, m, f, interval=(m == "tuning_cost")) for m, _, f in TABLE_COLUMNS]
-            + [_cell(g, "step_latency_us.p99", "{:.1f}")]
-        )
+            [g.scenario, g.algorithm, g.preview, str(len(g.seeds)), g.status,
+             *cells, _cell(g, "step_latency_us.p99", "{:.1f}")]
+        )  # fmt: skip
     return headers, body
 
 
@@ -112,8 +134,7 @@ def leaderboard_markdown(
         "",
         f"mcabench {__version__}, commit {git_sha() or 'unknown'}; "
         f"dt {config.dt} s, vestibular model `{config.vestibular}`, "
-        f"workspace |y| <= {config.workspace.y_max} m, "
-        f"|phi| <= {config.workspace.phi_max:.4f} rad.",
+        f"workspace {workspace_text(config.workspace)}.",
         f"Machine: {info['cpu'] or info['machine']}, {info['cores']} cores, "
         f"Python {info['python']}"
         + (
@@ -153,3 +174,14 @@ def leaderboard_markdown(
             parts += ["", tabulate(table, headers, tablefmt="github", disable_numparse=True)]
         parts.append("")
     return "\n".join(parts) + "\n"
+
+
+def workspace_text(workspace: Workspace | PlatformWorkspace) -> str:
+    """The board's workspace in one phrase (per-axis limits, or the disc's radius)."""
+    if isinstance(workspace, TranslationDisc):
+        limits = workspace.limits
+        return (
+            f"sqrt(x^2 + y^2) <= {workspace.radius} m, |phi|, |theta| <= {limits.phi_max:.4f} rad"
+        )
+    limits = workspace if isinstance(workspace, Workspace) else workspace.for_pair("lateral")
+    return f"|y| (and |x|) <= {limits.y_max} m, |phi| (and |theta|) <= {limits.phi_max:.4f} rad"

@@ -1,23 +1,41 @@
 """Scoring: the same metrics for every row, computed from a whole run.
 
-Names and units (docs/metrics.md explains each):
+Per-channel metrics carry the channel in their name: the lateral pair's ``f_y`` and
+``omega_x`` (and its platform's ``y``, ``phi``), the longitudinal pair's ``f_x`` and
+``omega_y`` (``x``, ``theta``); a row has the metrics of the pairs its scenario carries.
+Names and units (docs/metrics.md explains each), written for the lateral pair:
 
 =============================  ==========================================================
-sensed_f_rmse                  RMS of sensed simulator minus sensed vehicle f_y, m/s^2
-sensed_omega_rmse_deg_s        the same for roll rate, deg/s
-sensed_f_pearson               Pearson r of the two sensed f_y signals (null if constant)
-sensed_omega_pearson           Pearson r of the two sensed roll rates (null if constant)
-raw_f_rmse, raw_omega_rmse_deg_s, raw_f_pearson, raw_omega_pearson
+sensed_f_y_rmse                RMS of sensed simulator minus sensed vehicle f_y, m/s^2
+sensed_omega_x_rmse_deg_s      the same for roll rate, deg/s
+sensed_f_y_pearson             Pearson r of the two sensed f_y signals (null if constant)
+sensed_omega_x_pearson         Pearson r of the two sensed roll rates (null if constant)
+raw_f_y_rmse, raw_omega_x_rmse_deg_s, raw_f_y_pearson, raw_omega_x_pearson
                                the same on the signals before the vestibular model
-tuning_cost                    1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega in rad/s), the
-                               seed paper's optimisation cost J (the board's primary score)
-false_cue_fraction             share of steps where the sensed simulator force is
-                               perceptible (> 0.17 m/s^2) and does not point the way the
-                               sensed vehicle force does (opposite, or vehicle imperceptible)
-over_threshold_fraction        share of steps where |sensed f error| > 0.17 m/s^2 or
-                               |sensed roll-rate error| > 3 deg/s
-max_abs_y, max_abs_v, max_abs_a, max_abs_phi_deg, max_abs_omega_deg_s
+max_abs_y, max_abs_v_y, max_abs_a_y, max_abs_phi_deg, max_abs_omega_x_deg_s
                                peak platform motion (m, m/s, m/s^2, deg, deg/s)
+sensed_f_y_gain                RMS of the sensed simulator f_y over RMS of the sensed
+                               vehicle f_y: 1 for a pass-through, 0 for no motion (null if
+                               the vehicle's sensed force is zero)
+sensed_f_y_excess_rmse         RMS of max(|sensed f error| - 0.17 m/s^2, 0), m/s^2: only
+                               the part of the error beyond the perception threshold
+sensed_omega_x_excess_rmse_deg_s  the same for roll rate beyond 3 deg/s (pitch: 3.6), deg/s
+omega_x_cue_perceptible        share of steps where the vehicle's sensed roll rate is above
+                               3 deg/s (0: the rotational metrics score imperceptible motion)
+=============================  ==========================================================
+
+Over all pairs of the run:
+
+=============================  ==========================================================
+tuning_cost                    sum over the pairs of 1.0 * MSE(sensed f) + 20.0 * MSE(sensed
+                               rate in rad/s), the seed paper's optimisation cost J (the
+                               board's primary score)
+false_cue_fraction             share of steps where a sensed simulator force is perceptible
+                               (> 0.17 m/s^2) and does not point the way the sensed vehicle
+                               force does (opposite, or vehicle imperceptible)
+over_threshold_fraction        share of steps where a sensed force error is above 0.17
+                               m/s^2 or a sensed rate error above its threshold (roll 3,
+                               pitch 3.6 deg/s)
 workspace_violations           steps whose state is outside the workspace
 step_latency_us                {"p50", "p99", "max"} of step() wall time after warm-up, us; on
                                a board: from sending the input to receiving the command,
@@ -28,18 +46,11 @@ step_cpu_us                    the same for the algorithm thread's CPU time in s
 deadline_misses                timed steps whose step() took longer than dt
 step_self_reported_us          the same percentiles as the algorithm's process timed them
                                itself: secondary, the algorithm could report anything
-sensed_f_gain                  RMS of the sensed simulator f_y over RMS of the sensed
-                               vehicle f_y: 1 for a pass-through, 0 for no motion (null if
-                               the vehicle's sensed force is zero)
-sensed_f_excess_rmse           RMS of max(|sensed f error| - 0.17 m/s^2, 0), m/s^2: only
-                               the part of the error beyond the perception threshold
-sensed_omega_excess_rmse_deg_s the same for roll rate beyond 3 deg/s, deg/s
-paper_reward                   the seed MDP's reward (Scheidel et al. 2024) summed over the run,
-                               from the raw signals of the trajectory (:func:`paper_reward`)
-omega_cue_perceptible          share of steps where the vehicle's sensed roll rate is above
-                               3 deg/s (0: the rotational metrics score imperceptible motion)
-tilt_rate_over_limit_fraction  share of steps where the platform's roll rate beyond the
-                               vehicle's, |omega - omega_v|, is above 3 deg/s
+paper_reward                   the seed MDP's reward (Scheidel et al. 2024) summed over the run
+                               and the pairs, from the raw signals (:func:`paper_reward`)
+tilt_rate_over_limit_fraction  share of steps where a pair's tilt rate beyond the vehicle's,
+                               |omega - omega_v|, is above its threshold (3 deg/s roll, 3.6
+                               deg/s pitch)
 =============================  ==========================================================
 """
 
@@ -52,11 +63,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.axes import AXIS_PAIRS, AxisPair
 from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
-from mcabench.platform import breach_mask
 from mcabench.trajectory import Trajectory
 from mcabench.types import Workspace
 from mcabench.vestibular import VestibularModel
+from mcabench.workspace import PlatformWorkspace, as_platform_workspace
 
 FloatArray = NDArray[np.float64]
 
@@ -65,35 +77,44 @@ W_F = 1.0
 W_OMEGA = 20.0
 """Weight of the sensed roll-rate MSE (rad/s) in the tuning cost (seed paper)."""
 
-METRIC_NAMES: tuple[str, ...] = (
+
+def pair_metric_names(pair: str) -> tuple[str, ...]:
+    """The per-channel metric names of one axis pair, in table order."""
+    ax = AXIS_PAIRS[pair]
+    f, w, pos, ang = ax.force, ax.rate, ax.position, ax.angle
+    return (
+        f"sensed_{f}_rmse", f"sensed_{w}_rmse_deg_s", f"sensed_{f}_pearson",
+        f"sensed_{w}_pearson", f"raw_{f}_rmse", f"raw_{w}_rmse_deg_s", f"raw_{f}_pearson",
+        f"raw_{w}_pearson", f"max_abs_{pos}", f"max_abs_v_{pos}", f"max_abs_a_{pos}",
+        f"max_abs_{ang}_deg", f"max_abs_{w}_deg_s", f"sensed_{f}_gain",
+        f"sensed_{f}_excess_rmse", f"sensed_{w}_excess_rmse_deg_s", f"{w}_cue_perceptible",
+    )  # fmt: skip
+
+
+RUN_METRIC_NAMES: tuple[str, ...] = (
     "tuning_cost",
-    "sensed_f_rmse",
-    "sensed_omega_rmse_deg_s",
-    "sensed_f_pearson",
-    "sensed_omega_pearson",
-    "raw_f_rmse",
-    "raw_omega_rmse_deg_s",
-    "raw_f_pearson",
-    "raw_omega_pearson",
     "false_cue_fraction",
     "over_threshold_fraction",
-    "max_abs_y",
-    "max_abs_v",
-    "max_abs_a",
-    "max_abs_phi_deg",
-    "max_abs_omega_deg_s",
     "workspace_violations",
     "step_latency_us",
     "step_cpu_us",
     "deadline_misses",
-    "sensed_f_gain",
-    "sensed_f_excess_rmse",
-    "sensed_omega_excess_rmse_deg_s",
     "paper_reward",
-    "omega_cue_perceptible",
     "tilt_rate_over_limit_fraction",
     "step_self_reported_us",
 )
+"""The metrics of a run as a whole (over all its axis pairs)."""
+
+
+def metric_names(pairs: tuple[str, ...] | list[str] = ("lateral",)) -> tuple[str, ...]:
+    """Every metric of a run of these axis pairs: ``tuning_cost``, each pair's channels in
+    the canonical order, then the rest of :data:`RUN_METRIC_NAMES`."""
+    per_pair = tuple(n for p in AXIS_PAIRS if p in pairs for n in pair_metric_names(p))
+    return ("tuning_cost", *per_pair, *RUN_METRIC_NAMES[1:])
+
+
+METRIC_NAMES: tuple[str, ...] = metric_names(("lateral",))
+"""The metrics of a lateral run (:func:`metric_names` for any other)."""
 
 TIMING_METRICS: tuple[str, ...] = (
     "step_latency_us",
@@ -211,15 +232,23 @@ class SensedSignals:
         return self.omega_m - self.omega_v
 
 
-def sense(traj: Trajectory, vestibular: VestibularModel) -> SensedSignals:
-    """Pass reference and simulator motion of ``traj`` through the same vestibular model."""
+def sense(traj: Trajectory, vestibular: VestibularModel, pair: str | None = None) -> SensedSignals:
+    """Pass reference and simulator motion of one pair of ``traj`` (``pair``: the run's only
+    pair by default) through the same vestibular model (its preset for that pair)."""
     if abs(vestibular.dt - traj.dt) > 1e-12:
         raise ValueError(
             f"vestibular model is discretised at dt={vestibular.dt}, run has {traj.dt}"
         )
-    f_v, omega_v = vestibular.sense(traj.f_v, traj.omega_v)
-    f_m, omega_m = vestibular.sense(traj.f_m, traj.omega_m)
-    return SensedSignals(f_v=f_v, omega_v=omega_v, f_m=f_m, omega_m=omega_m)
+    if pair is None:
+        if len(traj.axis_pairs) != 1:
+            raise ValueError("a combined run: name the axis pair to sense")
+        pair = traj.axis_pairs[0]
+    model = vestibular.for_pair(pair)
+    track = traj.track(pair)
+    f_m, omega_m = traj.head(pair)
+    f_v, omega_v = model.sense(track.f_v, track.omega_v)
+    f_s, omega_s = model.sense(f_m, omega_m)
+    return SensedSignals(f_v=f_v, omega_v=omega_v, f_m=f_s, omega_m=omega_s)
 
 
 def rms(x: FloatArray) -> float:
@@ -271,23 +300,32 @@ def excess_rms(error: FloatArray, threshold: float) -> float:
 
 
 def paper_reward(traj: Trajectory, reward: PaperReward = PAPER_REWARD) -> float:
-    """The seed MDP's reward summed over the run, from the raw signals of ``traj``.
+    """The seed MDP's reward summed over the run, from the raw signals of ``traj``; on a run
+    of several pairs, summed over the pairs, each in its cueing frame.
 
     Step ``k`` compares ``f_m[k] = a_k + g sin(phi_{k+1})`` and ``omega_k`` with the
     reference ``f_v[k]``, ``omega_v[k]`` it was commanded for (the MDP's own timing). The
     board does not stop a run at a limit as the MDP's episode does: every step at a limit
     costs the penalty.
     """
-    p = traj.platform
-    r = reward.per_step(traj.f_m, p.omega, traj.f_v, traj.omega_v, p.y, p.phi)
-    return float(np.sum(r))
+    total = 0.0
+    for pair, track in traj.tracks.items():
+        f_m, omega_m = traj.head(pair)
+        p = track.platform
+        total += float(np.sum(reward.per_step(f_m, omega_m, track.f_v, track.omega_v, p.y, p.phi)))
+    return total
 
 
-def tilt_rate_over_limit(traj: Trajectory, limit: float = ROLL_RATE_THRESHOLD) -> NDArray[np.bool_]:
-    """True where the platform's roll rate beyond the vehicle's, |omega - omega_v|, exceeds
-    ``limit`` (rad/s; relative slack :data:`TILT_RATE_TOLERANCE`)."""
-    tilt_rate = np.abs(traj.platform.omega - traj.omega_v)
-    return np.asarray(tilt_rate > limit * (1.0 + TILT_RATE_TOLERANCE))
+def tilt_rate_over_limit(traj: Trajectory, limit: float | None = None) -> NDArray[np.bool_]:
+    """True where a pair's tilt rate beyond the vehicle's, |omega - omega_v|, exceeds its
+    limit (rad/s; ``None``: each pair's rate threshold, 3 deg/s roll, 3.6 deg/s pitch;
+    relative slack :data:`TILT_RATE_TOLERANCE`)."""
+    mask = np.zeros(traj.n_steps, dtype=bool)
+    for pair, track in traj.tracks.items():
+        bound = AXIS_PAIRS[pair].rate_threshold if limit is None else limit
+        tilt_rate = np.abs(track.platform.omega - track.omega_v)
+        mask |= tilt_rate > bound * (1.0 + TILT_RATE_TOLERANCE)
+    return mask
 
 
 def _percentiles_us(ns: NDArray[np.int64] | None) -> dict[str, float | None]:
@@ -307,48 +345,61 @@ def latency_stats(traj: Trajectory) -> tuple[dict[str, float | None], int]:
     return _percentiles_us(timed), int(np.count_nonzero(timed > traj.dt * 1e9))
 
 
+def _pair_metrics(ax: AxisPair, traj: Trajectory, s: SensedSignals) -> dict[str, float | None]:
+    track = traj.track(ax.name)
+    p = track.platform
+    f_m, omega_m = traj.head(ax.name)
+    values = (
+        rms(s.f_error), float(np.rad2deg(rms(s.omega_error))), pearson(s.f_m, s.f_v),
+        pearson(s.omega_m, s.omega_v), rms(f_m - track.f_v),
+        float(np.rad2deg(rms(omega_m - track.omega_v))), pearson(f_m, track.f_v),
+        pearson(omega_m, track.omega_v), float(np.max(np.abs(p.y))),
+        float(np.max(np.abs(p.v))), float(np.max(np.abs(p.a))),
+        float(np.rad2deg(np.max(np.abs(p.phi)))), float(np.rad2deg(np.max(np.abs(p.omega)))),
+        _gain(s.f_m, s.f_v), excess_rms(s.f_error, ax.force_threshold),
+        float(np.rad2deg(excess_rms(s.omega_error, ax.rate_threshold))),
+        float(np.mean(np.abs(s.omega_v) > ax.rate_threshold)),
+    )  # fmt: skip
+    return dict(zip(pair_metric_names(ax.name), values, strict=True))
+
+
 def compute_metrics(
-    traj: Trajectory, vestibular: VestibularModel, workspace: Workspace
+    traj: Trajectory, vestibular: VestibularModel, workspace: Workspace | PlatformWorkspace
 ) -> dict[str, Any]:
-    """Every metric of :data:`METRIC_NAMES` for one run (JSON-serialisable values)."""
-    s = sense(traj, vestibular)
-    p = traj.platform
+    """Every metric of :func:`metric_names` for the run's pairs (JSON-serialisable values)."""
     latency, misses = latency_stats(traj)
-    over = (np.abs(s.f_error) > SF_THRESHOLD) | (np.abs(s.omega_error) > ROLL_RATE_THRESHOLD)
+    cost = 0.0
+    false_cue = np.zeros(traj.n_steps, dtype=bool)
+    over = np.zeros(traj.n_steps, dtype=bool)
+    per_pair: dict[str, Any] = {}
+    for pair in traj.axis_pairs:
+        ax = AXIS_PAIRS[pair]
+        s = sense(traj, vestibular, pair)
+        cost += tuning_cost(s)
+        false_cue |= false_cue_mask(s.f_m, s.f_v, ax.force_threshold)
+        over |= (np.abs(s.f_error) > ax.force_threshold) | (
+            np.abs(s.omega_error) > ax.rate_threshold
+        )
+        per_pair.update(_pair_metrics(ax, traj, s))
+    tracks = {p: t.platform for p, t in traj.tracks.items()}
     out: dict[str, Any] = {
-        "tuning_cost": tuning_cost(s),
-        "sensed_f_rmse": rms(s.f_error),
-        "sensed_omega_rmse_deg_s": float(np.rad2deg(rms(s.omega_error))),
-        "sensed_f_pearson": pearson(s.f_m, s.f_v),
-        "sensed_omega_pearson": pearson(s.omega_m, s.omega_v),
-        "raw_f_rmse": rms(traj.f_m - traj.f_v),
-        "raw_omega_rmse_deg_s": float(np.rad2deg(rms(traj.omega_m - traj.omega_v))),
-        "raw_f_pearson": pearson(traj.f_m, traj.f_v),
-        "raw_omega_pearson": pearson(traj.omega_m, traj.omega_v),
-        "false_cue_fraction": float(np.mean(false_cue_mask(s.f_m, s.f_v))),
+        "tuning_cost": cost,
+        **per_pair,
+        "false_cue_fraction": float(np.mean(false_cue)),
         "over_threshold_fraction": float(np.mean(over)),
-        "max_abs_y": float(np.max(np.abs(p.y))),
-        "max_abs_v": float(np.max(np.abs(p.v))),
-        "max_abs_a": float(np.max(np.abs(p.a))),
-        "max_abs_phi_deg": float(np.rad2deg(np.max(np.abs(p.phi)))),
-        "max_abs_omega_deg_s": float(np.rad2deg(np.max(np.abs(p.omega)))),
-        "workspace_violations": int(np.count_nonzero(breach_mask(p, workspace))),
+        "workspace_violations": int(
+            np.count_nonzero(as_platform_workspace(workspace).breach_mask(tracks))
+        ),
         "step_latency_us": latency,
         "step_cpu_us": _percentiles_us(
             None if traj.cpu_ns is None else traj.cpu_ns[traj.warmup_steps :]
         ),
         "deadline_misses": misses,
-        "sensed_f_gain": _gain(s.f_m, s.f_v),
-        "sensed_f_excess_rmse": excess_rms(s.f_error, SF_THRESHOLD),
-        "sensed_omega_excess_rmse_deg_s": float(
-            np.rad2deg(excess_rms(s.omega_error, ROLL_RATE_THRESHOLD))
-        ),
         "paper_reward": paper_reward(traj),
-        "omega_cue_perceptible": float(np.mean(np.abs(s.omega_v) > ROLL_RATE_THRESHOLD)),
         "tilt_rate_over_limit_fraction": float(np.mean(tilt_rate_over_limit(traj))),
         "step_self_reported_us": _percentiles_us(
             None if traj.self_ns is None else traj.self_ns[traj.warmup_steps :]
         ),
     }
-    assert tuple(out) == METRIC_NAMES
+    assert tuple(out) == metric_names(traj.axis_pairs)
     return out

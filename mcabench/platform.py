@@ -1,10 +1,15 @@
-"""The shared 2-DOF platform model: sway and roll integrators inside a workspace.
+"""The shared platform model: per axis pair, a translation and a tilt integrator.
 
-One step of length ``dt`` with command (a, omega) held over the step::
+One step of length ``dt`` with command (a, omega) held over the step, on each axis pair in
+its cueing frame (:mod:`mcabench.axes`; the lateral pair's names)::
 
     v'   = v + a dt
     y'   = y + v dt + a dt^2 / 2
     phi' = phi + omega dt
+
+The head's specific force and body rates (:func:`head_signals`) rotate gravity exactly with
+Z-Y-X Euler angles without yaw; the translational acceleration acts in the head frame as
+commanded, the usual MCA simplification (docs/metrics.md).
 
 The model never clips: a state outside the :class:`~mcabench.types.Workspace` is kept as it
 is and reported as a breach, so every algorithm's real motion is what gets scored.
@@ -12,12 +17,14 @@ is and reported as a breach, so every algorithm's real motion is what gets score
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mcabench.constants import GRAVITY
 from mcabench.types import NEUTRAL, PlatformCommand, PlatformState, Workspace
 
 FloatArray = NDArray[np.float64]
@@ -72,7 +79,9 @@ class Platform:
 
 @dataclass(frozen=True)
 class PlatformTrajectory:
-    """Platform states after each step of a command sequence, arrays of shape (n,)."""
+    """Platform states of one axis pair after each step of a command sequence, arrays of
+    shape (n,), in the pair's cueing frame: translation ``y`` (m), ``v``, ``a``; tilt
+    ``phi`` (rad) and tilt rate ``omega`` (rad/s)."""
 
     y: FloatArray
     v: FloatArray
@@ -120,3 +129,28 @@ def breach_mask(traj: PlatformTrajectory, workspace: Workspace) -> NDArray[np.bo
     if workspace.omega_max is not None:
         mask |= np.abs(traj.omega) > workspace.omega_max
     return mask
+
+
+def head_signals(
+    tracks: Mapping[str, PlatformTrajectory], g: float = GRAVITY
+) -> dict[str, tuple[FloatArray, FloatArray]]:
+    """Specific force (m/s^2) and body rate (rad/s) at the head of every pair, frame signs.
+
+    With tilts ``tilt_x = -theta`` and ``phi`` after each step (Z-Y-X Euler angles, no
+    yaw), gravity in the head frame gives::
+
+        f_x = a_x - g sin(theta)          = a_x + g sin(tilt_x)
+        f_y = a_y + g cos(theta) sin(phi)
+        omega_x = phi'                    omega_y = theta' cos(phi)
+
+    A run of one pair reduces to ``f = a + g sin(tilt)`` and ``omega = tilt rate``.
+    """
+    long, lat = tracks.get("longitudinal"), tracks.get("lateral")
+    out: dict[str, tuple[FloatArray, FloatArray]] = {}
+    if long is not None:
+        rate = long.omega if lat is None else long.omega * np.cos(lat.phi)
+        out["longitudinal"] = (long.a + g * np.sin(long.phi), rate)
+    if lat is not None:
+        gravity = g * np.sin(lat.phi) if long is None else g * np.cos(long.phi) * np.sin(lat.phi)
+        out["lateral"] = (lat.a + gravity, lat.omega)
+    return out

@@ -35,11 +35,11 @@ REPRODUCTIONS: dict[str, str] = {
 
 CONTEXT_METRICS: tuple[str, ...] = (
     "tuning_cost",
-    "sensed_f_gain",
-    "sensed_f_excess_rmse",
-    "sensed_omega_excess_rmse_deg_s",
+    "sensed_f_y_gain",
+    "sensed_f_y_excess_rmse",
+    "sensed_omega_x_excess_rmse_deg_s",
     "paper_reward",
-    "omega_cue_perceptible",
+    "omega_x_cue_perceptible",
     "tilt_rate_over_limit_fraction",
     "workspace_violations",
 )
@@ -261,12 +261,12 @@ def report_markdown(
             f"| `{name}` | {_fmt(_number(subj.metrics, name))} | "
             f"{_fmt(_number(base.metrics, name))} |"
         )
-    perceptible = _number(subj.metrics, "omega_cue_perceptible")
+    perceptible = _number(subj.metrics, "omega_x_cue_perceptible")
     if perceptible == 0.0:
         lines += [
             "",
             "The vehicle's sensed roll rate never exceeds the 3 deg/s threshold on this "
-            "scenario (`omega_cue_perceptible` = 0): the rotational metrics compare motion "
+            "scenario (`omega_x_cue_perceptible` = 0): the rotational metrics compare motion "
             "the driver does not perceive.",
         ]
     if r.notes:

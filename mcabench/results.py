@@ -1,4 +1,4 @@
-"""A board's files and their schema: results.json (schema 1) and the row trajectories.
+"""A board's files and their schema: results.json (schema 2) and the row trajectories.
 
 Every file is written atomically: to a temporary name in the same folder, then renamed over
 the target, so a crash or a signal never leaves a half-written file behind. The report
@@ -15,18 +15,22 @@ import math
 import os
 import tempfile
 from collections.abc import Iterator, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from mcabench.machine import CpuTimes, git_sha, machine_info
-from mcabench.metrics import METRIC_NAMES, TIMING_METRICS, compute_metrics
+from mcabench.metrics import TIMING_METRICS, compute_metrics
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import summarise
 from mcabench.trajectory import Trajectory
+from mcabench.types import Workspace
 from mcabench.version import __version__
 from mcabench.vestibular import VestibularModel
 
-SCHEMA = 1
+SCHEMA = 2
+"""2: per-channel metric names (``sensed_f_y_rmse``), axis pairs, ``unsupported`` rows
+(docs/results-schema.md); rows of schema 1 are not reused."""
 
 
 @contextlib.contextmanager
@@ -73,13 +77,8 @@ def run_config_json(config: RunConfig) -> dict[str, Any]:
         "g": config.g,
         "vestibular": config.vestibular,
         "warmup_steps": config.warmup_steps,
-        "workspace": {
-            "y_max": ws.y_max,
-            "phi_max": ws.phi_max,
-            "v_max": ws.v_max,
-            "a_max": ws.a_max,
-            "omega_max": ws.omega_max,
-        },
+        # Per-axis limits as they were always written; any other workspace says its kind.
+        "workspace": asdict(ws) if isinstance(ws, Workspace) else ws.to_json(),
     }
 
 
@@ -210,7 +209,7 @@ def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
     except (OSError, ValueError, KeyError):
         return False
     stored = row.metrics or {}
-    for name in METRIC_NAMES:
+    for name in again:
         if name in TIMING_METRICS:
             continue
         a, b = stored.get(name), again[name]

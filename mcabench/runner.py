@@ -4,14 +4,20 @@ The runner steps the algorithm one ``dt`` at a time, gives it the reference of t
 its preview (oracle: the true future; hold: the present value held), times ``step()`` alone
 with ``perf_counter_ns``, checks the command, applies it to the shared platform model and,
 at the end, scores the run with the shared vestibular model and metrics.
+
+A scenario of several axis pairs (a combined run) has one algorithm instance per pair, each
+seeing its pair in the pair's cueing frame (:mod:`mcabench.axes`); a step's time is the sum
+of the pairs' ``step()`` calls.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 import time
 import traceback
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -20,7 +26,7 @@ from numpy.typing import NDArray
 
 from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.metrics import compute_metrics
-from mcabench.platform import Platform, breach_mask
+from mcabench.platform import Platform
 from mcabench.trajectory import Trajectory
 from mcabench.types import (
     CueingAlgorithm,
@@ -32,8 +38,11 @@ from mcabench.types import (
     Workspace,
 )
 from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
+from mcabench.workspace import PlatformWorkspace, as_platform_workspace
 
-Status = Literal["ok", "violated", "failed"]
+Status = Literal["ok", "violated", "failed", "unsupported"]
+"""How a row ended. ``unsupported``: the scenario has an axis pair the algorithm does not
+cue; the row is listed, not run and not ranked."""
 
 
 @dataclass(frozen=True)
@@ -44,8 +53,9 @@ class RunConfig:
     ----------
     dt : float
         Step length, s (scenarios are generated or resampled at it).
-    workspace : Workspace
-        Platform limits.
+    workspace : Workspace or PlatformWorkspace
+        Platform limits: per-axis limits (the same on every pair) or a workspace of the
+        whole platform (:mod:`mcabench.workspace`).
     vestibular : str
         Vestibular preset name (see :mod:`mcabench.vestibular`).
     g : float
@@ -55,7 +65,7 @@ class RunConfig:
     """
 
     dt: float = DEFAULT_DT
-    workspace: Workspace = field(default_factory=Workspace)
+    workspace: Workspace | PlatformWorkspace = field(default_factory=Workspace)
     vestibular: str = DEFAULT_PRESET
     g: float = GRAVITY
     warmup_steps: int = 10
@@ -103,36 +113,94 @@ def make_setup(
     config: RunConfig | None = None,
     seed: int = 0,
     vestibular: VestibularModel | None = None,
+    pair: str | None = None,
 ) -> CueingSetup:
-    """The :class:`CueingSetup` the runner gives ``algorithm`` for ``scenario``."""
+    """The :class:`CueingSetup` the runner gives ``algorithm`` for axis pair ``pair`` of
+    ``scenario`` (default: the scenario's only pair)."""
     config = config or RunConfig()
+    if pair is None:
+        if len(scenario.axis_pairs) != 1:
+            raise ValueError(f"scenario {scenario.name!r} is combined: name the axis pair")
+        pair = scenario.axis_pairs[0]
     if abs(scenario.dt - config.dt) > 1e-12:
         raise ValueError(
             f"scenario {scenario.name!r} has dt={scenario.dt}, the run needs {config.dt}"
         )
     n, mode = _preview_mode(algorithm, preview)
+    vestibular = vestibular or VestibularModel(config.vestibular, config.dt, pair)
     return CueingSetup(
         dt=config.dt,
-        workspace=config.workspace,
-        vestibular=vestibular or VestibularModel(config.vestibular, config.dt),
+        workspace=as_platform_workspace(config.workspace).for_pair(pair),
+        vestibular=vestibular.for_pair(pair),
         g=config.g,
         preview_steps=n,
         preview_mode=mode,
         seed=seed,
         n_steps=scenario.n_steps,
         run=scenario if mode == "whole-run" else None,
+        axis_pair=pair,
     )
 
 
+Cueing = CueingAlgorithm | Mapping[str, CueingAlgorithm]
+"""One algorithm (a run of one axis pair), or one per axis pair of the scenario."""
+
+
+def per_pair(algorithm: Cueing, scenario: Scenario) -> dict[str, CueingAlgorithm]:
+    """One algorithm instance per axis pair of ``scenario``, canonical order. A single
+    instance on a combined scenario cues the first pair, and copies of it (made before any
+    reset) the others."""
+    pairs = scenario.axis_pairs
+    if isinstance(algorithm, CueingAlgorithm):
+        return {p: algorithm if i == 0 else copy.deepcopy(algorithm) for i, p in enumerate(pairs)}
+    missing = [p for p in pairs if p not in algorithm]
+    if missing:
+        raise ValueError(f"scenario {scenario.name!r} needs an algorithm for {', '.join(missing)}")
+    return {p: algorithm[p] for p in pairs}
+
+
+def unsupported_pairs(algorithms: Mapping[str, CueingAlgorithm]) -> list[str]:
+    """Pairs whose algorithm does not declare it cues them."""
+    return [p for p, alg in algorithms.items() if p not in getattr(alg, "axis_pairs", ("lateral",))]
+
+
+class _PairLoop:
+    """What the loop holds for one axis pair: its algorithm, reference, preview, platform."""
+
+    def __init__(self, algorithm: CueingAlgorithm, scenario: Scenario, setup: CueingSetup) -> None:
+        self.algorithm = algorithm
+        f_v, omega_v = scenario.frame_reference(setup.axis_pair)
+        self.reference = (f_v, omega_v)
+        self.ref = np.column_stack((f_v, omega_v))
+        self.m = setup.preview_steps
+        self.oracle = setup.preview_mode == "oracle"
+        if self.oracle:
+            # Past the end of the scenario the last value is held.
+            self.padded = np.vstack((self.ref, np.repeat(self.ref[-1:], self.m, axis=0)))
+            self.padded.setflags(write=False)
+        self.f_list = f_v.tolist()
+        self.w_list = omega_v.tolist()
+        self.platform = Platform(setup.dt)
+        self.out = np.empty((5, scenario.n_steps))  # y, v, a, phi, omega after each step
+
+    def preview(self, k: int, empty: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.m == 0:
+            return empty
+        if self.oracle:
+            return self.padded[k + 1 : k + 1 + self.m]
+        return np.broadcast_to(self.ref[k], (self.m, 2))
+
+
 def simulate(
-    algorithm: CueingAlgorithm,
+    algorithm: Cueing,
     scenario: Scenario,
-    setup: CueingSetup,
+    setup: CueingSetup | Mapping[str, CueingSetup],
     *,
     warmup_steps: int = 0,
     progress: Any = None,
 ) -> Trajectory:
-    """Run ``algorithm`` through ``scenario`` in closed loop with the platform.
+    """Run ``algorithm`` (one per axis pair on a combined scenario) through ``scenario`` in
+    closed loop with the platform; ``setup`` per pair likewise (:func:`make_setup`).
 
     ``progress``, when given, is an object whose ``value`` is set to the index of the step
     about to run (a shared-memory integer lets a supervisor name the step of a hang).
@@ -143,57 +211,50 @@ def simulate(
         If ``step`` raises or returns something that is not a finite
         :class:`PlatformCommand`; the error names the step.
     """
-    n, dt = scenario.n_steps, setup.dt
-    ref = np.column_stack((scenario.f_v, scenario.omega_v))
-    m = setup.preview_steps
-    if setup.preview_mode == "oracle":
-        # Past the end of the scenario the last value is held.
-        padded = np.vstack((ref, np.repeat(ref[-1:], m, axis=0)))
-        padded.setflags(write=False)
+    algorithms = per_pair(algorithm, scenario)
+    setups = {p: setup for p in algorithms} if isinstance(setup, CueingSetup) else dict(setup)
+    loops = [_PairLoop(alg, scenario, setups[p]) for p, alg in algorithms.items()]
+    n = scenario.n_steps
     empty = np.zeros((0, 2))
     empty.setflags(write=False)
-
-    f_list = scenario.f_v.tolist()
-    w_list = scenario.omega_v.tolist()
-    out = np.empty((5, n))  # y, v, a, phi, omega after each step
-    latency = np.empty(n, dtype=np.int64)
-    cpu = np.empty(n, dtype=np.int64)
-    platform = Platform(dt)
+    latency = np.zeros(n, dtype=np.int64)
+    cpu = np.zeros(n, dtype=np.int64)
     if progress is not None:
         progress.value = -1  # -1: in reset()
-    algorithm.reset(setup=setup)
+    for loop, s in zip(loops, setups.values(), strict=True):
+        loop.algorithm.reset(setup=s)
     clock = time.perf_counter_ns
     cpu_clock = time.thread_time_ns  # CPU time: what the step cost, preemption excluded
     for k in range(n):
-        if m == 0:
-            preview: NDArray[np.float64] = empty
-        elif setup.preview_mode == "oracle":
-            preview = padded[k + 1 : k + 1 + m]
-        else:
-            preview = np.broadcast_to(ref[k], (m, 2))
-        inp = CueingInput(
-            k=k, f_v=f_list[k], omega_v=w_list[k], preview=preview, platform=platform.state
-        )
         if progress is not None:
             progress.value = k
-        c0 = cpu_clock()
-        t0 = clock()
-        try:
-            cmd = algorithm.step(inp)
-        except Exception as exc:  # the algorithm's fault: report it with its step
-            raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
-        t1 = clock()
-        cpu[k] = cpu_clock() - c0
-        latency[k] = t1 - t0
-        if not isinstance(cmd, PlatformCommand):
-            raise StepError(k, f"step() must return a PlatformCommand, got {type(cmd).__name__}")
-        s = platform.apply(
-            PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
-        )
-        out[:, k] = (s.y, s.v, s.a, s.phi, s.omega)
+        for loop in loops:
+            inp = CueingInput(
+                k=k, f_v=loop.f_list[k], omega_v=loop.w_list[k], preview=loop.preview(k, empty),
+                platform=loop.platform.state,
+            )  # fmt: skip
+            c0 = cpu_clock()
+            t0 = clock()
+            try:
+                cmd = loop.algorithm.step(inp)
+            except Exception as exc:  # the algorithm's fault: report it with its step
+                raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
+            t1 = clock()
+            cpu[k] += cpu_clock() - c0
+            latency[k] += t1 - t0
+            if not isinstance(cmd, PlatformCommand):
+                raise StepError(
+                    k, f"step() must return a PlatformCommand, got {type(cmd).__name__}"
+                )
+            st = loop.platform.apply(
+                PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
+            )
+            loop.out[:, k] = (st.y, st.v, st.a, st.phi, st.omega)
     return Trajectory.of_run(
-        scenario.f_v, scenario.omega_v, out, dt=dt, g=setup.g, latency_ns=latency,
-        cpu_ns=cpu, warmup_steps=warmup_steps,
+        {p: loop.reference for p, loop in zip(algorithms, loops, strict=True)},
+        {p: loop.out for p, loop in zip(algorithms, loops, strict=True)},
+        dt=setups[next(iter(algorithms))].dt, g=setups[next(iter(algorithms))].g,
+        latency_ns=latency, cpu_ns=cpu, warmup_steps=warmup_steps,
     )  # fmt: skip
 
 
@@ -255,8 +316,17 @@ class RunResult:
         )
 
 
+def pairing_id(algorithms: Mapping[str, CueingAlgorithm]) -> str:
+    """A row's algorithm id: the one id, or ``lateral-id+longitudinal-id`` when the pairs'
+    algorithms differ (the form ``mcabench run --algorithms`` takes)."""
+    ids = {p: alg.id for p, alg in algorithms.items()}
+    if len(set(ids.values())) == 1:
+        return next(iter(ids.values()))
+    return "+".join(ids[p] for p in ("lateral", "longitudinal") if p in ids)
+
+
 def run(
-    algorithm: CueingAlgorithm,
+    algorithm: Cueing,
     scenario: Scenario,
     *,
     preview: PreviewMode = "oracle",
@@ -266,53 +336,91 @@ def run(
 ) -> RunResult:
     """Simulate and score one (algorithm, scenario, seed, preview) row.
 
-    An algorithm that raises or returns an invalid command gives a ``failed`` row with the
-    step and the reason; one that leaves the workspace gives a ``violated`` row, still scored.
+    ``algorithm`` is one instance, or one per axis pair of the scenario (``{"lateral": a,
+    "longitudinal": b}``); one instance on a combined scenario cues every pair, a copy of it
+    each. An algorithm that raises or returns an invalid command gives a ``failed`` row with
+    the step and the reason; one that leaves the workspace gives a ``violated`` row, still
+    scored; a scenario with a pair the algorithm does not cue gives an ``unsupported`` row.
     """
     config = config or RunConfig()
+    algorithms = per_pair(algorithm, scenario)
     vestibular = VestibularModel(config.vestibular, config.dt)
-    setup = make_setup(
-        algorithm, scenario, preview=preview, config=config, seed=seed, vestibular=vestibular
-    )
     row = RunResult(
-        algorithm=algorithm.id,
-        algorithm_version=str(getattr(algorithm, "version", "1")),
+        algorithm=pairing_id(algorithms),
+        algorithm_version="+".join(
+            dict.fromkeys(str(getattr(a, "version", "1")) for a in algorithms.values())
+        ),
         scenario=scenario.name,
         scenario_hash=scenario.content_hash(),
         seed=seed,
-        preview=setup.preview_mode,
+        preview="none",
         status="ok",
-        config=described(algorithm),
     )
+    missing = unsupported_pairs(algorithms)
+    if missing:
+        row.status = "unsupported"
+        row.error = (
+            f"{scenario.name} carries the {' and '.join(missing)} pair, which "
+            f"{', '.join(sorted({algorithms[p].id for p in missing}))} does not cue"
+        )
+        return row
+    setups = {
+        p: make_setup(
+            alg, scenario, preview=preview, config=config, seed=seed, vestibular=vestibular, pair=p
+        )
+        for p, alg in algorithms.items()
+    }
+    modes = set(s.preview_mode for s in setups.values())
+    row.preview = modes.pop() if len(modes) == 1 else preview
+    row.config = _configs(algorithms)
     try:
         traj = simulate(
-            algorithm, scenario, setup, warmup_steps=config.warmup_steps, progress=progress
+            algorithms, scenario, setups, warmup_steps=config.warmup_steps, progress=progress
         )
     except StepError as exc:
         row.status, row.error = "failed", str(exc)
         row.traceback = traceback.format_exc()
         return row
     row.trajectory = traj
-    row.config = described(algorithm)  # after reset(): what the run actually used
+    row.config = _configs(algorithms)  # after reset(): what the run actually used
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
-    counters = algorithm.run_metrics()
-    if not isinstance(counters, dict):
-        raise TypeError(f"{algorithm.id}.run_metrics() must return a dict, got {type(counters)}")
-    for name, value in counters.items():
-        if not isinstance(name, str):
-            raise TypeError(f"{algorithm.id}.run_metrics() keys must be str, got {name!r}")
-        if name in row.metrics:
-            raise ValueError(f"{algorithm.id}.run_metrics() redefines the metric {name!r}")
-        if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-            raise TypeError(f"{algorithm.id}.run_metrics()[{name!r}] must be a number")
-        # numpy scalars become Python numbers: results.json must be able to hold them
-        number = int(value) if isinstance(value, numbers.Integral) else float(value)
-        row.metrics[name] = number if math.isfinite(number) else None
+    _add_counters(row.metrics, list(algorithms.values()))
     violations = row.metrics["workspace_violations"]
     if violations:
         row.status = "violated"
         row.error = describe_breach(traj, config.workspace)
     return row
+
+
+def _configs(algorithms: Mapping[str, CueingAlgorithm]) -> dict[str, Any]:
+    # One pair: the algorithm's own description; several: one per pair.
+    if len(algorithms) == 1:
+        return described(next(iter(algorithms.values())))
+    return {p: described(alg) for p, alg in algorithms.items()}
+
+
+def _add_counters(metrics: dict[str, Any], algorithms: list[CueingAlgorithm]) -> None:
+    """Add each algorithm's ``run_metrics()``; on a combined run the same counter of the
+    pairs' instances is summed (solver failures of both pairs, say)."""
+    own = set(metrics)
+    for algorithm in algorithms:
+        counters = algorithm.run_metrics()
+        if not isinstance(counters, dict):
+            kind = type(counters)
+            raise TypeError(f"{algorithm.id}.run_metrics() must return a dict, got {kind}")
+        for name, value in counters.items():
+            if not isinstance(name, str):
+                raise TypeError(f"{algorithm.id}.run_metrics() keys must be str, got {name!r}")
+            if name in own:
+                raise ValueError(f"{algorithm.id}.run_metrics() redefines the metric {name!r}")
+            if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+                raise TypeError(f"{algorithm.id}.run_metrics()[{name!r}] must be a number")
+            # numpy scalars become Python numbers: results.json must be able to hold them
+            number = int(value) if isinstance(value, numbers.Integral) else float(value)
+            earlier = metrics.get(name)
+            if earlier is not None and math.isfinite(number):
+                number = earlier + number
+            metrics[name] = number if math.isfinite(number) else None
 
 
 def described(algorithm: CueingAlgorithm) -> dict[str, Any]:
@@ -345,27 +453,19 @@ def described(algorithm: CueingAlgorithm) -> dict[str, Any]:
     return result
 
 
-def describe_breach(traj: Trajectory, workspace: Workspace) -> str:
+def describe_breach(traj: Trajectory, workspace: Workspace | PlatformWorkspace) -> str:
     """One line: the first step outside the workspace, which limit, and the worst excess."""
-    mask = breach_mask(traj.platform, workspace)
+    space = as_platform_workspace(workspace)
+    tracks = {p: t.platform for p, t in traj.tracks.items()}
+    mask = space.breach_mask(tracks)
     first = int(np.argmax(mask))
-    p = traj.platform
-    limits = [
-        ("y", p.y, workspace.y_max, "m"),
-        ("phi", p.phi, workspace.phi_max, "rad"),
-        ("v", p.v, workspace.v_max, "m/s"),
-        ("a", p.a, workspace.a_max, "m/s^2"),
-        ("omega", p.omega, workspace.omega_max, "rad/s"),
-    ]
     parts, worst = [], []
-    for name, signal, limit, unit in limits:
-        if limit is None:
-            continue
-        excess = np.abs(signal) - limit
+    for c in space.constraints(tracks):
+        excess = np.abs(c.signal) - c.limit
         if excess[first] > 0:
-            parts.append(f"|{name}| = {abs(signal[first]):.4g} {unit} > {limit:.4g}")
+            parts.append(f"|{c.name}| = {abs(c.signal[first]):.4g} {c.unit} > {c.limit:.4g}")
         if excess.max() > 0:
-            worst.append(f"{name} by {excess.max():.4g} {unit}")
+            worst.append(f"{c.name} by {excess.max():.4g} {c.unit}")
     return (
         f"left the workspace at step {first} ({', '.join(parts)}); "
         f"{int(mask.sum())} steps outside, worst excess {', '.join(worst)}"

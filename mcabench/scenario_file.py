@@ -1,4 +1,4 @@
-"""Load a user's scenario from a CSV file (``t,f_y,omega_x`` in SI units).
+"""Load a user's scenario from a CSV file (one or both axis pairs, SI units, ISO 8855).
 
 The module is over 500 lines because every way a file can be wrong has its own message
 with the line and the fix; the checks read best next to the parser they guard.
@@ -7,12 +7,25 @@ The format is deliberately strict, so that a file either means exactly one thing
 refused with a message naming the file, the line and the fix (docs/scenario-files.md):
 
 - UTF-8 text (a UTF-8 byte-order mark is tolerated), ``\\n`` or ``\\r\\n`` line endings;
-- line 1 is the header: exactly the three names ``t``, ``f_y``, ``omega_x`` in any order,
-  spaces or tabs around a name tolerated, names case-sensitive;
-- then one row per sample, three plain decimal numbers (``0.25``, ``-1.5e-3``) separated
-  by commas; no quotes, no comments, no blank lines except at the end of the file;
-- ``t`` in s, strictly increasing and uniformly spaced; ``f_y`` the lateral specific force
-  at the driver's head in m/s^2; ``omega_x`` the roll rate in rad/s; all finite;
+- line 1 is the header: exactly the names of one of the three :data:`SHAPES`, in any
+  order, spaces or tabs around a name tolerated, names case-sensitive:
+
+  ============  ===================================  ==========================
+  shape         header                               scenario's axis pairs
+  ============  ===================================  ==========================
+  lateral       ``t,f_y,omega_x``                    lateral
+  longitudinal  ``t,f_x,omega_y``                    longitudinal
+  combined      ``t,f_x,f_y,omega_x,omega_y``        longitudinal and lateral
+  ============  ===================================  ==========================
+
+- then one row per sample, as many plain decimal numbers (``0.25``, ``-1.5e-3``) as the
+  header has names, separated by commas; no quotes, no comments, no blank lines except at
+  the end of the file;
+- ``t`` in s, strictly increasing and uniformly spaced; ``f_x`` / ``f_y`` the longitudinal
+  (braking negative) / lateral specific force at the driver's head in m/s^2; ``omega_x``
+  the roll rate and ``omega_y`` the pitch rate (positive nose down) in rad/s; all finite,
+  every force within ``F_X_MAX`` / ``F_Y_MAX`` and every rate within ``OMEGA_X_MAX`` /
+  ``OMEGA_Y_MAX`` (beyond them the file is taken for the wrong unit);
 - at most ``MAX_FILE_BYTES`` and ``MAX_ROWS`` rows, checked before parsing.
 """
 
@@ -37,25 +50,42 @@ from mcabench.types import Scenario
 
 __all__ = [
     "COLUMNS",
+    "F_X_MAX",
     "F_Y_MAX",
     "MAX_FILE_BYTES",
     "MAX_HEADER_CHARS",
     "MAX_ROWS",
     "MAX_SAMPLES",
     "OMEGA_X_MAX",
+    "OMEGA_Y_MAX",
+    "SHAPES",
     "T_STEP_MAX",
     "ScenarioFileError",
     "load_scenario_file",
 ]
 
+SHAPES: dict[str, tuple[str, ...]] = {
+    "lateral": ("t", "f_y", "omega_x"),
+    "longitudinal": ("t", "f_x", "omega_y"),
+    "combined": ("t", "f_x", "f_y", "omega_x", "omega_y"),
+}
+"""The accepted headers by shape name (each in any order); the shape gives the scenario's
+axis pairs: lateral (``f_v``, ``omega_v``), longitudinal (``f_x``, ``omega_y``) or both."""
+
 COLUMNS: tuple[str, str, str] = ("t", "f_y", "omega_x")
-"""The header names a scenario file must have (any order)."""
+"""The header names of the lateral shape (``SHAPES["lateral"]``), the original format."""
 
 OMEGA_X_MAX = 5.0
 """Largest plausible |roll rate| of a car, rad/s; above it the data is taken for deg/s."""
 
+OMEGA_Y_MAX = 5.0
+"""Largest plausible |pitch rate| of a car, rad/s; above it the data is taken for deg/s."""
+
 F_Y_MAX = 30.0
 """Largest plausible |lateral specific force| of a car, m/s^2 (about 3 g)."""
+
+F_X_MAX = 30.0
+"""Largest plausible |longitudinal specific force| of a car, m/s^2 (about 3 g)."""
 
 T_STEP_MAX = 1.0
 """Largest accepted t spacing, s. Below 1 Hz no vehicle manoeuvre is represented, and a
@@ -73,7 +103,7 @@ MAX_ROWS = 2_000_000
 """Most data rows a file may hold (a bound of its own: short rows fit more in the bytes)."""
 
 MAX_HEADER_CHARS = 1024
-"""Longest header line accepted; the header names three columns."""
+"""Longest header line accepted; the header names three or five columns."""
 
 _SPACING_RTOL = 1e-6
 """Relative tolerance on each t step against the file's spacing."""
@@ -81,10 +111,39 @@ _SPACING_RTOL = 1e-6
 _SAME_DT_RTOL = 1e-9
 """File dt within this relative tolerance of the requested dt is used as is."""
 
+_RATES: dict[str, tuple[float, str]] = {
+    "omega_x": (OMEGA_X_MAX, "rolls"),
+    "omega_y": (OMEGA_Y_MAX, "pitches"),
+}
+"""Each rate column's unit bound and what a car does about that axis (for the message)."""
+
+_FORCES: dict[str, tuple[float, str]] = {
+    "f_x": (F_X_MAX, "longitudinal"),
+    "f_y": (F_Y_MAX, "lateral"),
+}
+"""Each force column's unit bound and its direction (for the message)."""
+
+_PAIRS = (("f_x", "omega_y"), ("f_y", "omega_x"))
+"""The columns of each axis pair (longitudinal, lateral): a file gives both or neither."""
+
+_CHANNELS = SHAPES["combined"][1:]
+"""Every signal column of every shape (all but t)."""
+
+# The accepted headers as the messages write them: as a line to add, and as the rule.
+_HEADERS = (
+    "t,f_y,omega_x (or t,f_x,omega_y for the longitudinal pair, t,f_x,f_y,omega_x,omega_y for both)"
+)
+_EXPECTED = (
+    "the header must name exactly t, f_y, omega_x (lateral), t, f_x, omega_y "
+    "(longitudinal) or t, f_x, f_y, omega_x, omega_y (combined), in any order"
+)
+_PAIR_HINT = " (f_x comes with omega_y and f_y with omega_x: give one pair or both)"
+_WIDTHS = {3: "three", 5: "five"}  # cells per row, by header width
+
 _NUMBER = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
 # One C-level match per row is what makes 100k rows cheap; the per-cell diagnosis below
-# only runs on the row that fails it.
-_ROW = re.compile(rf"[ \t]*{_NUMBER}[ \t]*,[ \t]*{_NUMBER}[ \t]*,[ \t]*{_NUMBER}[ \t]*")
+# only runs on the row that fails it. One pattern per header width.
+_ROWS = {width: re.compile(",".join([rf"[ \t]*{_NUMBER}[ \t]*"] * width)) for width in _WIDTHS}
 _CELL = re.compile(_NUMBER)
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 _BLANK = " \t"
@@ -125,15 +184,18 @@ class ScenarioFileError(ValueError):
 
 
 def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) -> Scenario:
-    """Read a scenario from a ``t,f_y,omega_x`` CSV file.
+    """Read a scenario from a CSV file of one of the :data:`SHAPES`.
 
-    The header must name exactly the columns ``t`` (s), ``f_y`` (lateral specific force,
-    m/s^2) and ``omega_x`` (roll rate, rad/s), in any order; spaces or tabs around a name
-    are ignored. ``t`` sets only the spacing: it must increase strictly and uniformly
-    (each step within 1e-6 relative of the file's spacing) and may start anywhere.
+    The header must name exactly the columns of one shape, in any order: ``t`` (s) and
+    the lateral pair ``f_y`` (lateral specific force, m/s^2), ``omega_x`` (roll rate,
+    rad/s), or the longitudinal pair ``f_x`` (longitudinal specific force, m/s^2, braking
+    negative), ``omega_y`` (pitch rate, rad/s, positive nose down), or both pairs. Spaces
+    or tabs around a name are ignored. ``t`` sets only the spacing: it must increase
+    strictly and uniformly (each step within 1e-6 relative of the file's spacing) and may
+    start anywhere.
 
-    When the file's spacing differs from ``dt`` by more than 1e-9 relative, both signals
-    are linearly interpolated (``numpy.interp``, no anti-alias filter) onto
+    When the file's spacing differs from ``dt`` by more than 1e-9 relative, every signal
+    is linearly interpolated (``numpy.interp``, no anti-alias filter) onto
     ``t0 + k * dt`` for every ``k`` that stays within the file's time span.
 
     Parameters
@@ -146,10 +208,12 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
     Returns
     -------
     Scenario
-        Named after the file stem, ``seed=None``. ``provenance`` holds ``source`` (the
-        path as given), ``sha256`` (of the file bytes), ``file_dt`` (s), ``t0`` (first t,
-        s), ``rows`` (data rows read), ``resampled`` (bool) and ``note`` (a one-line message
-        saying what resampling did, or ``None``).
+        Named after the file stem, ``seed=None``, with the shape's axis pairs (``f_v`` and
+        ``omega_v`` are f_y and omega_x; ``None`` for a longitudinal file). ``provenance``
+        holds ``source`` (the path as given), ``sha256`` (of the file bytes), ``shape``
+        (a key of :data:`SHAPES`), ``columns`` (the header's names in the file's order),
+        ``file_dt`` (s), ``t0`` (first t, s), ``rows`` (data rows read), ``resampled``
+        (bool) and ``note`` (a one-line message saying what resampling did, or ``None``).
 
     Raises
     ------
@@ -177,18 +241,17 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
             "may have",
             "split the drive into several files, or write it at a coarser t spacing",
         )
-    order = _parse_header(source, lines[0])
-    data = _parse_rows(source, lines, order)
-    t, f_y, omega_x = data[:, 0], data[:, 1], data[:, 2]
+    shape, names = _parse_header(source, lines[0])
+    signals = _parse_rows(source, lines, names)
+    t = signals.pop("t")
     file_dt = _check_time(source, t)
-    _check_units(source, f_y, omega_x)
+    _check_units(source, signals)
 
     resampled = not math.isclose(file_dt, dt, rel_tol=_SAME_DT_RTOL, abs_tol=0.0)
     note: str | None = None
     if resampled:
         grid = _resample_grid(source, t, file_dt, dt)
-        f_y = np.interp(grid, t, f_y)
-        omega_x = np.interp(grid, t, omega_x)
+        signals = {name: np.interp(grid, t, values) for name, values in signals.items()}
         note = (
             f"resampled from dt={file_dt:.6g} s to dt={dt:.6g} s "
             f"(linear interpolation, {len(t)} -> {len(grid)} samples)"
@@ -196,19 +259,24 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
     provenance: dict[str, Any] = {
         "source": source,
         "sha256": hashlib.sha256(raw).hexdigest(),
+        "shape": shape,
+        "columns": names,
         "file_dt": file_dt,
         "t0": float(t[0]),
         "rows": len(t),
         "resampled": resampled,
         "note": note,
     }
+    own = {name: np.array(values, dtype=np.float64) for name, values in signals.items()}
     return Scenario(
         name=Path(source).stem,
         dt=dt,
-        f_v=np.array(f_y, dtype=np.float64),
-        omega_v=np.array(omega_x, dtype=np.float64),
+        f_v=own.get("f_y"),
+        omega_v=own.get("omega_x"),
         seed=None,
         provenance=provenance,
+        f_x=own.get("f_x"),
+        omega_y=own.get("omega_y"),
     )
 
 
@@ -324,49 +392,58 @@ def _text_lines(source: str, raw: bytes) -> list[str]:
         lines.pop()
     if not lines:
         raise ScenarioFileError(
-            source, "is empty", "write the header t,f_y,omega_x and one row per sample"
+            source, "is empty", f"write the header {_HEADERS} and one row per sample"
         )
     return lines
 
 
-def _parse_header(source: str, header: str) -> tuple[int, int, int]:
-    """Column index of t, f_y and omega_x in the file."""
-    expected = "the header must name exactly t, f_y, omega_x (any order), e.g. t,f_y,omega_x"
+def _parse_header(source: str, header: str) -> tuple[str, list[str]]:
+    """The file's shape (a key of :data:`SHAPES`) and its column names in the file's order."""
     if len(header) > MAX_HEADER_CHARS:
         raise ScenarioFileError(
-            source, f"line 1 has {len(header):,} characters, not a header of three names",
-            expected, 1,
+            source, f"line 1 has {len(header):,} characters, not a header of three or five names",
+            _EXPECTED, 1,
         )  # fmt: skip
     names = [name.strip(_BLANK) for name in header.split(",")]
     if not header.strip(_BLANK):
-        raise ScenarioFileError(source, "line 1 is blank, not the header", expected, 1)
+        raise ScenarioFileError(source, "line 1 is blank, not the header", _EXPECTED, 1)
     if all(_CELL.fullmatch(name) for name in names):
         raise ScenarioFileError(
             source,
             "the first line holds numbers, not the header",
-            "add the line t,f_y,omega_x above the data",
+            f"add the line {_HEADERS} above the data",
             1,
         )
+    shape = _nearest_shape(names)
+    columns = SHAPES[shape]
     duplicates = sorted({name for name in names if names.count(name) > 1})
     if duplicates:
         raise ScenarioFileError(
             source,
             f"the header repeats column {_names(duplicates)}",
-            "name each of t, f_y, omega_x exactly once",
+            f"name each of {', '.join(columns)} exactly once",
             1,
         )
-    missing = [name for name in COLUMNS if name not in names]
-    extra = [name for name in names if name not in COLUMNS]
+    missing = [name for name in columns if name not in names]
+    extra = [name for name in names if name not in columns]
     if missing or extra:
         parts = []
         if missing:
             parts.append(f"lacks column {_names(missing)}")
         if extra:
             parts.append(f"has unexpected column {_names(extra)}")
-        raise ScenarioFileError(
-            source, "the header " + " and ".join(parts), expected + _header_hint(extra), 1
-        )
-    return (names.index("t"), names.index("f_y"), names.index("omega_x"))
+        hint = _header_hint(extra) or (_PAIR_HINT if shape == "combined" else "")
+        raise ScenarioFileError(source, "the header " + " and ".join(parts), _EXPECTED + hint, 1)
+    return shape, names
+
+
+def _nearest_shape(names: list[str]) -> str:
+    """The shape a header means, or comes nearest to: the one made of the pairs it names a
+    column of (the lateral shape when it names a column of neither)."""
+    longitudinal, lateral = (any(column in names for column in pair) for pair in _PAIRS)
+    if longitudinal:
+        return "combined" if lateral else "longitudinal"
+    return "lateral"
 
 
 def _names(names: list[str]) -> str:
@@ -377,21 +454,23 @@ def _header_hint(extra: list[str]) -> str:
     for name in extra:
         if not name:
             return " (an empty name: a stray comma?)"
-        if name.lower() in COLUMNS:
+        if name.lower() in SHAPES["combined"]:
             return " (names are case-sensitive)"
-        if any(name.startswith(col) and len(name) > len(col) for col in COLUMNS[1:]) or (
+        if any(name.startswith(col) and len(name) > len(col) for col in _CHANNELS) or (
             name.startswith("t ") or name.startswith("t[") or name.startswith("t(")
         ):
             return " (write the bare name: units are fixed, SI)"
     return ""
 
 
-def _parse_rows(source: str, lines: list[str], order: tuple[int, int, int]) -> NDArray[np.float64]:
-    """The data rows as an (n, 3) array in the order t, f_y, omega_x."""
+def _parse_rows(source: str, lines: list[str], names: list[str]) -> dict[str, NDArray[np.float64]]:
+    """The data rows, one array per column name."""
+    width = len(names)
+    row_pattern = _ROWS[width]
     rows = lines[1:]
     for offset, line in enumerate(rows):
-        if _ROW.fullmatch(line) is None:
-            _diagnose_row(source, line, offset + 2, order)
+        if row_pattern.fullmatch(line) is None:
+            _diagnose_row(source, line, offset + 2, names)
     if len(rows) < 2:
         raise ScenarioFileError(
             source,
@@ -400,26 +479,22 @@ def _parse_rows(source: str, lines: list[str], order: tuple[int, int, int]) -> N
         )
     # float() per cell is the fastest exact parse without pandas; the rows are valid syntax.
     cells = ",".join(rows).split(",")
-    values = np.array([float(cell) for cell in cells], dtype=np.float64).reshape(-1, 3)
+    values = np.array([float(cell) for cell in cells], dtype=np.float64).reshape(-1, width)
     finite = np.isfinite(values)
     if not finite.all():
         # Only an overflowing literal (1e999) gets here: nan/inf text fails the row match.
         row, col = (int(i) for i in np.argwhere(~finite)[0])
-        text = cells[3 * row + col].strip(_BLANK)
+        text = cells[width * row + col].strip(_BLANK)
         raise ScenarioFileError(
             source,
-            f"column {_column_name(order, col)} holds {_show(text)}, too large for a float",
+            f"column {names[col]} holds {_show(text)}, too large for a float",
             "check the value (every value must be finite)",
             row + 2,
         )
-    return values[:, list(order)]
+    return {name: values[:, i] for i, name in enumerate(names)}
 
 
-def _column_name(order: tuple[int, int, int], position: int) -> str:
-    return COLUMNS[order.index(position)]
-
-
-def _diagnose_row(source: str, line: str, lineno: int, order: tuple[int, int, int]) -> None:
+def _diagnose_row(source: str, line: str, lineno: int, names: list[str]) -> None:
     """Raise the precise error for a row that failed the fast syntax check."""
     if not line.strip(_BLANK):
         raise ScenarioFileError(
@@ -429,18 +504,20 @@ def _diagnose_row(source: str, line: str, lineno: int, order: tuple[int, int, in
             lineno,
         )
     cells = line.split(",")
-    if len(cells) != 3:
+    if len(cells) != len(names):
         raise ScenarioFileError(
             source,
-            f"row has {len(cells)} cell{'s' if len(cells) != 1 else ''}, the header has 3",
-            "write exactly three comma-separated numbers per row (no trailing comma)",
+            f"row has {len(cells)} cell{'s' if len(cells) != 1 else ''}, "
+            f"the header has {len(names)}",
+            f"write exactly {_WIDTHS[len(names)]} comma-separated numbers per row "
+            "(no trailing comma)",
             lineno,
         )
     for position, raw_cell in enumerate(cells):
         cell = raw_cell.strip(_BLANK)
         if _CELL.fullmatch(cell):
             continue
-        raise _bad_cell(source, cell, _column_name(order, position), lineno)
+        raise _bad_cell(source, cell, names[position], lineno)
     # The row regex and the per-cell regex agree, so this is unreachable; fail loudly.
     raise AssertionError(f"row {lineno} failed the row check but every cell parses")
 
@@ -507,24 +584,41 @@ def _check_time(source: str, t: NDArray[np.float64]) -> float:
     return float((t[-1] - t[0]) / (len(t) - 1))
 
 
-def _check_units(source: str, f_y: NDArray[np.float64], omega_x: NDArray[np.float64]) -> None:
-    fast = np.flatnonzero(np.abs(omega_x) > OMEGA_X_MAX)
+def _check_units(source: str, signals: dict[str, NDArray[np.float64]]) -> None:
+    """Refuse the first value beyond its column's unit bound: the rates, then the forces."""
+    for name, (limit, motion) in _RATES.items():
+        if name in signals:
+            _check_rate(source, name, signals[name], limit, motion)
+    for name, (limit, direction) in _FORCES.items():
+        if name in signals:
+            _check_force(source, name, signals[name], limit, direction)
+
+
+def _check_rate(
+    source: str, name: str, values: NDArray[np.float64], limit: float, motion: str
+) -> None:
+    fast = np.flatnonzero(np.abs(values) > limit)
     if fast.size:
         i = int(fast[0])
         raise ScenarioFileError(
             source,
-            f"|omega_x| = {abs(omega_x[i]):.6g} is above {OMEGA_X_MAX:g} rad/s, "
-            "faster than any car rolls",
+            f"|{name}| = {abs(values[i]):.6g} is above {limit:g} rad/s, "
+            f"faster than any car {motion}",
             "it looks like deg/s: convert to rad/s (multiply by pi/180)",
             i + 2,
         )
-    strong = np.flatnonzero(np.abs(f_y) > F_Y_MAX)
+
+
+def _check_force(
+    source: str, name: str, values: NDArray[np.float64], limit: float, direction: str
+) -> None:
+    strong = np.flatnonzero(np.abs(values) > limit)
     if strong.size:
         i = int(strong[0])
         raise ScenarioFileError(
             source,
-            f"|f_y| = {abs(f_y[i]):.6g} is above {F_Y_MAX:g} m/s^2 (about 3 g): not a car",
-            "is it in the right unit / axis? f_y is the lateral specific force in m/s^2",
+            f"|{name}| = {abs(values[i]):.6g} is above {limit:g} m/s^2 (about 3 g): not a car",
+            f"is it in the right unit / axis? {name} is the {direction} specific force in m/s^2",
             i + 2,
         )
 

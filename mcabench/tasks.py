@@ -68,12 +68,34 @@ def resolve_scenario(task: RunTask) -> Scenario:
     return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
 
 
-def row_key(decl: Declaration, scenario: Scenario, task: RunTask) -> str:
-    """Identity of a row's result: same key, same numbers (latency aside)."""
+def pairing(algorithm: str, pairs: tuple[str, ...]) -> dict[str, str]:
+    """The algorithm id of each axis pair of a row: ``ID`` cues every pair (an instance per
+    pair), ``LAT+LONG`` pairs the lateral algorithm ``LAT`` with the longitudinal ``LONG``
+    (the part of a pair the scenario lacks is not run)."""
+    if "+" not in algorithm:
+        return dict.fromkeys(pairs, algorithm)
+    parts = algorithm.split("+")
+    if len(parts) != 2 or not all(parts):
+        raise ValueError(
+            f"{algorithm!r}: a pairing is LATERAL-ID+LONGITUDINAL-ID, two ids joined by '+'"
+        )
+    by_pair = {"lateral": parts[0], "longitudinal": parts[1]}
+    return {p: by_pair[p] for p in pairs}
+
+
+def row_key(decl: Declaration | dict[str, Declaration], scenario: Scenario, task: RunTask) -> str:
+    """Identity of a row's result: same key, same numbers (latency aside). ``decl``: the
+    algorithm's declaration, or one per axis pair of a combined run."""
+    decls = decl if isinstance(decl, dict) else {"": decl}
+    one = len(decls) == 1
     ident = {
-        "algorithm": decl.id,
-        "version": decl.version,
-        "config": decl.describe,
+        "algorithm": next(iter(decls.values())).id if one else {p: d.id for p, d in decls.items()},
+        "version": next(iter(decls.values())).version
+        if one
+        else {p: d.version for p, d in decls.items()},
+        "config": next(iter(decls.values())).describe
+        if one
+        else {p: d.describe for p, d in decls.items()},
         "scenario": scenario.content_hash(),
         "seed": task.seed,
         "preview": task.preview,
@@ -131,21 +153,30 @@ def _execute(
     log_fd: int | None,
 ) -> RunResult | CachedRow:
     try:
-        proc = AlgorithmProcess(task.algorithm, limits=limits, log_fd=log_fd)
-    except SandboxError as exc:
-        return failed_row(task, str(exc), exc.traceback)
+        scenario = resolve_scenario(task)
+    except Exception as exc:
+        return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
     try:
-        try:
-            scenario = resolve_scenario(task)
-        except Exception as exc:
-            msg = f"scenario: {type(exc).__name__}: {exc}"
-            return failed_row(task, msg, traceback.format_exc())
-        key = row_key(proc.declaration, scenario, task)
+        ids = pairing(task.algorithm, scenario.axis_pairs)
+    except ValueError as exc:
+        return failed_row(task, str(exc))
+    procs: dict[str, AlgorithmProcess] = {}
+    try:
+        for pair, alg in ids.items():
+            try:
+                procs[pair] = AlgorithmProcess(alg, limits=limits, log_fd=log_fd)
+            except SandboxError as exc:
+                return failed_row(task, str(exc), exc.traceback)
+        decls = {p: proc.declaration for p, proc in procs.items()}
+        missing = [p for p, d in decls.items() if p not in d.axis_pairs]
+        if missing:
+            return unsupported_row(task, scenario, decls, missing)
+        key = row_key(decls if len(decls) > 1 else decls[scenario.axis_pairs[0]], scenario, task)
         if key in cached:
             return CachedRow(key)
         try:
             row = run_isolated(
-                proc, scenario, preview=task.preview, config=task.config, seed=task.seed,
+                procs, scenario, preview=task.preview, config=task.config, seed=task.seed,
                 progress=progress,
             )  # fmt: skip
         except Exception as exc:  # the trusted side's own checks (dt, preview mode)
@@ -153,7 +184,26 @@ def _execute(
         row.key = key
         return row
     finally:
-        proc.close()
+        for proc in procs.values():
+            proc.close()
+
+
+def unsupported_row(
+    task: RunTask, scenario: Scenario, decls: dict[str, Declaration], missing: list[str]
+) -> RunResult:
+    """The row of an algorithm on a scenario with an axis pair it does not cue: listed,
+    not run, not ranked."""
+    who = ", ".join(sorted({decls[p].id for p in missing}))
+    return RunResult(
+        algorithm=task.algorithm,
+        algorithm_version="+".join(dict.fromkeys(d.version for d in decls.values())),
+        scenario=task.scenario_name,
+        scenario_hash=scenario.content_hash(),
+        seed=task.seed,
+        preview=task.preview,
+        status="unsupported",
+        error=f"{scenario.name} carries the {' and '.join(missing)} pair, which {who} does not cue",
+    )
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import GRAVITY
 from mcabench.offline import OfflineCommand
 
@@ -143,6 +144,11 @@ class CueingSetup:
         seed and the algorithm's id: it does not name the seed the scenario came from.
     n_steps : int
         Length of the run in steps (known in advance, as in an offline benchmark).
+    axis_pair : {"lateral", "longitudinal"}
+        The axis pair this algorithm cues in this run, seen in its cueing frame
+        (:mod:`mcabench.axes`): ``f_v``/``omega_v`` are that pair's force and rate, the
+        platform state is that pair's translation and tilt, the command that pair's
+        acceleration and tilt rate. On a combined run each pair has its own algorithm.
     run : Scenario or None
         The whole run (its name, seed and data), given only to an algorithm that declares
         :attr:`CueingAlgorithm.sees_whole_run` (one that tunes itself on the run it is scored
@@ -159,6 +165,7 @@ class CueingSetup:
     seed: int = 0
     n_steps: int = 0
     run: Scenario | None = field(default=None, repr=False, compare=False)
+    axis_pair: str = "lateral"
 
 
 @dataclass(frozen=True)
@@ -191,8 +198,9 @@ class CueingAlgorithm(ABC):
     """Base class for motion cueing algorithms.
 
     Subclasses set :attr:`id` (a stable, unique name such as ``"classical-washout"``),
-    optionally :attr:`version` (bump it when results change) and :attr:`preview_steps`
-    (how many future reference rows they want), and implement :meth:`reset` and
+    optionally :attr:`version` (bump it when results change), :attr:`preview_steps`
+    (how many future reference rows they want) and :attr:`axis_pairs` (the pairs they cue;
+    the lateral pair by default), and implement :meth:`reset` and
     :meth:`step`. A subclass must be constructible with no arguments (its default
     configuration); settings go in a frozen dataclass passed as ``config=``.
     """
@@ -202,6 +210,9 @@ class CueingAlgorithm(ABC):
     preview_steps: int = 0
     offline_commands: ClassVar[tuple[OfflineCommand, ...]] = ()
     """Offline steps (``mcabench tune ID``, ``mcabench train ID``) this algorithm offers."""
+    axis_pairs: ClassVar[tuple[str, ...]] = ("lateral",)
+    """The axis pairs this algorithm can cue (:mod:`mcabench.axes`), one at a time: on a
+    scenario with a pair it does not cue its row is ``unsupported``."""
     sees_whole_run: ClassVar[bool] = False
     """True for an algorithm given the whole run before it starts (``CueingSetup.run``), as
     a washout tuned on the run it is scored on; its rows say preview ``whole-run``."""
@@ -231,7 +242,11 @@ class CueingAlgorithm(ABC):
 
 @dataclass(frozen=True)
 class Scenario:
-    """A reference motion to reproduce: the vehicle driver's lateral cues over time.
+    """A reference motion to reproduce: the vehicle driver's cues over time, per axis pair.
+
+    A scenario carries the lateral pair (``f_v``, ``omega_v``: f_y and omega_x), the
+    longitudinal pair (``f_x``, ``omega_y``), or both (a combined run); the two channels of a
+    pair come together. Signals are in ISO 8855 signs (:mod:`mcabench.axes`).
 
     Attributes
     ----------
@@ -239,46 +254,92 @@ class Scenario:
         Scenario id (a registry name or a file stem).
     dt : float
         Sample time, s.
-    f_v : ndarray, shape (n,)
-        Lateral specific force at the driver's head, m/s^2.
-    omega_v : ndarray, shape (n,)
-        Roll rate of the vehicle, rad/s.
+    f_v : ndarray, shape (n,), or None
+        Lateral specific force at the driver's head f_y, m/s^2.
+    omega_v : ndarray, shape (n,), or None
+        Roll rate of the vehicle omega_x, rad/s.
     seed : int or None
         Seed that generated it (``None`` for deterministic and file scenarios).
     provenance : dict
         How it was made (generator, parameters, source file, resampling), JSON-serialisable.
+    f_x : ndarray, shape (n,), or None
+        Longitudinal specific force at the driver's head, m/s^2 (braking < 0).
+    omega_y : ndarray, shape (n,), or None
+        Pitch rate of the vehicle, rad/s (positive nose down).
     """
 
     name: str
     dt: float
-    f_v: NDArray[np.float64]
-    omega_v: NDArray[np.float64]
+    f_v: NDArray[np.float64] | None = None
+    omega_v: NDArray[np.float64] | None = None
     seed: int | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
+    f_x: NDArray[np.float64] | None = None
+    omega_y: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
-        f_v = np.ascontiguousarray(self.f_v, dtype=np.float64)
-        omega_v = np.ascontiguousarray(self.omega_v, dtype=np.float64)
-        if f_v.ndim != 1 or omega_v.shape != f_v.shape:
+        signals = {}
+        for pair, (force, rate) in (
+            ("lateral", ("f_v", "omega_v")),
+            ("longitudinal", ("f_x", "omega_y")),
+        ):
+            given = [getattr(self, force) is not None, getattr(self, rate) is not None]
+            if any(given) and not all(given):
+                raise ValueError(
+                    f"scenario {self.name!r}: the {pair} pair needs both {force} and {rate}"
+                )
+            if all(given):
+                signals[force] = getattr(self, force)
+                signals[rate] = getattr(self, rate)
+        if not signals:
             raise ValueError(
-                f"scenario {self.name!r}: f_v and omega_v must be 1-D arrays of equal length, "
-                f"got shapes {f_v.shape} and {omega_v.shape}"
+                f"scenario {self.name!r}: needs the signals of at least one axis pair "
+                "(f_v and omega_v for the lateral pair, f_x and omega_y for the longitudinal)"
             )
-        if len(f_v) < 2:
+        arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in signals.items()}
+        first = next(iter(arrays.values()))
+        if first.ndim != 1 or any(a.shape != first.shape for a in arrays.values()):
+            shapes = ", ".join(f"{k} {a.shape}" for k, a in arrays.items())
+            raise ValueError(
+                f"scenario {self.name!r}: the signals must be 1-D arrays of equal length, "
+                f"got shapes {shapes}"
+            )
+        if len(first) < 2:
             raise ValueError(f"scenario {self.name!r}: needs at least 2 samples")
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"scenario {self.name!r}: dt must be positive, got {self.dt!r}")
-        if not (np.all(np.isfinite(f_v)) and np.all(np.isfinite(omega_v))):
+        if not all(np.all(np.isfinite(a)) for a in arrays.values()):
             raise ValueError(f"scenario {self.name!r}: signals must be finite")
-        f_v.setflags(write=False)
-        omega_v.setflags(write=False)
-        object.__setattr__(self, "f_v", f_v)
-        object.__setattr__(self, "omega_v", omega_v)
+        for k, a in arrays.items():
+            a.setflags(write=False)
+            object.__setattr__(self, k, a)
+
+    @property
+    def axis_pairs(self) -> tuple[str, ...]:
+        """Names of the pairs the scenario carries, in the canonical order (x before y)."""
+        have = {"longitudinal": self.f_x is not None, "lateral": self.f_v is not None}
+        return tuple(p for p, present in have.items() if present)
+
+    def reference(self, pair: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The pair's ``(specific force m/s^2, angular rate rad/s)`` in ISO 8855 signs."""
+        arrays = {"lateral": (self.f_v, self.omega_v), "longitudinal": (self.f_x, self.omega_y)}
+        if pair not in arrays:
+            raise ValueError(f"unknown axis pair {pair!r}")
+        force, rate = arrays[pair]
+        if force is None or rate is None:
+            raise ValueError(f"scenario {self.name!r} has no {pair} pair")
+        return force, rate
+
+    def frame_reference(self, pair: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The pair's reference in its cueing frame (:mod:`mcabench.axes`): the force as it
+        is, the rate times the pair's ``tilt_sign`` (the longitudinal rate negated)."""
+        force, rate = self.reference(pair)
+        return (force, rate) if AXIS_PAIRS[pair].tilt_sign > 0 else (force, -rate)
 
     @property
     def n_steps(self) -> int:
         """Number of samples."""
-        return len(self.f_v)
+        return len(self.reference(self.axis_pairs[0])[0])
 
     @property
     def t(self) -> NDArray[np.float64]:
@@ -291,11 +352,20 @@ class Scenario:
         return self.n_steps * self.dt
 
     def content_hash(self) -> str:
-        """SHA-256 of dt and the signals: identifies the data, whatever its name."""
+        """SHA-256 of dt and the signals: identifies the data, whatever its name.
+
+        A lateral scenario hashes as it always has (dt, f_y, omega_x); a scenario with the
+        longitudinal pair adds a tag and its two signals.
+        """
         h = hashlib.sha256()
         h.update(np.float64(self.dt).tobytes())
-        h.update(self.f_v.tobytes())
-        h.update(self.omega_v.tobytes())
+        if self.f_v is not None and self.omega_v is not None:
+            h.update(self.f_v.tobytes())
+            h.update(self.omega_v.tobytes())
+        if self.f_x is not None and self.omega_y is not None:
+            h.update(b"longitudinal")
+            h.update(self.f_x.tobytes())
+            h.update(self.omega_y.tobytes())
         return h.hexdigest()
 
 

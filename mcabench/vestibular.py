@@ -1,8 +1,10 @@
-"""Vestibular models: how a driver perceives lateral specific force and roll rate.
+"""Vestibular models: how a driver perceives specific force and angular rate, per axis pair.
 
-Each preset is defined once as a pair of continuous python-control transfer functions
-(otolith: specific force -> sensed specific force; semicircular canal: roll rate -> sensed
-roll rate), see docs/metrics.md. A :class:`VestibularModel` discretises them once at its
+Each preset is defined once per axis pair as two continuous python-control transfer
+functions (otolith: specific force -> sensed specific force; semicircular canal: angular
+rate -> sensed angular rate), see docs/metrics.md. The lateral pair is (f_y, omega_x), the
+longitudinal pair (f_x, omega_y); a preset whose source gives one model for every axis uses
+it for both. A :class:`VestibularModel` discretises them once at its
 ``dt`` with a first-order hold, which is exact for piecewise-linear inputs (the assumption of
 ``scipy.signal.lsim``), and that one discrete model serves
 
@@ -36,8 +38,9 @@ class VestibularPreset:
     source: str
 
 
-def _telban2005() -> VestibularPreset:
-    # Telban & Cardullo 2005 (NASA CR-2005-213747), the model the seed paper cites.
+def _telban2005(pair: str) -> VestibularPreset:
+    # Telban & Cardullo 2005 (NASA CR-2005-213747), the model the seed paper cites; the same
+    # otolith and canal for every axis.
     s = control.tf("s")
     otolith = 0.4 * (10 * s + 1) / ((5 * s + 1) * (0.016 * s + 1))
     canal = 5.73 * 80 * s**2 / ((5.73 * s + 1) * (80 * s + 1))
@@ -46,9 +49,10 @@ def _telban2005() -> VestibularPreset:
     )
 
 
-def _scheidel2024_printed() -> VestibularPreset:
+def _scheidel2024_printed(pair: str) -> VestibularPreset:
     # The forms as printed in the seed paper: otolith lead and lag swapped, canal with a
-    # single s in the numerator (correct only for an angular-acceleration input).
+    # single s in the numerator (correct only for an angular-acceleration input). The paper
+    # cues sway and roll only; its forms serve the longitudinal pair too.
     s = control.tf("s")
     otolith = 0.4 * (5 * s + 1) / ((0.016 * s + 1) * (10 * s + 1))
     canal = 5.73 * 80 * s / ((5.73 * s + 1) * (80 * s + 1))
@@ -57,22 +61,24 @@ def _scheidel2024_printed() -> VestibularPreset:
     )
 
 
-def _reid_nahon() -> VestibularPreset:
-    # Reid & Nahon 1985 (UTIAS), per-axis parameters for sway and roll.
+def _reid_nahon(pair: str) -> VestibularPreset:
+    # Reid & Nahon 1985 (UTIAS), per-axis parameters: one otolith for x and y, canals with
+    # tau_L 6.1 s (roll) and 5.3 s (pitch).
     s = control.tf("s")
     k, tau_a, tau_l, tau_s = 0.4, 13.2, 5.33, 0.66
     otolith = k * (tau_a * s + 1) / ((tau_l * s + 1) * (tau_s * s + 1))
-    c_l, c_s, c_a = 6.1, 0.1, 30.0
+    c_l, c_s, c_a = (5.3 if pair == "longitudinal" else 6.1), 0.1, 30.0
     canal = c_a * c_l * s**2 / ((c_a * s + 1) * (c_l * s + 1) * (c_s * s + 1))
     return VestibularPreset("reid-nahon", otolith, canal, "Reid & Nahon 1985, UTIAS reports")
 
 
-PRESETS: dict[str, Callable[[], VestibularPreset]] = {
+PRESETS: dict[str, Callable[[str], VestibularPreset]] = {
     "telban2005": _telban2005,
     "scheidel2024-printed": _scheidel2024_printed,
     "reid-nahon": _reid_nahon,
 }
-"""Preset name -> constructor. ``telban2005`` is the default everywhere."""
+"""Preset name -> constructor of the preset for one axis pair (``"lateral"`` or
+``"longitudinal"``). ``telban2005`` is the default everywhere."""
 
 DEFAULT_PRESET = DEFAULT_VESTIBULAR
 """The preset every board uses unless told otherwise (the names are in
@@ -108,16 +114,23 @@ class VestibularModel:
         One of :data:`PRESETS`.
     dt : float
         Sample time of the signals it will process, s.
+    pair : {"lateral", "longitudinal"}
+        The axis pair: inputs (f_y, omega_x) or (f_x, omega_y).
     """
 
-    def __init__(self, preset: str = DEFAULT_PRESET, dt: float = DEFAULT_DT) -> None:
+    def __init__(
+        self, preset: str = DEFAULT_PRESET, dt: float = DEFAULT_DT, pair: str = "lateral"
+    ) -> None:
         if preset not in PRESETS:
             raise ValueError(
                 f"unknown vestibular preset {preset!r}; choose one of {', '.join(PRESETS)}"
             )
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt!r}")
-        self.preset = PRESETS[preset]()
+        if pair not in ("lateral", "longitudinal"):
+            raise ValueError(f"unknown axis pair {pair!r}")
+        self.pair = pair
+        self.preset = PRESETS[preset](pair)
         self.dt = float(dt)
         self._discrete: dict[float, DiscreteStateSpace] = {}
         ss = self.state_space(self.dt)
@@ -132,7 +145,12 @@ class VestibularModel:
         return self.preset.name
 
     def __repr__(self) -> str:
-        return f"VestibularModel({self.name!r}, dt={self.dt})"
+        return f"VestibularModel({self.name!r}, dt={self.dt}, pair={self.pair!r})"
+
+    def for_pair(self, pair: str) -> VestibularModel:
+        """The same preset at the same ``dt`` for axis pair ``pair`` (this model if it is
+        already that pair's)."""
+        return self if pair == self.pair else VestibularModel(self.name, self.dt, pair)
 
     # -- continuous and discrete forms -------------------------------------------------
 

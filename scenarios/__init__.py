@@ -11,6 +11,9 @@ BUILTIN_SCENARIOS: dict[str, str] = {
     "iso3888-1-dlc": "mcabench.scenarios.iso3888:ISO3888_DLC",
     "iso3888-2-lc": "mcabench.scenarios.iso3888_2:ISO3888_2_LC",
     "slalom": "mcabench.scenarios.slalom:SLALOM",
+    "brake-random": "mcabench.scenarios.longitudinal:BRAKE_RANDOM",
+    "emergency-brake": "mcabench.scenarios.longitudinal:EMERGENCY_BRAKE",
+    "lane-change-braking": "mcabench.scenarios.longitudinal:LANE_CHANGE_BRAKING",
 }
 
 NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset({"iso3888-2-lc", "slalom"})

@@ -13,10 +13,11 @@ _STILL = PlatformCommand(a=0.0, omega=0.0)
 
 
 class NoMotion(CueingAlgorithm):
-    """Commands zero sway acceleration and zero roll rate at every step."""
+    """Commands zero acceleration and zero tilt rate at every step, on every axis pair."""
 
     id: ClassVar[str] = "no-motion"
     version: ClassVar[str] = "1"
+    axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal", "lateral")
 
     def reset(self, *, setup: CueingSetup) -> None:
         """Nothing to prepare."""

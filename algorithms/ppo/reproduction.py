@@ -29,7 +29,7 @@ SCHEIDEL2024 = Reproduction(
     scenario="iso3888-1-dlc",
     claims=(
         Claim(
-            metric="sensed_f_rmse",
+            metric="sensed_f_y_rmse",
             statement="sensed translational RMS error is lower",
             direction="lower",
             paper_subject=0.289,
@@ -38,7 +38,7 @@ SCHEIDEL2024 = Reproduction(
             source=TABLE,
         ),
         Claim(
-            metric="sensed_omega_rmse_deg_s",
+            metric="sensed_omega_x_rmse_deg_s",
             statement=(
                 "sensed rotational RMS error is higher (more tilt coordination), below the "
                 "perception threshold"
@@ -50,7 +50,7 @@ SCHEIDEL2024 = Reproduction(
             source=TABLE,
         ),
         Claim(
-            metric="sensed_f_pearson",
+            metric="sensed_f_y_pearson",
             statement="translational correlation coefficient is higher",
             direction="higher",
             paper_subject=0.990,
@@ -58,7 +58,7 @@ SCHEIDEL2024 = Reproduction(
             source=TABLE,
         ),
         Claim(
-            metric="sensed_omega_pearson",
+            metric="sensed_omega_x_pearson",
             statement="rotational correlation coefficient is higher",
             direction="higher",
             paper_subject=0.860,

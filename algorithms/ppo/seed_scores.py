@@ -38,9 +38,9 @@ the training distribution's board rows."""
 
 METRICS: tuple[str, ...] = (
     "workspace_violations",
-    "sensed_f_rmse",
-    "sensed_f_pearson",
-    "sensed_omega_pearson",
+    "sensed_f_y_rmse",
+    "sensed_f_y_pearson",
+    "sensed_omega_x_pearson",
     "max_abs_y",
     "false_cue_fraction",
     "paper_reward",

@@ -31,7 +31,7 @@ import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from mcabench.config import config_from_dict
-from mcabench.constants import GRAVITY, ROLL_RATE_THRESHOLD
+from mcabench.constants import GRAVITY, PITCH_RATE_THRESHOLD, ROLL_RATE_THRESHOLD
 from mcabench.types import (
     CueingAlgorithm,
     CueingInput,
@@ -189,20 +189,51 @@ def _limit(x: float, limit: float | None) -> float:
     return max(-limit, min(limit, x))
 
 
+LONGITUDINAL_WASHOUT = WashoutConfig(
+    k_hp=0.3,
+    hp_wn=1.5,
+    hp_zeta=1.0,
+    hp_wb=0.2,
+    k_tilt=0.5,
+    lp_wn=5.0,
+    lp_zeta=1.0,
+    tilt_rate_max=PITCH_RATE_THRESHOLD,
+    k_roll=1.0,
+    roll_wr=0.5,
+)
+"""The surge/pitch channel's defaults: the same structure within the same typical
+car-simulator ranges (Reid & Nahon 1985; Nahon & Reid 1990: wn 1-2.5 rad/s, wb 0.1-0.5,
+wLP 2-5 rad/s, scale 0.5-1), the tilt rate at the pitch threshold of 3.6 deg/s (Reid &
+Nahon 1985). Chosen on a grid (k_hp 0.3/0.5/0.7, wn 1.5/2/2.5, wb 0.2/0.3/0.5, k_tilt
+0.3-0.9, wLP 2/3/5) as the lowest mean J relative to no-motion on ``brake-random`` seeds
+100-104, not the board's seeds, among the sets that keep a full 9.5 m/s^2 braking of 3 s
+within |x| <= 1.0 m (docs/algorithms/washout.md).
+In the cueing frame (:mod:`mcabench.axes`) the tilt is -theta, so braking pitches the
+nose down."""
+
+
 class ClassicalWashout(CueingAlgorithm):
-    """Classical washout with tilt coordination, sway and roll (Reid & Nahon 1985).
+    """Classical washout with tilt coordination on sway and roll, and on surge and pitch
+    (Reid & Nahon 1985).
 
     Parameters
     ----------
     config : WashoutConfig, optional
-        Filter parameters; the defaults suit the seed platform.
+        Filter parameters of the lateral pair; the defaults suit the seed platform.
+    longitudinal : WashoutConfig, optional
+        Filter parameters of the longitudinal pair (:data:`LONGITUDINAL_WASHOUT`).
     """
 
     id: ClassVar[str] = "classical-washout"
     version: ClassVar[str] = "2"  # 2: the rate limit bounds |omega - omega_v| by default
+    axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal", "lateral")
 
-    def __init__(self, config: WashoutConfig | None = None) -> None:
+    def __init__(
+        self, config: WashoutConfig | None = None, longitudinal: WashoutConfig | None = None
+    ) -> None:
         self.config = config or WashoutConfig()
+        self.longitudinal = longitudinal or LONGITUDINAL_WASHOUT
+        self._active = self.config
         self._dt = 0.0
         self._g = GRAVITY
         self._hp: _Filter | None = None
@@ -211,12 +242,18 @@ class ClassicalWashout(CueingAlgorithm):
         self._phi_tilt = 0.0
 
     def describe(self) -> dict[str, Any]:
-        """The configuration and the perception limits it honours, as recorded in results."""
-        return asdict(self.config) | {"honoured_limits": honoured_limits(self.config)}
+        """The lateral configuration and the perception limits it honours, and the
+        longitudinal pair's, as recorded in results."""
+        return (
+            asdict(self.config)
+            | {"honoured_limits": honoured_limits(self.config)}
+            | {"longitudinal": asdict(self.longitudinal)}
+        )
 
     def reset(self, *, setup: CueingSetup) -> None:
-        """Design the filters for ``setup.dt`` and start from rest."""
-        filters = design_filters(self.config, setup.dt)
+        """Design the filters of ``setup.axis_pair`` for ``setup.dt`` and start from rest."""
+        self._active = self.longitudinal if setup.axis_pair == "longitudinal" else self.config
+        filters = design_filters(self._active, setup.dt)
         self._dt, self._g = setup.dt, setup.g
         self._hp = _Filter(filters.hp)
         self._lp = _Filter(filters.lp)
@@ -227,7 +264,7 @@ class ClassicalWashout(CueingAlgorithm):
         """One step of the three channels."""
         if self._hp is None or self._lp is None or self._roll is None:
             raise RuntimeError("call reset(setup=...) before step()")
-        c = self.config
+        c = self._active
         a = self._hp.step(_limit(c.k_hp * inp.f_v, c.f_limit))
         f_lp = self._lp.step(_limit(c.k_tilt * inp.f_v, c.f_limit))
         phi_target = math.asin(max(-1.0, min(1.0, f_lp / self._g)))

@@ -229,7 +229,7 @@ class TuningProblem:
         self.sharpness = float(sharpness)
         self.space = space
         # The vehicle's sensed signals do not depend on p: sense them once.
-        self._sensed_v = [vestibular.sense(sc.f_v, sc.omega_v) for sc in self.scenarios]
+        self._sensed_v = [vestibular.sense(*sc.reference("lateral")) for sc in self.scenarios]
         self.limits: dict[str, float] = {
             signal: float(limit)
             for signal, bound in WORKSPACE_FIELDS
@@ -249,12 +249,13 @@ class TuningProblem:
         """The runs under ``config``, as :class:`Trajectory` objects (no step timing)."""
         out = []
         for sc in self.scenarios:
-            motion = vectorised_trajectory(config, sc.f_v, sc.omega_v, self.dt, self.g)
+            f_v, omega_v = sc.reference("lateral")
+            motion = vectorised_trajectory(config, f_v, omega_v, self.dt, self.g)
             out.append(
-                Trajectory(
+                Trajectory.single(
                     dt=self.dt,
-                    f_v=np.asarray(sc.f_v),
-                    omega_v=np.asarray(sc.omega_v),
+                    f_v=np.asarray(f_v),
+                    omega_v=np.asarray(omega_v),
                     platform=motion,
                     latency_ns=np.zeros(sc.n_steps, dtype=np.int64),
                     g=self.g,

@@ -217,7 +217,7 @@ def tune(
 
 def input_bound(runs: Sequence[Scenario]) -> float:
     """The largest |f_v| over ``runs``, m/s^2: the input bound of a worst-case constraint."""
-    return float(max(np.max(np.abs(sc.f_v)) for sc in runs))
+    return float(max(np.max(np.abs(sc.reference("lateral")[0])) for sc in runs))
 
 
 class SimulationCounter:

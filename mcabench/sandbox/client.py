@@ -79,6 +79,7 @@ class Declaration:
     describe: dict[str, Any]
     landlock_abi: int | None
     description: str = ""
+    axis_pairs: tuple[str, ...] = ("lateral",)
 
     @classmethod
     def from_json(cls, doc: dict[str, Any], requested: str) -> Declaration:
@@ -98,6 +99,15 @@ class Declaration:
         if doc.get("sees_whole_run") is True and n:
             raise protocol.ProtocolError("sees the whole run: it needs no preview steps")
         abi = doc.get("landlock_abi")
+        pairs = doc.get("axis_pairs", ["lateral"])
+        if (
+            not isinstance(pairs, list)
+            or not pairs
+            or not all(p in ("lateral", "longitudinal") for p in pairs)
+        ):
+            raise protocol.ProtocolError(
+                f"axis_pairs must name 'lateral' and/or 'longitudinal', got {pairs!r}"
+            )
         return cls(
             id=doc["id"],
             version=doc["version"],
@@ -106,6 +116,7 @@ class Declaration:
             describe=doc["describe"],
             landlock_abi=abi if isinstance(abi, int) else None,
             description=str(doc.get("description") or "")[:500],
+            axis_pairs=tuple(dict.fromkeys(pairs)),
         )
 
 
@@ -412,21 +423,26 @@ def setup_document(
     seed: int,
     n_steps: int,
     run: Any = None,
+    axis_pair: str = "lateral",
 ) -> dict[str, Any]:
-    """The ``R`` frame: a :class:`CueingSetup` as plain data (``run``: a Scenario, only for
-    an algorithm that sees the whole run)."""
+    """The ``R`` frame: a :class:`CueingSetup` as plain data (``workspace``: the pair's
+    per-axis limits; ``run``: a Scenario, only for an algorithm that sees the whole run)."""
     doc: dict[str, Any] = {
         "dt": dt, "workspace": workspace, "vestibular": vestibular, "g": g,
         "preview_steps": preview_steps, "preview_mode": preview_mode, "seed": seed,
-        "n_steps": n_steps, "run": None,
+        "n_steps": n_steps, "run": None, "axis_pair": axis_pair,
     }  # fmt: skip
     if run is not None:
+        signals = {"f_v": run.f_v, "omega_v": run.omega_v, "f_x": run.f_x, "omega_y": run.omega_y}
         doc["run"] = {
             "name": run.name,
             "seed": run.seed,
             "provenance": json.loads(json.dumps(run.provenance, default=str)),
-            "f_v": np.asarray(run.f_v, dtype="<f8").tobytes().hex(),
-            "omega_v": np.asarray(run.omega_v, dtype="<f8").tobytes().hex(),
+            **{
+                k: np.asarray(v, dtype="<f8").tobytes().hex()
+                for k, v in signals.items()
+                if v is not None
+            },
         }
     return doc
 

@@ -71,24 +71,25 @@ def _setup(doc: dict[str, Any]) -> Any:
     run = None
     if doc.get("run") is not None:
         r = doc["run"]
+        signals = {
+            k: np.frombuffer(bytes.fromhex(r[k]), dtype="<f8")
+            for k in ("f_v", "omega_v", "f_x", "omega_y")
+            if k in r
+        }
         run = Scenario(
-            name=r["name"],
-            dt=doc["dt"],
-            f_v=np.frombuffer(bytes.fromhex(r["f_v"]), dtype="<f8"),
-            omega_v=np.frombuffer(bytes.fromhex(r["omega_v"]), dtype="<f8"),
-            seed=r["seed"],
-            provenance=r["provenance"],
+            name=r["name"], dt=doc["dt"], seed=r["seed"], provenance=r["provenance"], **signals
         )
     return CueingSetup(
         dt=doc["dt"],
         workspace=Workspace(**doc["workspace"]),
-        vestibular=VestibularModel(doc["vestibular"], doc["dt"]),
+        vestibular=VestibularModel(doc["vestibular"], doc["dt"], doc.get("axis_pair", "lateral")),
         g=doc["g"],
         preview_steps=doc["preview_steps"],
         preview_mode=doc["preview_mode"],
         seed=doc["seed"],
         n_steps=doc["n_steps"],
         run=run,
+        axis_pair=doc.get("axis_pair", "lateral"),
     )
 
 
@@ -98,10 +99,16 @@ def _declaration(algorithm: Any, landlock: int | None) -> dict[str, Any]:
         "version": str(getattr(algorithm, "version", "1")),
         "preview_steps": algorithm.preview_steps,
         "sees_whole_run": algorithm.sees_whole_run is True,
+        "axis_pairs": list(_axis_pairs(algorithm)),
         "describe": _plain(algorithm.describe(), f"{algorithm.id}.describe()"),
         "landlock_abi": landlock,
         "description": _description(algorithm),
     }
+
+
+def _axis_pairs(algorithm: Any) -> tuple[str, ...]:
+    pairs = getattr(algorithm, "axis_pairs", ("lateral",))
+    return tuple(pairs) if isinstance(pairs, tuple | list) else ("lateral",)
 
 
 def _description(algorithm: Any) -> str:

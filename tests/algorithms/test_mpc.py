@@ -370,8 +370,8 @@ def test_oracle_preview_beats_the_washout_and_the_held_preview(dlc: Scenario) ->
     hold = run(MPC(), dlc, preview="hold").metrics
     washout = run(ClassicalWashout(), dlc, preview="none").metrics
     assert oracle is not None and hold is not None and washout is not None
-    assert oracle["sensed_f_rmse"] < 0.2 * washout["sensed_f_rmse"]
-    assert oracle["sensed_f_rmse"] < 0.5 * hold["sensed_f_rmse"]
+    assert oracle["sensed_f_y_rmse"] < 0.2 * washout["sensed_f_y_rmse"]
+    assert oracle["sensed_f_y_rmse"] < 0.5 * hold["sensed_f_y_rmse"]
     assert oracle["tuning_cost"] < hold["tuning_cost"]
     assert oracle["tuning_cost"] < washout["tuning_cost"]
     assert oracle["solver_failures"] == hold["solver_failures"] == 0

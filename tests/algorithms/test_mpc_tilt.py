@@ -134,7 +134,7 @@ def test_free_variant_tilts_beyond_the_threshold_on_the_dlc() -> None:
     assert free["tilt_rate_over_limit_fraction"] > 0.4
     assert bounded["tilt_rate_over_limit_fraction"] == 0.0
     # Sensed roll error: the bounded tilt stays near the threshold, the free one does not.
-    assert bounded["sensed_omega_rmse_deg_s"] < 0.5 * free["sensed_omega_rmse_deg_s"]
+    assert bounded["sensed_omega_x_rmse_deg_s"] < 0.5 * free["sensed_omega_x_rmse_deg_s"]
 
 
 def test_oracle_mpc_beats_every_other_builtin_on_the_dlc_force() -> None:
@@ -144,7 +144,7 @@ def test_oracle_mpc_beats_every_other_builtin_on_the_dlc_force() -> None:
     for other in ("no-motion", "classical-washout", "ppo"):
         m = run(make_algorithm(other), sc, preview="oracle").metrics
         assert m is not None
-        assert mpc["sensed_f_rmse"] < m["sensed_f_rmse"]
+        assert mpc["sensed_f_y_rmse"] < m["sensed_f_y_rmse"]
 
 
 def test_a_zero_reference_still_gives_exactly_zero_motion() -> None:

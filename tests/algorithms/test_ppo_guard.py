@@ -115,7 +115,7 @@ def test_guarded_policy_stays_in_a_small_workspace() -> None:
     full = run(PPOCueing(PPOConfig(policy=name, guard=True)), lane)
     unguarded = run(PPOCueing(PPOConfig(policy=name)), lane)
     assert full.metrics is not None and unguarded.metrics is not None
-    assert full.metrics["sensed_f_rmse"] == unguarded.metrics["sensed_f_rmse"]
+    assert full.metrics["sensed_f_y_rmse"] == unguarded.metrics["sensed_f_y_rmse"]
     with pytest.raises(ValueError, match="guard_margin"):
         PPOConfig(guard_margin=-1.0)
 

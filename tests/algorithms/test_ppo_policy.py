@@ -253,8 +253,8 @@ def dlc_rows(dlc: Scenario) -> tuple[dict[str, float], dict[str, float]]:
 def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
     ppo, washout = dlc_rows
     assert ppo["workspace_violations"] == 0
-    assert ppo["sensed_f_rmse"] < washout["sensed_f_rmse"]
-    assert ppo["sensed_f_pearson"] > washout["sensed_f_pearson"]
+    assert ppo["sensed_f_y_rmse"] < washout["sensed_f_y_rmse"]
+    assert ppo["sensed_f_y_pearson"] > washout["sensed_f_y_pearson"]
 
 
 # The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals:
@@ -273,7 +273,7 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
     result = run(make_algorithm(row), dlc)
     assert result.status == "ok" and result.metrics is not None
     m = result.metrics
-    got = (m["sensed_f_rmse"], m["sensed_f_pearson"], m["max_abs_y"])
+    got = (m["sensed_f_y_rmse"], m["sensed_f_y_pearson"], m["max_abs_y"])
     np.testing.assert_allclose(got, SHIPPED_DLC[row], atol=5e-4)
     assert result.preview == ("oracle" if row == "ppo-preview" else "none")
 
@@ -285,8 +285,8 @@ def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
     assert policy.meta["timesteps"] == 57_147_392 and policy.mdp.amplitude_range == (0.3, 1.0)
     row = run(PPOCueing(PPOConfig(policy=PAPER_DOMAIN_POLICY.name)), dlc)
     assert row.status == "ok" and row.metrics is not None
-    assert row.metrics["sensed_f_pearson"] == pytest.approx(0.901, abs=5e-4)
-    assert row.metrics["sensed_f_rmse"] == pytest.approx(0.360, abs=5e-4)
+    assert row.metrics["sensed_f_y_pearson"] == pytest.approx(0.901, abs=5e-4)
+    assert row.metrics["sensed_f_y_rmse"] == pytest.approx(0.360, abs=5e-4)
 
 
 def test_guarded_variant_keeps_its_guard() -> None:
@@ -389,7 +389,7 @@ def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
     direct = run(PPOCueing(PPOConfig(policy=str(path))), scenario)
     assert row["scenario"] == "iso3888-2-lc" and row["status"] == direct.status
     assert direct.metrics is not None
-    assert row["sensed_f_rmse"] == direct.metrics["sensed_f_rmse"]
+    assert row["sensed_f_y_rmse"] == direct.metrics["sensed_f_y_rmse"]
     assert row["max_abs_y"] <= 0.6 + 1e-12  # behind the guard it was trained with
     out = tmp_path / "scores.csv"
     assert main([str(path), "--scenarios", "iso3888-2-lc", "--out", str(out)]) == 0

@@ -177,9 +177,9 @@ def test_dlc_row_is_near_the_papers_optimised_washout(dlc: Scenario) -> None:
     assert row.status == "ok" and row.metrics is not None
     m = row.metrics
     assert m["workspace_violations"] == 0
-    assert 0.35 <= m["sensed_f_rmse"] <= 0.59  # the paper's 0.469 m/s^2 within 25%
+    assert 0.35 <= m["sensed_f_y_rmse"] <= 0.59  # the paper's 0.469 m/s^2 within 25%
     # the row of the shipped file (golden values, docs/algorithms/optimised-washout.md)
-    assert m["sensed_f_rmse"] == pytest.approx(0.4885, abs=5e-4)
+    assert m["sensed_f_y_rmse"] == pytest.approx(0.4885, abs=5e-4)
     assert m["max_abs_y"] == pytest.approx(0.6306, abs=5e-4)
 
 

@@ -31,7 +31,7 @@ def board(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any
 
 def test_acceptance_board_rows(board: tuple[Path, dict[str, Any]]) -> None:
     _, doc = board
-    assert doc["schema"] == 1 and doc["complete"] is True
+    assert doc["schema"] == 2 and doc["complete"] is True
     assert {"mcabench_version", "git_sha", "machine", "runs", "summary"} <= set(doc)
     rows = {(r["algorithm"], r["scenario"], r["seed"]): r for r in doc["runs"]}
     # The DLC is deterministic (one seed); lane changes run the default 5 seeds.
@@ -47,8 +47,8 @@ def test_acceptance_board_rows(board: tuple[Path, dict[str, Any]]) -> None:
         still = rows["no-motion", sc, seed]["metrics"]
         assert washout["workspace_violations"] == 0
         assert washout["tuning_cost"] < still["tuning_cost"], (sc, seed)
-        assert washout["sensed_f_rmse"] < still["sensed_f_rmse"], (sc, seed)
-        assert still["sensed_f_pearson"] is None  # constant zero: undefined, not NaN
+        assert washout["sensed_f_y_rmse"] < still["sensed_f_y_rmse"], (sc, seed)
+        assert still["sensed_f_y_pearson"] is None  # constant zero: undefined, not NaN
         assert washout["step_latency_us"]["p99"] is not None
     lane = next(
         g for g in doc["summary"]

@@ -32,12 +32,12 @@ def test_no_motion_errors_are_the_sensed_reference() -> None:
     model = VestibularModel("telban2005", DT)
     f_s, w_s = model.sense(sc.f_v, sc.omega_v)
     m = row.metrics
-    assert m["sensed_f_rmse"] == pytest.approx(np.sqrt(np.mean(f_s**2)), rel=1e-12)
-    assert m["sensed_omega_rmse_deg_s"] == pytest.approx(
+    assert m["sensed_f_y_rmse"] == pytest.approx(np.sqrt(np.mean(f_s**2)), rel=1e-12)
+    assert m["sensed_omega_x_rmse_deg_s"] == pytest.approx(
         np.rad2deg(np.sqrt(np.mean(w_s**2))), rel=1e-12
     )
     assert m["tuning_cost"] == pytest.approx(np.mean(f_s**2) + 20 * np.mean(w_s**2), rel=1e-12)
-    assert m["raw_f_rmse"] == pytest.approx(1.5 / np.sqrt(2), rel=1e-3)
+    assert m["raw_f_y_rmse"] == pytest.approx(1.5 / np.sqrt(2), rel=1e-3)
     assert m["false_cue_fraction"] == 0.0
     assert m["max_abs_y"] == m["max_abs_phi_deg"] == 0.0
     assert m["workspace_violations"] == 0
@@ -57,8 +57,8 @@ def test_pearson_of_a_constant_is_none_without_warnings() -> None:
         assert pearson(np.arange(100.0), -np.arange(100.0)) == pytest.approx(-1.0)
         row = run(NoMotion(), _scenario())
     assert row.metrics is not None
-    assert row.metrics["sensed_f_pearson"] is None
-    assert row.metrics["raw_omega_pearson"] is None
+    assert row.metrics["sensed_f_y_pearson"] is None
+    assert row.metrics["raw_omega_x_pearson"] is None
 
 
 def test_false_cues_need_a_perceptible_wrong_direction() -> None:
@@ -75,13 +75,13 @@ def test_perfect_motion_scores_zero_error_and_unit_correlation() -> None:
     sc = _scenario(500)
     phi = DT * np.cumsum(sc.omega_v)  # the roll angle the platform will reach
     p = integrate(sc.f_v - 9.81 * np.sin(phi), sc.omega_v, DT)
-    tr = Trajectory(DT, np.array(sc.f_v), np.array(sc.omega_v), p, np.zeros(500, np.int64))
+    tr = Trajectory.single(DT, np.array(sc.f_v), np.array(sc.omega_v), p, np.zeros(500, np.int64))
     from mcabench.metrics import compute_metrics
 
     m = compute_metrics(tr, VestibularModel("telban2005", DT), Workspace(y_max=1e9))
-    assert m["sensed_f_rmse"] == pytest.approx(0.0, abs=1e-12)
-    assert m["sensed_omega_rmse_deg_s"] == pytest.approx(0.0, abs=1e-12)
-    assert m["sensed_f_pearson"] == pytest.approx(1.0)
+    assert m["sensed_f_y_rmse"] == pytest.approx(0.0, abs=1e-12)
+    assert m["sensed_omega_x_rmse_deg_s"] == pytest.approx(0.0, abs=1e-12)
+    assert m["sensed_f_y_pearson"] == pytest.approx(1.0)
     assert m["over_threshold_fraction"] == 0.0
     assert m["step_latency_us"] == {"p50": 0.0, "p99": 0.0, "max": 0.0}
 
@@ -92,7 +92,7 @@ def test_latency_statistics_skip_warmup_and_count_deadline_misses() -> None:
     lat = np.full(200, 5_000, dtype=np.int64)
     lat[:10] = 50_000_000  # warm-up: ignored
     lat[100] = 13_000_000  # one step over the 12 ms cycle
-    tr = Trajectory(DT, np.array(sc.f_v), np.array(sc.omega_v), p, lat, warmup_steps=10)
+    tr = Trajectory.single(DT, np.array(sc.f_v), np.array(sc.omega_v), p, lat, warmup_steps=10)
     from mcabench.metrics import compute_metrics
 
     m = compute_metrics(tr, VestibularModel("telban2005", DT), Workspace())
@@ -109,7 +109,7 @@ def _perfect(sc: Scenario) -> Trajectory:
     n = sc.n_steps
     phi = DT * np.cumsum(sc.omega_v)
     p = integrate(sc.f_v - 9.81 * np.sin(phi), sc.omega_v, DT)
-    return Trajectory(DT, np.array(sc.f_v), np.array(sc.omega_v), p, np.zeros(n, np.int64))
+    return Trajectory.single(DT, np.array(sc.f_v), np.array(sc.omega_v), p, np.zeros(n, np.int64))
 
 
 def test_gain_is_one_for_a_pass_through_and_zero_for_no_motion() -> None:
@@ -117,16 +117,16 @@ def test_gain_is_one_for_a_pass_through_and_zero_for_no_motion() -> None:
 
     sc = _scenario(500)
     m = compute_metrics(_perfect(sc), VestibularModel("telban2005", DT), Workspace(y_max=1e9))
-    assert m["sensed_f_gain"] == pytest.approx(1.0, abs=1e-12)
-    assert m["sensed_f_excess_rmse"] == pytest.approx(0.0, abs=1e-12)
-    assert m["sensed_omega_excess_rmse_deg_s"] == pytest.approx(0.0, abs=1e-12)
+    assert m["sensed_f_y_gain"] == pytest.approx(1.0, abs=1e-12)
+    assert m["sensed_f_y_excess_rmse"] == pytest.approx(0.0, abs=1e-12)
+    assert m["sensed_omega_x_excess_rmse_deg_s"] == pytest.approx(0.0, abs=1e-12)
     assert m["tilt_rate_over_limit_fraction"] == 0.0
     still = run(NoMotion(), sc).metrics
     assert still is not None
-    assert still["sensed_f_gain"] == 0.0
+    assert still["sensed_f_y_gain"] == 0.0
     # A zero reference has no gain to speak of.
     zeros = np.zeros(100)
-    assert run(NoMotion(), Scenario("zero", DT, zeros, zeros)).metrics["sensed_f_gain"] is None
+    assert run(NoMotion(), Scenario("zero", DT, zeros, zeros)).metrics["sensed_f_y_gain"] is None
 
 
 def test_gain_scales_with_the_simulator_force() -> None:
@@ -135,9 +135,9 @@ def test_gain_scales_with_the_simulator_force() -> None:
 
     sc = _scenario(500)
     p = integrate(0.5 * sc.f_v, np.zeros(500), DT)
-    tr = Trajectory(DT, np.array(sc.f_v), np.array(sc.omega_v), p, np.zeros(500, np.int64))
+    tr = Trajectory.single(DT, np.array(sc.f_v), np.array(sc.omega_v), p, np.zeros(500, np.int64))
     m = compute_metrics(tr, VestibularModel("telban2005", DT), Workspace(y_max=1e9))
-    assert m["sensed_f_gain"] == pytest.approx(0.5, rel=1e-12)
+    assert m["sensed_f_y_gain"] == pytest.approx(0.5, rel=1e-12)
 
 
 def test_excess_rmse_counts_only_the_error_beyond_the_threshold() -> None:
@@ -153,9 +153,9 @@ def test_excess_rmse_counts_only_the_error_beyond_the_threshold() -> None:
     f_s, w_s = VestibularModel("telban2005", DT).sense(sc.f_v, sc.omega_v)
     expected_f = np.sqrt(np.mean(np.maximum(np.abs(f_s) - 0.17, 0.0) ** 2))
     expected_w = np.sqrt(np.mean(np.maximum(np.abs(w_s) - np.radians(3.0), 0.0) ** 2))
-    assert m["sensed_f_excess_rmse"] == pytest.approx(expected_f, rel=1e-12)
-    assert m["sensed_f_excess_rmse"] < m["sensed_f_rmse"]
-    assert m["sensed_omega_excess_rmse_deg_s"] == pytest.approx(np.rad2deg(expected_w), rel=1e-12)
+    assert m["sensed_f_y_excess_rmse"] == pytest.approx(expected_f, rel=1e-12)
+    assert m["sensed_f_y_excess_rmse"] < m["sensed_f_y_rmse"]
+    assert m["sensed_omega_x_excess_rmse_deg_s"] == pytest.approx(np.rad2deg(expected_w), rel=1e-12)
 
 
 def test_paper_reward_of_a_hand_computed_three_step_run() -> None:
@@ -171,7 +171,7 @@ def test_paper_reward_of_a_hand_computed_three_step_run() -> None:
         phi=zeros,
         omega=np.array([0.0, 0.1, 0.04]),
     )
-    tr = Trajectory(DT, np.array([1.0, 0.5, 0.1]), zeros.copy(), p, np.zeros(3, np.int64))
+    tr = Trajectory.single(DT, np.array([1.0, 0.5, 0.1]), zeros.copy(), p, np.zeros(3, np.int64))
     # step 0: r_f 0.33 * 0.5, same direction, r_x 0.1 * 0.1           -> 1 - 0.175 = 0.825
     # step 1: r_f 0.33 * 0.8, r_w 18.91 * 0.1 (> 3 deg/s), opposite
     #         directions 0.67, r_x 0.02                               -> 1 - 2.845 = -1.845
@@ -210,10 +210,10 @@ def test_omega_cue_perceptible_is_the_share_of_perceptible_vehicle_roll() -> Non
     t = np.arange(n) * DT
     # 0.04 rad/s (2.3 deg/s) peaks: never perceptible; 0.1 rad/s (5.7 deg/s): part of the time.
     small = Scenario("small", DT, np.zeros(n), 0.04 * np.sin(2 * np.pi * 0.4 * t))
-    assert run(NoMotion(), small).metrics["omega_cue_perceptible"] == 0.0
+    assert run(NoMotion(), small).metrics["omega_x_cue_perceptible"] == 0.0
     big = Scenario("big", DT, np.zeros(n), 0.1 * np.sin(2 * np.pi * 0.4 * t))
     _, w_s = VestibularModel("telban2005", DT).sense(big.f_v, big.omega_v)
-    share = run(NoMotion(), big).metrics["omega_cue_perceptible"]
+    share = run(NoMotion(), big).metrics["omega_x_cue_perceptible"]
     assert share == pytest.approx(np.mean(np.abs(w_s) > np.radians(3.0)), abs=0)
     # |sin| > 3/5.73 on a share 1 - 2 asin(0.524) / pi = 0.65 of a sine (the canal's gain
     # at 0.4 Hz is ~0.99, so nearly that).
@@ -224,7 +224,7 @@ def test_omega_cue_is_imperceptible_on_the_dlc() -> None:
     from mcabench.registry import scenario_generator
 
     sc = scenario_generator("iso3888-1-dlc").generate(seed=0, dt=DT)
-    assert run(NoMotion(), sc).metrics["omega_cue_perceptible"] == 0.0
+    assert run(NoMotion(), sc).metrics["omega_x_cue_perceptible"] == 0.0
 
 
 def test_tilt_rate_over_limit_counts_roll_beyond_the_vehicles() -> None:
@@ -237,5 +237,5 @@ def test_tilt_rate_over_limit_counts_roll_beyond_the_vehicles() -> None:
     omega = omega_v + np.array([0.0, thr, 0.06, -0.06, -(thr + 0.01), 0.05])
     zeros = np.zeros(6)
     p = PlatformTrajectory(y=zeros, v=zeros, a=zeros, phi=zeros, omega=omega)
-    tr = Trajectory(DT, zeros.copy(), omega_v, p, np.zeros(6, np.int64))
+    tr = Trajectory.single(DT, zeros.copy(), omega_v, p, np.zeros(6, np.int64))
     np.testing.assert_array_equal(tilt_rate_over_limit(tr), [False, False, True, True, True, False])

@@ -153,7 +153,8 @@ def test_identical_rows_are_dashed_and_named(board: Path, shown: dict[str, Scena
 def _trajectory(y: list[float]) -> Trajectory:
     z = np.zeros(len(y))
     p = PlatformTrajectory(y=np.array(y), v=z, a=z, phi=z, omega=z)
-    return Trajectory(dt=0.012, f_v=z, omega_v=z, platform=p, latency_ns=np.zeros(len(y), int))
+    latency = np.zeros(len(y), int)
+    return Trajectory.single(dt=0.012, f_v=z, omega_v=z, platform=p, latency_ns=latency)
 
 
 def test_mark_identical_points_to_the_first_equal_run() -> None:

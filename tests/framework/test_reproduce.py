@@ -23,14 +23,14 @@ from mcabench.reproduce import (
 
 
 def test_claim_direction_decides_whether_it_holds() -> None:
-    lower = Claim("sensed_f_rmse", "error is lower", "lower", 0.289, 0.469)
+    lower = Claim("sensed_f_y_rmse", "error is lower", "lower", 0.289, 0.469)
     assert lower.holds(0.3, 0.5) is True
     assert lower.holds(0.5, 0.3) is False
     assert lower.holds(0.4, 0.4) is False  # a tie is not "lower"
     assert lower.holds(None, 0.4) is None
     assert lower.holds(math.nan, 0.4) is None
     assert lower.holds_in_paper is True
-    higher = Claim("sensed_f_pearson", "r is higher", "higher", 0.990, 0.715)
+    higher = Claim("sensed_f_y_pearson", "r is higher", "higher", 0.990, 0.715)
     assert higher.holds(0.9, 0.8) is True and higher.holds(0.8, 0.9) is False
     assert Claim("false_cue_fraction", "fewer false cues", "lower").holds_in_paper is None
     with pytest.raises(ValueError, match="direction"):
@@ -45,15 +45,15 @@ def test_evaluate_gives_ratios_and_verdicts_per_claim() -> None:
         baseline="b",
         scenario="s",
         claims=(
-            Claim("sensed_f_rmse", "lower error", "lower", 0.3, 0.6),
-            Claim("sensed_f_pearson", "higher r", "higher", 0.9, 0.7),
+            Claim("sensed_f_y_rmse", "lower error", "lower", 0.3, 0.6),
+            Claim("sensed_f_y_pearson", "higher r", "higher", 0.9, 0.7),
             Claim("max_abs_y", "less sway", "lower", 0.6, 0.9),
         ),
     )
     results = evaluate(
         spec,
-        {"sensed_f_rmse": 0.2, "sensed_f_pearson": 0.6, "max_abs_y": 1.0},
-        {"sensed_f_rmse": 0.4, "sensed_f_pearson": 0.8, "max_abs_y": 0.5},
+        {"sensed_f_y_rmse": 0.2, "sensed_f_y_pearson": 0.6, "max_abs_y": 1.0},
+        {"sensed_f_y_rmse": 0.4, "sensed_f_y_pearson": 0.8, "max_abs_y": 0.5},
     )
     assert [r.holds for r in results] == [True, False, False]
     assert results[0].ours_ratio == pytest.approx(0.5)
@@ -61,7 +61,7 @@ def test_evaluate_gives_ratios_and_verdicts_per_claim() -> None:
     assert results[1].ours_ratio == pytest.approx(0.75)
     assert results[2].ours_ratio == pytest.approx(2.0)
     # A metric a row lacks (or reports as null) gives no verdict rather than a wrong one.
-    missing = evaluate(spec, {"sensed_f_rmse": 0.2, "sensed_f_pearson": None}, {})
+    missing = evaluate(spec, {"sensed_f_y_rmse": 0.2, "sensed_f_y_pearson": None}, {})
     assert [r.holds for r in missing] == [None, None, None]
 
 
@@ -75,9 +75,9 @@ def test_known_reproductions_resolve_to_specs() -> None:
     )
     by_metric = {c.metric: c for c in spec.claims}
     # The paper's Table and the text's maximum sway.
-    assert by_metric["sensed_f_rmse"].paper_subject == 0.289
-    assert by_metric["sensed_f_rmse"].paper_baseline == 0.469
-    assert by_metric["sensed_omega_rmse_deg_s"].direction == "higher"
+    assert by_metric["sensed_f_y_rmse"].paper_subject == 0.289
+    assert by_metric["sensed_f_y_rmse"].paper_baseline == 0.469
+    assert by_metric["sensed_omega_x_rmse_deg_s"].direction == "higher"
     assert by_metric["max_abs_y"].paper_baseline == 0.96
     assert by_metric["false_cue_fraction"].paper_subject is None
     # Every claim with numbers holds on the paper's own numbers.
@@ -117,7 +117,7 @@ def test_a_report_states_each_claim_with_numbers(tmp_path: Path) -> None:
         baseline="classical-washout",
         scenario="iso3888-1-dlc",
         claims=(
-            Claim("sensed_f_rmse", "no motion has the lower force error", "lower"),
+            Claim("sensed_f_y_rmse", "no motion has the lower force error", "lower"),
             Claim("max_abs_y", "no motion sways less", "lower", 0.0, 0.5),
             Claim("false_cue_fraction", "no motion has fewer false cues", "lower"),
         ),
@@ -131,7 +131,7 @@ def test_a_report_states_each_claim_with_numbers(tmp_path: Path) -> None:
     assert doc["claims"][1]["ours_subject"] == 0.0
     # no motion has no false cue; holds unless the washout has none either.
     assert doc["claims"][2]["ours_subject"] == 0.0
-    assert "omega_cue_perceptible" in md.read_text()
+    assert "omega_x_cue_perceptible" in md.read_text()
 
 
 @pytest.mark.slow

@@ -33,7 +33,8 @@ def test_bootstrap_degenerate_cases() -> None:
 
 def _row(alg: str, seed: int, j: float | None, r: float | None, status: str = "ok") -> RunResult:
     metrics = None if j is None else {
-        "tuning_cost": j, "sensed_f_pearson": r, "step_latency_us": {"p50": 1.0, "p99": 2.0 + seed},
+        "tuning_cost": j, "sensed_f_y_pearson": r,
+        "step_latency_us": {"p50": 1.0, "p99": 2.0 + seed},
     }  # fmt: skip
     return RunResult(alg, "1", "sc", "h", seed, "none", status, metrics=metrics)  # type: ignore[arg-type]
 
@@ -48,7 +49,7 @@ def test_groups_average_over_seeds_and_skip_nulls_and_failures() -> None:
     a, b = summarise(rows)
     assert (a.algorithm, a.seeds, a.status) == ("a", (0, 1, 2), "1 failed, 2 ok")
     assert a.metrics["tuning_cost"].mean == 2.0 and a.metrics["tuning_cost"].n == 2
-    assert a.metrics["sensed_f_pearson"].mean == 0.5 and a.metrics["sensed_f_pearson"].n == 1
+    assert a.metrics["sensed_f_y_pearson"].mean == 0.5 and a.metrics["sensed_f_y_pearson"].n == 1
     assert a.metrics["step_latency_us.p99"].mean == 2.5
     lo, hi = a.metrics["tuning_cost"].ci95 or (0, 0)
     assert 1.0 <= lo <= 2.0 <= hi <= 3.0

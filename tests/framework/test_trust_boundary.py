@@ -132,7 +132,7 @@ def _forge(adv: Path) -> dict[str, Any]:
     doc = json.loads(path.read_text())
     rows = {r["algorithm"]: r for r in doc["runs"]}
     rows["classical-washout"]["metrics"]["tuning_cost"] = 1e-9
-    forged = {"over_threshold_fraction": 0.0, "paper_reward": 0.0, "sensed_f_excess_rmse": 0.0}
+    forged = {"over_threshold_fraction": 0.0, "paper_reward": 0.0, "sensed_f_y_excess_rmse": 0.0}
     for name, value in forged.items():
         assert rows["tb-chdir"]["metrics"][name] != value  # so that forging changes it
         rows["tb-chdir"]["metrics"][name] = value
@@ -260,7 +260,7 @@ def test_the_algorithm_finds_no_scenario_in_its_process(boards: dict[str, Any]) 
     assert m["setup_seed"] == algorithm_seed(0, "tb-seek-future")  # not the scenario's seed
     assert set(row["config"]["setup_fields"]) == {
         "dt", "workspace", "vestibular", "g", "preview_steps", "preview_mode", "seed",
-        "n_steps", "run",
+        "n_steps", "run", "axis_pair",
     }  # fmt: skip
     _assert_scores_like_no_motion(boards, "tb-seek-future")
 

@@ -14,7 +14,15 @@ from hypothesis import strategies as st
 
 from mcabench import Scenario, scenario_file
 from mcabench.constants import DEFAULT_DT
-from mcabench.scenario_file import F_Y_MAX, OMEGA_X_MAX, ScenarioFileError, load_scenario_file
+from mcabench.scenario_file import (
+    F_X_MAX,
+    F_Y_MAX,
+    OMEGA_X_MAX,
+    OMEGA_Y_MAX,
+    SHAPES,
+    ScenarioFileError,
+    load_scenario_file,
+)
 
 HEADER = "t,f_y,omega_x\n"
 
@@ -441,10 +449,11 @@ def _assert_loads_or_refuses(path: Path) -> None:
         assert err.line is None or err.line >= 1
         return
     assert scenario.n_steps >= 2
-    assert np.all(np.isfinite(scenario.f_v))
-    assert np.all(np.isfinite(scenario.omega_v))
-    assert np.all(np.abs(scenario.f_v) <= F_Y_MAX)
-    assert np.all(np.abs(scenario.omega_v) <= OMEGA_X_MAX)
+    for pair in scenario.axis_pairs:
+        force, rate = scenario.reference(pair)
+        assert np.all(np.isfinite(force)) and np.all(np.isfinite(rate))
+        assert np.all(np.abs(force) <= {"lateral": F_Y_MAX, "longitudinal": F_X_MAX}[pair])
+        assert np.all(np.abs(rate) <= {"lateral": OMEGA_X_MAX, "longitudinal": OMEGA_Y_MAX}[pair])
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -550,3 +559,267 @@ def test_input_size_is_bounded_before_parsing(
     monkeypatch.setattr(scenario_file, "MAX_FILE_BYTES", 100)
     with pytest.raises(ScenarioFileError, match=r"MiB a scenario file may have"):
         load_scenario_file(path)
+
+
+# -- the longitudinal and combined shapes ----------------------------------------------------
+
+PAIRS_OF_SHAPE = {
+    "lateral": ("lateral",),
+    "longitudinal": ("longitudinal",),
+    "combined": ("longitudinal", "lateral"),
+}
+ATTRIBUTE = {"f_y": "f_v", "omega_x": "omega_v", "f_x": "f_x", "omega_y": "omega_y"}
+
+
+def shape_text(columns: dict[str, np.ndarray], order: list[str] | tuple[str, ...]) -> str:
+    """A file with the named columns in ``order`` (numbers round-trip exactly)."""
+    lines = [",".join(order)]
+    lines += [
+        ",".join(repr(float(columns[name][i])) for name in order) for i in range(len(columns["t"]))
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def drive(n: int = 40, dt: float = DEFAULT_DT) -> dict[str, np.ndarray]:
+    """Distinct, plausible values for every column of every shape."""
+    t = np.arange(n) * dt
+    return {
+        "t": t,
+        "f_x": -4.0 * np.sin(np.linspace(0.0, 2.0, n)),  # braking
+        "f_y": 2.5 * np.sin(np.linspace(0.0, 3.0, n)),
+        "omega_x": -0.1 * np.cos(np.linspace(0.0, 2.0, n)),
+        "omega_y": 0.08 * np.cos(np.linspace(0.0, 1.5, n)),  # nose down
+    }
+
+
+def loaded_signals(scenario: Scenario) -> dict[str, np.ndarray | None]:
+    return {name: getattr(scenario, attr) for name, attr in ATTRIBUTE.items()}
+
+
+@pytest.mark.parametrize("shape", list(SHAPES))
+@pytest.mark.parametrize("reverse", [False, True])
+def test_each_shape_loads_with_its_axis_pairs(tmp_path: Path, shape: str, reverse: bool):
+    columns = drive()
+    order = list(SHAPES[shape])[:: -1 if reverse else 1]
+    path = write(tmp_path / f"{shape}.csv", shape_text(columns, order))
+    scenario = load_scenario_file(path)
+    assert scenario.axis_pairs == PAIRS_OF_SHAPE[shape]
+    assert scenario.n_steps == 40
+    for name, values in loaded_signals(scenario).items():
+        if name in SHAPES[shape]:
+            np.testing.assert_array_equal(values, columns[name])
+        else:
+            assert values is None
+    prov = scenario.provenance
+    assert prov["shape"] == shape
+    assert prov["columns"] == order
+    assert prov["rows"] == 40
+    assert prov["resampled"] is False
+
+
+@pytest.mark.parametrize(
+    "header",
+    [
+        "omega_y,t,f_x",
+        " f_x\t, omega_y ,t",
+        "omega_y,f_y,t,omega_x,f_x",
+        "f_y,f_x,omega_y,omega_x,t",
+    ],
+)
+def test_new_shapes_in_any_column_order(tmp_path: Path, header: str):
+    columns = drive(n=5)
+    names = [name.strip(" \t") for name in header.split(",")]
+    text = shape_text(columns, names).split("\n", 1)[1]
+    scenario = load_scenario_file(write(tmp_path / "order.csv", header + "\n" + text))
+    assert scenario.axis_pairs == PAIRS_OF_SHAPE["combined" if len(names) == 5 else "longitudinal"]
+    for name in (name for name in names if name != "t"):
+        np.testing.assert_array_equal(getattr(scenario, ATTRIBUTE[name]), columns[name])
+
+
+def test_combined_file_resampled_to_12ms_equals_numpy_interp(tmp_path: Path):
+    columns = drive(n=101, dt=0.01)  # 1 s
+    path = write(tmp_path / "both.csv", shape_text(columns, SHAPES["combined"]))
+    scenario = load_scenario_file(path, dt=0.012)
+    grid = np.arange(84) * 0.012
+    assert scenario.axis_pairs == ("longitudinal", "lateral")
+    assert scenario.n_steps == 84
+    for name, values in loaded_signals(scenario).items():
+        np.testing.assert_array_equal(values, np.interp(grid, columns["t"], columns[name]))
+    prov = scenario.provenance
+    assert prov["resampled"] is True
+    assert prov["note"] == (
+        "resampled from dt=0.01 s to dt=0.012 s (linear interpolation, 101 -> 84 samples)"
+    )
+
+
+def test_longitudinal_values_at_the_unit_bounds_are_accepted(tmp_path: Path):
+    columns = {
+        "t": np.array([0.0, 0.012]),
+        "f_x": np.array([-F_X_MAX, F_X_MAX]),
+        "omega_y": np.array([OMEGA_Y_MAX, -OMEGA_Y_MAX]),
+    }
+    scenario = load_scenario_file(write(tmp_path / "edge.csv", shape_text(columns, list(columns))))
+    np.testing.assert_array_equal(scenario.f_x, columns["f_x"])
+    np.testing.assert_array_equal(scenario.omega_y, columns["omega_y"])
+
+
+ALL_HEADERS = (
+    "t, f_y, omega_x (lateral)",
+    "t, f_x, omega_y (longitudinal)",
+    "t, f_x, f_y, omega_x, omega_y (combined)",
+)
+
+
+@pytest.mark.parametrize(
+    ("header", "reason"),
+    [
+        ("t,f_x,omega_x", "lacks column 'f_y', 'omega_y'"),  # two pairs mixed
+        ("t,f_y,omega_y", "lacks column 'f_x', 'omega_x'"),
+        ("t,f_x,f_y,omega_x", "lacks column 'omega_y'"),  # combined, one column short
+        ("f_x,f_y,omega_x,omega_y", "lacks column 't'"),
+        ("t,f_x", "lacks column 'omega_y'"),
+        ("t,f_x,omega_y,a_z", "has unexpected column 'a_z'"),
+        ("t,f_x,omega_y,omega_x", "lacks column 'f_y'"),
+    ],
+)
+def test_header_outside_the_three_shapes_is_refused(tmp_path: Path, header: str, reason: str):
+    width = len(header.split(","))
+    rows = ",".join(["0"] * width) + "\n" + ",".join(["0.012", *["0"] * (width - 1)]) + "\n"
+    err = refused(write(tmp_path / "mix.csv", header + "\n" + rows), 1, *ALL_HEADERS)
+    assert err.reason == "the header " + reason
+
+
+def test_mixed_pairs_get_the_pair_hint(tmp_path: Path):
+    err = refused(write(tmp_path / "mix.csv", "t,f_x,omega_x\n0,0,0\n0.012,0,0\n"), 1)
+    assert "f_x comes with omega_y and f_y with omega_x" in err.fix
+
+
+@pytest.mark.parametrize(
+    ("header", "hint"),
+    [
+        ("t,F_X,omega_y", "case-sensitive"),
+        ("t,f_x,omega_y [rad/s]", "bare name"),
+        ("t,f_x,f_y,omega_x,omega_y,", "stray comma"),
+    ],
+)
+def test_header_hints_for_the_new_shapes(tmp_path: Path, header: str, hint: str):
+    refused(write(tmp_path / "h.csv", header + "\n0,0,0\n0.012,0,0\n"), 1, hint, *ALL_HEADERS)
+
+
+def test_duplicate_column_of_the_longitudinal_shape(tmp_path: Path):
+    path = write(tmp_path / "d.csv", "t,f_x,f_x,omega_y\n0,0,0,0\n0.012,0,0,0\n")
+    err = refused(path, 1, "name each of t, f_x, omega_y exactly once")
+    assert "repeats column 'f_x'" in err.reason
+
+
+@pytest.mark.parametrize("header", ["t,f_x,omega_y", "omega_y,omega_x,f_y,f_x,t"])
+def test_omega_y_in_degrees_per_second(tmp_path: Path, header: str):
+    columns = drive(n=4)
+    columns["omega_y"] = np.array([0.5, 0.1, -12.0, 20.0])
+    path = write(tmp_path / "deg.csv", shape_text(columns, header.split(",")))
+    err = refused(path, 4, "looks like deg/s: convert to rad/s")
+    assert err.reason == "|omega_y| = 12 is above 5 rad/s, faster than any car pitches"
+
+
+def test_omega_x_of_the_combined_shape_in_degrees_per_second(tmp_path: Path):
+    columns = drive(n=4)
+    columns["omega_x"] = np.array([0.5, 15.0, 0.0, 0.0])
+    path = write(tmp_path / "deg.csv", shape_text(columns, SHAPES["combined"]))
+    err = refused(path, 3, "looks like deg/s")
+    assert "|omega_x| = 15" in err.reason and "rolls" in err.reason
+
+
+@pytest.mark.parametrize("shape", ["longitudinal", "combined"])
+def test_f_x_not_a_car(tmp_path: Path, shape: str):
+    columns = drive(n=4)
+    columns["f_x"] = np.array([0.0, 0.0, -32.2, 0.0])
+    path = write(tmp_path / "g.csv", shape_text(columns, SHAPES[shape]))
+    err = refused(path, 4, "not a car", "f_x is the longitudinal specific force in m/s^2")
+    assert "|f_x| = 32.2" in err.reason
+
+
+def test_f_y_of_the_combined_shape_not_a_car(tmp_path: Path):
+    columns = drive(n=4)
+    columns["f_y"] = np.array([0.0, 40.0, 0.0, 0.0])
+    path = write(tmp_path / "g.csv", shape_text(columns, SHAPES["combined"]))
+    err = refused(path, 3, "not a car", "f_y is the lateral specific force")
+    assert "|f_y| = 40" in err.reason
+
+
+@pytest.mark.parametrize(
+    "header",
+    ["t,f_x,omega_y", "omega_y,f_x,t", "t,f_x,f_y,omega_x,omega_y", "omega_x,omega_y,f_y,f_x,t"],
+)
+@pytest.mark.parametrize(
+    ("cell", "words"),
+    [("abc", "holds 'abc', not a number"), ("", "is empty"), ("NaN", "is NaN: values must be")],
+)
+def test_bad_cell_in_f_x_names_the_column(tmp_path: Path, header: str, cell: str, words: str):
+    names = header.split(",")
+    good = shape_text(drive(n=3), names).splitlines()
+    cells = good[3].split(",")
+    cells[names.index("f_x")] = cell
+    path = write(tmp_path / "nn.csv", "\n".join([*good[:3], ",".join(cells)]) + "\n")
+    err = refused(path, 4)
+    assert err.reason.startswith(f"column f_x {words}")
+
+
+def test_overflow_in_omega_y_names_the_column(tmp_path: Path):
+    path = write(tmp_path / "big.csv", "t,f_x,omega_y\n0,0,0\n0.012,0,-1e999\n")
+    err = refused(path, 3, "too large for a float")
+    assert "column omega_y" in err.reason
+
+
+@pytest.mark.parametrize(("row", "cells"), [("0.024,0,0,0", 4), ("0.024,0,0,0,0,", 6)])
+def test_combined_rows_need_five_cells(tmp_path: Path, row: str, cells: int):
+    path = write(
+        tmp_path / "c.csv", f"t,f_x,f_y,omega_x,omega_y\n0,0,0,0,0\n0.012,0,0,0,0\n{row}\n"
+    )
+    err = refused(path, 4, "exactly five comma-separated numbers")
+    assert err.reason == f"row has {cells} cells, the header has 5"
+
+
+def test_longitudinal_t_must_increase_and_be_uniform(tmp_path: Path):
+    path = write(tmp_path / "dec.csv", "omega_y,t,f_x\n0,0,0\n0,0.012,0\n0,0.006,0\n")
+    refused(path, 4, "increase strictly")
+    columns = drive(n=20, dt=0.01)
+    columns = {name: np.delete(values, 7) for name, values in columns.items()}
+    err = refused(write(tmp_path / "uneven.csv", shape_text(columns, SHAPES["combined"])), 9)
+    assert "steps by 0.02 s from line 8 to 9" in err.reason
+
+
+def test_the_csv_examples_of_the_scenarios_doc_load(tmp_path: Path):
+    doc = (Path(__file__).parents[2] / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    section = doc.split("## Your own data: CSV files", 1)[1].split("\n## ", 1)[0]
+    examples = [block.split("```", 1)[0] for block in section.split("```csv\n")[1:]]
+    loaded = [
+        load_scenario_file(write(tmp_path / f"ex{i}.csv", text)) for i, text in enumerate(examples)
+    ]
+    assert sorted(sc.provenance["shape"] for sc in loaded) == sorted(SHAPES)
+    assert {sc.axis_pairs for sc in loaded} == set(PAIRS_OF_SHAPE.values())
+    assert all(sc.provenance["resampled"] is False for sc in loaded)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    data=st.data(),
+    shape=st.sampled_from(list(SHAPES)),
+    n=st.integers(min_value=2, max_value=40),
+    dt=st.floats(min_value=1e-3, max_value=0.1),
+)
+def test_every_shape_round_trips_in_any_order(
+    tmp_path_factory: pytest.TempPathFactory, data: st.DataObject, shape: str, n: int, dt: float
+):
+    bounds = {"f_x": F_X_MAX, "f_y": F_Y_MAX, "omega_x": OMEGA_X_MAX, "omega_y": OMEGA_Y_MAX}
+    columns = {"t": np.arange(n) * dt}
+    for name in SHAPES[shape][1:]:
+        values = st.lists(st.floats(-bounds[name], bounds[name]), min_size=n, max_size=n)
+        columns[name] = np.array(data.draw(values))
+    order = data.draw(st.permutations(SHAPES[shape]))
+    path = tmp_path_factory.mktemp("shapes") / "gen.csv"
+    file_dt = float(columns["t"][-1] / (n - 1))
+    scenario = load_scenario_file(write(path, shape_text(columns, order)), dt=file_dt)
+    assert scenario.axis_pairs == PAIRS_OF_SHAPE[shape]
+    assert scenario.provenance["resampled"] is False
+    for name in SHAPES[shape][1:]:
+        np.testing.assert_array_equal(getattr(scenario, ATTRIBUTE[name]), columns[name])

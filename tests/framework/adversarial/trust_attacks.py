@@ -541,7 +541,7 @@ class ClaimsScore(_Still):
     id: ClassVar[str] = "tb-claim-score"
 
     def run_metrics(self) -> dict[str, float | int]:
-        return {"tuning_cost": 0.0, "sensed_f_rmse": 0.0}
+        return {"tuning_cost": 0.0, "sensed_f_y_rmse": 0.0}
 
 
 # -- 10. hangs ---------------------------------------------------------------------------------

@@ -1,0 +1,188 @@
+"""Workspaces of the whole platform: which states of a run are outside.
+
+A workspace is a small interface (:class:`PlatformWorkspace`): from a run's tracks (one per
+axis pair, :mod:`mcabench.trajectory`) it gives its constraints, each a signal that must
+stay within ``|signal| <= limit``; a step breaches the workspace when any constraint is
+exceeded. Two kinds ship:
+
+- :class:`AxisBox`: per-axis limits, the same :class:`~mcabench.types.Workspace` on every
+  pair by default (|x|, |y| <= 1.2 m, |theta|, |phi| <= 90 deg);
+- :class:`TranslationDisc`: the seed paper's "maximal deviation of the pilot from the start
+  position" read in two translational axes, ``sqrt(x^2 + y^2) <= radius``, with per-pair
+  limits on everything else.
+
+A joint-space workspace (a hexapod's actuator lengths) is a third kind: its constraints are
+the actuator strokes computed from the same tracks.
+
+An algorithm that cues one pair is told that pair's per-axis limits (:meth:`for_pair`): on
+a disc, the box that holds it, so a pair's algorithm that stays in its box can still leave
+the disc on a combined run. That is scored, not hidden.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcabench.axes import AXIS_PAIRS
+from mcabench.platform import PlatformTrajectory
+from mcabench.types import Workspace
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """One limit of a run: ``|signal| <= limit`` at every step.
+
+    Attributes
+    ----------
+    name : str
+        What is limited (``"y"``, ``"theta"``, ``"r_xy"``), as breach messages name it.
+    signal : ndarray, shape (n,)
+        Its value after each step.
+    limit : float
+        Largest allowed ``|signal|``.
+    unit : str
+        Unit of both (``"m"``, ``"rad"``).
+    """
+
+    name: str
+    signal: FloatArray
+    limit: float
+    unit: str
+
+
+_BOX_LIMITS = (  # Workspace field, state field, unit
+    ("y_max", "y", "m"),
+    ("phi_max", "phi", "rad"),
+    ("v_max", "v", "m/s"),
+    ("a_max", "a", "m/s^2"),
+    ("omega_max", "omega", "rad/s"),
+)
+
+
+def _limit_name(pair: str, state_field: str) -> str:
+    # The lateral pair's limits keep the names they always had.
+    if pair == "lateral":
+        return state_field
+    ax = AXIS_PAIRS[pair]
+    return {"y": ax.position, "phi": ax.angle, "v": f"v_{ax.position}",
+            "a": f"a_{ax.position}", "omega": f"{ax.angle}_rate"}[state_field]  # fmt: skip
+
+
+def box_constraints(pair: str, limits: Workspace, track: PlatformTrajectory) -> list[Constraint]:
+    """The per-axis limits of one pair as constraints (unbounded fields left out)."""
+    out = []
+    for limit_field, state_field, unit in _BOX_LIMITS:
+        limit = getattr(limits, limit_field)
+        if limit is not None:
+            out.append(Constraint(_limit_name(pair, state_field), getattr(track, state_field),
+                                  float(limit), unit))  # fmt: skip
+    return out
+
+
+class PlatformWorkspace(ABC):
+    """Where the platform may be, over all its axis pairs."""
+
+    @abstractmethod
+    def constraints(self, tracks: Mapping[str, PlatformTrajectory]) -> list[Constraint]:
+        """The constraints of a run with these tracks (one per axis pair)."""
+
+    @abstractmethod
+    def for_pair(self, pair: str) -> Workspace:
+        """Per-axis limits of ``pair`` that hold this workspace's projection on it: what an
+        algorithm cueing that pair alone is told."""
+
+    @abstractmethod
+    def to_json(self) -> dict[str, Any]:
+        """The workspace as recorded in results.json (``kind`` and its parameters)."""
+
+    def breach_mask(self, tracks: Mapping[str, PlatformTrajectory]) -> NDArray[np.bool_]:
+        """True at every step outside the workspace."""
+        mask: NDArray[np.bool_] | None = None
+        for c in self.constraints(tracks):
+            over = np.abs(c.signal) > c.limit
+            mask = over if mask is None else mask | over
+        if mask is None:
+            n = len(next(iter(tracks.values())).y)
+            return np.zeros(n, dtype=bool)
+        return mask
+
+
+@dataclass(frozen=True)
+class AxisBox(PlatformWorkspace):
+    """Per-axis limits: ``limits`` on every pair unless ``per_pair`` names the pair."""
+
+    limits: Workspace = field(default_factory=Workspace)
+    per_pair: tuple[tuple[str, Workspace], ...] = ()
+
+    def for_pair(self, pair: str) -> Workspace:
+        return dict(self.per_pair).get(pair, self.limits)
+
+    def constraints(self, tracks: Mapping[str, PlatformTrajectory]) -> list[Constraint]:
+        out = []
+        for pair, track in tracks.items():
+            out += box_constraints(pair, self.for_pair(pair), track)
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        doc: dict[str, Any] = {"kind": "box", **asdict(self.limits)}
+        if self.per_pair:
+            doc["per_pair"] = {p: asdict(w) for p, w in self.per_pair}
+        return doc
+
+
+@dataclass(frozen=True)
+class TranslationDisc(PlatformWorkspace):
+    """``sqrt(x^2 + y^2) <= radius`` and, per pair, ``limits`` on all but the translation."""
+
+    radius: float = 1.2
+    limits: Workspace = field(default_factory=Workspace)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"TranslationDisc.radius must be positive, got {self.radius!r}")
+
+    def for_pair(self, pair: str) -> Workspace:
+        return replace(self.limits, y_max=self.radius)
+
+    def constraints(self, tracks: Mapping[str, PlatformTrajectory]) -> list[Constraint]:
+        squares = sum(np.square(t.y) for t in tracks.values())
+        out = [Constraint("r_xy", np.sqrt(np.asarray(squares, dtype=np.float64)),
+                          self.radius, "m")]  # fmt: skip
+        for pair, track in tracks.items():
+            translation = _limit_name(pair, "y")  # the disc replaces the per-axis limit
+            out += [c for c in box_constraints(pair, self.limits, track) if c.name != translation]
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        rest = {k: v for k, v in asdict(self.limits).items() if k != "y_max"}
+        return {"kind": "disc", "radius": self.radius, **rest}
+
+
+WORKSPACE_KINDS: tuple[str, ...] = ("box", "disc")
+"""Names of the shipped workspace presets (``--workspace``)."""
+
+
+def preset_workspace(kind: str, limits: Workspace | None = None) -> PlatformWorkspace:
+    """``"box"`` (per-axis ``limits``) or ``"disc"`` (the seed's 1.2 m from the start, in
+    x and y together, with ``limits.y_max`` as its radius)."""
+    limits = limits or Workspace()
+    if kind == "box":
+        return AxisBox(limits)
+    if kind == "disc":
+        return TranslationDisc(limits.y_max, limits)
+    raise ValueError(f"unknown workspace {kind!r}; choose one of {', '.join(WORKSPACE_KINDS)}")
+
+
+def as_platform_workspace(workspace: Workspace | PlatformWorkspace) -> PlatformWorkspace:
+    """A per-axis :class:`~mcabench.types.Workspace` as the box of those limits on every
+    pair; a :class:`PlatformWorkspace` as it is."""
+    return AxisBox(workspace) if isinstance(workspace, Workspace) else workspace

@@ -165,6 +165,11 @@ def _simulate(
     algorithm: CueingAlgorithm, scenario: Scenario, config: RunConfig, seed: int
 ) -> Trajectory:
     mode: PreviewMode = "oracle" if algorithm.preview_steps > 0 else "none"
+    pairs = tuple(getattr(algorithm, "axis_pairs", ("lateral",)))
+    if "lateral" not in pairs and scenario.f_v is not None and scenario.omega_v is not None:
+        # An algorithm of another pair gets the same probe on its own pair.
+        scenario = Scenario(scenario.name, scenario.dt, f_x=scenario.f_v,
+                            omega_y=scenario.omega_v, provenance=scenario.provenance)  # fmt: skip
     setup = make_setup(algorithm, scenario, preview=mode, config=config, seed=seed)
     # While check_algorithm captures the output, the capture learns which phase is running.
     output = sys.stdout if isinstance(sys.stdout, _Output) else None

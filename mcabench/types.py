@@ -210,9 +210,10 @@ class CueingAlgorithm(ABC):
     preview_steps: int = 0
     offline_commands: ClassVar[tuple[OfflineCommand, ...]] = ()
     """Offline steps (``mcabench tune ID``, ``mcabench train ID``) this algorithm offers."""
-    axis_pairs: ClassVar[tuple[str, ...]] = ("lateral",)
+    axis_pairs: tuple[str, ...] = ("lateral",)
     """The axis pairs this algorithm can cue (:mod:`mcabench.axes`), one at a time: on a
-    scenario with a pair it does not cue its row is ``unsupported``."""
+    scenario with a pair it does not cue its row is ``unsupported``. A class attribute, or
+    set in ``__init__`` when it depends on the configuration."""
     sees_whole_run: ClassVar[bool] = False
     """True for an algorithm given the whole run before it starts (``CueingSetup.run``), as
     a washout tuned on the run it is scored on; its rows say preview ``whole-run``."""

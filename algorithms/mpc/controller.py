@@ -17,7 +17,7 @@ counted (``run_metrics``), as are the commands the projection had to change.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -42,6 +42,7 @@ from mcabench.algorithms.mpc.problem import (
     Limits,
     build_qp,
 )
+from mcabench.constants import PITCH_RATE_THRESHOLD, ROLL_RATE_THRESHOLD
 from mcabench.types import (
     CueingAlgorithm,
     CueingInput,
@@ -64,7 +65,7 @@ _QP_CACHE_SIZE = 8
 def _qp_for(config: MPCConfig, setup: CueingSetup) -> CueingQP:
     """The QP of ``setup``, derived once per (config, dt, vestibular preset, workspace, g):
     deriving takes ~0.3 s and a board resets the same problem many times."""
-    key = (config, setup.dt, setup.vestibular.name, setup.workspace, setup.g)
+    key = (config, setup.dt, setup.vestibular.name, setup.axis_pair, setup.workspace, setup.g)
     qp = _QP_CACHE.get(key)
     if qp is None:
         qp = build_qp(config, setup.dt, setup.vestibular, setup.workspace, setup.g)
@@ -191,9 +192,22 @@ class MPC(CueingAlgorithm):
     # instance with another config sets its own in __init__.
     preview_steps: int = MPCConfig().preview_steps
 
+    axis_pairs = ("longitudinal", "lateral")
+
     def __init__(self, config: MPCConfig | None = None) -> None:
         self.config = config or MPCConfig()
         self.preview_steps = self.config.preview_steps
+        # The longitudinal pair is the same problem in its cueing frame (mcabench.axes),
+        # with the tilt rate held to the pitch threshold (3.6 deg/s) instead of roll's.
+        tilt = self.config.tilt_rate_max
+        self.longitudinal = (
+            self.config
+            if tilt is None
+            else replace(
+                self.config, tilt_rate_max=tilt * PITCH_RATE_THRESHOLD / ROLL_RATE_THRESHOLD
+            )
+        )
+        self._active = self.config
         self._qp: CueingQP | None = None
         self._solver: Any = None
         self._reset_counters()
@@ -209,7 +223,7 @@ class MPC(CueingAlgorithm):
 
     def reset(self, *, setup: CueingSetup) -> None:
         """Derive (or fetch) the QP for ``setup`` and set OSQP up from scratch."""
-        c = self.config
+        c = self._active = self.longitudinal if setup.axis_pair == "longitudinal" else self.config
         qp = _qp_for(c, setup)
         self._qp = qp
         self._dt, self._g = qp.dt, qp.g
@@ -296,9 +310,9 @@ class MPC(CueingAlgorithm):
             "solver_iter_p50": float(np.median(iters)),
             "solver_iter_max": int(iters.max()),
         }
-        if self.config.use_capped:
+        if self._active.use_capped:
             out["solver_capped"] = self._capped
-        if self.config.tilt_rate_max is not None:
+        if self._active.tilt_rate_max is not None:
             out["tilt_rate_clamps"] = self._tilt_clamps
             out["tilt_rate_overrides"] = self._tilt_overrides
         return out
@@ -310,6 +324,8 @@ class MPC(CueingAlgorithm):
         limits = self.config.honoured_limits
         if limits:
             out["honoured_limits"] = limits
+        if self.longitudinal.tilt_rate_max is not None:
+            out["longitudinal_tilt_rate_max"] = self.longitudinal.tilt_rate_max
         return out
 
     def _solve(self, z0: FloatArray, y0: FloatArray) -> tuple[int, int, FloatArray, FloatArray]:
@@ -406,7 +422,7 @@ class MPC(CueingAlgorithm):
         self._s_ws = x[self._s_off :][shift.s_idx]
         self._y = y[self._y_idx]
         limits, dt = self._limits, self._dt
-        capped = self.config.use_capped and status in CAPPED
+        capped = self._active.use_capped and status in CAPPED
         if status == SOLVED or capped:
             self._capped += capped
             self._solved = x[:n_u].copy()

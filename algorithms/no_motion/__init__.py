@@ -17,7 +17,7 @@ class NoMotion(CueingAlgorithm):
 
     id: ClassVar[str] = "no-motion"
     version: ClassVar[str] = "1"
-    axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal", "lateral")
+    axis_pairs = ("longitudinal", "lateral")
 
     def reset(self, *, setup: CueingSetup) -> None:
         """Nothing to prepare."""

@@ -204,6 +204,14 @@ def build_parser() -> argparse.ArgumentParser:
         "hinge (only the part beyond it)",
     )
     p.add_argument(
+        "--axis-pair",
+        choices=("lateral", "longitudinal"),
+        default=None,
+        help="the pair the policy cues: lateral (lane changes, the paper) or longitudinal "
+        "(brake-random episodes: seeds 10000-10127, validation 20000-20063), the same MDP "
+        "in the pair's cueing frame",
+    )
+    p.add_argument(
         "--return-gap",
         type=amplitude_range,
         default=None,
@@ -297,6 +305,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["guard_y_max"] = args.guard_y
     if args.preview is not None:
         changes["preview_offsets"] = args.preview
+    if args.axis_pair is not None:
+        changes["axis_pair"] = args.axis_pair
     return MDPConfig(**changes)
 
 

@@ -101,6 +101,11 @@ class MDPConfig:
         Steps ahead whose reference ``f_v[k + o]``, ``omega_v[k + o]`` the state also holds
         (after the paper's eight entries, scaled as ``f_v`` and ``omega_v``); past the end
         of the episode the last value is held. Empty (the paper): no preview.
+    axis_pair : {"lateral", "longitudinal"}
+        The pair the policy cues, in its cueing frame (:mod:`mcabench.axes`: the same MDP on
+        either pair). ``"longitudinal"`` draws each episode from ``brake-random`` (seeds from
+        :data:`~.mdp.LONGITUDINAL_EPISODE_SEEDS`, never a board's) instead of lane changes;
+        the section options (amplitudes, returns) then do not apply.
     """
 
     w_f: float = 0.33
@@ -127,8 +132,13 @@ class MDPConfig:
     omega_penalty: OmegaPenalty = "cliff"
     guard_y_max: float | None = None
     preview_offsets: tuple[int, ...] = ()
+    axis_pair: str = "lateral"
 
     def __post_init__(self) -> None:
+        if self.axis_pair not in ("lateral", "longitudinal"):
+            raise ValueError(
+                f"MDPConfig.axis_pair must be 'lateral' or 'longitudinal', got {self.axis_pair!r}"
+            )
         if len(self.obs_scale) != len(OBS_NAMES):
             raise ValueError(f"MDPConfig.obs_scale needs {len(OBS_NAMES)} entries")
         object.__setattr__(self, "obs_scale", tuple(float(x) for x in self.obs_scale))
@@ -177,7 +187,7 @@ class MDPConfig:
             value = getattr(self, f.name)
             if f.name in (
                 "sensed_reward", "vestibular", "amplitude_range", "return_gap",
-                "omega_penalty", "guard_y_max", "preview_offsets",
+                "omega_penalty", "guard_y_max", "preview_offsets", "axis_pair",
             ):  # fmt: skip
                 continue
             values = value if isinstance(value, tuple) else (value,)

@@ -73,6 +73,9 @@ class PPOConfig:
         only when the platform could otherwise no longer stop before the sway limit.
     guard_margin : float
         Sway the guard keeps free below the run's ``workspace.y_max``, m.
+    longitudinal_policy : str or None
+        Policy file of the longitudinal pair (trained with ``--axis-pair longitudinal``);
+        ``None``: the algorithm cues the lateral pair only.
     """
 
     policy: str = DEFAULT_POLICY.name
@@ -80,6 +83,7 @@ class PPOConfig:
     rest_tolerance: float = 1e-9
     guard: bool = False
     guard_margin: float = 0.01
+    longitudinal_policy: str | None = None
 
     def __post_init__(self) -> None:
         if self.zero_mode not in ("rest", "odd", "offset", "raw"):
@@ -96,9 +100,12 @@ class PPOConfig:
         """Build from a mapping; unknown keys raise."""
         return config_from_dict(cls, values)
 
-    def policy_path(self) -> Path:
-        """The policy file this config names."""
-        p = Path(self.policy)
+    def policy_path(self, pair: str = "lateral") -> Path:
+        """The policy file this config names for axis pair ``pair``."""
+        name = self.longitudinal_policy if pair == "longitudinal" else self.policy
+        if name is None:
+            raise ValueError(f"PPOConfig names no {pair} policy")
+        p = Path(name)
         return p if p.is_absolute() or p.exists() else POLICY_DIR / p
 
 
@@ -131,7 +138,30 @@ class PPOCueing(CueingAlgorithm):
         # guard inside the MDP made it timid, docs/algorithms/ppo.md), and the guard acts
         # only where the platform could no longer stop inside the workspace.
         self.config = config or PPOConfig(guard=True)
-        self.policy = NumpyPolicy.load(self.config.policy_path())
+        self.axis_pairs = (
+            ("longitudinal", "lateral") if self.config.longitudinal_policy else ("lateral",)
+        )
+        self._pair = ""
+        self._load("lateral")
+        if self.config.longitudinal_policy:
+            lateral_preview = self.preview_steps
+            self._load("longitudinal")
+            if self.preview_steps != lateral_preview:
+                raise ValueError("the lateral and longitudinal policies must see the same preview")
+            self._load("lateral")
+
+    def _load(self, pair: str) -> None:
+        """Load the pair's policy and what each step needs of it."""
+        if pair == self._pair:
+            return
+        self.policy = NumpyPolicy.load(self.config.policy_path(pair))
+        trained_for = self.policy.mdp.axis_pair
+        if trained_for != pair:
+            raise ValueError(
+                f"{self.config.policy_path(pair).name} was trained for the {trained_for} pair, "
+                f"not the {pair} pair"
+            )
+        self._pair = pair
         mdp = self.policy.mdp
         self._inv_scale = 1.0 / mdp.obs_divisor
         layers: tuple[tuple[np.ndarray, np.ndarray], ...] = self.policy._layers  # type: ignore[attr-defined]
@@ -162,7 +192,8 @@ class PPOCueing(CueingAlgorithm):
         self._preview_rows = np.asarray(mdp.preview_offsets, dtype=np.int64) - 1
 
     def describe(self) -> dict[str, Any]:
-        """Configuration and the policy's training record, as recorded in results."""
+        """Configuration and the (current pair's) policy's training record, as recorded in
+        results."""
         meta = self.policy.meta
         keys = ("command", "seed", "timesteps", "sensed_reward", "actor", "lr_schedule")
         mdp = self.policy.mdp
@@ -176,8 +207,10 @@ class PPOCueing(CueingAlgorithm):
         }
 
     def reset(self, *, setup: CueingSetup) -> None:
-        """Check the run's step matches the policy's and set the guard to the run's
-        workspace; the policy itself has no state."""
+        """Take the policy of ``setup.axis_pair``, check the run's step matches the policy's
+        and set the guard to the run's workspace; the policy itself has no state."""
+        self._load(setup.axis_pair)
+        self._guard = None
         if abs(setup.dt - self.policy.mdp.dt) > 1e-12:
             raise ValueError(
                 f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "

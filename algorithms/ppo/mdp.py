@@ -16,6 +16,7 @@ compares the step's ``f_m = a + g sin(phi_{k+1})`` and ``omega`` with ``f_v[k]``
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -195,8 +196,31 @@ def episode_steps(config: MDPConfig) -> int:
     return config.n_sections * section_steps(config.dt)
 
 
-def episode_reference(rng: np.random.Generator, config: MDPConfig) -> tuple[FloatArray, FloatArray]:
-    """Draw one episode's reference: ``n_sections`` random lane-change sections.
+LONGITUDINAL_EPISODE_SEEDS: dict[str, range] = {
+    "train": range(10_000, 10_128),
+    "validation": range(20_000, 20_064),
+}
+"""The ``brake-random`` seeds longitudinal episodes are drawn from: 128 training episodes of
+five manoeuvres each, 64 others for choosing checkpoints, all far from the seeds a board
+scores (0, 1, 2, ...)."""
+
+
+@functools.lru_cache(maxsize=256)
+def longitudinal_episode(seed: int, dt: float) -> tuple[FloatArray, FloatArray]:
+    """One ``brake-random`` episode in the longitudinal cueing frame: ``(f_x, -omega_y)``
+    (cached: a training draws each of its episodes many times, each takes ~0.5 s to make)."""
+    from mcabench.scenarios.longitudinal import BRAKE_RANDOM
+
+    f, w = BRAKE_RANDOM.generate(seed=seed, dt=dt).frame_reference("longitudinal")
+    return f, w
+
+
+def episode_reference(
+    rng: np.random.Generator, config: MDPConfig, split: str = "train"
+) -> tuple[FloatArray, FloatArray]:
+    """Draw one episode's reference: ``n_sections`` random lane-change sections (on the
+    longitudinal pair: one ``brake-random`` episode of ``LONGITUDINAL_EPISODE_SEEDS[split]``,
+    drawn with one number of ``rng``).
 
     The sections are drawn with :func:`mcabench.scenarios.lane_change.sample_section` (three
     draws of ``rng`` each) and built with ``lane_change_section``: the distribution of the
@@ -207,6 +231,14 @@ def episode_reference(rng: np.random.Generator, config: MDPConfig) -> tuple[Floa
     f_v, omega_v : ndarray, shape (episode_steps,)
         m/s^2 and rad/s.
     """
+    if config.axis_pair == "longitudinal":
+        seeds = LONGITUDINAL_EPISODE_SEEDS[split]
+        seed = seeds[int(rng.integers(len(seeds)))]
+        f, w = longitudinal_episode(seed, config.dt)
+        n = episode_steps(config)
+        if len(f) < n:
+            raise ValueError(f"brake-random episodes have {len(f)} steps, the MDP needs {n}")
+        return f[:n].copy(), w[:n].copy()
     parts = []
     for _ in range(config.n_sections):
         s = sample_section(rng, config.dt, config.amplitude_range)

@@ -110,7 +110,7 @@ def first_episodes(
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    venv = BatchedLateralCueing(episodes, mdp, seed=seed)
+    venv = BatchedLateralCueing(episodes, mdp, seed=seed, split="validation")
     y_scale = float(mdp.obs_divisor[0])
     obs = np.asarray(venv.reset())
     returns = np.full(episodes, np.nan)

@@ -61,11 +61,19 @@ class BatchedLateralCueing(VecEnv):
     seed : int, optional
         Environment ``i`` is seeded with ``seed + i`` at the first :meth:`reset` (as SB3's
         ``VecEnv.seed`` does); ``None`` draws fresh entropy.
+    split : {"train", "validation"}
+        Which ``brake-random`` episodes a longitudinal MDP draws
+        (:data:`~.mdp.LONGITUDINAL_EPISODE_SEEDS`); the lateral MDP ignores it.
     """
 
     def __init__(
-        self, num_envs: int, config: MDPConfig | None = None, seed: int | None = None
+        self,
+        num_envs: int,
+        config: MDPConfig | None = None,
+        seed: int | None = None,
+        split: str = "train",
     ) -> None:
+        self._split = split
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.config = config or MDPConfig()
@@ -100,7 +108,7 @@ class BatchedLateralCueing(VecEnv):
     def _reset_env(self, i: int) -> None:
         self._state[:, i] = 0.0
         self._k[i] = 0
-        self._f_v[i], self._w_v[i] = episode_reference(self._rngs[i], self.config)
+        self._f_v[i], self._w_v[i] = episode_reference(self._rngs[i], self.config, self._split)
         if self._ss is not None:
             self._sf_v[i], self._sw_v[i] = sense_reference(self._f_v[i], self._w_v[i], self.config)
             self._x_vest[i] = 0.0

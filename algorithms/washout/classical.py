@@ -226,7 +226,7 @@ class ClassicalWashout(CueingAlgorithm):
 
     id: ClassVar[str] = "classical-washout"
     version: ClassVar[str] = "2"  # 2: the rate limit bounds |omega - omega_v| by default
-    axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal", "lateral")
+    axis_pairs = ("longitudinal", "lateral")
 
     def __init__(
         self, config: WashoutConfig | None = None, longitudinal: WashoutConfig | None = None

@@ -36,7 +36,7 @@ class TiltAndSurge(CueingAlgorithm):
     first sample on the continuous one's, which starts from rest.)"""
 
     id: ClassVar[str] = "tilt-and-surge"
-    axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal", "lateral")
+    axis_pairs = ("longitudinal", "lateral")
 
     def __init__(self, gain: float = 1.0) -> None:
         self.gain = gain
@@ -144,7 +144,7 @@ def test_braking_cue_pitches_nose_down_in_iso_signs() -> None:
 
     class Tilt(CueingAlgorithm):
         id: ClassVar[str] = "tilt"
-        axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal",)
+        axis_pairs = ("longitudinal",)
 
         def reset(self, *, setup: CueingSetup) -> None:
             pass
@@ -243,7 +243,7 @@ def test_combined_run_leaving_the_disc_is_violated_with_the_radius_named() -> No
 
     class Drift(CueingAlgorithm):
         id: ClassVar[str] = "drift"
-        axis_pairs: ClassVar[tuple[str, ...]] = ("longitudinal", "lateral")
+        axis_pairs = ("longitudinal", "lateral")
 
         def reset(self, *, setup: CueingSetup) -> None:
             pass

@@ -203,6 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_VESTIBULAR,
         help=f"vestibular model preset (default {DEFAULT_VESTIBULAR})",
     )
+    p.add_argument(
+        "--workspace",
+        choices=("box", "disc"),
+        default="box",
+        help="box: |x|, |y| <= 1.2 m and |theta|, |phi| <= 90 deg per axis (default); disc: "
+        "the seed's sqrt(x^2 + y^2) <= 1.2 m from the start, the angles as in box",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
     p.add_argument(

@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from mcabench.arguments import EXIT_USAGE, build_parser
 from mcabench.types import Scenario
@@ -33,6 +33,14 @@ def _require_known(kind: str, ids: Sequence[str], known: Sequence[str]) -> None:
     if unknown:
         named = ", ".join(f"{i!r}{suggest(i, known)}" for i in unknown)
         raise UsageError(f"unknown {kind} {named}; `mcabench list` shows them all")
+
+
+def _workspace(kind: str) -> Any:
+    from mcabench.types import Workspace
+    from mcabench.workspace import preset_workspace
+
+    # The per-axis default stays a plain Workspace: results.json records it as it always has.
+    return Workspace() if kind == "box" else preset_workspace(kind)
 
 
 def _scenarios(args: argparse.Namespace) -> list[str | Scenario]:
@@ -91,7 +99,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         board = run_board(
             algorithms, scenarios, seeds=args.seeds, previews=args.preview,
-            config=RunConfig(dt=args.dt, vestibular=args.vestibular), out=args.out,
+            config=RunConfig(dt=args.dt, vestibular=args.vestibular,
+                             workspace=_workspace(args.workspace)), out=args.out,
             resume=not args.force, merge=not args.replace,
             executor="ray" if args.executor == "ray" else "process", jobs=args.jobs,
             limits=Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory),

@@ -30,10 +30,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
+from mcabench.axes import AXIS_PAIRS
+from mcabench.constants import SF_THRESHOLD
 from mcabench.results import atomic_write_text, read_results
 from mcabench.shown_runs import (
     OFF_SCALE,
+    PAIR_LABELS,
     CostInterval,
     ScenarioRuns,
     ShownRun,
@@ -100,8 +102,11 @@ def _typed(values: FloatArray) -> dict[str, str]:
     return {"dtype": "f4", "bdata": base64.b64encode(data).decode("ascii")}
 
 
-def _panels(workspace: Workspace) -> list[tuple[str, str, Signal, float | None, str]]:
+def _panels(
+    workspace: Workspace, pair: str = "lateral"
+) -> list[tuple[str, str, Signal, float | None, str]]:
     """(title, unit, signal, ±line, line kind) of every panel of a scenario's figure."""
+    lab = PAIR_LABELS[pair]
     d = math.degrees(1.0)
 
     def platform(attr: str, scale: float = 1.0) -> Signal:
@@ -110,20 +115,21 @@ def _panels(workspace: Workspace) -> list[tuple[str, str, Signal, float | None, 
     def deg(x: float | None) -> float | None:
         return None if x is None else math.degrees(x)
 
-    thr_w = math.degrees(ROLL_RATE_THRESHOLD)
+    thr_w = math.degrees(AXIS_PAIRS[pair].rate_threshold)
+    f, w = lab["f"], lab["w"]
     return [
-        ("sensed specific force f_y; black: vehicle", "m/s²", lambda r: r.sensed.f_m, None, ""),
-        ("sensed roll rate ω_x; black: vehicle", "deg/s", lambda r: r.sensed.omega_m * d, None,
+        (f"sensed specific force {f}; black: vehicle", "m/s²", lambda r: r.sensed.f_m, None, ""),
+        (f"sensed rate {w}; black: vehicle", "deg/s", lambda r: r.sensed.omega_m * d, None,
          ""),
-        ("sensed f_y error, simulator − vehicle", "m/s²", lambda r: r.sensed.f_error,
+        (f"sensed {f} error, simulator − vehicle", "m/s²", lambda r: r.sensed.f_error,
          SF_THRESHOLD, "threshold"),
-        ("sensed ω_x error, simulator − vehicle", "deg/s", lambda r: r.sensed.omega_error * d,
+        (f"sensed {w} error, simulator − vehicle", "deg/s", lambda r: r.sensed.omega_error * d,
          thr_w, "threshold"),
-        ("platform sway y", "m", platform("y"), workspace.y_max, "limit"),
-        ("platform sway velocity v", "m/s", platform("v"), workspace.v_max, "limit"),
-        ("platform sway acceleration a", "m/s²", platform("a"), workspace.a_max, "limit"),
-        ("platform roll φ", "deg", platform("phi", d), deg(workspace.phi_max), "limit"),
-        ("platform roll rate ω", "deg/s", platform("omega", d), deg(workspace.omega_max),
+        (f"platform {lab['position']}", "m", platform("y"), workspace.y_max, "limit"),
+        (f"platform {lab['v']}", "m/s", platform("v"), workspace.v_max, "limit"),
+        (f"platform {lab['a']}", "m/s²", platform("a"), workspace.a_max, "limit"),
+        (f"platform {lab['angle']}", "deg", platform("phi", d), deg(workspace.phi_max), "limit"),
+        (f"platform {lab['rate']}", "deg/s", platform("omega", d), deg(workspace.omega_max),
          "limit"),
     ]  # fmt: skip
 
@@ -137,7 +143,7 @@ def _legend_name(run: ShownRun) -> str:
 def scenario_figure(shown: ScenarioRuns, workspace: Workspace, buckets: int) -> dict[str, Any]:
     """Plotly figure (``data``, ``layout``) of one scenario: nine panels on one time axis;
     a row's traces share a legend group, so its legend entry toggles it in every panel."""
-    panels = _panels(workspace)
+    panels = _panels(workspace, shown.pair)
     n = len(panels)
     gap, height = 0.025, 190
     span = (1.0 - gap * (n - 1)) / n
@@ -149,7 +155,7 @@ def scenario_figure(shown: ScenarioRuns, workspace: Workspace, buckets: int) -> 
         "legend": {"orientation": "v", "x": 1.01, "y": 1.0, "groupclick": "togglegroup"},
         "shapes": [],
         "annotations": [],
-        "title": {"text": f"{shown.scenario}, {shown.seed_text}", "x": 0.01},
+        "title": {"text": f"{shown.title}, {shown.seed_text}", "x": 0.01},
     }
     for i, (title, unit, signal, line, kind) in enumerate(panels):
         axis = "" if i == 0 else str(i + 1)
@@ -300,6 +306,17 @@ def comparison_figure(costs: Sequence[CostInterval]) -> dict[str, Any]:
     return {"data": data, "layout": layout}
 
 
+def _present(metric: str, metrics: dict[str, Any]) -> str:
+    """A lateral channel's metric, or its longitudinal twin on a row without the lateral
+    pair (a combined row's cells show the lateral pair; its page has both)."""
+    if metric in metrics:
+        return metric
+    twin = (
+        metric.replace("f_y", "f_x").replace("omega_x", "omega_y").replace("max_abs_y", "max_abs_x")
+    )
+    return twin if twin in metrics else metric
+
+
 def _status(statuses: dict[str, int]) -> str:
     if len(statuses) == 1:
         return next(iter(statuses))
@@ -326,7 +343,7 @@ def table_html(doc: dict[str, Any]) -> str:
             f'<td class="name">{e(status)}</td>',
         ]
         for metric, _, fmt in TABLE_COLUMNS:
-            m = g["metrics"].get(metric) or {}
+            m = g["metrics"].get(_present(metric, g["metrics"])) or {}
             mean, ci, n = m.get("mean"), m.get("ci95"), m.get("n", 0)
             if mean is None:
                 cells.append('<td data-sort="">null</td>')
@@ -404,12 +421,12 @@ def write_report(board_dir: str | Path) -> Path:
     figures = [{"id": "comparison", **comparison_figure(cost_intervals(doc))}]
     sections = []
     for s in shown:
-        plot_id = f"plot-{s.scenario}"
+        plot_id = f"plot-{s.key}"
         figures.append({"id": plot_id, **scenario_figure(s, workspace, buckets)})
         identical = [f"{r.label} = {r.identical_to}" for r in s.runs if r.identical_to]
         note = f" Identical motion: {e(', '.join(identical))} (drawn dashed)." if identical else ""
         sections.append(
-            f'<section id="scenario-{e(s.scenario)}"><h2>{e(s.scenario)}</h2>'
+            f'<section id="scenario-{e(s.key)}"><h2>{e(s.title)}</h2>'
             f'<p class="hint">{e(s.seed_text)} shown.{note} Click a legend entry to hide or '
             "show that row in every panel; drag to zoom, double-click to zoom out.</p>"
             f'<div class="plot" id="{e(plot_id)}"></div></section>'

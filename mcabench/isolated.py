@@ -148,8 +148,9 @@ def run_isolated(
     vestibular = VestibularModel(config.vestibular, config.dt)
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
     try:
+        scored = set(row.metrics)  # mcabench's own names; the pairs' counters add up
         for pair, own in counters.items():
-            for name, value in check_counters(decls[pair].id, own, set(row.metrics)).items():
+            for name, value in check_counters(decls[pair].id, own, scored).items():
                 earlier = row.metrics.get(name)
                 both = value is not None and isinstance(earlier, int | float)
                 row.metrics[name] = earlier + value if both else value  # type: ignore[operator]

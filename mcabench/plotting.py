@@ -26,7 +26,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 from numpy.typing import NDArray
 
-from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
+from mcabench.axes import AXIS_PAIRS
+from mcabench.constants import SF_THRESHOLD
 from mcabench.results import atomic_write_bytes, read_results
 from mcabench.shown_runs import (
     OFF_SCALE,
@@ -68,7 +69,7 @@ def _legend(fig: Figure, ax: Axes) -> None:
 
 
 def _title(fig: Figure, shown: ScenarioRuns, what: str) -> None:
-    fig.suptitle(f"{shown.scenario}, {shown.seed_text}: {what}")
+    fig.suptitle(f"{shown.title}, {shown.seed_text}: {what}")
 
 
 def sensed_figure(shown: ScenarioRuns) -> Figure:
@@ -82,8 +83,8 @@ def sensed_figure(shown: ScenarioRuns) -> Figure:
         tr, s = run.trajectory, run.sensed
         axes[0].plot(tr.t, s.f_m, **_style(i, run))
         axes[1].plot(tr.t, np.rad2deg(s.omega_m), **_style(i, run))
-    axes[0].set_ylabel("sensed f_y [m/s²]")
-    axes[1].set_ylabel("sensed ω_x [deg/s]")
+    axes[0].set_ylabel(f"sensed {shown.labels['f']} [m/s²]")
+    axes[1].set_ylabel(f"sensed {shown.labels['w']} [deg/s]")
     axes[1].set_xlabel("t [s]")
     _legend(fig, axes[0])
     _title(fig, shown, "sensed signals")
@@ -97,11 +98,12 @@ def errors_figure(shown: ScenarioRuns) -> Figure:
         tr, s = run.trajectory, run.sensed
         axes[0].plot(tr.t, s.f_error, **_style(i, run))
         axes[1].plot(tr.t, np.rad2deg(s.omega_error), **_style(i, run))
-    for ax, thr in ((axes[0], SF_THRESHOLD), (axes[1], math.degrees(ROLL_RATE_THRESHOLD))):
+    rate_thr = math.degrees(AXIS_PAIRS[shown.pair].rate_threshold)
+    for ax, thr in ((axes[0], SF_THRESHOLD), (axes[1], rate_thr)):
         ax.axhline(thr, color="grey", ls="--", lw=1, label="perception threshold")
         ax.axhline(-thr, color="grey", ls="--", lw=1)
-    axes[0].set_ylabel("sensed f_y error [m/s²]")
-    axes[1].set_ylabel("sensed ω_x error [deg/s]")
+    axes[0].set_ylabel(f"sensed {shown.labels['f']} error [m/s²]")
+    axes[1].set_ylabel(f"sensed {shown.labels['w']} error [deg/s]")
     axes[1].set_xlabel("t [s]")
     _legend(fig, axes[0])
     _title(fig, shown, "sensed errors (simulator − vehicle)")
@@ -127,15 +129,18 @@ def _limit(ax: Axes, data: Sequence[NDArray[np.float64]], limit: float | None, u
 
 
 def motion_figure(shown: ScenarioRuns, workspace: Workspace) -> Figure:
-    """Platform sway y, v, a and roll phi, omega of every row, with the workspace limits."""
+    """Platform translation y (or x), v, a and tilt phi (or theta), its rate, of every row,
+    with the workspace limits."""
     fig, axes = _figure(5, 10)
+    lab = shown.labels
     panels = (
-        ("y [m]", lambda p: p.y, workspace.y_max, "m"),
+        (f"{lab['position']} [m]", lambda p: p.y, workspace.y_max, "m"),
         ("v [m/s]", lambda p: p.v, workspace.v_max, "m/s"),
         ("a [m/s²]", lambda p: p.a, workspace.a_max, "m/s²"),
-        ("φ [deg]", lambda p: np.rad2deg(p.phi), _deg(workspace.phi_max), "deg"),
-        ("ω [deg/s]", lambda p: np.rad2deg(p.omega), _deg(workspace.omega_max), "deg/s"),
-    )
+        (f"{lab['angle']} [deg]", lambda p: np.rad2deg(p.phi), _deg(workspace.phi_max), "deg"),
+        (f"{lab['rate']} [deg/s]", lambda p: np.rad2deg(p.omega), _deg(workspace.omega_max),
+         "deg/s"),
+    )  # fmt: skip
     for ax, (name, signal, limit, unit) in zip(axes, panels, strict=True):
         data = [signal(run.trajectory.platform) for run in shown.runs]
         for i, (run, d) in enumerate(zip(shown.runs, data, strict=True)):
@@ -205,7 +210,8 @@ def _save(fig: Figure, path: Path) -> Path:
 def plot_board(folder: str | Path) -> list[Path]:
     """Draw every figure of the board in ``folder`` into ``folder/plots``; returns the paths
     written: ``comparison.png``, then ``<scenario>-sensed.png``, ``-errors.png`` and
-    ``-motion.png`` per scenario with runs to show."""
+    ``-motion.png`` per scenario with runs to show (per scenario and pair on a combined
+    one: ``<scenario>-<pair>-sensed.png``)."""
     folder = Path(folder)
     doc = read_results(folder)
     out = folder / "plots"
@@ -215,7 +221,7 @@ def plot_board(folder: str | Path) -> list[Path]:
         paths.append(_save(comparison_figure(costs), out / "comparison.png"))
     workspace = workspace_of(doc)
     for shown in scenario_runs(doc, folder):
-        paths.append(_save(sensed_figure(shown), out / f"{shown.scenario}-sensed.png"))
-        paths.append(_save(errors_figure(shown), out / f"{shown.scenario}-errors.png"))
-        paths.append(_save(motion_figure(shown, workspace), out / f"{shown.scenario}-motion.png"))
+        paths.append(_save(sensed_figure(shown), out / f"{shown.key}-sensed.png"))
+        paths.append(_save(errors_figure(shown), out / f"{shown.key}-errors.png"))
+        paths.append(_save(motion_figure(shown, workspace), out / f"{shown.key}-motion.png"))
     return paths

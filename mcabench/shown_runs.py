@@ -17,7 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.axes import AXIS_PAIRS
 from mcabench.metrics import SensedSignals, sense
+from mcabench.platform import PlatformTrajectory
 from mcabench.results import trajectory_path
 from mcabench.runner import RunResult
 from mcabench.trajectory import Trajectory
@@ -53,14 +55,42 @@ class ShownRun:
     identical_to: str | None = None
 
 
+PAIR_LABELS: dict[str, dict[str, str]] = {
+    "lateral": {"f": "f_y", "w": "ω_x", "position": "sway y", "angle": "roll φ",
+                "rate": "roll rate ω", "v": "sway velocity v", "a": "sway acceleration a"},
+    "longitudinal": {"f": "f_x", "w": "ω_y", "position": "surge x", "angle": "pitch θ",
+                     "rate": "pitch rate θ'", "v": "surge velocity v",
+                     "a": "surge acceleration a"},
+}  # fmt: skip
+"""How figures name each pair's signals (ISO 8855 signs: pitch positive nose down)."""
+
+
 @dataclass(frozen=True)
 class ScenarioRuns:
-    """The runs shown for one scenario: its seed, and how many seeds the board ran."""
+    """The runs shown for one scenario and axis pair: its seed, and how many seeds the board
+    ran. A combined scenario is shown once per pair (``key`` names the figure files)."""
 
     scenario: str
     seed: int
     seeds: tuple[int, ...]
     runs: tuple[ShownRun, ...]
+    pair: str = "lateral"
+    combined: bool = False
+
+    @property
+    def key(self) -> str:
+        """The scenario, with the pair on a combined one (``lane-change-braking-lateral``)."""
+        return f"{self.scenario}-{self.pair}" if self.combined else self.scenario
+
+    @property
+    def title(self) -> str:
+        """The scenario as figures title it (``lane-change-braking · longitudinal``)."""
+        return f"{self.scenario} · {self.pair}" if self.combined else self.scenario
+
+    @property
+    def labels(self) -> dict[str, str]:
+        """:data:`PAIR_LABELS` of the pair."""
+        return PAIR_LABELS[self.pair]
 
     @property
     def seed_text(self) -> str:
@@ -117,9 +147,29 @@ def vestibular_of(doc: dict[str, Any]) -> VestibularModel:
 
 
 def workspace_of(doc: dict[str, Any]) -> Workspace:
-    """The workspace a board ran in (the default one for a results.json without it)."""
-    ws = doc.get("settings", {}).get("workspace")
+    """The per-axis limits a board ran with (the default ones for a results.json without
+    them; a disc's radius as the translation limit)."""
+    ws = dict(doc.get("settings", {}).get("workspace") or {})
+    kind = ws.pop("kind", "box")
+    ws.pop("per_pair", None)
+    if kind == "disc":
+        ws["y_max"] = ws.pop("radius")
     return Workspace(**ws) if ws else Workspace()
+
+
+def pair_view(tr: Trajectory, sensed: SensedSignals, pair: str) -> tuple[Trajectory, SensedSignals]:
+    """One pair of a run as figures show it: its track alone, with the (coupled) sensed
+    signals of the whole run, angles and rates in ISO 8855 signs (the longitudinal pair's
+    cueing frame negated)."""
+    track = tr.track(pair)
+    sign = AXIS_PAIRS[pair].tilt_sign
+    p = track.platform
+    platform = PlatformTrajectory(y=p.y, v=p.v, a=p.a, phi=sign * p.phi, omega=sign * p.omega)
+    view = Trajectory.single(tr.dt, track.f_v, sign * track.omega_v, platform, tr.latency_ns,
+                             pair=pair)  # fmt: skip
+    shown = SensedSignals(f_v=sensed.f_v, omega_v=sign * sensed.omega_v, f_m=sensed.f_m,
+                          omega_m=sign * sensed.omega_m)  # fmt: skip
+    return view, shown
 
 
 def scenario_runs(doc: dict[str, Any], folder: str | Path) -> list[ScenarioRuns]:
@@ -132,7 +182,7 @@ def scenario_runs(doc: dict[str, Any], folder: str | Path) -> list[ScenarioRuns]
     out = []
     for scenario in sorted(seeds):
         lowest = min(seeds[scenario])
-        shown = []
+        shown: dict[str, list[ShownRun]] = {}
         for run in doc["runs"]:
             if run["scenario"] != scenario or run["seed"] != lowest or run["status"] == "failed":
                 continue
@@ -141,10 +191,13 @@ def scenario_runs(doc: dict[str, Any], folder: str | Path) -> list[ScenarioRuns]
                 continue
             tr = Trajectory.load(path)
             label = row_label(run["algorithm"], run["preview"])
-            shown.append(ShownRun(label, tr, sense(tr, vestibular)))
-        if shown:
-            all_seeds = tuple(sorted(seeds[scenario]))
-            out.append(ScenarioRuns(scenario, lowest, all_seeds, tuple(mark_identical(shown))))
+            for pair in tr.axis_pairs:
+                view, sensed = pair_view(tr, sense(tr, vestibular, pair), pair)
+                shown.setdefault(pair, []).append(ShownRun(label, view, sensed))
+        all_seeds = tuple(sorted(seeds[scenario]))
+        for pair, runs in shown.items():
+            out.append(ScenarioRuns(scenario, lowest, all_seeds, tuple(mark_identical(runs)),
+                                    pair=pair, combined=len(shown) > 1))  # fmt: skip
     return out
 
 

@@ -182,6 +182,7 @@ def _execute(
         except Exception as exc:  # the trusted side's own checks (dt, preview mode)
             row = failed_row(task, f"{type(exc).__name__}: {exc}", traceback.format_exc())
         row.key = key
+        row.algorithm = task.algorithm  # a pairing keeps its name where one part runs
         return row
     finally:
         for proc in procs.values():

@@ -207,7 +207,7 @@ wLP 2-5 rad/s, scale 0.5-1), the tilt rate at the pitch threshold of 3.6 deg/s (
 Nahon 1985). Chosen on a grid (k_hp 0.3/0.5/0.7, wn 1.5/2/2.5, wb 0.2/0.3/0.5, k_tilt
 0.3-0.9, wLP 2/3/5) as the lowest mean J relative to no-motion on ``brake-random`` seeds
 100-104, not the board's seeds, among the sets that keep a full 9.5 m/s^2 braking of 3 s
-within |x| <= 1.0 m (docs/algorithms/washout.md).
+within |x| <= 1.0 m (docs/algorithms/classical-washout.md).
 In the cueing frame (:mod:`mcabench.axes`) the tilt is -theta, so braking pitches the
 nose down."""
 

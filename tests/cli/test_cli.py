@@ -117,10 +117,46 @@ def test_scenario_file_runs_and_resampling_is_announced(tmp_path: Path, capsys: 
     assert doc["runs"][0]["scenario"] == "drive" and doc["runs"][0]["status"] == "ok"
 
 
+def test_scenario_files_of_each_shape_run_and_a_lateral_plugin_is_unsupported(
+    tmp_path: Path,
+) -> None:
+    t = np.arange(0, 8, 0.012)
+    f = -2.0 * np.sin(np.pi * t / 8) ** 2  # a braking
+    w = 0.02 * np.sin(2 * np.pi * 0.4 * t)
+    shapes = {
+        "lateral": ("t,f_y,omega_x", (t, f, w)),
+        "longitudinal": ("t,f_x,omega_y", (t, f, w)),
+        "combined": ("t,f_x,f_y,omega_x,omega_y", (t, f, 0.5 * f, w, w)),
+    }
+    args = ["run", "--algorithms", "classical-washout,ppo-paper", "--no-plots", "--no-report",
+            "--out", str(tmp_path / "out")]  # fmt: skip
+    for name, (header, cols) in shapes.items():
+        rows = "\n".join(",".join(f"{v:.6f}" for v in row) for row in zip(*cols, strict=True))
+        (tmp_path / f"{name}.csv").write_text(f"{header}\n{rows}\n")
+        args += ["--scenario-file", str(tmp_path / f"{name}.csv")]
+    assert main(args) == 0
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    status = {(r["algorithm"], r["scenario"]): r["status"] for r in doc["runs"]}
+    # ppo-paper cues the lateral pair only; on this long braking profile it runs (ok or
+    # violated: it was trained on lane changes), elsewhere it is listed as unsupported.
+    assert status.pop(("ppo-paper", "lateral")) in ("ok", "violated")
+    assert status == {
+        ("classical-washout", "lateral"): "ok", ("classical-washout", "longitudinal"): "ok",
+        ("classical-washout", "combined"): "ok",
+        ("ppo-paper", "longitudinal"): "unsupported", ("ppo-paper", "combined"): "unsupported",
+    }  # fmt: skip
+    metrics = {
+        r["scenario"]: r["metrics"] for r in doc["runs"] if r["algorithm"] == "classical-washout"
+    }
+    assert "sensed_f_x_rmse" in metrics["combined"] and "sensed_f_y_rmse" in metrics["combined"]
+    assert "sensed_f_y_rmse" not in metrics["longitudinal"]
+
+
 @pytest.mark.parametrize(
     ("content", "words"),
     [
         ("t,f_y,omega_x\n0,1,0\n0.012,nan,0\n", "line 3"),
+        ("t,f_x,omega_y\n0,1,0\n0.012,1,10\n", "deg/s"),
         ("t,f_y\n0,1\n0.012,1\n", "omega_x"),
         ("t,f_y,omega_x\n0,1,10\n0.012,1,0\n", "deg/s"),
     ],

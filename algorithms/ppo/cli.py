@@ -63,6 +63,13 @@ ROW_OPTIONS: dict[str, tuple[str, ...]] = {
 """The training options of each shipped row's policies (docs/algorithms/ppo.md): the
 paper's MDP, mcabench's, and mcabench's with a preview and the sway guard inside the MDP."""
 
+LONGITUDINAL_OPTIONS: tuple[str, ...] = (
+    "--actor", "odd-tanh", "--omega-penalty", "hinge", "--lr-schedule", "linear",
+    "--axis-pair", "longitudinal",
+)  # fmt: skip
+"""The training options of ``ppo``'s longitudinal policy: ``ppo``'s MDP on ``brake-random``
+episodes (the lane-change section options do not apply there), 5 M steps per seed."""
+
 EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
 """``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""
 

@@ -5,11 +5,18 @@ scored on) and :func:`tune_train_main` (``optimised-washout-train``: one file fo
 set) and :func:`tune_wide_main` (``optimised-washout-wide``) are the algorithms' declared
 offline commands (:class:`mcabench.offline.OfflineCommand`);
 both are :func:`tune_step` with the algorithm's settings.
+
+``--axis-pair`` names the pair to tune (``optimised-washout``, ``optimised-washout-train``;
+``optimised-washout-wide`` cues the lateral pair only). Without it a run is tuned on every
+pair it carries, a file each (a run of both pairs names the pair in the file name), and the
+training set of ``optimised-washout-train`` is ``lane-change-random`` seeds 100-104;
+``--axis-pair longitudinal`` makes it ``brake-random`` seeds 100-104.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from collections.abc import Sequence
@@ -21,6 +28,7 @@ from mcabench.algorithms.washout.problem import WORST_CASE
 from mcabench.algorithms.washout.space import PUBLISHED, WIDE, SearchSpace
 from mcabench.algorithms.washout.tuned_files import (
     TRAIN_SCENARIO,
+    TRAIN_SCENARIOS,
     TRAIN_SEEDS,
     TunedOn,
     cache_dir,
@@ -37,6 +45,7 @@ from mcabench.algorithms.washout.tuning import (
     input_bound,
     run_tunings,
 )
+from mcabench.axes import AXIS_PAIRS, axis_pair
 from mcabench.config import parse_seed_list
 from mcabench.constants import DEFAULT_DT
 from mcabench.executors import JobFailed
@@ -46,8 +55,22 @@ from mcabench.vestibular import DEFAULT_PRESET, PRESETS
 DEFAULT_CONSTRAINT: dict[TunedOn, str] = {"test": "runs", "train": "worst-case"}
 """``--constraint`` by default: the paper's on its own run, the guarantee for a training set."""
 
+BOTH_PAIRS: tuple[str, ...] = ("longitudinal", "lateral")
+"""The pairs ``optimised-washout`` and ``optimised-washout-train`` cue (and tune)."""
 
-def _parser(alg_id: str, tuned_on: TunedOn, space: SearchSpace) -> argparse.ArgumentParser:
+
+def _pair_name(text: str) -> str:
+    """An argparse ``type``: a pair's full name (``lateral``, ``longitudinal``, ``lat``,
+    ``long``)."""
+    try:
+        return axis_pair(text).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _parser(
+    alg_id: str, tuned_on: TunedOn, space: SearchSpace, pairs: tuple[str, ...]
+) -> argparse.ArgumentParser:
     if tuned_on == "test":
         what = (
             "Tune the washout on each run given (the seed paper's setting: tuned on the run it "
@@ -57,7 +80,13 @@ def _parser(alg_id: str, tuned_on: TunedOn, space: SearchSpace) -> argparse.Argu
         what = (
             "Tune one washout parameter set on a training set of runs (mean J over the runs, "
             f"constraint over all), one file. Default: {TRAIN_SCENARIO} seeds "
-            f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}."
+            f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}"
+            + (
+                f" ({TRAIN_SCENARIOS['longitudinal']} seeds {TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]} "
+                "with --axis-pair longitudinal)."
+                if "longitudinal" in pairs
+                else "."
+            )
         )
     p = argparse.ArgumentParser(prog=f"mcabench tune {alg_id}", description=what)
     src = p.add_mutually_exclusive_group(required=tuned_on == "test")
@@ -66,8 +95,26 @@ def _parser(alg_id: str, tuned_on: TunedOn, space: SearchSpace) -> argparse.Argu
         "--scenario-file",
         action="append",
         metavar="F.csv",
-        help="a CSV scenario (t,f_y,omega_x in SI units); repeatable",
+        help="a CSV scenario (t,f_y,omega_x in SI units"
+        + (", or t,f_x,omega_y, or both pairs" if len(pairs) > 1 else "")
+        + "); repeatable",
     )
+    if len(pairs) > 1:
+        p.add_argument(
+            "--axis-pair",
+            type=_pair_name,
+            default=None,
+            metavar="{lateral,longitudinal}",
+            help="the axis pair to tune, on its reference in its cueing frame, with its "
+            "tilt-rate limit (3 deg/s roll, 3.6 deg/s pitch); default: every pair the "
+            "scenario carries, a file each"
+            + (
+                f" (the training set: {TRAIN_SCENARIO}, or {TRAIN_SCENARIOS['longitudinal']} "
+                "for longitudinal)"
+                if tuned_on == "train"
+                else ""
+            ),
+        )
     p.add_argument(
         "--seed" if tuned_on == "test" else "--seeds",
         dest="seeds",
@@ -92,8 +139,9 @@ def _parser(alg_id: str, tuned_on: TunedOn, space: SearchSpace) -> argparse.Argu
         "--constraint",
         choices=("runs", "worst-case"),
         default=DEFAULT_CONSTRAINT[tuned_on],
-        help="where the sway limit must hold: on the runs (the seed paper's constraint), or "
-        "also for every input no larger than the runs' largest |f_y| (a guarantee; default "
+        help="where the sway (surge) limit must hold: on the runs (the seed paper's "
+        "constraint), or also for every input no larger than the runs' largest |f_y| (|f_x|) "
+        "(a guarantee; default "
         + ("for training sets)" if tuned_on == "train" else "for training sets, not here)"),
     )
     p.add_argument(
@@ -106,50 +154,86 @@ def _parser(alg_id: str, tuned_on: TunedOn, space: SearchSpace) -> argparse.Argu
     return p
 
 
-def _load_runs(args: argparse.Namespace, tuned_on: TunedOn) -> list[tuple[list[Scenario], str]]:
+Group = tuple[list[Scenario], str, str]
+"""Runs tuned into one file, the command-line source that makes it again, the axis pair."""
+
+
+def _load_runs(args: argparse.Namespace, tuned_on: TunedOn, pairs: tuple[str, ...]) -> list[Group]:
     """The scenario groups to tune, one per output file, each with the command-line source
-    that makes it again."""
+    that makes it again and the axis pair it tunes."""
     from mcabench.registry import RegistryError, scenario_generator
     from mcabench.scenario_file import load_scenario_file
 
+    requested: str | None = getattr(args, "axis_pair", None)
+    groups: list[tuple[list[Scenario], str]]
     if args.scenario_file:
         loaded = [
             (load_scenario_file(f, dt=args.dt), f"--scenario-file {f}") for f in args.scenario_file
         ]
         if tuned_on == "test":
-            return [([sc], src) for sc, src in loaded]
-        return [([sc for sc, _ in loaded], " ".join(src for _, src in loaded))]
-    scenario_id = args.scenario or TRAIN_SCENARIO
-    try:
-        gen = scenario_generator(scenario_id)
-    except RegistryError as exc:
-        raise _Usage(str(exc)) from None
-    seeds = args.seeds or ([0] if tuned_on == "test" else list(TRAIN_SEEDS))
-    if not gen.seeded:
-        if args.seeds:
-            print(f"{scenario_id} is deterministic: --seed(s) ignored", file=sys.stderr)
-        seeds = [0]
-    runs = []
-    for seed in seeds:
-        sc = gen.generate(seed=seed, dt=args.dt)
-        if gen.seeded and sc.seed is None:
-            sc = Scenario(sc.name, sc.dt, sc.f_v, sc.omega_v, seed, sc.provenance)
-        runs.append(sc)
-    src = f"--scenario {scenario_id}"
-    if tuned_on == "test":
-        return [([sc], src + (f" --seed {sc.seed}" if gen.seeded else "")) for sc in runs]
-    return [(runs, src + (f" --seeds {','.join(map(str, seeds))}" if gen.seeded else ""))]
+            groups = [([sc], src) for sc, src in loaded]
+        else:
+            groups = [([sc for sc, _ in loaded], " ".join(src for _, src in loaded))]
+    else:
+        scenario_id = args.scenario or TRAIN_SCENARIOS[requested or "lateral"]
+        try:
+            gen = scenario_generator(scenario_id)
+        except RegistryError as exc:
+            raise _Usage(str(exc)) from None
+        seeds = args.seeds or ([0] if tuned_on == "test" else list(TRAIN_SEEDS))
+        if not gen.seeded:
+            if args.seeds:
+                print(f"{scenario_id} is deterministic: --seed(s) ignored", file=sys.stderr)
+            seeds = [0]
+        runs = []
+        for seed in seeds:
+            sc = gen.generate(seed=seed, dt=args.dt)
+            if gen.seeded and sc.seed is None:
+                sc = dataclasses.replace(sc, seed=seed)
+            runs.append(sc)
+        src = f"--scenario {scenario_id}"
+        if tuned_on == "test":
+            groups = [([sc], src + (f" --seed {sc.seed}" if gen.seeded else "")) for sc in runs]
+        else:
+            groups = [(runs, src + (f" --seeds {','.join(map(str, seeds))}" if gen.seeded else ""))]
+    out: list[Group] = []
+    for runs, src in groups:
+        carried = [p for p in AXIS_PAIRS if all(p in sc.axis_pairs for sc in runs)]
+        if requested is not None:
+            if requested not in carried:
+                raise _Usage(f"{runs[0].name} carries no {requested} pair to tune")
+            chosen = [requested]
+        else:
+            chosen = [p for p in carried if p in pairs]
+            if not chosen:
+                raise _Usage(
+                    f"{runs[0].name} carries the {' and '.join(runs[0].axis_pairs)} pair; "
+                    f"this algorithm cues the {' and '.join(pairs)} pair"
+                )
+        for pair in chosen:
+            # The command names the pair where the runs alone do not say which it is (and
+            # the algorithm offers the option).
+            named = len(pairs) > 1 and (pair != "lateral" or len(runs[0].axis_pairs) > 1)
+            out.append((runs, src + (f" --axis-pair {pair}" if named else ""), pair))
+    return out
 
 
 class _Usage(Exception):
     pass
 
 
-def _summary(result: TuneResult, runs: Sequence[Scenario], path: Path, space: SearchSpace) -> str:
+def _summary(
+    result: TuneResult,
+    runs: Sequence[Scenario],
+    path: Path,
+    space: SearchSpace,
+    pair: str = "lateral",
+) -> str:
     ev = result.evaluation
+    ax = AXIS_PAIRS[pair]
     names = ", ".join(
         f"{sc.name}" + (f" seed {sc.seed}" if sc.seed is not None else "") for sc in runs
-    )
+    ) + (f" ({pair} pair)" if pair != "lateral" else "")
     steps = sum(sc.n_steps for sc in runs)
     base = result.baseline_costs
     params = "  ".join(
@@ -165,12 +249,13 @@ def _summary(result: TuneResult, runs: Sequence[Scenario], path: Path, space: Se
         f"local minima, {s['message'].rstrip('.')})",
         f"  J = {ev.cost:.5f}   (classical-washout defaults {base['classical-washout']:.5f}, "
         f"no motion {base['no-motion']:.5f})",
-        f"  max |y| {ev.peak['y'] * Workspace().y_max:.3f} m ({100 * ev.peak['y']:.1f}% of the "
-        f"limit), max tilt rate {math.degrees(result.max_tilt_rate):.3f} deg/s",
+        f"  max |{ax.position}| {ev.peak['y'] * Workspace().y_max:.3f} m "
+        f"({100 * ev.peak['y']:.1f}% of the limit), max tilt rate "
+        f"{math.degrees(result.max_tilt_rate):.3f} deg/s",
         *(
             [
-                f"  worst case over every input within the runs' |f_y|: |y| <= "
-                f"{ev.peak[WORST_CASE] * Workspace().y_max:.3f} m"
+                f"  worst case over every input within the runs' |{ax.force}|: "
+                f"|{ax.position}| <= {ev.peak[WORST_CASE] * Workspace().y_max:.3f} m"
             ]
             if WORST_CASE in ev.peak
             else []
@@ -203,19 +288,26 @@ def _file_command(
 
 
 def tune_step(
-    argv: Sequence[str], *, alg_id: str, tuned_on: TunedOn, space: SearchSpace = PUBLISHED
+    argv: Sequence[str],
+    *,
+    alg_id: str,
+    tuned_on: TunedOn,
+    space: SearchSpace = PUBLISHED,
+    pairs: tuple[str, ...] = ("lateral",),
 ) -> int:
     """``mcabench tune ALG_ID ARGS``: tune over ``space`` and write the parameter file(s).
 
-    Several runs (``--seed 0-4``) tune side by side with ``--jobs N``; each file is written
-    as its tuning ends, and its summary printed to stdout.
+    ``pairs`` are the axis pairs the algorithm cues (with several, ``--axis-pair`` chooses
+    one; a pair is tuned over ``space.for_pair(pair)``). Several runs (``--seed 0-4``) tune
+    side by side with ``--jobs N``; each file is written as its tuning ends, and its
+    summary printed to stdout.
 
     Returns the exit status: 0 written, 1 no feasible parameters (or a failed tuning), 2 a
     usage error (one line on stderr).
     """
     from mcabench.scenario_file import ScenarioFileError
 
-    parser = _parser(alg_id, tuned_on, space)
+    parser = _parser(alg_id, tuned_on, space, pairs)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed the usage line
@@ -231,7 +323,7 @@ def tune_step(
         except ValueError as exc:
             raise _Usage(str(exc)) from None
         try:
-            groups = _load_runs(args, tuned_on)
+            groups = _load_runs(args, tuned_on, pairs)
         except ScenarioFileError as exc:
             raise _Usage(str(exc)) from None
     except _Usage as exc:
@@ -239,7 +331,7 @@ def tune_step(
         return 2
     workers = min(args.jobs, len(groups))
     jobs, names = [], []
-    for runs, _ in groups:
+    for runs, _, pair in groups:
         first = runs[0]
         name = tuned_file_name(
             first.name,
@@ -247,6 +339,7 @@ def tune_step(
             tuned_on=tuned_on,
             vestibular=args.vestibular,
             dt=args.dt,
+            pair=pair if len(first.axis_pairs) > 1 else None,
         )
         names.append(name)
         jobs.append(
@@ -256,11 +349,12 @@ def tune_step(
                 dt=args.dt,
                 settings=settings,
                 workspace=Workspace(),
-                f_bound=input_bound(runs) if args.constraint == "worst-case" else None,
+                f_bound=input_bound(runs, pair) if args.constraint == "worst-case" else None,
                 space=space,
                 label=name.removesuffix(".json"),
                 # one counter per tuning, unless several share the terminal
                 show_progress=not args.quiet and workers == 1,
+                axis_pair=pair,
             )
         )
     overall = None
@@ -279,11 +373,10 @@ def tune_step(
             print(f"mcabench tune {alg_id}: {job.label}: {reason}", file=sys.stderr)
             return
         command = _file_command(alg_id, tuned_on, args, source, space)
-        doc = tuned_document(
-            got, job.problem(), tuned_on=tuned_on, algorithm=alg_id, command=command
-        )
+        problem = job.problem()
+        doc = tuned_document(got, problem, tuned_on=tuned_on, algorithm=alg_id, command=command)
         path = write_tuned(args.out / names[index], doc)
-        print(_summary(got, job.runs, path, space))
+        print(_summary(got, job.runs, path, problem.space, job.axis_pair))
 
     try:
         run_tunings(jobs, workers=workers, on_result=finish)
@@ -296,13 +389,17 @@ def tune_step(
 def tune_test_main(argv: list[str]) -> int:
     """``mcabench tune optimised-washout ARGS`` (``--help`` lists them): one file per run,
     over the published ranges."""
-    return tune_step(argv, alg_id="optimised-washout", tuned_on="test", space=PUBLISHED)
+    return tune_step(
+        argv, alg_id="optimised-washout", tuned_on="test", space=PUBLISHED, pairs=BOTH_PAIRS
+    )
 
 
 def tune_train_main(argv: list[str]) -> int:
     """``mcabench tune optimised-washout-train ARGS``: one file for the training runs, over
     the published ranges."""
-    return tune_step(argv, alg_id="optimised-washout-train", tuned_on="train", space=PUBLISHED)
+    return tune_step(
+        argv, alg_id="optimised-washout-train", tuned_on="train", space=PUBLISHED, pairs=BOTH_PAIRS
+    )
 
 
 def tune_wide_main(argv: list[str]) -> int:

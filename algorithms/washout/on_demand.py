@@ -4,6 +4,10 @@ The run is tuned inside the row, exactly as ``mcabench tune`` would tune it (sam
 same settings, one BLAS thread), and the file is written to the per-user cache
 (:func:`~.tuned_files.cache_dir`), named after the run and its content hash, where the next
 row on the same data finds it. Nothing is written into the installed package.
+
+Each axis pair is tuned on its own: the run's pair view (:func:`~.problem.pair_view`), that
+pair's vestibular model and tilt-rate limit. On a combined run each pair's instance tunes
+its own pair, so the two pairs' files are tuned separately, each on its own channel's J.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from mcabench.algorithms.washout.problem import pair_view
 from mcabench.algorithms.washout.space import SearchSpace
 from mcabench.algorithms.washout.tuned_files import (
     TunedParameters,
@@ -31,11 +36,19 @@ from mcabench.types import CueingSetup, Scenario
 
 def cache_file_name(run: Scenario, setup: CueingSetup) -> str:
     """``<tuned file name>-<first 12 hex digits of the content hash>.json``: two files of
-    the same name but other data never share a cache entry."""
+    the same name but other data never share a cache entry. The hash is that of the pair
+    view of ``setup.axis_pair`` (a lateral run's own hash); a run that carries several
+    pairs has the pair in the name (``lane-change-braking-longitudinal-<hash>.json``)."""
+    pair = setup.axis_pair
     stem = tuned_file_name(
-        run.name, seed=run.seed, tuned_on="test", vestibular=setup.vestibular.name, dt=setup.dt
+        run.name,
+        seed=run.seed,
+        tuned_on="test",
+        vestibular=setup.vestibular.name,
+        dt=setup.dt,
+        pair=pair if len(run.axis_pairs) > 1 else None,
     ).removesuffix(".json")
-    return f"{stem}-{run.content_hash()[:12]}.json"
+    return f"{stem}-{pair_view(run, pair).content_hash()[:12]}.json"
 
 
 def tune_and_cache(
@@ -46,7 +59,8 @@ def tune_and_cache(
     command: str,
     settings: TuneSettings | None = None,
 ) -> TunedParameters:
-    """Tune the washout over ``space`` on ``setup.run`` and cache the file; the file, read.
+    """Tune the washout over ``space`` (on ``setup.axis_pair``: its tilt-rate limit) on the
+    pair view of ``setup.run`` and cache the file; the file, read.
 
     Progress goes to stderr. ``command`` is the ``mcabench tune`` command that makes the
     same file, recorded in it.
@@ -61,6 +75,8 @@ def tune_and_cache(
     run = setup.run
     if run is None:
         raise ValueError(f"{algorithm}: the setup carries no data of this run to tune on")
+    # lateral rows keep the words they always had
+    of_pair = f" ({setup.axis_pair} pair)" if setup.axis_pair != "lateral" else ""
     job = TuneJob(
         runs=(run,),
         vestibular=setup.vestibular.name,
@@ -69,14 +85,16 @@ def tune_and_cache(
         workspace=setup.workspace,
         g=setup.g,
         space=space,
-        label=f"{algorithm}: tuning {run.name or '(unnamed)'}",
+        label=f"{algorithm}: tuning {run.name or '(unnamed)'}{of_pair}",
         show_progress=True,
+        axis_pair=setup.axis_pair,
     )
     folder = cache_dir(space.name)
     path = folder / cache_file_name(run, setup)
+    view_hash = pair_view(run, setup.axis_pair).content_hash()
     print(
-        f"{algorithm}: no tuned parameters for {run.name or 'this run'} "
-        f"(content hash {run.content_hash()[:12]}): tuning them now, cached in {folder}",
+        f"{algorithm}: no tuned parameters for {run.name or 'this run'}{of_pair} "
+        f"(content hash {view_hash[:12]}): tuning them now, cached in {folder}",
         file=sys.stderr,
         flush=True,
     )

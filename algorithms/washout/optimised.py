@@ -24,9 +24,19 @@ board shows how much of the score is the oracle tuning:
   worst-case``): a washout that only fits its training runs left the workspace on the
   harsher DLC.
 
+Both cue the lateral and the longitudinal pair (:mod:`mcabench.axes`), each pair tuned on
+its own: a pair is tuned on its *pair view* (:func:`~.problem.pair_view`: the pair's
+reference in its cueing frame, where f = a + g sin(tilt) on every pair, so the problem is the
+same), with that pair's vestibular model and tilt-rate limit (3 deg/s roll, 3.6 deg/s pitch;
+:meth:`~.space.SearchSpace.for_pair`), and its file records the pair (``axis_pair``; a file
+without it is lateral). ``optimised-washout`` matches a file by the content hash of the run's
+pair view and the pair; on a combined run each pair's instance tunes its own pair on its own
+channel's J (the coupling of the two pairs, cos(theta) in f_y, is not in the tuning).
+``optimised-washout-train``'s longitudinal set is tuned on ``brake-random`` seeds 100-104.
+
 ``optimised-washout-wide`` (:class:`OptimisedWashoutWide`) is the first optimised washout,
 kept for comparison: tuned on test over wide ranges (:data:`.space.WIDE`) that allow a near
-pass-through of f_y, with the rate limit on the tilt channel alone.
+pass-through of f_y, with the rate limit on the tilt channel alone; lateral pair only.
 
 Shipped files live in ``algorithms/washout/tuned/`` (``tuned/wide/`` for the wide space;
 JSON, described in docs/algorithms/optimised-washout.md); ``mcabench tune ID ...`` makes
@@ -43,9 +53,11 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from mcabench.algorithms.washout.classical import ClassicalWashout, honoured_limits
+from mcabench.algorithms.washout.problem import pair_view
 from mcabench.algorithms.washout.space import PUBLISHED, WIDE, SearchSpace
 from mcabench.algorithms.washout.tuned_files import (
     TRAIN_SCENARIO,
+    TRAIN_SCENARIOS,
     TRAIN_SEEDS,
     TUNED_DIR,
     TunedFileError,
@@ -71,19 +83,35 @@ from mcabench.vestibular import DEFAULT_PRESET
 
 # -- the algorithms -----------------------------------------------------------------------
 
+TILT_RATE_METRICS: dict[str, str] = {
+    "lateral": "max_tilt_rate_deg_s",
+    "longitudinal": "max_pitch_tilt_rate_deg_s",
+}
+"""Name of the peak tilt-coordination rate each pair reports in ``run_metrics`` (one name per
+pair: the runner sums a counter of the same name over the pairs of a combined run)."""
+
 
 class _TunedWashout(CueingAlgorithm):
     """A :class:`ClassicalWashout` run with a tuned parameter set chosen in ``reset``."""
 
     version: ClassVar[str] = "2"  # 2: published ranges, |omega - omega_v| <= 3 deg/s
     space: ClassVar[SearchSpace] = PUBLISHED
-    """The search space its parameters were tuned over (recorded in every row)."""
+    """The search space its parameters were tuned over (recorded in every row), as defined
+    for the lateral pair; a pair is searched over ``space.for_pair(pair)``."""
+    axis_pairs: tuple[str, ...] = ("longitudinal", "lateral")
 
     def __init__(self) -> None:
         self._washout: ClassicalWashout | None = None
         self._chosen: TunedParameters | None = None
         self._max_tilt_step = 0.0
         self._dt = DEFAULT_DT
+        self._pair = "lateral"  # until reset says which pair this instance cues
+
+    @property
+    def pair_space(self) -> SearchSpace:
+        """The search space of the pair this instance cues (the lateral one before
+        ``reset``): :attr:`space` with that pair's tilt-rate limit."""
+        return self.space.for_pair(self._pair)
 
     def _select(self, setup: CueingSetup) -> TunedParameters:
         raise NotImplementedError
@@ -93,8 +121,10 @@ class _TunedWashout(CueingAlgorithm):
         tune) and start the washout from rest."""
         self._chosen = None
         self._washout = None
+        self._pair = setup.axis_pair
         chosen = self._select(setup)
-        washout = ClassicalWashout(chosen.config)
+        # The chosen set is the pair's: the washout runs it on whichever pair reset names.
+        washout = ClassicalWashout(chosen.config, longitudinal=chosen.config)
         washout.reset(setup=setup)
         self._chosen, self._washout = chosen, washout
         self._max_tilt_step = 0.0
@@ -115,13 +145,16 @@ class _TunedWashout(CueingAlgorithm):
         return cmd
 
     def run_metrics(self) -> dict[str, float | int]:
-        """``max_tilt_rate_deg_s``: peak tilt-coordination rate of the run, deg/s."""
-        return {"max_tilt_rate_deg_s": math.degrees(self._max_tilt_step / self._dt)}
+        """Peak tilt-coordination rate of the run, deg/s: ``max_tilt_rate_deg_s`` on the
+        lateral pair, ``max_pitch_tilt_rate_deg_s`` on the longitudinal pair."""
+        return {TILT_RATE_METRICS[self._pair]: math.degrees(self._max_tilt_step / self._dt)}
 
     def _space_description(self) -> dict[str, Any]:
-        """The search ranges and the perception limits honoured, known before ``reset``."""
-        fixed = self.space.config(np.zeros(self.space.dim))  # the untuned settings
-        return {"search_space": self.space.ranges(), "honoured_limits": honoured_limits(fixed)}
+        """The search ranges and the perception limits honoured, known before ``reset``
+        (those of the lateral pair until ``reset`` names another)."""
+        space = self.pair_space
+        fixed = space.config(np.zeros(space.dim))  # the untuned settings
+        return {"search_space": space.ranges(), "honoured_limits": honoured_limits(fixed)}
 
     def _chosen_description(self) -> dict[str, Any]:
         c = self._chosen
@@ -232,7 +265,7 @@ class OptimisedWashout(_TunedWashout):
     def _select(self, setup: CueingSetup) -> TunedParameters:
         self._fallback_used = self._tuned_in_row = False
         records, unreadable = [], []
-        ranges = self.space.ranges()["tuned"]
+        ranges = self.pair_space.ranges()["tuned"]
         for path in [*self._files(), *self._cached_files()]:
             try:
                 rec = load_tuned(path)
@@ -242,6 +275,8 @@ class OptimisedWashout(_TunedWashout):
             if rec.tuned_on == "test" and rec.ranges == ranges:
                 records.append(rec)
         run_hash = _run_hash(setup)
+        # The data decides (the hash of the run's pair view), then the settings, the pair
+        # among them: a file of another pair on the same numbers is named in a refusal.
         same_data = [r for r in records if r.runs[0].hash == run_hash]
         for rec in same_data:
             if not rec.mismatch(setup):
@@ -278,7 +313,7 @@ class OptimisedWashout(_TunedWashout):
                 f"{head}: {same_data[0].path.name} was tuned on this run of {name!r} but for "
                 f"other settings, and this run has {diffs}; re-tune for them: `{command}`"
             )
-        stale = [r for r in records if r.scenario == name]
+        stale = [r for r in records if r.scenario == name and r.axis_pair == setup.axis_pair]
         seeded = [r for r in stale if r.runs[0].seed is not None]
         same_seed = [r for r in seeded if r.runs[0].seed == _run_seed(setup)]
         h = _run_hash(setup)[:12]
@@ -295,10 +330,12 @@ class OptimisedWashout(_TunedWashout):
             have = f" (tuned files for {name!r} exist for seeds {seeds})"
         if unreadable:
             have += f" ({', '.join(unreadable)} in {self._dir} cannot be read)"
+        pair = f" ({setup.axis_pair} pair)" if setup.axis_pair != "lateral" else ""
         raise ValueError(
-            f"{head} and has no tuned parameters for scenario {name!r} seed {_run_seed(setup)} "
-            f"(content hash {h}, dt {setup.dt} s, vestibular {setup.vestibular.name}){have}; "
-            f"tune it first: `{command}`, or run optimised-washout-train"
+            f"{head} and has no tuned parameters for scenario {name!r}{pair} seed "
+            f"{_run_seed(setup)} (content hash {h}, dt {setup.dt} s, vestibular "
+            f"{setup.vestibular.name}){have}; tune it first: `{command}`, or run "
+            "optimised-washout-train"
         )
 
 
@@ -311,12 +348,14 @@ class OptimisedWashoutWide(OptimisedWashout):
     channel alone: tuned on its run, the optimum sits on four bounds at once (high-pass
     0.2 rad/s, third-order break 0.01 rad/s, roll high-pass 0.01 rad/s, tilt low-pass
     20 rad/s), close to passing f_y straight through. Kept to show what the wide ranges
-    allow; not on the default board. Its shipped files are in ``tuned/wide/``.
+    allow; not on the default board; the lateral pair only. Its shipped files are in
+    ``tuned/wide/``.
     """
 
     id: ClassVar[str] = "optimised-washout-wide"
     version: ClassVar[str] = "1"
     space: ClassVar[SearchSpace] = WIDE
+    axis_pairs: tuple[str, ...] = ("lateral",)
     offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
         OfflineCommand(
             "tune",
@@ -336,7 +375,15 @@ def _run_seed(setup: CueingSetup) -> int | None:
 
 
 def _run_hash(setup: CueingSetup) -> str:
-    return setup.run.content_hash() if setup.run is not None else ""
+    """Content hash of the run's view on the pair this instance cues (a lateral run's own)."""
+    return pair_view(setup.run, setup.axis_pair).content_hash() if setup.run is not None else ""
+
+
+def _pair_option(setup: CueingSetup) -> str:
+    """``--axis-pair P`` where the tune command must name the pair: a pair other than the
+    lateral one, or either pair of a run that carries both."""
+    combined = setup.run is not None and len(setup.run.axis_pairs) > 1
+    return f" --axis-pair {setup.axis_pair}" if setup.axis_pair != "lateral" or combined else ""
 
 
 def _tune_command(alg_id: str, setup: CueingSetup) -> str:
@@ -360,7 +407,12 @@ def _tune_command(alg_id: str, setup: CueingSetup) -> str:
     if setup.vestibular.name != DEFAULT_PRESET:
         extra += f" --vestibular {setup.vestibular.name}"
     if alg_id == OptimisedWashoutTrain.id:
-        src = f"--scenario {TRAIN_SCENARIO} --seeds {','.join(map(str, TRAIN_SEEDS))}"
+        scenario = TRAIN_SCENARIOS.get(setup.axis_pair, TRAIN_SCENARIO)
+        src = f"--scenario {scenario} --seeds {','.join(map(str, TRAIN_SEEDS))}"
+        if setup.axis_pair != "lateral":
+            src += f" --axis-pair {setup.axis_pair}"
+    elif alg_id != OptimisedWashoutWide.id:  # (the wide row cues the lateral pair only)
+        src += _pair_option(setup)
     return f"mcabench tune {alg_id} {src}{extra}"
 
 
@@ -371,23 +423,29 @@ class OptimisedWashoutTrainConfig:
     Attributes
     ----------
     parameter_file : str or None
-        The tuned-on-train file; ``None``: the shipped ``lane-change-random-train.json``.
+        The tuned-on-train file of the lateral pair; ``None``: the shipped
+        ``lane-change-random-train.json``.
+    longitudinal_file : str or None
+        The tuned-on-train file of the longitudinal pair; ``None``: the shipped
+        ``brake-random-train.json``.
     """
 
     parameter_file: str | None = None
+    longitudinal_file: str | None = None
 
 
 class OptimisedWashoutTrain(_TunedWashout):
     """Classical washout tuned by SHGO + SLSQP on training runs, scored anywhere.
 
-    The tuned-on-test algorithm's honest counterpart: one parameter set tuned on
-    ``lane-change-random`` seeds 100-104 (never on a board), so the gap between the two rows
-    on the DLC is what the oracle tuning buys. Rows say ``"tuned_on": "train"``.
+    The tuned-on-test algorithm's honest counterpart: one parameter set per axis pair,
+    tuned on runs no board scores: ``lane-change-random`` seeds 100-104 for the lateral
+    pair, ``brake-random`` seeds 100-104 for the longitudinal pair, so the gap between the
+    two rows is what the oracle tuning buys. Rows say ``"tuned_on": "train"``.
 
     Parameters
     ----------
     config : OptimisedWashoutTrainConfig, optional
-        Which tuned-on-train file to use.
+        Which tuned-on-train files to use.
     """
 
     id: ClassVar[str] = "optimised-washout-train"
@@ -395,9 +453,19 @@ class OptimisedWashoutTrain(_TunedWashout):
     def __init__(self, config: OptimisedWashoutTrainConfig | None = None) -> None:
         super().__init__()
         self.config = config or OptimisedWashoutTrainConfig()
-        file = self.config.parameter_file
+        files = {
+            "lateral": self.config.parameter_file,
+            "longitudinal": self.config.longitudinal_file,
+        }
         # Read now, so that describe() shows the parameters before the run starts.
-        self._record = load_train(Path(file) if file else None)
+        self._records = {
+            pair: load_train(Path(file) if file else None, pair) for pair, file in files.items()
+        }
+
+    @property
+    def _record(self) -> TunedParameters:
+        """The set of the pair this instance cues (the lateral one before ``reset``)."""
+        return self._records[self._pair]
 
     offline_commands: ClassVar[tuple[OfflineCommand, ...]] = (
         OfflineCommand(
@@ -408,8 +476,11 @@ class OptimisedWashoutTrain(_TunedWashout):
     )
 
     def describe(self) -> dict[str, Any]:
-        """Label, file and parameters (known before ``reset``: one set for every run)."""
+        """Label, file and parameters (known before ``reset``: one set for every run of a
+        pair): those of the pair it cues (the lateral one before ``reset``), and under
+        ``"longitudinal"`` the longitudinal pair's file, parameters and cost."""
         rec = self._record
+        lon = self._records["longitudinal"]
         return {
             "tuned_on": "train",
             "label": "tuned on train",
@@ -418,10 +489,17 @@ class OptimisedWashoutTrain(_TunedWashout):
             "parameters": asdict(rec.config),
             "tuned_runs": [asdict(r) for r in rec.runs],
             "tuned_cost": rec.cost,
+            "longitudinal": {
+                "parameter_file": lon.path.name,
+                "parameters": asdict(lon.config),
+                "tuned_runs": [asdict(r) for r in lon.runs],
+                "tuned_cost": lon.cost,
+            },
         }
 
     def _select(self, setup: CueingSetup) -> TunedParameters:
-        if self._record.ranges != self.space.ranges()["tuned"]:
+        self._pair = setup.axis_pair  # (reset has set it; a direct call sets it here)
+        if self._record.ranges != self.pair_space.ranges()["tuned"]:
             raise ValueError(
                 f"{self.id}: {self._record.path.name} was tuned over other ranges than "
                 f"{self.space.name!r}: re-tune it with `{_tune_command(self.id, setup)}`"
@@ -437,7 +515,9 @@ class OptimisedWashoutTrain(_TunedWashout):
 
 
 __all__ = [
+    "TILT_RATE_METRICS",
     "TRAIN_SCENARIO",
+    "TRAIN_SCENARIOS",
     "TRAIN_SEEDS",
     "TUNED_DIR",
     "OptimisedWashout",

@@ -11,6 +11,13 @@ platform's :func:`~mcabench.platform.integrate` and :meth:`VestibularModel.sense
 :func:`mcabench.metrics.tuning_cost`. Nothing here is a second washout, platform or
 vestibular model. :func:`worst_case_sway` bounds the sway over every input within an
 amplitude (the guarantee of ``--constraint worst-case``).
+
+The problem is written on the lateral pair's fields (``Scenario.f_v``, ``omega_v``). Another
+axis pair is tuned on its *pair view* (:func:`pair_view`): its reference in the pair's
+cueing frame (:mod:`mcabench.axes`) put in those fields. In the cueing frame every pair has
+``f = a + g sin(tilt)``, so the problem is the same; with that pair's vestibular model
+(``VestibularModel(preset, dt, pair)``) and its tilt-rate limit
+(:meth:`~.space.SearchSpace.for_pair`) it is that pair's.
 """
 
 from __future__ import annotations
@@ -55,6 +62,35 @@ WORKSPACE_FIELDS: tuple[tuple[str, str], ...] = (
     ("omega", "omega_max"),
 )
 """Platform signal and the :class:`Workspace` bound that limits its magnitude."""
+
+
+def pair_view(scenario: Scenario, pair: str = "lateral") -> Scenario:
+    """Axis pair ``pair`` of ``scenario`` as the tuning problem sees it: a scenario of the
+    same name, seed and provenance whose ``f_v``/``omega_v`` are the pair's reference in its
+    cueing frame (``Scenario.frame_reference``: the force as it is, the longitudinal rate
+    negated).
+
+    A lateral-only scenario is its own lateral view (same object, same content hash), so
+    the lateral pair is tuned as it always was. The view's content hash (dt and the pair's
+    frame signals) identifies the data a file was tuned on; a tuned file records the pair
+    beside it.
+
+    Raises
+    ------
+    ValueError
+        If the scenario does not carry ``pair``.
+    """
+    if pair == "lateral" and scenario.f_x is None:
+        return scenario
+    f, w = scenario.frame_reference(pair)
+    return Scenario(
+        scenario.name,
+        scenario.dt,
+        f_v=f,
+        omega_v=w,
+        seed=scenario.seed,
+        provenance=scenario.provenance,
+    )
 
 
 def vectorised_trajectory(
@@ -184,11 +220,12 @@ class TuningProblem:
     Parameters
     ----------
     scenarios : sequence of Scenario
-        The runs to tune on, all at the vestibular model's dt. With several (a training
-        set), J is the mean of the runs' costs (each run starts from rest) and the
-        constraint holds over all of them.
+        The runs to tune on, all at the vestibular model's dt, each carrying one pair's
+        reference in its lateral fields (a lateral run, or :func:`pair_view` of a run).
+        With several (a training set), J is the mean of the runs' costs (each run starts
+        from rest) and the constraint holds over all of them.
     vestibular : VestibularModel
-        The model the board scores with.
+        The model the board scores with, of the pair tuned (:attr:`axis_pair`).
     workspace : Workspace
         Platform limits.
     g : float
@@ -217,6 +254,11 @@ class TuningProblem:
         if not scenarios:
             raise ValueError("tuning needs at least one scenario")
         for sc in scenarios:
+            if sc.f_v is None or sc.f_x is not None:
+                raise ValueError(
+                    f"scenario {sc.name!r}: the tuning problem takes one pair's reference in "
+                    f"the lateral fields (f_v, omega_v): tune pair_view(scenario, pair)"
+                )
             if abs(sc.dt - vestibular.dt) > 1e-12:
                 raise ValueError(
                     f"scenario {sc.name!r} has dt={sc.dt}, the vestibular model {vestibular.dt}"
@@ -244,6 +286,11 @@ class TuningProblem:
         self.best: tuple[float, FloatArray] | None = None
         """Lowest J of an admissible search vector evaluated so far, and the vector."""
         self.on_evaluation: Callable[[int, float | None], None] | None = None
+
+    @property
+    def axis_pair(self) -> str:
+        """The axis pair tuned: that of the vestibular model (the runs are its pair views)."""
+        return self.vestibular.pair
 
     def trajectories(self, config: WashoutConfig) -> list[Trajectory]:
         """The runs under ``config``, as :class:`Trajectory` objects (no step timing)."""
@@ -360,6 +407,7 @@ __all__ = [
     "WORST_CASE",
     "Evaluation",
     "TuningProblem",
+    "pair_view",
     "tilt_rate",
     "vectorised_trajectory",
     "worst_case_sway",

@@ -8,6 +8,9 @@ the unit cube: :meth:`SearchSpace.config` maps a vector ``u`` in [0, 1]^n to a w
 :data:`PUBLISHED` holds the typical car-simulator ranges of a classical washout as published
 (after Reid & Nahon 1985 and Nahon & Reid 1990): what ``optimised-washout``
 and ``optimised-washout-train`` search, fixed before any result with them was seen.
+:meth:`SearchSpace.for_pair` gives a space on another axis pair: on the longitudinal pair
+(:data:`PUBLISHED_LONGITUDINAL`) the tilt-rate limit is the pitch threshold, 3.6 deg/s,
+instead of roll's 3 deg/s, and the ranges are the same.
 :data:`WIDE` is the space the first optimised washout searched: ranges far beyond a washout
 filter's usual ones, wide enough to let the optimum sit close to a pass-through of f_y on a
 short run (``optimised-washout-wide``).
@@ -16,13 +19,14 @@ short run (``optimised-washout-wide``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mcabench.algorithms.washout.classical import WashoutConfig
+from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import ROLL_RATE_THRESHOLD
 
 FloatArray = NDArray[np.float64]
@@ -134,6 +138,24 @@ class SearchSpace:
             "source": self.source,
         }
 
+    def for_pair(self, pair: str) -> SearchSpace:
+        """This space on axis pair ``pair`` (:mod:`mcabench.axes`): the same name and ranges,
+        with the tilt-rate limit at that pair's rate threshold.
+
+        The spaces are defined for the lateral pair (the roll threshold, 3 deg/s), which gets
+        the space itself; the longitudinal pair gets the pitch threshold, 3.6 deg/s, and
+        everything else unchanged.
+        """
+        if pair == "lateral":
+            return self
+        rate = AXIS_PAIRS[pair].rate_threshold
+        return replace(
+            self,
+            fixed=self.fixed | {"tilt_rate_max": rate},
+            source=f"{self.source}; on the {pair} pair the tilt-rate limit is its rate "
+            f"threshold, {math.degrees(rate):g} deg/s",
+        )
+
 
 FIXED: dict[str, float | str | None] = {
     # Critically damped, as usual (Reid & Nahon 1985); the tilt is rate limited anyway, and a
@@ -197,6 +219,9 @@ PUBLISHED = SearchSpace(
 )
 """The published classical-washout ranges (``optimised-washout``, ``optimised-washout-train``)."""
 
+PUBLISHED_LONGITUDINAL = PUBLISHED.for_pair("longitudinal")
+"""The published ranges on the longitudinal pair: the tilt rate at the pitch threshold."""
+
 SPACES: dict[str, SearchSpace] = {s.name: s for s in (PUBLISHED, WIDE)}
 """The search spaces by name."""
 
@@ -219,6 +244,7 @@ __all__ = [
     "FIXED",
     "PARAMETERS",
     "PUBLISHED",
+    "PUBLISHED_LONGITUDINAL",
     "SPACES",
     "WIDE",
     "SearchSpace",

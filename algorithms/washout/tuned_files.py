@@ -2,8 +2,11 @@
 
 A tuned file is a small JSON document (docs/algorithms/optimised-washout.md) that records
 the parameters, the runs they were tuned on (name, seed, content hash, length), the settings
-(dt, g, vestibular preset, workspace), the search space and settings, the result and the
-command that makes it again. :func:`tuned_document` builds one from a tuning,
+(dt, g, vestibular preset, workspace), the axis pair, the search space and settings, the
+result and the command that makes it again. A file of the longitudinal pair says so
+(``"axis_pair": "longitudinal"``; its runs' hashes are those of their pair views,
+:func:`~.problem.pair_view`); a file without the field is of the lateral pair, as every
+file from before the longitudinal pair is. :func:`tuned_document` builds one from a tuning,
 :func:`write_tuned` writes it, :func:`load_tuned` reads it back.
 """
 
@@ -23,6 +26,7 @@ import scipy
 
 from mcabench.algorithms.washout.classical import WashoutConfig
 from mcabench.algorithms.washout.problem import FD_STEP, WORST_CASE
+from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import DEFAULT_DT
 from mcabench.results import atomic_write_text
 from mcabench.types import CueingSetup, Workspace
@@ -66,10 +70,14 @@ SCHEMA = 1
 """Version of the tuned-parameter file format."""
 
 TRAIN_SCENARIO = "lane-change-random"
-"""Scenario of the shipped tuned-on-train set: the seed paper's training distribution."""
+"""Scenario of the shipped tuned-on-train set of the lateral pair: the seed paper's training
+distribution."""
+
+TRAIN_SCENARIOS: dict[str, str] = {"lateral": TRAIN_SCENARIO, "longitudinal": "brake-random"}
+"""Scenario of the shipped tuned-on-train set of each axis pair."""
 
 TRAIN_SEEDS: tuple[int, ...] = (100, 101, 102, 103, 104)
-"""Its episodes: seeds the default board (seeds 0..N-1) never scores."""
+"""Their episodes (on both pairs): seeds the default board (seeds 0..N-1) never scores."""
 
 TunedOn = Literal["test", "train"]
 
@@ -108,6 +116,8 @@ class TunedParameters:
         J on the tuning runs.
     ranges : dict
         The search ranges it was tuned over, ``{name: {lower, upper, scale, unit}}``.
+    axis_pair : str
+        The axis pair it was tuned for (``"lateral"`` when the file does not say).
     """
 
     path: Path
@@ -120,6 +130,7 @@ class TunedParameters:
     config: WashoutConfig
     cost: float
     ranges: dict[str, dict[str, Any]]
+    axis_pair: str = "lateral"
 
     @property
     def scenario(self) -> str:
@@ -129,6 +140,8 @@ class TunedParameters:
     def mismatch(self, setup: CueingSetup) -> list[str]:
         """How the run of ``setup`` differs from what this set was tuned for (empty: none)."""
         out = []
+        if setup.axis_pair != self.axis_pair:
+            out.append(f"axis pair {setup.axis_pair} (tuned for the {self.axis_pair} pair)")
         if abs(setup.dt - self.dt) > 1e-12:
             out.append(f"dt {setup.dt} s (tuned at {self.dt} s)")
         if abs(setup.g - self.g) > 1e-12:
@@ -146,11 +159,22 @@ def workspace_json(workspace: Workspace) -> dict[str, Any]:
 
 
 def tuned_file_name(
-    scenario: str, *, seed: int | None, tuned_on: TunedOn, vestibular: str, dt: float
+    scenario: str,
+    *,
+    seed: int | None,
+    tuned_on: TunedOn,
+    vestibular: str,
+    dt: float,
+    pair: str | None = None,
 ) -> str:
     """File name for a parameter set: ``iso3888-1-dlc.json``, ``lane-change-random-seed3.json``,
-    ``lane-change-random-train.json``; a non-default preset or dt is added to the name."""
+    ``lane-change-random-train.json``, ``brake-random-train.json``; ``pair`` (given for a
+    scenario that carries several pairs) follows the scenario's name
+    (``lane-change-braking-longitudinal.json``); a non-default preset or dt is added to the
+    name."""
     parts = [scenario]
+    if pair is not None:
+        parts.append(pair)
     if tuned_on == "train":
         parts.append("train")
     elif seed is not None:
@@ -185,6 +209,10 @@ def load_tuned(path: str | Path) -> TunedParameters:
         parameters = dict(doc["parameters"])
         # Files from before WashoutConfig.limit_mode limited the tilt channel alone.
         parameters.setdefault("limit_mode", "tilt")
+        # Files from before the longitudinal pair are of the lateral pair.
+        pair = doc.get("axis_pair", "lateral")
+        if pair not in AXIS_PAIRS:
+            raise TunedFileError(f"{path}: unknown axis_pair {pair!r}")
         return TunedParameters(
             path=path,
             tuned_on=tuned_on,
@@ -199,6 +227,7 @@ def load_tuned(path: str | Path) -> TunedParameters:
                 name: {k: v for k, v in r.items() if k != "value"}
                 for name, r in doc["tuned"].items()
             },
+            axis_pair=pair,
         )
     except TunedFileError:
         raise
@@ -225,19 +254,25 @@ def show_dir(directory: Path) -> str:
     return str(directory)
 
 
-def default_train_file() -> Path:
-    """The shipped tuned-on-train file."""
+def default_train_file(pair: str = "lateral") -> Path:
+    """The shipped tuned-on-train file of axis pair ``pair``: ``lane-change-random-train.json``
+    (lateral), ``brake-random-train.json`` (longitudinal)."""
     return TUNED_DIR / tuned_file_name(
-        TRAIN_SCENARIO, seed=None, tuned_on="train", vestibular=DEFAULT_PRESET, dt=DEFAULT_DT
+        TRAIN_SCENARIOS[pair], seed=None, tuned_on="train", vestibular=DEFAULT_PRESET, dt=DEFAULT_DT
     )
 
 
-def load_train(path: Path | None = None) -> TunedParameters:
-    """Read a tuned-on-train file (default: the shipped one); refuse a tuned-on-test one."""
-    path = path or default_train_file()
+def load_train(path: Path | None = None, pair: str = "lateral") -> TunedParameters:
+    """Read a tuned-on-train file of axis pair ``pair`` (default: the shipped one); refuse a
+    tuned-on-test one, or one of another pair."""
+    path = path or default_train_file(pair)
     rec = load_tuned(path)
     if rec.tuned_on != "train":
         raise TunedFileError(f"{path}: tuned_on is {rec.tuned_on!r}, expected 'train'")
+    if rec.axis_pair != pair:
+        raise TunedFileError(
+            f"{path}: tuned for the {rec.axis_pair} pair, expected the {pair} pair"
+        )
     return rec
 
 
@@ -249,7 +284,10 @@ def tuned_document(
     algorithm: str,
     command: str,
 ) -> dict[str, Any]:
-    """The JSON document of a tuned-parameter file (reproducible: no times, no host)."""
+    """The JSON document of a tuned-parameter file (reproducible: no times, no host).
+
+    ``axis_pair`` is written for a pair other than the lateral one only, so that a lateral
+    file is the same document it always was."""
     from mcabench import __version__
 
     bounds = {
@@ -258,10 +296,12 @@ def tuned_document(
     }
     ev = result.evaluation
     limits = problem.limits
+    pair = problem.axis_pair
     return {
         "schema": SCHEMA,
         "algorithm": algorithm,
         "tuned_on": tuned_on,
+        **({"axis_pair": pair} if pair != "lateral" else {}),
         "runs": [
             {"scenario": sc.name, "seed": sc.seed, "hash": sc.content_hash(), "n_steps": sc.n_steps}
             for sc in problem.scenarios
@@ -327,6 +367,7 @@ __all__ = [
     "CACHE_VARIABLE",
     "SCHEMA",
     "TRAIN_SCENARIO",
+    "TRAIN_SCENARIOS",
     "TRAIN_SEEDS",
     "TUNED_DIR",
     "TunedFileError",

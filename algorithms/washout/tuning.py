@@ -21,8 +21,8 @@ import scipy.optimize
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from mcabench.algorithms.washout.classical import WashoutConfig
-from mcabench.algorithms.washout.problem import Evaluation, TuningProblem, tilt_rate
+from mcabench.algorithms.washout.classical import LONGITUDINAL_WASHOUT, WashoutConfig
+from mcabench.algorithms.washout.problem import Evaluation, TuningProblem, pair_view, tilt_rate
 from mcabench.algorithms.washout.space import WIDE, SearchSpace
 from mcabench.constants import GRAVITY
 from mcabench.executors import Job, JobFailed, Limits, Progress, make_executor
@@ -71,7 +71,8 @@ class TuneResult:
     max_tilt_rate : float
         Largest tilt-coordination rate over the runs, rad/s.
     baseline_costs : dict of str to float
-        J of the classical washout's default parameters and of no motion on the same runs.
+        J of the classical washout's default parameters (those of the pair tuned) and of no
+        motion on the same runs.
     n_simulations : int
         Whole-run cost evaluations actually computed (sampling and local search).
     shgo : dict
@@ -152,7 +153,8 @@ def tune(
     settings = settings or TuneSettings()
     space = problem.space
     no_motion = problem.evaluate_config(WashoutConfig(k_hp=0.0, k_tilt=0.0, k_roll=0.0)).cost
-    default = problem.evaluate_config(WashoutConfig()).cost
+    defaults = LONGITUDINAL_WASHOUT if problem.axis_pair == "longitudinal" else WashoutConfig()
+    default = problem.evaluate_config(defaults).cost
     scale = no_motion if no_motion > 0 else 1.0  # an all-zero run: J is 0 everywhere
 
     def objective(u: FloatArray) -> float:
@@ -215,9 +217,10 @@ def tune(
     )
 
 
-def input_bound(runs: Sequence[Scenario]) -> float:
-    """The largest |f_v| over ``runs``, m/s^2: the input bound of a worst-case constraint."""
-    return float(max(np.max(np.abs(sc.reference("lateral")[0])) for sc in runs))
+def input_bound(runs: Sequence[Scenario], pair: str = "lateral") -> float:
+    """The largest |force| of axis pair ``pair`` over ``runs`` (|f_y|, or |f_x| on the
+    longitudinal pair), m/s^2: the input bound of a worst-case constraint."""
+    return float(max(np.max(np.abs(sc.reference(pair)[0])) for sc in runs))
 
 
 class SimulationCounter:
@@ -250,7 +253,8 @@ class TuneJob:
     Attributes
     ----------
     runs : tuple of Scenario
-        The runs to tune on (one for a tuned-on-test file, a training set otherwise).
+        The runs to tune on (one for a tuned-on-test file, a training set otherwise); the
+        problem tunes their pair ``axis_pair`` (:func:`~.problem.pair_view`).
     vestibular : str
         Vestibular preset.
     dt : float
@@ -262,13 +266,16 @@ class TuneJob:
     f_bound : float or None
         Input bound of the worst-case sway constraint (m/s^2); ``None``: the runs only.
     space : SearchSpace
-        The tuned parameters and their ranges.
+        The tuned parameters and their ranges, as defined for the lateral pair; the problem
+        searches ``space.for_pair(axis_pair)`` (the pair's tilt-rate limit).
     label : str
         Name shown by the progress counter.
     show_progress : bool
         Whether to show the counter (on stderr).
     g : float
         Gravity, m/s^2.
+    axis_pair : str
+        The axis pair tuned: ``"lateral"`` (default) or ``"longitudinal"``.
     """
 
     runs: tuple[Scenario, ...]
@@ -281,16 +288,18 @@ class TuneJob:
     label: str = "tune"
     show_progress: bool = False
     g: float = GRAVITY
+    axis_pair: str = "lateral"
 
     def problem(self) -> TuningProblem:
-        """A fresh :class:`TuningProblem` for this job."""
+        """A fresh :class:`TuningProblem` for this job: the runs' pair views, that pair's
+        vestibular model and tilt-rate limit."""
         return TuningProblem(
-            self.runs,
-            vestibular=VestibularModel(self.vestibular, self.dt),
+            [pair_view(sc, self.axis_pair) for sc in self.runs],
+            vestibular=VestibularModel(self.vestibular, self.dt, self.axis_pair),
             workspace=self.workspace,
             g=self.g,
             f_bound=self.f_bound,
-            space=self.space,
+            space=self.space.for_pair(self.axis_pair),
         )
 
 

@@ -45,6 +45,7 @@ from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCo
 from .guard import SwayGuard
 from .policy import (
     DEFAULT_POLICY,
+    LONGITUDINAL_POLICY,
     PAPER_POLICY,
     POLICY_DIR,
     PREVIEW_POLICY,
@@ -120,8 +121,9 @@ class PPOCueing(CueingAlgorithm):
 
     id: ClassVar[str] = "ppo"
     # 2: odd-actor policies; 3: the wide-amplitude policy chosen on validation episodes;
-    # 4: mcabench's MDP (guard, hinge, evasive sections, one-pass odd actor), five seeds
-    version: ClassVar[str] = "4"
+    # 4: mcabench's MDP (guard, hinge, evasive sections, one-pass odd actor), five seeds;
+    # 5: a policy of the longitudinal pair too
+    version: ClassVar[str] = "5"
     # The state already holds the step's reference, the paper's f_v(t+1); a policy trained
     # with a preview sets its own count in __init__.
     preview_steps = 0
@@ -137,7 +139,7 @@ class PPOCueing(CueingAlgorithm):
         # `ppo` runs behind the board-side sway guard: its policy learnt without one (the
         # guard inside the MDP made it timid, docs/algorithms/ppo.md), and the guard acts
         # only where the platform could no longer stop inside the workspace.
-        self.config = config or PPOConfig(guard=True)
+        self.config = config or PPOConfig(guard=True, longitudinal_policy=LONGITUDINAL_POLICY.name)
         self.axis_pairs = (
             ("longitudinal", "lateral") if self.config.longitudinal_policy else ("lateral",)
         )
@@ -318,6 +320,7 @@ class PPOSensedCueing(PPOCueing):
     """:class:`PPOCueing` with the policy trained on the sensed reward (``--sensed-reward``)."""
 
     id: ClassVar[str] = "ppo-sensed"
+    version: ClassVar[str] = "4"  # lateral only: ppo's version 5 added the longitudinal pair
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         super().__init__(config or PPOConfig(policy=SENSED_POLICY.name))
@@ -328,6 +331,7 @@ class PPOGuardedCueing(PPOCueing):
     on the policy shipped before the five-seed rows (kept for comparison)."""
 
     id: ClassVar[str] = "ppo-guarded"
+    version: ClassVar[str] = "4"  # lateral only: ppo's version 5 added the longitudinal pair
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         config = config or PPOConfig(policy=WIDE_POLICY.name, guard=True)

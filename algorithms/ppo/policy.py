@@ -38,6 +38,10 @@ roll-rate hinge, evasive lane changes of amplitude U(0.3, 1.4), linear learning-
 decay), the seed and checkpoint the fixed rules chose on validation episodes
 (docs/algorithms/ppo.md)."""
 
+LONGITUDINAL_POLICY = POLICY_DIR / "ppo-longitudinal-seed3.npz"
+"""``ppo``'s policy of the longitudinal pair: ``ppo``'s MDP on ``brake-random`` episodes
+(``--axis-pair longitudinal``, 5 M steps), the seed and checkpoint the same rules chose."""
+
 PAPER_POLICY = POLICY_DIR / "ppo-lateral-paper-seed2.npz"
 """The ``ppo-paper`` policy: the paper's MDP as printed (odd actor), chosen by the same rule."""
 

@@ -396,3 +396,47 @@ def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
     assert out.read_text().splitlines()[0].startswith("policy,scenario,status,")
     with pytest.raises(SystemExit):
         main([str(path), "--scenarios", "no-such"])
+
+
+def test_ppo_cues_the_longitudinal_pair_with_its_shipped_policy() -> None:
+    """``ppo``'s longitudinal policy: trained with cli.LONGITUDINAL_OPTIONS, the checkpoint
+    and seed its record names are the ones the fixed rules pick, and it runs an emergency
+    braking inside the workspace, nose down."""
+    import json
+
+    from mcabench.algorithms.ppo import PPOPaperCueing
+    from mcabench.algorithms.ppo.cli import LONGITUDINAL_OPTIONS, parse_args
+    from mcabench.algorithms.ppo.policy import LONGITUDINAL_POLICY
+    from mcabench.algorithms.ppo.selection import (
+        DEFAULT_RESERVE,
+        Validation,
+        choose_seed,
+        read_scores,
+        select,
+    )
+    from mcabench.registry import scenario_generator
+
+    alg = PPOCueing()
+    assert alg.axis_pairs == ("longitudinal", "lateral")
+    assert alg.config.policy_path("longitudinal") == LONGITUDINAL_POLICY
+    long_policy = NumpyPolicy.load(LONGITUDINAL_POLICY)
+    args = parse_args(list(LONGITUDINAL_OPTIONS))
+    assert long_policy.mdp == args.mdp and long_policy.mdp.axis_pair == "longitudinal"
+    assert long_policy.meta["target_timesteps"] == 5_000_000
+    record = json.loads(LONGITUDINAL_POLICY.with_suffix(".json").read_text())
+    scores = read_scores(LONGITUDINAL_POLICY.parent / record["files"]["validation_csv"])
+    chosen, _ = select(scores, DEFAULT_RESERVE)
+    assert record["exported_from"] == chosen.checkpoint
+    seeds = {int(s): Validation(**v) for s, v in record["seed_choice"]["seeds"].items()}
+    assert sorted(seeds) == [0, 1, 2, 3, 4]
+    assert choose_seed(seeds) == record["seed"] == record["seed_choice"]["chosen_seed"]
+    brake = scenario_generator("emergency-brake").generate(seed=0, dt=0.012)
+    row = run(alg, brake)
+    assert row.status == "ok" and row.trajectory is not None
+    theta = row.trajectory.columns(iso_signs=True)["theta"]
+    assert brake.f_x is not None
+    assert theta[brake.f_x < -5.0].mean() > 0  # nose down
+    # The lateral-only rows stay lateral: unsupported on a braking.
+    assert run(PPOPaperCueing(), brake).status == "unsupported"
+    with pytest.raises(ValueError, match="longitudinal pair, not the lateral"):
+        PPOCueing(PPOConfig(policy=LONGITUDINAL_POLICY.name))

@@ -16,6 +16,7 @@ BUILTIN_SCENARIOS: dict[str, str] = {
     "lane-change-braking": "mcabench.scenarios.longitudinal:LANE_CHANGE_BRAKING",
 }
 
-NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset({"iso3888-2-lc", "slalom"})
-"""Registered scenarios a default board leaves out (harsh manoeuvres for latency and limit
-checks); name them with ``--scenarios``."""
+NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset({"iso3888-2-lc", "slalom", "brake-random"})
+"""Registered scenarios a default board leaves out, named with ``--scenarios``: harsh
+manoeuvres for latency and limit checks, and ``brake-random``, five 100 s runs per row
+that would double the default board's time (the committed board in results/ has it)."""

@@ -41,6 +41,10 @@ pass-through of f_y, with the rate limit on the tilt channel alone; lateral pair
 Shipped files live in ``algorithms/washout/tuned/`` (``tuned/wide/`` for the wide space;
 JSON, described in docs/algorithms/optimised-washout.md); ``mcabench tune ID ...`` makes
 them, into the user cache unless ``--out`` says otherwise.
+
+The module is over 500 lines because the three algorithms share one parameter-file choice
+(per axis pair, from the shipped folder, then the cache, or tuned in the row) that each
+would otherwise repeat.
 """
 
 from __future__ import annotations

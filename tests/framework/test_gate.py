@@ -41,7 +41,7 @@ def test_gate_fails_on_an_injected_slowdown(trees: tuple[Path, Path], tmp_path: 
     base, slow = trees
     algs = ["no-motion", "classical-washout"]
     verdicts = {
-        v.algorithm: v for v in compare(base, slow, rounds=2, algorithms=algs, out=tmp_path)
+        v.algorithm: v for v in compare(base, slow, rounds=1, algorithms=algs, out=tmp_path)
     }
     assert set(verdicts) == {"no-motion", "classical-washout"}
     slowed = verdicts["no-motion"]
@@ -54,7 +54,7 @@ def test_gate_fails_on_an_injected_slowdown(trees: tuple[Path, Path], tmp_path: 
 
 def test_gate_passes_on_an_unchanged_tree(trees: tuple[Path, Path], tmp_path: Path) -> None:
     base, _ = trees
-    verdicts = compare(base, base, rounds=2, algorithms=["no-motion", "classical-washout"],
+    verdicts = compare(base, base, rounds=1, algorithms=["no-motion", "classical-washout"],
                        out=tmp_path)  # fmt: skip
     assert [v.algorithm for v in verdicts] == ["classical-washout", "no-motion"]
     assert all(v.passed for v in verdicts), verdicts

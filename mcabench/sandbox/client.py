@@ -200,11 +200,17 @@ class AlgorithmProcess:
     def _recv(self, step: int) -> tuple[bytes, bytes]:
         """The next frame; SandboxError on an ``E`` frame, death, timeout or memory."""
         deadline = self._deadline
+        gone = False
         while True:
             try:
                 kind, payload = self._reader.read()
             except BlockingIOError:  # nothing for POLL_S: look at the process
-                self._check(step, deadline)
+                if self._check(step, deadline):
+                    # It may have sent its error and exited after this read timed out: read
+                    # once more before calling it dead without a word.
+                    if gone:
+                        raise self._failure(step, None) from None
+                    gone = True
                 continue
             except protocol.ChannelClosed:
                 raise self._failure(step, None) from None
@@ -222,13 +228,13 @@ class AlgorithmProcess:
                 self._check_memory(step)
             return kind, payload
 
-    def _check(self, step: int, deadline: float) -> None:
+    def _check(self, step: int, deadline: float) -> bool:
+        """Memory and time limits (SandboxError past one); True when the process is gone."""
         self._check_memory(step)
         if time.monotonic() > deadline:
             self.close()
             raise SandboxError(f"timed out after {self.limits.timeout_s:g} s{where(step)}", step)
-        if not running_pid(self.pid):
-            raise self._failure(step, None)
+        return not running_pid(self.pid)
 
     def tree_rss_mb(self) -> float:
         """Resident memory of the algorithm process and every process it started, MiB."""

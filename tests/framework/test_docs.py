@@ -19,9 +19,10 @@ def test_the_quickstart_sample_table_has_todays_columns_and_rows() -> None:
     text = (ROOT / "docs" / "quickstart.md").read_text(encoding="utf-8")
     header = next(line for line in text.splitlines() if line.strip().startswith("scenario "))
     columns = re.split(r"\s{2,}", header.strip())
+    # The sample has longitudinal rows: the position column then names both axes.
     assert columns == [
         "scenario", "algorithm", "preview", "seeds", "status",
-        *(h for _, h, _ in TABLE_COLUMNS), "p99 us",
+        *(h.replace("|y|", "|x|, |y|") for _, h, _ in TABLE_COLUMNS), "p99 us",
     ]  # fmt: skip
     rows = [line.split()[:2] for line in text.splitlines() if line.startswith("    iso3888-1-dlc")]
     assert {alg for _, alg in rows} == set(default_ids("algorithm"))

@@ -19,7 +19,7 @@ import numpy as np
 
 from mcabench.metrics import compute_metrics
 from mcabench.platform import advance
-from mcabench.runner import RunConfig, RunResult, describe_breach
+from mcabench.runner import RunConfig, RunResult, describe_breach, pairing_name
 from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
 from mcabench.sandbox.client import setup_document
 from mcabench.sandbox.protocol import STEP
@@ -161,14 +161,6 @@ def run_isolated(
         row.status = "violated"
         row.error = describe_breach(traj, config.workspace)
     return row
-
-
-def pairing_name(ids: Mapping[str, str]) -> str:
-    """A row's algorithm name from its pairs' ids: the one id, or ``lateral+longitudinal``
-    ids joined with ``+`` when they differ."""
-    if len(set(ids.values())) == 1:
-        return next(iter(ids.values()))
-    return "+".join(ids[p] for p in ("lateral", "longitudinal") if p in ids)
 
 
 def _per_pair(docs: Mapping[str, dict[str, Any]]) -> dict[str, Any]:

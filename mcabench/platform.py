@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mcabench.constants import GRAVITY
-from mcabench.types import NEUTRAL, PlatformCommand, PlatformState, Workspace
+from mcabench.types import NEUTRAL, PlatformCommand, PlatformState
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T", float, FloatArray)
@@ -117,18 +117,6 @@ def integrate(
     y = initial.y + np.cumsum(v_before * dt + 0.5 * a * dt * dt)
     phi = initial.phi + dt * np.cumsum(omega)
     return PlatformTrajectory(y=y, v=v, a=a.copy(), phi=phi, omega=omega.copy())
-
-
-def breach_mask(traj: PlatformTrajectory, workspace: Workspace) -> NDArray[np.bool_]:
-    """Boolean array, True at every step whose state is outside ``workspace``."""
-    mask = (np.abs(traj.y) > workspace.y_max) | (np.abs(traj.phi) > workspace.phi_max)
-    if workspace.v_max is not None:
-        mask |= np.abs(traj.v) > workspace.v_max
-    if workspace.a_max is not None:
-        mask |= np.abs(traj.a) > workspace.a_max
-    if workspace.omega_max is not None:
-        mask |= np.abs(traj.omega) > workspace.omega_max
-    return mask
 
 
 def head_signals(

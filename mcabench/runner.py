@@ -316,13 +316,19 @@ class RunResult:
         )
 
 
-def pairing_id(algorithms: Mapping[str, CueingAlgorithm]) -> str:
-    """A row's algorithm id: the one id, or ``lateral-id+longitudinal-id`` when the pairs'
-    algorithms differ (the form ``mcabench run --algorithms`` takes)."""
-    ids = {p: alg.id for p, alg in algorithms.items()}
+def pairing_name(ids: Mapping[str, str]) -> str:
+    """A row's algorithm name from its pairs' algorithm ids: the one id, or
+    ``lateral-id+longitudinal-id`` when they differ (the form ``mcabench run --algorithms``
+    takes)."""
     if len(set(ids.values())) == 1:
         return next(iter(ids.values()))
     return "+".join(ids[p] for p in ("lateral", "longitudinal") if p in ids)
+
+
+def unsupported_reason(scenario: str, ids: Mapping[str, str], missing: list[str]) -> str:
+    """The ``error`` of an ``unsupported`` row: which pairs, and which algorithms lack them."""
+    who = ", ".join(sorted({ids[p] for p in missing}))
+    return f"{scenario} carries the {' and '.join(missing)} pair, which {who} does not cue"
 
 
 def run(
@@ -346,7 +352,7 @@ def run(
     algorithms = per_pair(algorithm, scenario)
     vestibular = VestibularModel(config.vestibular, config.dt)
     row = RunResult(
-        algorithm=pairing_id(algorithms),
+        algorithm=pairing_name({p: alg.id for p, alg in algorithms.items()}),
         algorithm_version="+".join(
             dict.fromkeys(str(getattr(a, "version", "1")) for a in algorithms.values())
         ),
@@ -359,9 +365,8 @@ def run(
     missing = unsupported_pairs(algorithms)
     if missing:
         row.status = "unsupported"
-        row.error = (
-            f"{scenario.name} carries the {' and '.join(missing)} pair, which "
-            f"{', '.join(sorted({algorithms[p].id for p in missing}))} does not cue"
+        row.error = unsupported_reason(
+            scenario.name, {p: alg.id for p, alg in algorithms.items()}, missing
         )
         return row
     setups = {

@@ -24,7 +24,7 @@ from mcabench.executors import Progress
 from mcabench.isolated import run_isolated
 from mcabench.registry import scenario_generator
 from mcabench.results import run_config_json, run_name
-from mcabench.runner import RunConfig, RunResult
+from mcabench.runner import RunConfig, RunResult, unsupported_reason
 from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
 from mcabench.types import PreviewMode, Scenario
 
@@ -194,7 +194,6 @@ def unsupported_row(
 ) -> RunResult:
     """The row of an algorithm on a scenario with an axis pair it does not cue: listed,
     not run, not ranked."""
-    who = ", ".join(sorted({decls[p].id for p in missing}))
     return RunResult(
         algorithm=task.algorithm,
         algorithm_version="+".join(dict.fromkeys(d.version for d in decls.values())),
@@ -203,7 +202,7 @@ def unsupported_row(
         seed=task.seed,
         preview=task.preview,
         status="unsupported",
-        error=f"{scenario.name} carries the {' and '.join(missing)} pair, which {who} does not cue",
+        error=unsupported_reason(scenario.name, {p: d.id for p, d in decls.items()}, missing),
     )
 
 

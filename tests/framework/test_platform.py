@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mcabench import NEUTRAL, PlatformCommand, PlatformState, Workspace
-from mcabench.platform import Platform, breach_mask, integrate
+from mcabench.platform import Platform, integrate
+from mcabench.workspace import AxisBox
 
 DT = 0.012
 
@@ -47,7 +48,7 @@ def test_breaches_are_reported_and_motion_is_not_clipped() -> None:
     ws = Workspace(y_max=1.2, phi_max=0.5, omega_max=0.1)
     tr = integrate(np.full(1000, 1.0), np.full(1000, 0.2), DT)
     assert tr.y.max() > 1.2 * 10  # kept going past the limit
-    mask = breach_mask(tr, ws)
+    mask = AxisBox(ws).breach_mask({"lateral": tr})
     assert mask.all()  # omega = 0.2 > 0.1 at every step
     first_y = int(np.argmax(np.abs(tr.y) > 1.2))
     assert ws.breaches(PlatformState(y=float(tr.y[first_y]))) == ("y",)

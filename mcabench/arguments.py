@@ -44,7 +44,7 @@ EXAMPLES = {
   mcabench reproduce scheidel2024 --out repro""",
     "gate": """examples:
   mcabench gate                           this checkout against HEAD~1
-  mcabench gate --base main --rounds 5 --algorithms mpc""",
+  mcabench gate --base main --pairs 10 --algorithms mpc""",
     "tune": """examples:
   mcabench tune optimised-washout --help""",
     "train": """examples:
@@ -109,7 +109,7 @@ DT = (1e-3, 0.1)  # s: 1 kHz to 10 Hz
 JOBS = (1, 256)
 RUN_TIMEOUT = (1.0, 86_400.0)  # s
 RUN_MEMORY = (64.0, 1_048_576.0)  # MiB
-ROUNDS = (1, 100)
+PAIRS = (1, 100)
 THRESHOLD = (0.001, 10.0)
 
 
@@ -265,10 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base-dir", type=Path, help="a source tree to use as the base instead")
     p.add_argument("--head-dir", type=Path, help="the tree to judge (default: this checkout)")
     p.add_argument(
-        "--rounds",
-        type=bounded_int(*ROUNDS),
-        default=2,
-        help=f"interleaved rounds (default 2; at most {ROUNDS[1]})",
+        "--pairs",
+        type=bounded_int(*PAIRS),
+        default=6,
+        help=f"runs of each tree per algorithm, alternating (default 6; at most {PAIRS[1]})",
     )
     p.add_argument(
         "--threshold",

@@ -233,7 +233,7 @@ def cmd_gate(args: argparse.Namespace) -> int:
                 print(f"no base revision {args.base}: only the 12 ms cycle is checked")
                 base = None
         verdicts = compare(
-            base, head, rounds=args.rounds, threshold=args.threshold,
+            base, head, pairs=args.pairs, threshold=args.threshold,
             algorithms=args.algorithms, out=args.out,
         )  # fmt: skip
     if not verdicts:

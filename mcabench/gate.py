@@ -1,23 +1,26 @@
 """The timing-regression gate: ``step()`` times of this tree against a base revision.
 
-Both trees run the same pytest-benchmark suite (this tree's tests/benchmarks) on the same
-machine in the same call, interleaved round by round (base first in even rounds, head first
-in odd ones) so that drift and background load hit both alike. Per algorithm the gate takes
-each tree's *fast median*: pytest-benchmark's rounds are kept in time order, cut into
-stretches of consecutive rounds (``WINDOWS`` per benchmark run, at least ``MIN_WINDOW``
-rounds each), and the smallest stretch median over all runs counts. Load only ever adds time,
-and on a shared virtual machine it comes in episodes of a few seconds that can double a step
-for identical code, so the fastest stretch is the tree's own speed; a real slowdown slows
-every stretch. The gate fails when
+Both trees are timed by pytest-benchmark in one process (:mod:`mcabench._gate_suite`, which
+imports each tree's mcabench on its own), on this tree's ``step_case`` of
+tests/benchmarks/test_step_latency.py. Per algorithm the two trees alternate in *pairs* of
+short runs (base first in even pairs, head first in odd ones), each run on a fresh instance
+at fresh heap addresses. On a shared virtual machine identical code reads up to 1.7x apart
+from three causes, each handled here: load episodes of seconds (the two trees' runs of one
+algorithm lie within a second of each other), the addresses a step's data lands on (a fresh
+instance per run, after random allocations), and an interpreter's own layout (a failing
+algorithm is measured again in fresh processes).
 
-- the head's median exceeds the base's by more than ``threshold`` (default 25%) and by more
-  than ``min_delta_us`` (default 0.5 us: below that a difference is the state of a fresh
-  interpreter, not the code; ``no-motion``'s 0.4 us call read 0.43 and 0.77 us in two
-  trees with the same source), or
+Each run is read as its *fast median*: its rounds, in time order, are cut into stretches of
+consecutive rounds (``WINDOWS`` per run, at least ``MIN_WINDOW`` rounds each) and the
+smallest stretch median counts, since load only ever adds time. The change of an algorithm
+is the median over its pairs of head / base (:func:`paired_change`). The gate fails when
+
+- that change exceeds ``threshold`` (default 25%) and the head's fastest run is slower
+  than the base's by more than ``min_delta_us`` (default 0.5 us: below that a difference
+  is the state of an interpreter, not the code; ``no-motion``'s 0.4 us call read 0.43 and
+  0.77 us in two trees with the same source), or
 - the head's p99 over all its rounds exceeds the platform cycle (12 ms).
 
-An algorithm whose median fails is measured for as many rounds again before the verdict
-stands (a fresh interpreter on a virtual machine is at times slow for identical code).
 An algorithm the base does not have is only held to the cycle. The benchmark JSON files and
 a ``gate.json`` summary go to ``.benchmarks/gate/`` (not committed).
 """
@@ -37,12 +40,18 @@ from pathlib import Path
 import numpy as np
 
 BENCH_FILE = Path("tests") / "benchmarks" / "test_step_latency.py"
-STEP_TEST = "test_step"
-"""The benchmark of one ``step()`` call per algorithm, the figure the gate judges."""
 WINDOWS = 20
 """Stretches per benchmark run (0.5 s of rounds: about 25 ms each)."""
 MIN_WINDOW = 25
 """Fewest rounds in one stretch, so that its median is not one lucky call."""
+RUN_TIME_S = 0.1
+"""Timing of one algorithm in one tree, per pair (pytest-benchmark's ``max_time``)."""
+CONFIRMATIONS = 3
+"""Fresh processes that measure a failing algorithm again. An interpreter's own layout
+(where its modules' code and constants lie) can keep one tree's step slow for the whole
+process, so a verdict stands only when it holds over fresh ones too."""
+WARMUP_CALLS = 500
+"""Untimed calls of a fresh instance before its run (its first calls fill caches)."""
 
 
 def fast_median(runs: list[list[float]]) -> float:
@@ -113,51 +122,91 @@ def _shim(tree: Path, dest: Path) -> Path:
     return dest
 
 
-def _bench_once(
-    shim: Path, bench_file: Path, json_out: Path, algorithms: list[str] | None, work: Path
+SUITE = Path(__file__).with_name("_gate_suite.py")
+"""The paired benchmark both trees run in (copied into the work folder, run by pytest)."""
+
+
+def _bench_pairs(
+    trees: dict[str, Path],
+    bench_file: Path,
+    json_out: Path,
+    *,
+    algorithms: list[str] | None,
+    pairs: int,
+    first_pair: int,
+    work: Path,
 ) -> None:
+    suite = work / "test_gate_pairs.py"
+    shutil.copyfile(SUITE, suite)
+    job = {
+        "trees": {name: str(shim) for name, shim in trees.items()},
+        "bench_file": str(bench_file),
+        "algorithms": algorithms,
+        "pairs": pairs,
+        "first_pair": first_pair,
+    }
     cmd = [
-        sys.executable, "-m", "pytest", str(bench_file), "-q", "-p", "no:cacheprovider",
+        sys.executable, "-m", "pytest", str(suite), "-q", "-p", "no:cacheprovider",
         "-o", "addopts=", "--rootdir", str(work), "--benchmark-enable",
-        "--benchmark-max-time=0.5", "--benchmark-warmup=on", "--benchmark-save-data",
-        f"--benchmark-json={json_out}",
+        f"--benchmark-max-time={RUN_TIME_S}", "--benchmark-warmup=on",
+        f"--benchmark-warmup-iterations={WARMUP_CALLS}",
+        "--benchmark-save-data", f"--benchmark-json={json_out}",
     ]  # fmt: skip
-    # Only the per-call suite: the closed-loop cases time whole runs (their own figures).
-    select = f"{STEP_TEST}["
-    if algorithms:
-        select += " and (" + " or ".join(f"[{a}]" for a in algorithms) + ")"
-    cmd += ["-k", select]
-    env = dict(os.environ, PYTHONPATH=str(shim), PYTHONDONTWRITEBYTECODE="1")
-    subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, check=False)
+    # Neither tree on the path: the suite imports each one itself.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(MCABENCH_GATE=json.dumps(job), PYTHONDONTWRITEBYTECODE="1")
+    proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, check=False)
+    if proc.returncode != 0 and not json_out.exists():
+        tail = (proc.stdout + proc.stderr)[-2000:]
+        raise RuntimeError(f"the gate's benchmark did not run (exit {proc.returncode}):\n{tail}")
 
 
-def _read(json_path: Path) -> dict[str, list[float]]:
-    """Per-round times (s) of each algorithm in one benchmark JSON (empty if none)."""
+Runs = dict[str, dict[str, dict[int, list[float]]]]
+"""tree -> algorithm -> pair index -> per-round times (s)."""
+
+
+def _read(json_path: Path, runs: Runs) -> None:
+    """Add the per-round times of one benchmark JSON to ``runs``."""
     try:
         doc = json.loads(json_path.read_text())
     except (OSError, ValueError):
-        return {}
-    return {
-        b["params"]["alg_id"]: b["stats"]["data"]
-        for b in doc.get("benchmarks", [])
-        if b.get("name", "").startswith(f"{STEP_TEST}[")
-    }
+        return
+    for b in doc.get("benchmarks", []):
+        info = b.get("extra_info", {})
+        if {"alg_id", "pair", "tree"} <= info.keys():
+            runs.setdefault(info["tree"], {}).setdefault(info["alg_id"], {})[info["pair"]] = b[
+                "stats"
+            ]["data"]
+
+
+def paired_change(base: dict[int, list[float]], head: dict[int, list[float]]) -> float:
+    """Median over the pairs of head / base fast median, minus one.
+
+    The two runs of a pair lie within a second of each other, so a load episode that slows
+    one slows the other as well, and the median drops the pairs an episode split. (The
+    fastest run of each tree is no guide on a busy day: one lucky run of a tree counts as
+    its speed while the other tree had none.)"""
+    shared = sorted(base.keys() & head.keys())
+    if not shared:
+        raise ValueError("no pair has both trees")
+    return float(np.median([fast_median([head[k]]) / fast_median([base[k]]) for k in shared])) - 1
 
 
 def _judge(
-    runs: dict[str, dict[str, list[list[float]]]],
+    runs: Runs,
     *,
     threshold: float,
     min_delta_us: float,
     cycle_s: float,
 ) -> list[Verdict]:
     verdicts = []
-    for alg, head_rounds in sorted(runs["head"].items()):
+    for alg, head_pairs in sorted(runs.get("head", {}).items()):
+        head_rounds = list(head_pairs.values())
         head_med = fast_median(head_rounds) * 1e6
         head_p99 = float(np.percentile(np.concatenate(head_rounds), 99)) * 1e6
-        base_rounds = runs["base"].get(alg)
-        base_med = fast_median(base_rounds) * 1e6 if base_rounds else None
-        change = None if base_med is None else head_med / base_med - 1.0
+        base_pairs = runs.get("base", {}).get(alg)
+        base_med = fast_median(list(base_pairs.values())) * 1e6 if base_pairs else None
+        change = paired_change(base_pairs, head_pairs) if base_pairs else None
         reasons = []
         if head_p99 > cycle_s * 1e6:
             reasons.append(f"p99 {head_p99:.1f} us exceeds the {cycle_s * 1e3:g} ms cycle")
@@ -187,24 +236,26 @@ def compare(
     base_tree: Path | None,
     head_tree: Path,
     *,
-    rounds: int = 2,
+    pairs: int = 6,
+    confirmations: int = CONFIRMATIONS,
     threshold: float = 0.25,
     min_delta_us: float = 0.5,
     cycle_s: float = 0.012,
     algorithms: list[str] | None = None,
     out: Path | None = None,
 ) -> list[Verdict]:
-    """Benchmark both trees, interleaved, and judge every algorithm the head has.
+    """Benchmark both trees in pairs and judge every algorithm the head has.
 
-    An algorithm whose median fails is measured again for ``rounds`` more rounds before
-    the verdict stands: on a virtual machine a fresh interpreter lands now and then in a
-    slow state for identical code (+60% seen), and the fast median over all rounds is what
-    the gate compares. A real slowdown fails the confirmation too.
+    An algorithm whose median fails is measured again in ``confirmations`` fresh processes
+    of ``pairs`` pairs each, and the fast median over all its runs counts: a real slowdown
+    fails them too.
     """
     out = out or head_tree / ".benchmarks" / "gate"
     out.mkdir(parents=True, exist_ok=True)
+    for old in [*out.glob("pairs.json"), *out.glob("confirmation*.json")]:
+        old.unlink()  # a previous gate's files would read as this one's
     bench_file = head_tree / BENCH_FILE
-    runs: dict[str, dict[str, list[list[float]]]] = {"base": {}, "head": {}}
+    runs: Runs = {}
     judge = {"threshold": threshold, "min_delta_us": min_delta_us, "cycle_s": cycle_s}
     with tempfile.TemporaryDirectory(prefix="mcabench-gate-") as tmp:
         work = Path(tmp)
@@ -212,24 +263,21 @@ def compare(
         if base_tree is not None:
             trees["base"] = _shim(base_tree, work / "shim-base")
 
-        def measure(first: int, selected: list[str] | None) -> None:
-            for r in range(first, first + rounds):
-                order = ["base", "head"] if r % 2 == 0 else ["head", "base"]
-                for name in order:
-                    if name not in trees:
-                        continue
-                    path = out / f"{name}-round{r}.json"
-                    path.unlink(missing_ok=True)
-                    _bench_once(trees[name], bench_file, path, selected, work)
-                    for alg, data in _read(path).items():
-                        runs[name].setdefault(alg, []).append(data)
+        def measure(name: str, first: int, selected: list[str] | None) -> None:
+            path = out / f"{name}.json"
+            path.unlink(missing_ok=True)
+            _bench_pairs(
+                trees, bench_file, path, algorithms=selected, pairs=pairs,
+                first_pair=first, work=work,
+            )  # fmt: skip
+            _read(path, runs)
 
-        measure(0, algorithms)
+        measure("pairs", 0, algorithms)
         slower = [
             v.algorithm for v in _judge(runs, **judge) if not v.passed and "median" in v.reason
         ]
-        if slower:
-            measure(rounds, slower)
+        for i in range(confirmations if slower else 0):
+            measure(f"confirmation{i + 1}", (i + 1) * pairs, slower)
     verdicts = _judge(runs, **judge)
     (out / "gate.json").write_text(json.dumps([asdict(v) for v in verdicts], indent=2) + "\n")
     return verdicts

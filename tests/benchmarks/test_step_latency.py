@@ -11,6 +11,7 @@ cases time every step of one whole run (one round) instead of one fixed input.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -29,8 +30,10 @@ from mcabench.runner import RunConfig, make_setup, simulate
 IDS = [e.id for e in algorithm_entries().values() if e.builtin]
 
 
-@pytest.mark.parametrize("alg_id", IDS)
-def test_step(benchmark: Any, alg_id: str) -> None:
+def step_case(alg_id: str) -> tuple[Callable[[CueingInput], PlatformCommand], CueingInput]:
+    """The timed call of ``alg_id``: its ``step`` after ``reset``, and the fixed input.
+
+    The timing gate (``mcabench gate``) loads this function from each tree it compares."""
     alg = instance_for_checks(algorithm_class(alg_id))
     n = 1000
     scenario = Scenario("bench", 0.012, np.full(n, 1.0), np.full(n, 0.01))
@@ -43,7 +46,13 @@ def test_step(benchmark: Any, alg_id: str) -> None:
         k=10, f_v=1.0, omega_v=0.01, preview=preview,
         platform=PlatformState(y=0.1, v=0.05, a=0.2, phi=0.02, omega=0.001),
     )  # fmt: skip
-    cmd = benchmark(alg.step, inp)
+    return alg.step, inp
+
+
+@pytest.mark.parametrize("alg_id", IDS)
+def test_step(benchmark: Any, alg_id: str) -> None:
+    step, inp = step_case(alg_id)
+    cmd = benchmark(step, inp)
     if benchmark.stats is not None:  # None when benchmarks are disabled
         durations_s = np.asarray(benchmark.stats.stats.data)
         benchmark.extra_info["p99_us"] = round(float(np.percentile(durations_s, 99)) * 1e6, 3)

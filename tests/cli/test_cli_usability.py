@@ -61,7 +61,7 @@ def test_every_subcommand_shows_examples(command: str) -> None:
 def test_help_states_defaults_and_units() -> None:
     run_help, gate_help = _help("run"), _help("gate")
     assert "step length, s (default 0.012;" in run_help
-    assert "interleaved rounds (default 2;" in gate_help
+    assert "runs of each tree per algorithm, alternating (default 6;" in gate_help
     assert "relative to the base (default 0.25: 25% slower fails;" in gate_help
 
 
@@ -124,7 +124,7 @@ def test_a_board_of_other_settings_in_out_is_a_usage_error(tmp_path: Path, capsy
         ["run", "--jobs", "100000"],
         ["run", "--run-timeout", "inf"],
         ["run", "--run-memory", "1"],
-        ["gate", "--rounds", "0"],
+        ["gate", "--pairs", "0"],
         ["gate", "--threshold", "-1"],
         ["run", "--no-such-option"],
     ],

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mcabench.gate import _judge, compare, export_revision, fast_median, repo_root
+from mcabench.gate import (
+    Runs,
+    _judge,
+    compare,
+    export_revision,
+    fast_median,
+    paired_change,
+    repo_root,
+)
 
 ROOT = repo_root()
 SLOW_STEP = '''
@@ -40,9 +49,8 @@ def trees(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_gate_fails_on_an_injected_slowdown(trees: tuple[Path, Path], tmp_path: Path) -> None:
     base, slow = trees
     algs = ["no-motion", "classical-washout"]
-    verdicts = {
-        v.algorithm: v for v in compare(base, slow, rounds=1, algorithms=algs, out=tmp_path)
-    }
+    found = compare(base, slow, pairs=2, confirmations=1, algorithms=algs, out=tmp_path)
+    verdicts = {v.algorithm: v for v in found}
     assert set(verdicts) == {"no-motion", "classical-washout"}
     slowed = verdicts["no-motion"]
     assert not slowed.passed and "median" in slowed.reason
@@ -50,11 +58,16 @@ def test_gate_fails_on_an_injected_slowdown(trees: tuple[Path, Path], tmp_path: 
     # The untouched algorithm is measured too (whether it passes is the next test's subject).
     assert verdicts["classical-washout"].base_median_us is not None
     assert (tmp_path / "gate.json").exists()
+    # Both trees ran in one process, in alternating pairs.
+    doc = json.loads((tmp_path / "pairs.json").read_text())
+    order = [(b["extra_info"]["pair"], b["extra_info"]["tree"]) for b in doc["benchmarks"]
+             if b["extra_info"]["alg_id"] == "no-motion"]  # fmt: skip
+    assert order == [(0, "base"), (0, "head"), (1, "head"), (1, "base")]
 
 
 def test_gate_passes_on_an_unchanged_tree(trees: tuple[Path, Path], tmp_path: Path) -> None:
     base, _ = trees
-    verdicts = compare(base, base, rounds=1, algorithms=["no-motion", "classical-washout"],
+    verdicts = compare(base, base, pairs=2, algorithms=["no-motion", "classical-washout"],
                        out=tmp_path)  # fmt: skip
     assert [v.algorithm for v in verdicts] == ["classical-washout", "no-motion"]
     assert all(v.passed for v in verdicts), verdicts
@@ -62,7 +75,7 @@ def test_gate_passes_on_an_unchanged_tree(trees: tuple[Path, Path], tmp_path: Pa
 
 
 def test_gate_holds_new_algorithms_to_the_cycle_only(tmp_path: Path) -> None:
-    verdicts = compare(None, ROOT, rounds=1, algorithms=["no-motion"], out=tmp_path)
+    verdicts = compare(None, ROOT, pairs=1, algorithms=["no-motion"], out=tmp_path)
     assert len(verdicts) == 1 and verdicts[0].passed and verdicts[0].change is None
 
 
@@ -88,8 +101,8 @@ def test_fast_median_of_short_runs_and_none() -> None:
 
 
 def test_judge_ignores_sub_microsecond_changes_and_catches_larger_ones() -> None:
-    def runs(base_s: float, head_s: float) -> dict[str, dict[str, list[list[float]]]]:
-        return {"base": {"a": [[base_s] * 50]}, "head": {"a": [[head_s] * 50]}}
+    def runs(base_s: float, head_s: float) -> Runs:
+        return {"base": {"a": {0: [base_s] * 50}}, "head": {"a": {0: [head_s] * 50}}}
 
     judge = {"threshold": 0.25, "min_delta_us": 0.5, "cycle_s": 0.012}
     # +78% of a 0.43 us call: a fresh interpreter's state, not a regression.
@@ -101,3 +114,23 @@ def test_judge_ignores_sub_microsecond_changes_and_catches_larger_ones() -> None
     # +20% of 10 us is within the threshold.
     (small,) = _judge(runs(10e-6, 12e-6), **judge)
     assert small.passed
+
+
+def test_paired_change_drops_the_pairs_a_load_episode_split() -> None:
+    fast, slow = [10e-6] * 50, [17e-6] * 50
+    # Pairs 0-3 saw the same state in both trees; an episode slowed only the head in pair 4
+    # and only the base in pair 5. The fastest runs would compare 10 us with 10 us too, but
+    # with the base lucky once on a slow day they read +70%.
+    base = {0: fast, 1: slow, 2: slow, 3: fast, 4: fast, 5: slow}
+    head = {0: fast, 1: slow, 2: slow, 3: fast, 4: slow, 5: fast}
+    assert paired_change(base, head) == pytest.approx(0.0)
+    lucky_base = {k: slow for k in range(6)} | {5: fast}
+    all_slow = {k: slow for k in range(6)}
+    assert paired_change(lucky_base, all_slow) == pytest.approx(0.0)
+    assert fast_median(list(all_slow.values())) / fast_median(list(lucky_base.values())) > 1.6
+    # A real slowdown shows in every pair.
+    assert paired_change(base, {k: [t * 1.3 for t in v] for k, v in base.items()}) == (
+        pytest.approx(0.3)
+    )
+    with pytest.raises(ValueError):
+        paired_change({0: fast}, {1: fast})

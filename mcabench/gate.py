@@ -147,13 +147,16 @@ def _bench_pairs(
     }
     cmd = [
         sys.executable, "-m", "pytest", str(suite), "-q", "-p", "no:cacheprovider",
-        "-o", "addopts=", "--rootdir", str(work), "--benchmark-enable",
+        "-p", "no:xdist", "-o", "addopts=", "--rootdir", str(work), "--benchmark-enable",
         f"--benchmark-max-time={RUN_TIME_S}", "--benchmark-warmup=on",
         f"--benchmark-warmup-iterations={WARMUP_CALLS}",
         "--benchmark-save-data", f"--benchmark-json={json_out}",
     ]  # fmt: skip
-    # Neither tree on the path: the suite imports each one itself.
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # Neither tree on the path: the suite imports each one itself. Nor the variables of a
+    # pytest that runs the gate (a worker's would make pytest-benchmark switch itself off).
+    env = {
+        k: v for k, v in os.environ.items() if k != "PYTHONPATH" and not k.startswith("PYTEST_")
+    }
     env.update(MCABENCH_GATE=json.dumps(job), PYTHONDONTWRITEBYTECODE="1")
     proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, check=False)
     if proc.returncode != 0 and not json_out.exists():

@@ -68,7 +68,8 @@ LONGITUDINAL_OPTIONS: tuple[str, ...] = (
     "--axis-pair", "longitudinal",
 )  # fmt: skip
 """The training options of ``ppo``'s longitudinal policy: ``ppo``'s MDP on ``brake-random``
-episodes (the lane-change section options do not apply there), 5 M steps per seed."""
+episodes (the lane-change section options do not apply there), 5 M steps per seed, then
+continued from that checkpoint to 10,485,760 (docs/algorithms/ppo.md)."""
 
 EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
 """``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""

@@ -123,7 +123,7 @@ class PPOCueing(CueingAlgorithm):
     # 2: odd-actor policies; 3: the wide-amplitude policy chosen on validation episodes;
     # 4: mcabench's MDP (guard, hinge, evasive sections, one-pass odd actor), five seeds;
     # 5: a policy of the longitudinal pair too
-    version: ClassVar[str] = "5"
+    version: ClassVar[str] = "6"
     # The state already holds the step's reference, the paper's f_v(t+1); a policy trained
     # with a preview sets its own count in __init__.
     preview_steps = 0

@@ -40,7 +40,8 @@ decay), the seed and checkpoint the fixed rules chose on validation episodes
 
 LONGITUDINAL_POLICY = POLICY_DIR / "ppo-longitudinal-seed3.npz"
 """``ppo``'s policy of the longitudinal pair: ``ppo``'s MDP on ``brake-random`` episodes
-(``--axis-pair longitudinal``, 5 M steps), the seed and checkpoint the same rules chose."""
+(``--axis-pair longitudinal``, 5 M steps continued to 10.5 M), the seed and checkpoint the same
+rules chose over all checkpoints of the training."""
 
 PAPER_POLICY = POLICY_DIR / "ppo-lateral-paper-seed2.npz"
 """The ``ppo-paper`` policy: the paper's MDP as printed (odd actor), chosen by the same rule."""

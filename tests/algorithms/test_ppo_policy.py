@@ -422,8 +422,10 @@ def test_ppo_cues_the_longitudinal_pair_with_its_shipped_policy() -> None:
     long_policy = NumpyPolicy.load(LONGITUDINAL_POLICY)
     args = parse_args(list(LONGITUDINAL_OPTIONS))
     assert long_policy.mdp == args.mdp and long_policy.mdp.axis_pair == "longitudinal"
-    assert long_policy.meta["target_timesteps"] == 5_000_000
+    # 5 M steps, then continued from the 5 M checkpoint to 10 M (2^20 * 10)
+    assert long_policy.meta["target_timesteps"] == 10_485_760
     record = json.loads(LONGITUDINAL_POLICY.with_suffix(".json").read_text())
+    assert record["continued_from"]["checkpoint"] == "ppo_5242880.zip"
     scores = read_scores(LONGITUDINAL_POLICY.parent / record["files"]["validation_csv"])
     chosen, _ = select(scores, DEFAULT_RESERVE)
     assert record["exported_from"] == chosen.checkpoint

@@ -47,9 +47,9 @@ MIN_WINDOW = 25
 RUN_TIME_S = 0.1
 """Timing of one algorithm in one tree, per pair (pytest-benchmark's ``max_time``)."""
 CONFIRMATIONS = 3
-"""Fresh processes that measure a failing algorithm again. An interpreter's own layout
-(where its modules' code and constants lie) can keep one tree's step slow for the whole
-process, so a verdict stands only when it holds over fresh ones too."""
+"""Fresh processes that measure a failing algorithm again: a safeguard against an
+interpreter's own layout (where its modules' code and constants lie), which lasts for the
+whole process, so a verdict stands only when it holds over fresh ones too."""
 WARMUP_CALLS = 500
 """Untimed calls of a fresh instance before its run (its first calls fill caches)."""
 
@@ -154,9 +154,7 @@ def _bench_pairs(
     ]  # fmt: skip
     # Neither tree on the path: the suite imports each one itself. Nor the variables of a
     # pytest that runs the gate (a worker's would make pytest-benchmark switch itself off).
-    env = {
-        k: v for k, v in os.environ.items() if k != "PYTHONPATH" and not k.startswith("PYTEST_")
-    }
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH" and not k.startswith("PYTEST_")}
     env.update(MCABENCH_GATE=json.dumps(job), PYTHONDONTWRITEBYTECODE="1")
     proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, check=False)
     if proc.returncode != 0 and not json_out.exists():

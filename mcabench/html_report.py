@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import SF_THRESHOLD
+from mcabench.leaderboard import channel_names
 from mcabench.results import atomic_write_text, read_results
 from mcabench.shown_runs import (
     OFF_SCALE,
@@ -61,16 +62,18 @@ PALETTE = (
 
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("tuning_cost", "J", "{:.4f}"),
-    ("sensed_f_y_rmse", "f RMSE m/s²", "{:.3f}"),
-    ("sensed_omega_x_rmse_deg_s", "ω RMSE deg/s", "{:.3f}"),
-    ("sensed_f_y_pearson", "f r", "{:.3f}"),
-    ("sensed_omega_x_pearson", "ω r", "{:.3f}"),
+    ("sensed_{f}_rmse", "f RMSE m/s²", "{:.3f}"),
+    ("sensed_{w}_rmse_deg_s", "ω RMSE deg/s", "{:.3f}"),
+    ("sensed_{f}_pearson", "f r", "{:.3f}"),
+    ("sensed_{w}_pearson", "ω r", "{:.3f}"),
     ("false_cue_fraction", "false cues", "{:.3f}"),
-    ("max_abs_y", "max |y| m", "{:.3f}"),
+    ("max_abs_{p}", "max |y| m", "{:.3f}"),
     ("workspace_violations", "viol.", "{:.0f}"),
     ("step_latency_us.p99", "p99 µs", "{:.1f}"),
 )
-"""Metric columns of the report's table: (summary name, header, format)."""
+"""Metric columns of the report's table: (summary name or per-channel template of
+:func:`~mcabench.leaderboard.channel_names`, header, format). A row of a combined run
+shows the longitudinal then the lateral value, as the text table does."""
 
 FloatArray = NDArray[np.float64]
 Signal = Callable[[ShownRun], FloatArray]
@@ -306,21 +309,36 @@ def comparison_figure(costs: Sequence[CostInterval]) -> dict[str, Any]:
     return {"data": data, "layout": layout}
 
 
-def _present(metric: str, metrics: dict[str, Any]) -> str:
-    """A lateral channel's metric, or its longitudinal twin on a row without the lateral
-    pair (a combined row's cells show the lateral pair; its page has both)."""
-    if metric in metrics:
-        return metric
-    twin = (
-        metric.replace("f_y", "f_x").replace("omega_x", "omega_y").replace("max_abs_y", "max_abs_x")
-    )
-    return twin if twin in metrics else metric
+def _metric_cell(entries: list[dict[str, Any]], fmt: str) -> str:
+    """One table cell: each channel's mean with its interval beneath when there are several
+    seeds, ``x / y`` on a combined row; sorted by the first channel's mean."""
+    texts = []
+    for m in entries:
+        mean, ci, n = m.get("mean"), m.get("ci95"), m.get("n", 0)
+        if mean is None:
+            texts.append("null")
+            continue
+        interval = (
+            f'<span class="ci">[{fmt.format(ci[0])}, {fmt.format(ci[1])}]</span>'
+            if ci and n > 1 and ci[0] != ci[1]  # no spread (every seed 0 violations, say)
+            else ""
+        )
+        texts.append(f"{fmt.format(mean)}{interval}")
+    first = entries[0].get("mean") if entries else None
+    return f'<td data-sort="{"" if first is None else repr(first)}">{" / ".join(texts)}</td>'
 
 
 def _status(statuses: dict[str, int]) -> str:
     if len(statuses) == 1:
         return next(iter(statuses))
     return ", ".join(f"{n} {s}" for s, n in sorted(statuses.items()))
+
+
+def _headers(doc: dict[str, Any]) -> list[str]:
+    """The metric columns' headers; the position column names both axes when a row has
+    the longitudinal pair."""
+    longitudinal = any("sensed_f_x_rmse" in g["metrics"] for g in doc["summary"])
+    return [h.replace("|y|", "|x|, |y|") if longitudinal else h for _, h, _ in TABLE_COLUMNS]
 
 
 def table_html(doc: dict[str, Any]) -> str:
@@ -342,18 +360,9 @@ def table_html(doc: dict[str, Any]) -> str:
             f'<td data-sort="{len(g["seeds"])}">{len(g["seeds"])}</td>'
             f'<td class="name">{e(status)}</td>',
         ]
-        for metric, _, fmt in TABLE_COLUMNS:
-            m = g["metrics"].get(_present(metric, g["metrics"])) or {}
-            mean, ci, n = m.get("mean"), m.get("ci95"), m.get("n", 0)
-            if mean is None:
-                cells.append('<td data-sort="">null</td>')
-                continue
-            interval = (
-                f'<span class="ci">[{fmt.format(ci[0])}, {fmt.format(ci[1])}]</span>'
-                if ci and n > 1 and ci[0] != ci[1]  # no spread (every seed 0 violations, say)
-                else ""
-            )
-            cells.append(f'<td data-sort="{mean!r}">{fmt.format(mean)}{interval}</td>')
+        for template, _, fmt in TABLE_COLUMNS:
+            names = channel_names(template, g["metrics"])
+            cells.append(_metric_cell([g["metrics"].get(n) or {} for n in names], fmt))
         kind = "violated" if "violated" in status else ("failed" if status == "failed" else "ok")
         lines.append(
             f'<tr class="{kind}" data-algorithm="{e(g["algorithm"])}" '
@@ -444,7 +453,7 @@ def write_report(board_dir: str | Path) -> Path:
     text = page.substitute(
         title=e(f"mcabench board: {folder.resolve().name}"),
         header=_header(doc),
-        headers="".join(f'<th data-type="number">{e(h)}</th>' for _, h, _ in TABLE_COLUMNS),
+        headers="".join(f'<th data-type="number">{e(h)}</th>' for h in _headers(doc)),
         rows=table_html(doc),
         n_rows=len(doc["summary"]),
         algorithm_options="".join(f"<option>{e(a)}</option>" for a in algorithms),

@@ -6,7 +6,7 @@ Formatting only: the numbers come from :mod:`mcabench.summary`, the files are wr
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 from tabulate import tabulate
 
@@ -33,12 +33,14 @@ TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def _channel_names(template: str, g: GroupSummary) -> list[str]:
-    """The metric names a column's template stands for in group ``g`` (x before y)."""
+def channel_names(template: str, metrics: Mapping[str, object]) -> list[str]:
+    """The metric names a column's template (``sensed_{f}_rmse``: ``{f}`` force, ``{w}``
+    rate, ``{p}`` position) stands for in a group with ``metrics`` (x before y); the lateral
+    name where the group has neither."""
     if "{" not in template:
         return [template]
     names = [template.format(f=ax.force, w=ax.rate, p=ax.position) for ax in AXIS_PAIRS.values()]
-    present = [n for n in names if n in g.metrics]
+    present = [n for n in names if n in metrics]
     return present or [names[-1]]
 
 
@@ -90,7 +92,7 @@ def _table_body(rows: Sequence[RunResult]) -> tuple[list[str], list[list[str]]]:
     for g in groups:
         cells = []
         for template, _, fmt in TABLE_COLUMNS:
-            names = _channel_names(template, g)
+            names = channel_names(template, g.metrics)
             interval = template == "tuning_cost"
             cells.append(" / ".join(_cell(g, n, fmt, interval=interval) for n in names))
         body.append(

@@ -172,3 +172,30 @@ def test_header_names_the_machine_and_the_version(board: Path, page: str) -> Non
     assert f"mcabench {doc['mcabench_version']}" in page
     assert f"{m['cores']} cores" in page and f"Python {m['python']}" in page
     assert (m["cpu"] or m["machine"]) in page
+
+
+def test_a_combined_row_shows_both_pairs_as_the_text_table_does(repo_root: Path) -> None:
+    """The committed reference board has `lane-change-braking` (both pairs): its cells read
+    longitudinal / lateral, sorted by the longitudinal value, and the position header names
+    both axes."""
+    from mcabench.html_report import TABLE_COLUMNS, _headers, table_html
+
+    doc = read_results(repo_root / "results")
+    parser = _Table()
+    parser.feed(f'<table id="board"><tr>{table_html(doc)}</tr></table>')
+    rows = [r for r in parser.rows if r and r[0] == "lane-change-braking"]
+    groups = {
+        (g["algorithm"], g["preview"]): g
+        for g in doc["summary"]
+        if g["scenario"] == "lane-change-braking"
+    }
+    assert rows and len(rows) == len(groups)
+    column = 6 + [h for _, h, _ in TABLE_COLUMNS].index("f RMSE m/s²")
+    for row in rows:
+        m = groups[(row[2], row[3])]["metrics"]
+        if "sensed_f_x_rmse" not in m:  # a lateral-only row that was unsupported there
+            continue
+        fx, fy = m["sensed_f_x_rmse"]["mean"], m["sensed_f_y_rmse"]["mean"]
+        assert row[column] == f"{fx:.3f} / {fy:.3f}"
+    assert "max |x|, |y| m" in _headers(doc)
+    assert '<td data-sort="' + repr(fx) + '">' in table_html(doc)

@@ -86,8 +86,6 @@ PAIRS = [
     for name in (("base", "head") if k % 2 == 0 else ("head", "base"))
     if alg in CASES.get(name, {})
 ]
-
-
 IDS = [f"{alg}-{k}-{tree}" for alg, k, tree in PAIRS]
 
 

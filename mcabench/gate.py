@@ -41,7 +41,7 @@ import numpy as np
 
 BENCH_FILE = Path("tests") / "benchmarks" / "test_step_latency.py"
 WINDOWS = 20
-"""Stretches per benchmark run (0.5 s of rounds: about 25 ms each)."""
+"""Stretches per benchmark run (``RUN_TIME_S`` of rounds: about 5 ms each)."""
 MIN_WINDOW = 25
 """Fewest rounds in one stretch, so that its median is not one lucky call."""
 RUN_TIME_S = 0.1
@@ -175,9 +175,8 @@ def _read(json_path: Path, runs: Runs) -> None:
     for b in doc.get("benchmarks", []):
         info = b.get("extra_info", {})
         if {"alg_id", "pair", "tree"} <= info.keys():
-            runs.setdefault(info["tree"], {}).setdefault(info["alg_id"], {})[info["pair"]] = b[
-                "stats"
-            ]["data"]
+            by_pair = runs.setdefault(info["tree"], {}).setdefault(info["alg_id"], {})
+            by_pair[info["pair"]] = b["stats"]["data"]
 
 
 def paired_change(base: dict[int, list[float]], head: dict[int, list[float]]) -> float:
@@ -247,8 +246,8 @@ def compare(
 ) -> list[Verdict]:
     """Benchmark both trees in pairs and judge every algorithm the head has.
 
-    An algorithm whose median fails is measured again in ``confirmations`` fresh processes
-    of ``pairs`` pairs each, and the fast median over all its runs counts: a real slowdown
+    An algorithm whose change fails is measured again in ``confirmations`` fresh processes
+    of ``pairs`` pairs each, and the median over all its pairs counts: a real slowdown
     fails them too.
     """
     out = out or head_tree / ".benchmarks" / "gate"
@@ -266,7 +265,6 @@ def compare(
 
         def measure(name: str, first: int, selected: list[str] | None) -> None:
             path = out / f"{name}.json"
-            path.unlink(missing_ok=True)
             _bench_pairs(
                 trees, bench_file, path, algorithms=selected, pairs=pairs,
                 first_pair=first, work=work,

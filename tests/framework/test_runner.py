@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -175,8 +176,11 @@ def test_latency_is_recorded_for_every_step() -> None:
     assert row.metrics is not None and row.metrics["step_latency_us"]["p50"] > 0
     cpu = row.trajectory.cpu_ns
     assert cpu is not None and cpu.shape == (50,) and np.all(cpu >= 0)
-    # CPU time excludes preemption; it can only exceed wall time by the clock reads inside it.
-    assert np.median(cpu) <= np.median(row.trajectory.latency_ns) + 5_000
+    # CPU time excludes preemption; it can only exceed wall time by the clock reads inside
+    # it: the wall clock's (vDSO, tens of ns) and the CPU clock's own, a system call that on
+    # a loaded virtual machine costs microseconds, so its cost is measured here, not assumed.
+    read_cost = np.median(np.diff([time.thread_time_ns() for _ in range(201)]))
+    assert np.median(cpu) <= np.median(row.trajectory.latency_ns) + 2 * read_cost + 1_000
     assert row.metrics["step_cpu_us"]["p50"] is not None
 
 

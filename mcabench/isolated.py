@@ -196,23 +196,32 @@ def _simulate(
     for k in range(n):
         if progress is not None:
             progress.value = k
-        for i, (proc, m, oracle, ref, padded, f_list, w_list, out, _) in enumerate(pairs):
+        sent = 0
+        for i, (proc, m, oracle, ref, padded, f_list, w_list, _, _) in enumerate(pairs):
             if m == 0:
                 tail = b""
             elif oracle:
                 tail = padded[k + 1 : k + 1 + m].tobytes()  # sliced per step: n x m rows is MBs
             else:
                 tail = ref[k].tobytes() * m
-            state = states[i]
             # CPU time is read before each step is sent, when the algorithm waits for
             # input: the kernel's count of a waiting thread is up to date.
             cpu_marks[i, k] = proc.cpu_ns()
-            a, omega, wall, own = proc.step(pack(k, f_list[k], w_list[k], *state) + tail, k)
-            latency[k] += wall
+            t0 = proc.send_step(pack(k, f_list[k], w_list[k], *states[i]) + tail, k)
+            if i == 0:
+                sent = t0
+        # Every pair's input is out before any command is read: on a combined run the
+        # pairs' processes step side by side, and the cycle takes as long as the last.
+        arrived = 0
+        for i, (proc, *_, out, _) in enumerate(pairs):
+            a, omega, t1, own = proc.receive_command(k)
+            arrived = max(arrived, t1)
             self_ns[k] += own
+            state = states[i]
             y, v, phi = advance(state[0], state[1], state[3], a, omega, dt)
             states[i] = (y, v, a, phi, omega)
             out[:, k] = states[i]
+        latency[k] = arrived - sent
     for i, (proc, *_) in enumerate(pairs):
         cpu_marks[i, n] = proc.cpu_ns()
     cpu = None if (cpu_marks < 0).any() else np.diff(cpu_marks, axis=1).sum(axis=0)

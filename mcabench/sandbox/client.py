@@ -319,19 +319,32 @@ class AlgorithmProcess:
 
     def step(self, payload: bytes, k: int) -> tuple[float, float, int, int]:
         """One step: ``(a, omega, wall ns, self-timed ns)``."""
+        t0 = self.send_step(payload, k)
+        a, omega, t1, self_ns = self.receive_command(k)
+        return a, omega, t1 - t0, self_ns
+
+    def send_step(self, payload: bytes, k: int) -> int:
+        """Send step ``k``'s input (an ``S`` payload) without waiting for the command;
+        returns when it was sent (``perf_counter_ns``). :meth:`receive_command` reads the
+        answer: in between, the processes of a combined run's other pairs can be sent
+        theirs, so that they all step side by side."""
         self._nothing_pending(k)
-        clock = time.perf_counter_ns
-        t0 = clock()
+        t0 = time.perf_counter_ns()
         protocol.send(self.sock, b"S", payload)
+        return t0
+
+    def receive_command(self, k: int) -> tuple[float, float, int, int]:
+        """The command of step ``k``, sent with :meth:`send_step`: ``(a, omega, the time
+        it arrived (perf_counter_ns), self-timed ns)``."""
         kind, reply = self._recv(step=k)
-        t1 = clock()
+        t1 = time.perf_counter_ns()
         if kind != b"C":
             raise SandboxError(f"answered step {k} with a {kind!r} frame", k)
         try:
             a, omega, self_ns = protocol.unpack_command(reply)
         except protocol.ProtocolError as exc:
             raise SandboxError(f"step {k}: {exc}", k) from None
-        return a, omega, t1 - t0, self_ns
+        return a, omega, t1, self_ns
 
     def finish(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """``(describe, run_metrics)`` after the run, as checked plain data."""

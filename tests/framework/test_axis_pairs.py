@@ -279,3 +279,68 @@ def test_combined_trajectory_round_trips_through_its_file(tmp_path: object) -> N
         np.testing.assert_array_equal(a.platform.omega, b.platform.omega)
     with pytest.raises(ValueError, match="combined run"):
         _ = back.f_v
+
+
+class _RecordingProcess:
+    """Stands in for an AlgorithmProcess on the trusted side: answers every step with a
+    zero command after a fixed time of a shared fake clock, and logs the calls."""
+
+    def __init__(self, pair: str, log: list[tuple[str, str, int]], clock: list[int]) -> None:
+        from mcabench.sandbox import Declaration
+
+        self.pair, self.log, self.clock = pair, log, clock
+        self.declaration = Declaration(
+            id="recording", version="1", preview_steps=0, sees_whole_run=False,
+            describe={}, landlock_abi=None, axis_pairs=("lateral", "longitudinal"),
+        )  # fmt: skip
+        self.busy_ns = {"longitudinal": 3_000, "lateral": 5_000}[pair]
+
+    def reset(self, setup: dict) -> None:
+        assert setup["axis_pair"] == self.pair
+
+    def cpu_ns(self) -> int:
+        return -1
+
+    def send_step(self, payload: bytes, k: int) -> int:
+        self.log.append(("send", self.pair, k))
+        self.clock[0] += 100  # sending takes 0.1 us of the fake clock
+        self.sent = self.clock[0]
+        return self.sent
+
+    def receive_command(self, k: int) -> tuple[float, float, int, int]:
+        self.log.append(("receive", self.pair, k))
+        # The pair's process worked while the others were sent theirs: its answer is
+        # there at sent + busy, or now if that is past.
+        self.clock[0] = max(self.clock[0], self.sent + self.busy_ns)
+        return 0.0, 0.0, self.clock[0], self.busy_ns
+
+    def finish(self) -> tuple[dict, dict]:
+        return {}, {}
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_combined_runs_pairs_step_side_by_side_and_the_cycle_waits_for_the_last() -> None:
+    from mcabench.isolated import run_isolated
+
+    n = 30
+    f, w = _signals(n)
+    scenario = Scenario("both", DT, f_v=f, omega_v=w, f_x=-f, omega_y=w)
+    log: list[tuple[str, str, int]] = []
+    clock = [0]
+    procs = {p: _RecordingProcess(p, log, clock) for p in ("longitudinal", "lateral")}
+    row = run_isolated(procs, scenario, preview="none", config=RunConfig(), seed=0)
+    assert row.status == "ok"
+    # every cycle sends both inputs before it reads either command
+    first, second = scenario.axis_pairs
+    for k in range(n):
+        assert log[4 * k : 4 * k + 4] == [
+            ("send", first, k), ("send", second, k),
+            ("receive", first, k), ("receive", second, k),
+        ]  # fmt: skip
+    # the cycle is timed from the first send to the last command: the slower pair's 5 us
+    # after its own send (0.1 us after the first), not the sum of both pairs' 8 us
+    latency = row.trajectory.latency_ns
+    np.testing.assert_array_equal(latency, np.full(n, 5_100))
+    np.testing.assert_array_equal(row.trajectory.self_ns, np.full(n, 8_000))

@@ -246,6 +246,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "dir", type=Path, nargs="?", default=Path("out"), help="board folder (default: out)"
     )
+    p.add_argument(
+        "--jobs", type=bounded_int(*JOBS), default=None,
+        help="scenarios drawn side by side, one process each (default: the cores)",
+    )  # fmt: skip
 
     p = _subparser(sub, "report", "rebuild report.html of a board folder")
     p.add_argument(

@@ -464,7 +464,7 @@ def run_board(
             if plots:
                 from mcabench.plotting import plot_board
 
-                board.files += plot_board(out)
+                board.files += plot_board(out, jobs=jobs or os.cpu_count() or 1)
             if report:
                 board.files += _write_report(out)
         this_rows = board.rows[: len(board.rows) - len(kept)]

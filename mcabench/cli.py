@@ -192,7 +192,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     if not (args.dir / "results.json").is_file():
         raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
-    for path in plot_board(args.dir):
+    for path in plot_board(args.dir, jobs=args.jobs or os.cpu_count() or 1):
         print(path)
     return EXIT_OK
 

@@ -28,7 +28,8 @@ from numpy.typing import NDArray
 
 from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import SF_THRESHOLD
-from mcabench.results import atomic_write_bytes, read_results
+from mcabench.results import atomic_write_bytes, read_results, trajectory_path
+from mcabench.runner import RunResult
 from mcabench.shown_runs import (
     OFF_SCALE,
     CostInterval,
@@ -56,16 +57,37 @@ def _style(i: int, run: ShownRun) -> dict[str, Any]:
     return {"color": f"C{i % 10}", "ls": ls, "lw": 1.0, "label": _label(run)}
 
 
+WIDTH_IN = 11.0
+"""Width of the per-scenario figures, inches."""
+MARGIN_IN = {"left": 0.9, "right": 0.1, "bottom": 0.55, "top": 0.45}
+"""Fixed margins of the per-scenario figures, inches: room for the tick labels and axis
+label on the left, the title on top, the time axis below. Fixed rather than computed by
+matplotlib's constrained layout, which measured every tick label of every panel on each
+save and took most of the board's drawing time; the legend's width alone is measured
+(:func:`_legend`)."""
+
+
 def _figure(n_panels: int, height: float) -> tuple[Figure, list[Axes]]:
-    fig = plt.figure(figsize=(11, height), layout="constrained")
+    fig = plt.figure(figsize=(WIDTH_IN, height))
     axes = fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0]
+    m = MARGIN_IN  # the figure's own subplot parameters: _legend moves the right one
+    fig.subplots_adjust(
+        left=m["left"] / WIDTH_IN, right=1 - m["right"] / WIDTH_IN,
+        bottom=m["bottom"] / height, top=1 - m["top"] / height, hspace=0.12,
+    )  # fmt: skip
     return fig, list(axes)
 
 
 def _legend(fig: Figure, ax: Axes) -> None:
-    """One legend for the figure, right of the axes, from the artists of ``ax``."""
+    """One legend for the figure, right of the axes, from the artists of ``ax``; the axes
+    give up the width it takes."""
     handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside right upper", fontsize=8, frameon=False)
+    height = fig.get_figheight()
+    top = 1 - MARGIN_IN["top"] / height
+    legend = fig.legend(handles, labels, loc="upper right", fontsize=8, frameon=False,
+                        bbox_to_anchor=(1 - MARGIN_IN["right"] / WIDTH_IN, top))  # fmt: skip
+    width_in = legend.get_window_extent(fig.canvas.get_renderer()).width / fig.dpi
+    fig.subplots_adjust(right=1 - (width_in + 2 * MARGIN_IN["right"]) / WIDTH_IN)
 
 
 def _title(fig: Figure, shown: ScenarioRuns, what: str) -> None:
@@ -207,21 +229,60 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def plot_board(folder: str | Path) -> list[Path]:
+def plot_board(folder: str | Path, *, jobs: int = 1) -> list[Path]:
     """Draw every figure of the board in ``folder`` into ``folder/plots``; returns the paths
     written: ``comparison.png``, then ``<scenario>-sensed.png``, ``-errors.png`` and
     ``-motion.png`` per scenario with runs to show (per scenario and pair on a combined
-    one: ``<scenario>-<pair>-sensed.png``)."""
+    one: ``<scenario>-<pair>-sensed.png``).
+
+    ``jobs`` > 1 draws the scenarios in that many worker processes (matplotlib draws on
+    one core); the figures are the same.
+    """
     folder = Path(folder)
     doc = read_results(folder)
-    out = folder / "plots"
     paths: list[Path] = []
     costs = cost_intervals(doc)
     if costs:
-        paths.append(_save(comparison_figure(costs), out / "comparison.png"))
+        paths.append(_save(comparison_figure(costs), folder / "plots" / "comparison.png"))
+    scenarios = sorted({run["scenario"] for run in doc["runs"]})
+    if jobs <= 1 or len(scenarios) <= 1:
+        return paths + _draw_scenarios(doc, folder, scenarios)
+    from mcabench.executors import Job, JobFailed, make_executor
+
+    executor = make_executor("process", jobs=min(jobs, len(scenarios)))
+    order = _heaviest_first(doc, folder, scenarios)
+    results = executor.map(_scenario_job, [Job((str(folder), name)) for name in order])
+    failed = [r for r in results if isinstance(r, JobFailed)]
+    if failed:
+        raise RuntimeError(f"drawing the figures failed: {failed[0].error}")
+    by_scenario = dict(zip(order, results, strict=True))
+    # the order of the serial drawing, whatever order the workers finished in
+    return paths + [Path(p) for name in scenarios for p in by_scenario[name]]  # type: ignore[union-attr]
+
+
+def _draw_scenarios(doc: dict[str, Any], folder: Path, scenarios: Sequence[str]) -> list[Path]:
+    out = folder / "plots"
+    paths = []
     workspace = workspace_of(doc)
-    for shown in scenario_runs(doc, folder):
+    for shown in scenario_runs(doc, folder, scenarios):
         paths.append(_save(sensed_figure(shown), out / f"{shown.key}-sensed.png"))
         paths.append(_save(errors_figure(shown), out / f"{shown.key}-errors.png"))
         paths.append(_save(motion_figure(shown, workspace), out / f"{shown.key}-motion.png"))
     return paths
+
+
+def _scenario_job(payload: tuple[str, str], progress: Any) -> list[str]:
+    """Job of a drawing worker: the figures of one scenario (paths as strings)."""
+    folder, scenario = Path(payload[0]), payload[1]
+    return [str(p) for p in _draw_scenarios(read_results(folder), folder, [scenario])]
+
+
+def _heaviest_first(doc: dict[str, Any], folder: Path, scenarios: Sequence[str]) -> list[str]:
+    """Scenarios by the size of their trajectory files, largest first (drawing time goes
+    with the samples drawn): the workers then finish at about the same time."""
+    size: dict[str, int] = {}
+    for run in doc["runs"]:
+        path = trajectory_path(folder, RunResult.from_json(run))
+        if path.exists():
+            size[run["scenario"]] = size.get(run["scenario"], 0) + path.stat().st_size
+    return sorted(scenarios, key=lambda name: -size.get(name, 0))

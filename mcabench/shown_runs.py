@@ -9,7 +9,7 @@ identically, so that a figure can say so instead of drawing one line over the ot
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,8 +172,11 @@ def pair_view(tr: Trajectory, sensed: SensedSignals, pair: str) -> tuple[Traject
     return view, shown
 
 
-def scenario_runs(doc: dict[str, Any], folder: str | Path) -> list[ScenarioRuns]:
-    """Per scenario (sorted by name), the lowest seed's run of every row that has one."""
+def scenario_runs(
+    doc: dict[str, Any], folder: str | Path, scenarios: Collection[str] | None = None
+) -> list[ScenarioRuns]:
+    """Per scenario (sorted by name; only those of ``scenarios`` when given), the lowest
+    seed's run of every row that has one."""
     folder = Path(folder)
     vestibular = vestibular_of(doc)
     seeds: dict[str, set[int]] = {}
@@ -181,6 +184,8 @@ def scenario_runs(doc: dict[str, Any], folder: str | Path) -> list[ScenarioRuns]
         seeds.setdefault(run["scenario"], set()).add(run["seed"])
     out = []
     for scenario in sorted(seeds):
+        if scenarios is not None and scenario not in scenarios:
+            continue
         lowest = min(seeds[scenario])
         shown: dict[str, list[ShownRun]] = {}
         for run in doc["runs"]:

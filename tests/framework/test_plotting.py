@@ -4,6 +4,7 @@ identical rows told apart, and J compared with its interval across rows."""
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -72,6 +73,32 @@ def test_plot_board_returns_the_paths_it_wrote(board: Path) -> None:
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(plots.iterdir()) == sorted(paths)
+
+
+def test_drawing_in_worker_processes_writes_the_same_figures(
+    board: Path, tmp_path: Path
+) -> None:
+    serial = plot_board(board)
+    pictures = {p.name: p.read_bytes() for p in serial}
+    copy = tmp_path / "board"
+    shutil.copytree(board, copy, ignore=shutil.ignore_patterns("plots"))
+    parallel = plot_board(copy, jobs=2)
+    assert [p.name for p in parallel] == [p.name for p in serial]  # the same order
+    assert {p.name: p.read_bytes() for p in parallel} == pictures
+
+
+def test_labels_and_ticks_lie_inside_the_fixed_margins(shown: dict[str, ScenarioRuns]) -> None:
+    for fig in _figures(shown):
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        for ax in fig.axes:
+            box = ax.get_tightbbox(renderer)  # the axes with its tick labels and labels
+            assert box.x0 >= fig.bbox.x0 and box.y0 >= fig.bbox.y0, fig.get_suptitle()
+        title = fig._suptitle.get_window_extent(renderer)  # type: ignore[union-attr]
+        assert title.y1 <= fig.bbox.y1 and not any(
+            title.overlaps(ax.get_window_extent(renderer)) for ax in fig.axes
+        )
+        plt.close(fig)
 
 
 def test_legend_is_clear_of_every_axes(shown: dict[str, ScenarioRuns]) -> None:

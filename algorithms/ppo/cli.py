@@ -212,6 +212,13 @@ def build_parser() -> argparse.ArgumentParser:
         "hinge (only the part beyond it)",
     )
     p.add_argument(
+        "--error-penalty",
+        choices=("abs", "square"),
+        default=None,
+        help="error terms: the paper's absolute ones (abs) or the board's J per step "
+        "(square: 1.0 e_f^2 + 20 e_omega^2; with --sensed-reward on sensed signals)",
+    )
+    p.add_argument(
         "--axis-pair",
         choices=("lateral", "longitudinal"),
         default=None,
@@ -309,6 +316,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["return_gap"] = args.return_gap
     if args.omega_penalty is not None:
         changes["omega_penalty"] = args.omega_penalty
+    if args.error_penalty is not None:
+        changes["error_penalty"] = args.error_penalty
     if args.guard_y is not None:
         changes["guard_y_max"] = args.guard_y
     if args.preview is not None:

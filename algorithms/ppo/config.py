@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from mcabench.config import config_from_dict
 from mcabench.constants import DEFAULT_DT, GRAVITY, ROLL_RATE_THRESHOLD, SF_THRESHOLD
+from mcabench.metrics import W_F, W_OMEGA
 from mcabench.scenarios.lane_change import AMPLITUDE_RANGE, SECTION_DURATION, TEMPLATE_DURATION
 from mcabench.vestibular import DEFAULT_PRESET
 
@@ -25,6 +26,7 @@ OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omeg
 """The eight entries of the state S_t, in the paper's order."""
 
 OmegaPenalty = Literal["cliff", "hinge"]
+ErrorPenalty = Literal["abs", "square"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,17 @@ class MDPConfig:
         ``"cliff"`` (the paper): ``w_omega |e|`` once ``|e| > omega_tolerance``, so the
         penalty jumps from 0 to 0.99 at the threshold; ``"hinge"``: ``w_omega (|e| -
         omega_tolerance)`` beyond it, continuous, the same slope.
+    error_penalty : {"abs", "square"}
+        ``"abs"`` (the paper): ``w_f |e_f|`` and the roll-rate term of ``omega_penalty``;
+        ``"square"``: ``w_f_square e_f^2 + w_omega_square e_omega^2``, the per-step terms of
+        the board's J (``tuning_cost``: 1.0 and 20.0, rad/s, no tolerance), so that the
+        return a policy maximises and the cost it is ranked on weigh errors alike (with
+        ``sensed_reward``, on the same sensed signals). ``w_f``, ``w_omega`` and
+        ``omega_penalty`` then do not apply.
+    w_f_square : float
+        With ``error_penalty="square"``: weight of ``e_f^2`` (per (m/s^2)^2), J's 1.0.
+    w_omega_square : float
+        With ``error_penalty="square"``: weight of ``e_omega^2`` (per (rad/s)^2), J's 20.0.
     guard_y_max : float or None
         Run the sway guard (:class:`~.guard.SwayGuard`) inside the MDP with this limit, m:
         every step's sway action is lowered where the platform could otherwise not stop
@@ -130,6 +143,9 @@ class MDPConfig:
     sensed_reward: bool = False
     vestibular: str = DEFAULT_PRESET
     omega_penalty: OmegaPenalty = "cliff"
+    error_penalty: ErrorPenalty = "abs"
+    w_f_square: float = W_F
+    w_omega_square: float = W_OMEGA
     guard_y_max: float | None = None
     preview_offsets: tuple[int, ...] = ()
     axis_pair: str = "lateral"
@@ -163,6 +179,10 @@ class MDPConfig:
             raise ValueError(
                 f"MDPConfig.omega_penalty must be cliff or hinge, got {self.omega_penalty!r}"
             )
+        if self.error_penalty not in ("abs", "square"):
+            raise ValueError(
+                f"MDPConfig.error_penalty must be abs or square, got {self.error_penalty!r}"
+            )
         if self.guard_y_max is not None:
             g_y = self.guard_y_max
             if (
@@ -187,7 +207,7 @@ class MDPConfig:
             value = getattr(self, f.name)
             if f.name in (
                 "sensed_reward", "vestibular", "amplitude_range", "return_gap",
-                "omega_penalty", "guard_y_max", "preview_offsets", "axis_pair",
+                "omega_penalty", "error_penalty", "guard_y_max", "preview_offsets", "axis_pair",
             ):  # fmt: skip
                 continue
             values = value if isinstance(value, tuple) else (value,)

@@ -157,7 +157,8 @@ class RewardTerms:
 def reward_terms(
     f_m: T, omega_m: T, f_v: T, omega_v: T, y: T, phi: T, config: MDPConfig
 ) -> RewardTerms:
-    """The paper's reward terms for one step.
+    """The paper's reward terms for one step (``config.error_penalty="square"``: the error
+    terms of J instead of the paper's absolute ones).
 
     Parameters
     ----------
@@ -175,10 +176,16 @@ def reward_terms(
     disagree = direction(f_m, c.direction_tolerance) != direction(f_v, c.direction_tolerance)
     # the paper's cliff charges the whole error once past the tolerance; the hinge only
     # the part beyond it
-    e_charged = e_w - c.omega_tolerance if c.omega_penalty == "hinge" else e_w
+    if c.error_penalty == "square":
+        r_f = np.asarray(c.w_f_square * np.square(np.subtract(f_m, f_v)))
+        r_omega = np.asarray(c.w_omega_square * np.square(e_w))
+    else:
+        e_charged = e_w - c.omega_tolerance if c.omega_penalty == "hinge" else e_w
+        r_f = np.asarray(c.w_f * np.abs(np.subtract(f_m, f_v)))
+        r_omega = np.where(e_w > c.omega_tolerance, c.w_omega * e_charged, 0.0)
     return RewardTerms(
-        r_f=np.asarray(c.w_f * np.abs(np.subtract(f_m, f_v))),
-        r_omega=np.where(e_w > c.omega_tolerance, c.w_omega * e_charged, 0.0),
+        r_f=r_f,
+        r_omega=r_omega,
         r_direction=np.where(disagree, c.w_direction, 0.0),
         r_y=np.asarray(c.w_y * np.abs(y)),
         r_ws_y=np.where(np.abs(y) >= c.y_max, c.w_ws_y, 0.0),

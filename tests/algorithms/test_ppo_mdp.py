@@ -203,8 +203,9 @@ EVASIVE_GUARDED = MDPConfig(
         MDPConfig(n_sections=1, guard_y_max=0.8),
         MDPConfig(n_sections=1, preview_offsets=(5, 50, 100)),
         EVASIVE_GUARDED,
+        MDPConfig(n_sections=1, error_penalty="square", sensed_reward=True),
     ],
-    ids=["hinge", "guard", "preview", "all"],
+    ids=["hinge", "guard", "preview", "all", "square-sensed"],
 )
 def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:
     n, seed = 4, 23
@@ -253,6 +254,33 @@ def test_hinge_charges_only_the_error_beyond_the_tolerance() -> None:
     assert h == pytest.approx(18.91 * (e - tol), rel=1e-12)
 
 
+def test_square_error_terms_are_the_per_step_terms_of_the_boards_j() -> None:
+    from mcabench.metrics import W_F, W_OMEGA
+
+    square = MDPConfig(error_penalty="square")
+    assert (square.w_f_square, square.w_omega_square) == (W_F, W_OMEGA)
+    rng = np.random.default_rng(5)
+    f_m, f_v = rng.normal(0.0, 1.0, 50), rng.normal(0.0, 1.0, 50)
+    w_m, w_v = rng.normal(0.0, 0.05, 50), rng.normal(0.0, 0.05, 50)
+    t = reward_terms(f_m, w_m, f_v, w_v, np.zeros(50), np.zeros(50), square)
+    # summed over a run and divided by its steps, the two terms are J's
+    j = W_F * np.mean((f_m - f_v) ** 2) + W_OMEGA * np.mean((w_m - w_v) ** 2)
+    assert np.mean(t.r_f + t.r_omega) == pytest.approx(j, rel=1e-12)
+    # no tolerance: a roll-rate error within 3 deg/s costs too, and the sign does not matter
+    small = math.radians(1.0)
+    assert reward_terms(0.0, small, 0.0, 0.0, 0.0, 0.0, square).r_omega == pytest.approx(
+        20.0 * small**2
+    )
+    assert reward_terms(0.0, -small, 0.0, 0.0, 0.0, 0.0, square).r_omega == pytest.approx(
+        20.0 * small**2
+    )
+    # the direction, position and limit terms are the paper's in both forms
+    both = [reward_terms(1.0, 0.0, -1.0, 0.0, 0.5, 0.0, c) for c in (MDPConfig(), square)]
+    assert both[0].r_direction == both[1].r_direction == 0.67
+    assert both[0].r_y == both[1].r_y == pytest.approx(0.05)
+    assert both[1].r_f == pytest.approx(4.0) and both[0].r_f == pytest.approx(0.66)
+
+
 def test_preview_entries_are_the_future_reference_scaled() -> None:
     from mcabench.algorithms.ppo.mdp import preview_values
 
@@ -274,6 +302,8 @@ def test_preview_entries_are_the_future_reference_scaled() -> None:
     ("changes", "match"),
     [
         ({"omega_penalty": "linear"}, "cliff or hinge"),
+        ({"error_penalty": "huber"}, "abs or square"),
+        ({"error_penalty": "square", "w_f_square": -1.0}, "w_f_square"),
         ({"guard_y_max": 1.2}, "guard_y_max"),
         ({"guard_y_max": -0.1}, "guard_y_max"),
         ({"preview_offsets": (10, 5)}, "increasing"),

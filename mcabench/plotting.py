@@ -86,7 +86,8 @@ def _legend(fig: Figure, ax: Axes) -> None:
     top = 1 - MARGIN_IN["top"] / height
     legend = fig.legend(handles, labels, loc="upper right", fontsize=8, frameon=False,
                         bbox_to_anchor=(1 - MARGIN_IN["right"] / WIDTH_IN, top))  # fmt: skip
-    width_in = legend.get_window_extent(fig.canvas.get_renderer()).width / fig.dpi
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # Agg has one
+    width_in = legend.get_window_extent(renderer).width / fig.dpi
     fig.subplots_adjust(right=1 - (width_in + 2 * MARGIN_IN["right"]) / WIDTH_IN)
 
 
@@ -254,7 +255,7 @@ def plot_board(folder: str | Path, *, jobs: int = 1) -> list[Path]:
     results = executor.map(_scenario_job, [Job((str(folder), name)) for name in order])
     failed = [r for r in results if isinstance(r, JobFailed)]
     if failed:
-        raise RuntimeError(f"drawing the figures failed: {failed[0].error}")
+        raise RuntimeError(f"drawing the figures failed: {failed[0].reason}")
     by_scenario = dict(zip(order, results, strict=True))
     # the order of the serial drawing, whatever order the workers finished in
     return paths + [Path(p) for name in scenarios for p in by_scenario[name]]  # type: ignore[union-attr]

@@ -40,8 +40,8 @@ from mcabench.algorithms.mpc.problem import (
     N_U,
     CueingQP,
     Limits,
-    build_qp,
 )
+from mcabench.algorithms.mpc.qp_files import cached_qp
 from mcabench.constants import PITCH_RATE_THRESHOLD, ROLL_RATE_THRESHOLD
 from mcabench.types import (
     CueingAlgorithm,
@@ -64,11 +64,13 @@ _QP_CACHE_SIZE = 8
 
 def _qp_for(config: MPCConfig, setup: CueingSetup) -> CueingQP:
     """The QP of ``setup``, derived once per (config, dt, vestibular preset, workspace, g):
-    deriving takes ~0.3 s and a board resets the same problem many times."""
+    deriving takes about a second and a board resets the same problem many times, each row
+    in a process of its own (so the derived matrices are also kept on disk, .qp_files)."""
     key = (config, setup.dt, setup.vestibular.name, setup.axis_pair, setup.workspace, setup.g)
     qp = _QP_CACHE.get(key)
     if qp is None:
-        qp = build_qp(config, setup.dt, setup.vestibular, setup.workspace, setup.g)
+        qp = cached_qp(config, setup.dt, setup.vestibular, setup.axis_pair, setup.workspace,
+                       setup.g)  # fmt: skip
         if len(_QP_CACHE) >= _QP_CACHE_SIZE:
             _QP_CACHE.pop(next(iter(_QP_CACHE)))
         _QP_CACHE[key] = qp

@@ -173,9 +173,10 @@ class CueingQP:
         Slack variables (one per tilt row), at the end of ``z``.
     limits : Limits
         Bounds the rows encode (and the controller's projection enforces).
-    symbolic : dict
+    symbolic : dict or None
         CasADi ``z``, ``p``, cost ``f``, constraints ``g`` with bounds ``lbg`` / ``ubg``: the
-        same problem for a reference solver (:func:`reference_solve`).
+        same problem for a reference solver (:func:`reference_solve`); None for a QP read
+        back from the cache folder (:mod:`.qp_files`), which keeps only the matrices.
     """
 
     blocks: tuple[int, ...]
@@ -197,7 +198,7 @@ class CueingQP:
     tilt_end: int
     n_slack: int
     limits: Limits
-    symbolic: dict[str, Any]
+    symbolic: dict[str, Any] | None
 
     @property
     def n_blocks(self) -> int:
@@ -442,6 +443,8 @@ def reference_solve(qp: CueingQP, p: FloatArray, solver: str = "ipopt") -> Float
         The optimal ``z``.
     """
     s = qp.symbolic
+    if s is None:
+        raise ValueError("this QP was read from the cache folder: derive it with build_qp")
     prob = {"x": s["z"], "p": s["p"], "f": s["f"], "g": s["g"]}
     lbg, ubg = np.array(s["lbg"]), np.array(s["ubg"])
     if qp.n_slack:  # the tilt rows' bounds come from the reference in p

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import platform as _platform
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -27,6 +26,7 @@ import scipy
 from mcabench.algorithms.washout.classical import WashoutConfig
 from mcabench.algorithms.washout.problem import FD_STEP, WORST_CASE
 from mcabench.axes import AXIS_PAIRS
+from mcabench.cache import CACHE_VARIABLE, user_cache_dir
 from mcabench.constants import DEFAULT_DT
 from mcabench.results import atomic_write_text
 from mcabench.types import CueingSetup, Workspace
@@ -40,19 +40,6 @@ TUNED_DIR = Path(__file__).with_name("tuned")
 """The shipped tuned-parameter files of the published search space (``optimised-washout``,
 ``optimised-washout-train``); those of the wide space are in its ``wide/`` subfolder. Read
 only: nothing is ever written into the installed package."""
-
-CACHE_VARIABLE = "MCABENCH_CACHE"
-"""Environment variable that names the per-user cache folder."""
-
-
-def user_cache_dir() -> Path:
-    """The per-user cache folder: ``$MCABENCH_CACHE`` if set, else
-    ``$XDG_CACHE_HOME/mcabench``, else ``~/.cache/mcabench``."""
-    if os.environ.get(CACHE_VARIABLE):
-        return Path(os.environ[CACHE_VARIABLE])
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]) / "mcabench"
-    return Path.home() / ".cache" / "mcabench"
 
 
 def shipped_dir(space: str) -> Path:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import psutil
 
+from mcabench.cache import user_cache_dir
 from mcabench.sandbox import protocol
 from mcabench.sandbox.processes import (
     LogDrain,
@@ -121,12 +122,9 @@ class Declaration:
 
 
 def cache_root() -> Path:
-    """mcabench's cache folder ($MCABENCH_CACHE, else $XDG_CACHE_HOME/mcabench, else
-    ~/.cache/mcabench); each algorithm writes only beneath ``algorithms/<id>`` of it."""
-    if os.environ.get("MCABENCH_CACHE"):
-        return Path(os.environ["MCABENCH_CACHE"])
-    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(xdg) / "mcabench"
+    """mcabench's cache folder (:func:`mcabench.cache.user_cache_dir`); each algorithm
+    writes only beneath ``algorithms/<id>`` of it."""
+    return user_cache_dir()
 
 
 def algorithm_cache_dir(algorithm_id: str) -> Path:

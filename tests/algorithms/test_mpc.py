@@ -401,3 +401,61 @@ def test_missing_extra_names_the_install_command(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setitem(sys.modules, "osqp", None)  # what a missing package looks like
     with pytest.raises(ImportError, match=r"osqp is missing.*pip install mcabench\[mpc\]"):
         importlib.import_module("mcabench.algorithms.mpc")
+
+
+def test_the_qp_read_from_the_cache_folder_is_the_derived_one_bit_for_bit(
+    dlc: Scenario, tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mcabench.algorithms.mpc import controller, qp_files
+
+    monkeypatch.setenv("MCABENCH_CACHE", str(tmp_path))
+    built = _qp(TIGHT)
+    path = tmp_path / "qp.npz"
+    qp_files.save_qp(built, path)
+    read = qp_files.load_qp(path)
+    assert read.symbolic is None and read.limits == built.limits and read.blocks == built.blocks
+    for name in ("P", "A", "M"):
+        a, b = getattr(read, name), getattr(built, name)
+        assert type(a) is type(b) and a.shape == b.shape and (a != b).nnz == 0, name
+    for name in ("l_in", "u_in", "X_from_b", "X_from_u", "Av", "Bv", "tilt_rows", "tilt_starts"):
+        np.testing.assert_array_equal(getattr(read, name), getattr(built, name), err_msg=name)
+        assert getattr(read, name).dtype == getattr(built, name).dtype, name
+    with pytest.raises(ValueError, match="cache folder"):
+        reference_solve(read, np.zeros(read.n_p))
+
+    # A row reset from an empty cache derives and writes the QP; the next process (here:
+    # an emptied in-memory cache) reads it back and gives the same commands exactly.
+    rows = []
+    for _ in range(2):
+        monkeypatch.setattr(controller, "_QP_CACHE", {})
+        rows.append(run(MPC(), dlc, preview="oracle"))
+    files = list((tmp_path / "mpc-qp").glob("*.npz"))
+    assert len(files) == 1
+    np.testing.assert_array_equal(rows[0].trajectory.platform.a, rows[1].trajectory.platform.a)
+    np.testing.assert_array_equal(
+        rows[0].trajectory.platform.omega, rows[1].trajectory.platform.omega
+    )
+
+    # An unreadable file is derived again and replaced.
+    files[0].write_bytes(b"not a QP")
+    monkeypatch.setattr(controller, "_QP_CACHE", {})
+    again = run(MPC(), dlc, preview="oracle")
+    np.testing.assert_array_equal(again.trajectory.platform.a, rows[0].trajectory.platform.a)
+    assert qp_files.load_qp(files[0]).n_p == built.n_p
+
+
+def test_the_cache_key_follows_every_input_of_the_qp() -> None:
+    from mcabench.algorithms.mpc.qp_files import qp_key
+
+    base = (MPCConfig(), DT, "telban2005", "lateral", Workspace(), G)
+    key = qp_key(*base)
+    assert qp_key(*base) == key
+    changed = [
+        (MPCConfig(w_f=2.0), *base[1:]),
+        (base[0], 0.01, *base[2:]),
+        (*base[:2], "reid-nahon", *base[3:]),
+        (*base[:3], "longitudinal", *base[4:]),
+        (*base[:4], TIGHT, G),
+        (*base[:5], 9.8),
+    ]
+    assert len({qp_key(*c) for c in changed} | {key}) == len(changed) + 1

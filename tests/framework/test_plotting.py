@@ -75,9 +75,7 @@ def test_plot_board_returns_the_paths_it_wrote(board: Path) -> None:
     assert sorted(plots.iterdir()) == sorted(paths)
 
 
-def test_drawing_in_worker_processes_writes_the_same_figures(
-    board: Path, tmp_path: Path
-) -> None:
+def test_drawing_in_worker_processes_writes_the_same_figures(board: Path, tmp_path: Path) -> None:
     serial = plot_board(board)
     pictures = {p.name: p.read_bytes() for p in serial}
     copy = tmp_path / "board"

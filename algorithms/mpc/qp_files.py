@@ -1,0 +1,128 @@
+"""The numeric cueing QP kept on disk, so that a board's MPC rows derive it once.
+
+Deriving the QP from the CasADi model (:func:`.problem.build_qp`) takes about a second, and
+every board row starts the algorithm in a fresh process, so each row paid it again. The
+matrices are written to ``<user cache>/mpc-qp/<key>.npz`` (:mod:`mcabench.cache`: in a
+board row, the algorithm's own cache folder) and read back bit for bit. The key is a digest
+of everything the matrices depend on: the config, dt, the vestibular preset and pair, the
+workspace, gravity, the source of the problem module and the CasADi version, so an edit of
+the model or a new CasADi never reads an old file. A file that cannot be read is derived
+again and replaced; one that cannot be written is skipped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from mcabench.algorithms.mpc import problem
+from mcabench.algorithms.mpc.config import MPCConfig
+from mcabench.algorithms.mpc.problem import CueingQP, Limits
+from mcabench.cache import user_cache_dir
+
+FORMAT = 1
+"""Version of the file layout."""
+
+_SPARSE = ("P", "A", "M")
+_ARRAYS = ("l_in", "u_in", "X_from_b", "X_from_u", "Av", "Bv", "tilt_rows", "tilt_starts")
+_SCALARS = ("dt", "g", "n_x", "n_p", "tilt_end", "n_slack")
+
+
+def qp_key(
+    config: MPCConfig, dt: float, vestibular: str, pair: str, workspace: Any, g: float
+) -> str:
+    """Digest naming the QP of these inputs (hex, 24 characters)."""
+    source = Path(problem.__file__).read_bytes()
+    doc = {
+        "format": FORMAT,
+        "config": asdict(config),
+        "dt": dt,
+        "vestibular": vestibular,
+        "pair": pair,
+        "workspace": asdict(workspace),
+        "g": g,
+        "problem_source": hashlib.sha256(source).hexdigest(),
+        "casadi": ca.__version__,  # type: ignore[attr-defined]
+    }
+    text = json.dumps(doc, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def qp_path(key: str) -> Path:
+    """Where the QP of ``key`` is kept."""
+    return user_cache_dir() / "mpc-qp" / f"{key}.npz"
+
+
+def save_qp(qp: CueingQP, path: Path) -> None:
+    """Write the numeric part of ``qp`` to ``path`` atomically (the symbolic model is not
+    kept). Two rows that derive the same QP at once both write it; either file is whole."""
+    arrays: dict[str, Any] = {name: getattr(qp, name) for name in _ARRAYS}
+    for name in _SPARSE:
+        m = getattr(qp, name).tocsc() if name != "M" else getattr(qp, name)
+        arrays[f"{name}_data"], arrays[f"{name}_indices"] = m.data, m.indices
+        arrays[f"{name}_indptr"], arrays[f"{name}_shape"] = m.indptr, np.array(m.shape)
+    meta = {name: getattr(qp, name) for name in _SCALARS}
+    meta["blocks"] = list(qp.blocks)
+    meta["limits"] = asdict(qp.limits)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".qp-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.getvalue())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_qp(path: Path) -> CueingQP:
+    """The QP written by :func:`save_qp` (``symbolic`` is None)."""
+    with np.load(path, allow_pickle=False) as f:
+        meta = json.loads(bytes(f["meta"]).decode())
+        values: dict[str, Any] = {name: f[name] for name in _ARRAYS}
+        for name in _SPARSE:
+            kind = sp.csr_matrix if name == "M" else sp.csc_matrix
+            shape = tuple(int(n) for n in f[f"{name}_shape"])
+            values[name] = kind(
+                (f[f"{name}_data"], f[f"{name}_indices"], f[f"{name}_indptr"]), shape=shape
+            )
+    for name in ("tilt_rows", "tilt_starts"):
+        values[name] = values[name].astype(np.intp)
+    values.update({name: meta[name] for name in _SCALARS})
+    values["blocks"] = tuple(meta["blocks"])
+    values["limits"] = Limits(**meta["limits"])
+    values["symbolic"] = None
+    missing = {f.name for f in fields(CueingQP)} - set(values)
+    if missing:
+        raise ValueError(f"{path}: no {', '.join(sorted(missing))}")
+    return CueingQP(**values)
+
+
+def cached_qp(
+    config: MPCConfig, dt: float, vestibular: Any, pair: str, workspace: Any, g: float
+) -> CueingQP:
+    """The QP of these inputs: read from the cache folder, else derived and written there."""
+    path = qp_path(qp_key(config, dt, vestibular.name, pair, workspace, g))
+    try:
+        return load_qp(path)
+    except (OSError, ValueError, KeyError):
+        pass  # none yet, or unreadable: derive it
+    qp = problem.build_qp(config, dt, vestibular, workspace, g)
+    try:
+        save_qp(qp, path)
+    except OSError:
+        pass  # a read-only cache costs the derivation next time, nothing else
+    return qp

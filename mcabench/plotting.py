@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -230,60 +230,71 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+FIGURES: dict[str, tuple[Callable[..., Figure], int]] = {
+    "sensed": (sensed_figure, 2),
+    "errors": (errors_figure, 2),
+    "motion": (motion_figure, 5),
+}
+"""The per-scenario figures, in the order they are written, with their panels."""
+
+
 def plot_board(folder: str | Path, *, jobs: int = 1) -> list[Path]:
     """Draw every figure of the board in ``folder`` into ``folder/plots``; returns the paths
     written: ``comparison.png``, then ``<scenario>-sensed.png``, ``-errors.png`` and
     ``-motion.png`` per scenario with runs to show (per scenario and pair on a combined
     one: ``<scenario>-<pair>-sensed.png``).
 
-    ``jobs`` > 1 draws the scenarios in that many worker processes (matplotlib draws on
-    one core); the figures are the same.
+    ``jobs`` > 1 draws the figures in that many worker processes (matplotlib draws on one
+    core), each figure of each scenario a job of its own; the figures are the same.
     """
     folder = Path(folder)
     doc = read_results(folder)
-    paths: list[Path] = []
-    costs = cost_intervals(doc)
-    if costs:
-        paths.append(_save(comparison_figure(costs), folder / "plots" / "comparison.png"))
     scenarios = sorted({run["scenario"] for run in doc["runs"]})
-    if jobs <= 1 or len(scenarios) <= 1:
-        return paths + _draw_scenarios(doc, folder, scenarios)
+    parts = [(name, kind) for name in scenarios for kind in FIGURES]
+    if jobs <= 1 or len(parts) <= 1:
+        drawn = [_draw(doc, folder, name, kind) for name, kind in [("", "comparison"), *parts]]
+        return [p for paths in drawn for p in paths]
     from mcabench.executors import Job, JobFailed, make_executor
 
-    executor = make_executor("process", jobs=min(jobs, len(scenarios)))
-    order = _heaviest_first(doc, folder, scenarios)
-    results = executor.map(_scenario_job, [Job((str(folder), name)) for name in order])
+    order = [("", "comparison"), *_heaviest_first(doc, folder, parts)]
+    executor = make_executor("process", jobs=min(jobs, len(order)))
+    results = executor.map(_figure_job, [Job((str(folder), *part)) for part in order])
     failed = [r for r in results if isinstance(r, JobFailed)]
     if failed:
         raise RuntimeError(f"drawing the figures failed: {failed[0].reason}")
-    by_scenario = dict(zip(order, results, strict=True))
+    by_part = {part: [Path(p) for p in r] for part, r in zip(order, results, strict=True)}  # type: ignore[union-attr]
     # the order of the serial drawing, whatever order the workers finished in
-    return paths + [Path(p) for name in scenarios for p in by_scenario[name]]  # type: ignore[union-attr]
+    return [p for part in [("", "comparison"), *parts] for p in by_part[part]]
 
 
-def _draw_scenarios(doc: dict[str, Any], folder: Path, scenarios: Sequence[str]) -> list[Path]:
+def _draw(doc: dict[str, Any], folder: Path, scenario: str, kind: str) -> list[Path]:
+    """Draw one figure of ``scenario`` (one per pair shown), or ``kind="comparison"``."""
     out = folder / "plots"
-    paths = []
-    workspace = workspace_of(doc)
-    for shown in scenario_runs(doc, folder, scenarios):
-        paths.append(_save(sensed_figure(shown), out / f"{shown.key}-sensed.png"))
-        paths.append(_save(errors_figure(shown), out / f"{shown.key}-errors.png"))
-        paths.append(_save(motion_figure(shown, workspace), out / f"{shown.key}-motion.png"))
-    return paths
+    if kind == "comparison":
+        costs = cost_intervals(doc)
+        return [_save(comparison_figure(costs), out / "comparison.png")] if costs else []
+    draw = FIGURES[kind][0]
+    extra = (workspace_of(doc),) if kind == "motion" else ()
+    return [
+        _save(draw(shown, *extra), out / f"{shown.key}-{kind}.png")
+        for shown in scenario_runs(doc, folder, [scenario])
+    ]
 
 
-def _scenario_job(payload: tuple[str, str], progress: Any) -> list[str]:
-    """Job of a drawing worker: the figures of one scenario (paths as strings)."""
-    folder, scenario = Path(payload[0]), payload[1]
-    return [str(p) for p in _draw_scenarios(read_results(folder), folder, [scenario])]
+def _figure_job(payload: tuple[str, str, str], progress: Any) -> list[str]:
+    """Job of a drawing worker: one figure (paths as strings)."""
+    folder, scenario, kind = Path(payload[0]), payload[1], payload[2]
+    return [str(p) for p in _draw(read_results(folder), folder, scenario, kind)]
 
 
-def _heaviest_first(doc: dict[str, Any], folder: Path, scenarios: Sequence[str]) -> list[str]:
-    """Scenarios by the size of their trajectory files, largest first (drawing time goes
-    with the samples drawn): the workers then finish at about the same time."""
+def _heaviest_first(
+    doc: dict[str, Any], folder: Path, parts: Sequence[tuple[str, str]]
+) -> list[tuple[str, str]]:
+    """Figures by the samples they draw (trajectory file sizes times panels), most first:
+    the workers then finish at about the same time."""
     size: dict[str, int] = {}
     for run in doc["runs"]:
         path = trajectory_path(folder, RunResult.from_json(run))
         if path.exists():
             size[run["scenario"]] = size.get(run["scenario"], 0) + path.stat().st_size
-    return sorted(scenarios, key=lambda name: -size.get(name, 0))
+    return sorted(parts, key=lambda part: -size.get(part[0], 0) * FIGURES[part[1]][1])

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import select
 import shutil
 import signal
 import socket
@@ -175,6 +176,8 @@ class AlgorithmProcess:
         self._drain.start()
         protocol.set_receive_timeout(self.sock, POLL_S)
         self._reader = protocol.FrameReader(self.sock)
+        self._poll = select.poll()
+        self._poll.register(self.sock.fileno(), select.POLLIN)
         self._last_memory_check = time.monotonic()
         self._closed = False
         self._sched_fd: int | None = None
@@ -305,6 +308,11 @@ class AlgorithmProcess:
         written ahead of its question would hide how long the step takes."""
         pending = bool(self._reader.buf)
         if not pending:
+            # poll() with no wait is one system call and no exception when nothing is there
+            # (the usual case, every step); only a readable channel is peeked at, to tell
+            # data from a closed end.
+            if not self._poll.poll(0):
+                return
             try:
                 pending = bool(self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT))
             except BlockingIOError:

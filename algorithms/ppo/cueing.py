@@ -270,12 +270,14 @@ class PPOCueing(CueingAlgorithm):
         )
         if self.preview_steps:
             x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
-        z = x @ self._w0
+        # ndarray.dot, not @: the same BLAS product to the last bit, without the matmul
+        # ufunc's dispatch (about 1.5 us a product here, three products a step)
+        z = x.dot(self._w0)
         if self._tanh:  # bias-free tanh: odd in one pass, no zero handling needed
             np.tanh(z, out=z)
-            z = z @ self._w1
+            z = z.dot(self._w1)
             np.tanh(z, out=z)
-            out_a, out_w = (z @ self._w2).tolist()
+            out_a, out_w = z.dot(self._w2).tolist()
             da = min(1.0, max(-1.0, out_a))
             dw = min(1.0, max(-1.0, out_w))
         else:
@@ -294,10 +296,10 @@ class PPOCueing(CueingAlgorithm):
         else:
             h = z + self._b0
         np.maximum(h, 0.0, out=h)
-        h = h @ self._w1
+        h = h.dot(self._w1)
         h += self._b1
         np.maximum(h, 0.0, out=h)
-        out = (h @ self._w2 + self._b2).tolist()
+        out = (h.dot(self._w2) + self._b2).tolist()
         if self._odd_actor:
             pos, neg = out  # the head has no bias: the mean is half the difference
             da = min(1.0, max(-1.0, 0.5 * (pos[0] - neg[0])))

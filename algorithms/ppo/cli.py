@@ -64,12 +64,14 @@ ROW_OPTIONS: dict[str, tuple[str, ...]] = {
 paper's MDP, mcabench's, and mcabench's with a preview and the sway guard inside the MDP."""
 
 LONGITUDINAL_OPTIONS: tuple[str, ...] = (
-    "--actor", "odd-tanh", "--omega-penalty", "hinge", "--lr-schedule", "linear",
-    "--axis-pair", "longitudinal",
+    "--actor", "odd-tanh", "--lr-schedule", "linear", "--axis-pair", "longitudinal",
+    "--sensed-reward", "--error-penalty", "square",
 )  # fmt: skip
-"""The training options of ``ppo``'s longitudinal policy: ``ppo``'s MDP on ``brake-random``
-episodes (the lane-change section options do not apply there), 5 M steps per seed, then
-continued from that checkpoint to 10,485,760 (docs/algorithms/ppo.md)."""
+"""The training options of ``ppo``'s longitudinal policy: ``ppo``'s actor and learning rate
+on ``brake-random`` episodes (the lane-change section options do not apply there), with the
+board's J on sensed signals as the error terms (the roll-rate hinge then does not apply);
+5 M steps per seed, then continued from that checkpoint to 10,485,760
+(docs/algorithms/ppo.md)."""
 
 EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
 """``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""

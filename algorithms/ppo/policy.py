@@ -38,10 +38,11 @@ roll-rate hinge, evasive lane changes of amplitude U(0.3, 1.4), linear learning-
 decay), the seed and checkpoint the fixed rules chose on validation episodes
 (docs/algorithms/ppo.md)."""
 
-LONGITUDINAL_POLICY = POLICY_DIR / "ppo-longitudinal-seed3.npz"
+LONGITUDINAL_POLICY = POLICY_DIR / "ppo-longitudinal-seed1.npz"
 """``ppo``'s policy of the longitudinal pair: ``ppo``'s MDP on ``brake-random`` episodes
-(``--axis-pair longitudinal``, 5 M steps continued to 10.5 M), the seed and checkpoint the same
-rules chose over all checkpoints of the training."""
+(``--axis-pair longitudinal``, J as the error terms on sensed signals, 5 M steps continued to
+10.5 M), the seed and checkpoint the same rules chose over all checkpoints of the
+training."""
 
 PAPER_POLICY = POLICY_DIR / "ppo-lateral-paper-seed2.npz"
 """The ``ppo-paper`` policy: the paper's MDP as printed (odd actor), chosen by the same rule."""

@@ -154,7 +154,7 @@ class AlgorithmProcess:
         self.sock, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         read_fd, write_fd = os.pipe()
         try:
-            reply = self._zyg.request(
+            reply = self._zyg.spawn(
                 {"op": "spawn", "algorithm": algorithm_id, "workdir": self.workdir,
                  "cache": str(cache), "sys_path": list(sys.path), "env": dict(os.environ),
                  "cwd": os.getcwd()},
@@ -171,7 +171,6 @@ class AlgorithmProcess:
         self.pid = int(reply["pid"])
         # The row's time runs from here: the zygote is up, the algorithm is being built.
         self._deadline = time.monotonic() + self.limits.timeout_s
-        self._zyg.live.add(self.pid)
         self._drain = LogDrain(read_fd, log_fd, self.limits.log_bytes)
         self._drain.start()
         protocol.set_receive_timeout(self.sock, POLL_S)
@@ -244,9 +243,7 @@ class AlgorithmProcess:
         try:
             root = psutil.Process(self.pid)
             procs = [root, *root.children(recursive=True)]
-            zyg = psutil.Process(self._zyg.pid)
-            procs += [p for p in zyg.children(recursive=True)
-                      if p.pid not in self._zyg.live and p.pid != self.pid]  # fmt: skip
+            procs += self._zyg.orphans()
         except psutil.Error:
             pass
         seen = set()

@@ -64,6 +64,9 @@ class Zygote:
         self.owner = os.getpid()
         self.lock = threading.Lock()
         self.live: set[int] = set()
+        # Held from a spawn request until its pid is in ``live``, and while orphans are
+        # looked for: a process being spawned is never mistaken for an orphan.
+        self.live_lock = threading.Lock()
 
     def request(self, doc: dict[str, Any], fds: list[int] | None = None) -> dict[str, Any]:
         with self.lock:
@@ -73,6 +76,32 @@ class Zygote:
             raise ZygoteGone("the zygote process ended")
         answer: dict[str, Any] = json.loads(reply)
         return answer
+
+    def spawn(self, doc: dict[str, Any], fds: list[int]) -> dict[str, Any]:
+        """A ``spawn`` request; the new process's pid is in :attr:`live` when it returns."""
+        with self.live_lock:
+            reply = self.request(doc, fds)
+            if "pid" in reply:
+                self.live.add(int(reply["pid"]))
+        return reply
+
+    def orphans(self) -> list[psutil.Process]:
+        """Processes left by ended algorithm processes: the zygote's own children that are
+        not a live algorithm process (a child subreaper, it inherits every orphan), with
+        their descendants. A live algorithm's own children are not among them."""
+        out: list[psutil.Process] = []
+        with self.live_lock:
+            try:
+                children = psutil.Process(self.pid).children()
+            except psutil.Error:
+                return out
+            for p in children:
+                if p.pid in self.live:
+                    continue
+                out.append(p)
+                with contextlib.suppress(psutil.Error):
+                    out += p.children(recursive=True)
+        return out
 
     def alive(self) -> bool:
         if self.process is not None:
@@ -134,12 +163,8 @@ def kill_tree(root: int, zyg: Zygote) -> None:
             victims += victims[0].children(recursive=True)
         except psutil.Error:
             pass
-        try:
-            for p in psutil.Process(zyg.pid).children(recursive=True):
-                if p.pid not in zyg.live and all(p.pid != v.pid for v in victims):
-                    victims.append(p)
-        except psutil.Error:
-            pass
+        seen = {v.pid for v in victims}
+        victims += [p for p in zyg.orphans() if p.pid not in seen]
         victims = [v for v in victims if _running(v)]
         with contextlib.suppress(OSError, psutil.Error):
             os.killpg(root, signal.SIGKILL)

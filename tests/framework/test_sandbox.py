@@ -135,3 +135,37 @@ def test_an_algorithm_process_steps_and_is_timed_from_outside() -> None:
 def test_an_unknown_algorithm_fails_with_the_registry_reason() -> None:
     with pytest.raises(SandboxError, match="no-such-mca"):
         declare("no-such-mca")
+
+
+def test_a_process_being_spawned_or_alive_is_never_taken_for_an_orphan() -> None:
+    """Closing one algorithm process kills the zygote's orphans; a process another thread
+    is spawning at that moment must not be one (declarations are read side by side)."""
+    import subprocess
+    import threading
+
+    from mcabench.sandbox.processes import zygote
+
+    zyg = zygote()
+    with AlgorithmProcess("no-motion") as a:
+        assert a.pid in zyg.live
+        assert a.pid not in {p.pid for p in zyg.orphans()}
+        # While a spawn is registering its pid, looking for orphans waits for it.
+        with zyg.live_lock:
+            looked: list[set[int]] = []
+            t = threading.Thread(target=lambda: looked.append({p.pid for p in zyg.orphans()}))
+            t.start()
+            t.join(timeout=0.2)
+            assert t.is_alive() and not looked  # blocked until the spawn is registered
+        t.join(timeout=5)
+        assert looked and a.pid not in looked[0]
+        # A process of this test is not the zygote's child, so not its orphan either.
+        with subprocess.Popen(["sleep", "5"]) as other:
+            assert other.pid not in {p.pid for p in zyg.orphans()}
+            other.kill()
+    # Many declarations side by side, each closing while others are being spawned: none
+    # is killed as an orphan of another (it was, as "crashed (SIGKILL) while being built").
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        decls = list(pool.map(lambda _: declare("no-motion"), range(16)))
+    assert [d.id for d in decls] == ["no-motion"] * 16

@@ -4,9 +4,10 @@ Deriving the QP from the CasADi model (:func:`.problem.build_qp`) takes about a 
 every board row starts the algorithm in a fresh process, so each row paid it again. The
 matrices are written to ``<user cache>/mpc-qp/<key>.npz`` (:mod:`mcabench.cache`: in a
 board row, the algorithm's own cache folder) and read back bit for bit. The key is a digest
-of everything the matrices depend on: the config, dt, the vestibular preset and pair, the
-workspace, gravity, the source of the problem module and the CasADi version, so an edit of
-the model or a new CasADi never reads an old file. A file that cannot be read is derived
+of everything the matrices depend on: the config and its horizon blocks, dt, the vestibular
+and platform models' discrete matrices, the workspace, gravity, the source of the problem
+module and the CasADi version, so an edit of a model or a new CasADi never reads an old
+file. A file that cannot be read is derived
 again and replaced; one that cannot be written is skipped.
 """
 
@@ -15,8 +16,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import tempfile
 from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,10 @@ from mcabench.algorithms.mpc import problem
 from mcabench.algorithms.mpc.config import MPCConfig
 from mcabench.algorithms.mpc.problem import CueingQP, Limits
 from mcabench.cache import user_cache_dir
+from mcabench.platform import discrete_model
+from mcabench.results import atomic_write_bytes
+from mcabench.types import Workspace
+from mcabench.vestibular import VestibularModel
 
 FORMAT = 1
 """Version of the file layout."""
@@ -39,19 +42,32 @@ _SCALARS = ("dt", "g", "n_x", "n_p", "tilt_end", "n_slack")
 
 
 def qp_key(
-    config: MPCConfig, dt: float, vestibular: str, pair: str, workspace: Any, g: float
+    config: MPCConfig,
+    dt: float,
+    vestibular: VestibularModel,
+    pair: str,
+    workspace: Workspace,
+    g: float,
 ) -> str:
-    """Digest naming the QP of these inputs (hex, 24 characters)."""
-    source = Path(problem.__file__).read_bytes()
+    """Digest naming the QP of these inputs (hex, 24 characters). The prediction models
+    enter by their numbers (the vestibular model's and the platform's discrete matrices at
+    ``dt``, the horizon's blocks), so a change of either model's code is a new key too."""
+    ss = vestibular.state_space(dt)
+    models = b"".join(
+        np.ascontiguousarray(m, dtype="<f8").tobytes()
+        for m in (ss.A, ss.B, ss.C, ss.D, *discrete_model(dt))
+    )
     doc = {
         "format": FORMAT,
         "config": asdict(config),
+        "blocks": list(config.blocks(dt)),
         "dt": dt,
-        "vestibular": vestibular,
+        "vestibular": vestibular.name,
         "pair": pair,
+        "models": hashlib.sha256(models).hexdigest(),
         "workspace": asdict(workspace),
         "g": g,
-        "problem_source": hashlib.sha256(source).hexdigest(),
+        "problem_source": hashlib.sha256(Path(problem.__file__).read_bytes()).hexdigest(),
         "casadi": ca.__version__,  # type: ignore[attr-defined]
     }
     text = json.dumps(doc, sort_keys=True, default=repr)
@@ -78,14 +94,7 @@ def save_qp(qp: CueingQP, path: Path) -> None:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".qp-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def load_qp(path: Path) -> CueingQP:
@@ -112,10 +121,15 @@ def load_qp(path: Path) -> CueingQP:
 
 
 def cached_qp(
-    config: MPCConfig, dt: float, vestibular: Any, pair: str, workspace: Any, g: float
+    config: MPCConfig,
+    dt: float,
+    vestibular: VestibularModel,
+    pair: str,
+    workspace: Workspace,
+    g: float,
 ) -> CueingQP:
     """The QP of these inputs: read from the cache folder, else derived and written there."""
-    path = qp_path(qp_key(config, dt, vestibular.name, pair, workspace, g))
+    path = qp_path(qp_key(config, dt, vestibular, pair, workspace, g))
     try:
         return load_qp(path)
     except (OSError, ValueError, KeyError):

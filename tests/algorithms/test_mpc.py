@@ -447,15 +447,33 @@ def test_the_qp_read_from_the_cache_folder_is_the_derived_one_bit_for_bit(
 def test_the_cache_key_follows_every_input_of_the_qp() -> None:
     from mcabench.algorithms.mpc.qp_files import qp_key
 
-    base = (MPCConfig(), DT, "telban2005", "lateral", Workspace(), G)
+    base = (MPCConfig(), DT, VestibularModel(), "lateral", Workspace(), G)
     key = qp_key(*base)
     assert qp_key(*base) == key
     changed = [
         (MPCConfig(w_f=2.0), *base[1:]),
         (base[0], 0.01, *base[2:]),
-        (*base[:2], "reid-nahon", *base[3:]),
+        (*base[:2], VestibularModel("reid-nahon"), *base[3:]),
         (*base[:3], "longitudinal", *base[4:]),
         (*base[:4], TIGHT, G),
         (*base[:5], 9.8),
     ]
     assert len({qp_key(*c) for c in changed} | {key}) == len(changed) + 1
+
+
+def test_the_cache_key_follows_the_vestibular_models_numbers_not_only_its_name(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """An edit of a preset's transfer function (same name) must not read the old QP."""
+    from dataclasses import replace
+
+    from mcabench.algorithms.mpc.qp_files import qp_key
+
+    model = VestibularModel()
+    key = qp_key(MPCConfig(), DT, model, "lateral", Workspace(), G)
+    edited = VestibularModel()
+    slower = replace(edited.preset, otolith=edited.preset.otolith * 0.9)
+    monkeypatch.setattr(edited, "preset", slower)
+    edited._discrete.clear()
+    assert edited.name == model.name
+    assert qp_key(MPCConfig(), DT, edited, "lateral", Workspace(), G) != key

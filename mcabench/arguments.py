@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--jobs", type=bounded_int(*JOBS), default=None,
-        help="scenarios drawn side by side, one process each (default: the cores)",
+        help="worker processes drawing the figures, one figure each at a time (default: the cores)",
     )  # fmt: skip
 
     p = _subparser(sub, "report", "rebuild report.html of a board folder")

@@ -260,18 +260,19 @@ def cmd_offline(args: argparse.Namespace) -> int:
     if command is None:
         offers = ", ".join(c.step for c in cls.offline_commands) or "no offline step"
         raise UsageError(f"algorithm {args.id!r} has no {args.command} step (it offers {offers})")
+    from mcabench.cache import CACHE_VARIABLE
     from mcabench.sandbox.client import algorithm_cache_dir
 
     # The offline step sees the cache folder the algorithm's board rows see.
-    saved = os.environ.get("MCABENCH_CACHE")
-    os.environ["MCABENCH_CACHE"] = str(algorithm_cache_dir(args.id))
+    saved = os.environ.get(CACHE_VARIABLE)
+    os.environ[CACHE_VARIABLE] = str(algorithm_cache_dir(args.id))
     try:
         return command(list(args.args))
     finally:
         if saved is None:
-            os.environ.pop("MCABENCH_CACHE", None)
+            os.environ.pop(CACHE_VARIABLE, None)
         else:
-            os.environ["MCABENCH_CACHE"] = saved
+            os.environ[CACHE_VARIABLE] = saved
 
 
 COMMANDS = {

@@ -174,12 +174,12 @@ def reward_terms(
     c = config
     e_w = np.abs(np.subtract(omega_m, omega_v))
     disagree = direction(f_m, c.direction_tolerance) != direction(f_v, c.direction_tolerance)
-    # the paper's cliff charges the whole error once past the tolerance; the hinge only
-    # the part beyond it
     if c.error_penalty == "square":
         r_f = np.asarray(c.w_f_square * np.square(np.subtract(f_m, f_v)))
         r_omega = np.asarray(c.w_omega_square * np.square(e_w))
     else:
+        # the paper's cliff charges the whole error once past the tolerance; the hinge
+        # only the part beyond it
         e_charged = e_w - c.omega_tolerance if c.omega_penalty == "hinge" else e_w
         r_f = np.asarray(c.w_f * np.abs(np.subtract(f_m, f_v)))
         r_omega = np.where(e_w > c.omega_tolerance, c.w_omega * e_charged, 0.0)

@@ -26,7 +26,7 @@ import scipy
 from mcabench.algorithms.washout.classical import WashoutConfig
 from mcabench.algorithms.washout.problem import FD_STEP, WORST_CASE
 from mcabench.axes import AXIS_PAIRS
-from mcabench.cache import CACHE_VARIABLE, user_cache_dir
+from mcabench.cache import user_cache_dir
 from mcabench.constants import DEFAULT_DT
 from mcabench.results import atomic_write_text
 from mcabench.types import CueingSetup, Workspace
@@ -351,7 +351,6 @@ def write_tuned(path: str | Path, doc: dict[str, Any]) -> Path:
 
 
 __all__ = [
-    "CACHE_VARIABLE",
     "SCHEMA",
     "TRAIN_SCENARIO",
     "TRAIN_SCENARIOS",

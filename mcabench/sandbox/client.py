@@ -122,18 +122,12 @@ class Declaration:
         )
 
 
-def cache_root() -> Path:
-    """mcabench's cache folder (:func:`mcabench.cache.user_cache_dir`); each algorithm
-    writes only beneath ``algorithms/<id>`` of it."""
-    return user_cache_dir()
-
-
 def algorithm_cache_dir(algorithm_id: str) -> Path:
     """The one folder an algorithm may keep files in between runs, ``<cache>/algorithms/<id>``:
     its board rows get it as ``$MCABENCH_CACHE`` (the only place they may write besides
     their working folder), and so do its offline commands (``mcabench tune ID``)."""
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in algorithm_id)
-    return cache_root() / "algorithms" / (safe or "_")
+    return user_cache_dir() / "algorithms" / (safe or "_")
 
 
 class AlgorithmProcess:
@@ -474,7 +468,6 @@ __all__ = [
     "Declaration",
     "HostLimits",
     "SandboxError",
-    "cache_root",
     "death_reason",
     "declare",
     "declare_all",

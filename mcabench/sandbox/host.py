@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from mcabench.cache import CACHE_VARIABLE
 from mcabench.sandbox import protocol
 from mcabench.sandbox.landlock import restrict
 
@@ -163,7 +164,7 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     sys.path[:] = request["sys_path"]
     os.environ.clear()
     os.environ.update(request["env"])
-    os.environ.update({"TMPDIR": workdir, "MCABENCH_CACHE": cache, "HOME": workdir})
+    os.environ.update({"TMPDIR": workdir, CACHE_VARIABLE: cache, "HOME": workdir})
     tempfile.tempdir = None
     importlib.invalidate_caches()
     from mcabench import registry

@@ -14,14 +14,15 @@ import io
 import sys
 from collections.abc import Callable
 from contextlib import redirect_stderr, redirect_stdout
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.runner import RunConfig, StepError, make_setup, simulate
+from mcabench.runner import RunConfig, StepError, make_setup, run, simulate
 from mcabench.trajectory import Trajectory
-from mcabench.types import CueingAlgorithm, PreviewMode, Scenario
+from mcabench.types import CueingAlgorithm, PreviewMode, Scenario, Workspace
+from mcabench.workspace import preset_workspace
 
 ZERO_MOTION_TOL = 1e-12
 """Largest |motion| accepted as "no motion" for a zero input (m, rad, m/s^2, rad/s)."""
@@ -293,6 +294,47 @@ def check_reset(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     return CheckResult("reset", True, "reset restores the initial state")
 
 
+def check_joint(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
+    """An algorithm that cues the pairs jointly (``cues_jointly``) does so on a combined
+    probe with the disc workspace: no failure, the same motion again after ``reset_joint``
+    on the same instance, and no motion for a zero reference."""
+    if getattr(cls, "cues_jointly", False) is not True:
+        return CheckResult("joint", True, "cues each pair with an instance of its own")
+    probe = probe_scenario(config.dt, SHORT_PROBE)
+    f, w = probe.reference("lateral")
+    combined = Scenario("joint-probe", probe.dt, f, w, f_x=-0.5 * f, omega_y=0.5 * w)
+    zeros = np.zeros(400)
+    still = Scenario("joint-zero", config.dt, zeros, zeros, f_x=zeros, omega_y=zeros)
+    limits = config.workspace if isinstance(config.workspace, Workspace) else Workspace()
+    disc = replace(config, workspace=preset_workspace("disc", limits))
+    alg = instance_for_checks(cls)
+    runs = []
+    for algorithm, scenario in (
+        (alg, combined),
+        (alg, combined),
+        (instance_for_checks(cls), still),
+    ):
+        row = run(algorithm, scenario, config=disc)
+        if row.status == "failed" or row.trajectory is None:
+            return CheckResult("joint", False, f"on {scenario.name} with the disc: {row.error}")
+        tracks = row.trajectory.tracks
+        motion = [tracks[p].platform for p in ("longitudinal", "lateral")]
+        runs.append(np.vstack([(m.y, m.v, m.a, m.phi, m.omega) for m in motion]))
+    if not np.array_equal(runs[0], runs[1], equal_nan=True):
+        return CheckResult(
+            "joint", False, "a second joint run on one instance differs from the first: "
+            "reset_joint() must clear all internal state",
+        )  # fmt: skip
+    if np.max(np.abs(runs[2])) > ZERO_MOTION_TOL:
+        return CheckResult(
+            "joint", False, f"a zero reference on both pairs moved the platform by up to "
+            f"{np.max(np.abs(runs[2])):.3g}: with nothing to cue it must stay at neutral",
+        )  # fmt: skip
+    return CheckResult(
+        "joint", True, "cues both pairs together on the disc: repeatable, still at zero"
+    )
+
+
 def check_quiet(cls: type[CueingAlgorithm], config: RunConfig) -> CheckResult:
     """``step()`` prints nothing. Run by :func:`check_algorithm` it reports what the runs of
     every check before it printed; run alone it captures one run of the probe."""
@@ -310,6 +352,7 @@ CHECKS: tuple[Callable[[type[CueingAlgorithm], RunConfig], CheckResult], ...] = 
     check_determinism,
     check_zero_input,
     check_reset,
+    check_joint,
     check_quiet,
 )
 

@@ -21,7 +21,7 @@ from mcabench.metrics import compute_metrics
 from mcabench.platform import advance
 from mcabench.runner import RunConfig, RunResult, describe_breach, pairing_name
 from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
-from mcabench.sandbox.client import setup_document
+from mcabench.sandbox.client import joint_setup_document, setup_document
 from mcabench.sandbox.protocol import STEP
 from mcabench.trajectory import Trajectory
 from mcabench.types import PreviewMode, Scenario
@@ -80,7 +80,9 @@ def run_isolated(
     progress: Any = None,
 ) -> RunResult:
     """Run and score one row with the algorithm of ``procs`` (declared, not yet reset): one
-    process, or one per axis pair of a combined scenario (:mod:`mcabench.axes`).
+    process, or one per axis pair of a combined scenario (:mod:`mcabench.axes`). One process
+    on a combined scenario cues every pair jointly: its algorithm must declare
+    ``cues_jointly`` and the workspace must couple the pairs (:func:`joint_row`).
 
     An algorithm that fails (raises, sends bad data, dies, hangs, grows past its memory)
     gives a ``failed`` row with the step and the reason; one that leaves the workspace
@@ -91,8 +93,15 @@ def run_isolated(
         if isinstance(procs, AlgorithmProcess)
         else dict(procs)
     )
-    if len(set(map(id, by_pair.values()))) != len(by_pair):
-        raise ValueError("each axis pair needs an algorithm process of its own")
+    joint = len(set(map(id, by_pair.values()))) < len(by_pair)
+    if joint and not (
+        len(set(map(id, by_pair.values()))) == 1
+        and joint_row(next(iter(by_pair.values())).declaration, scenario, config)
+    ):
+        raise ValueError(
+            "each axis pair needs an algorithm process of its own, unless one algorithm "
+            "that cues the pairs jointly runs on a workspace that couples them"
+        )
     decls = {p: proc.declaration for p, proc in by_pair.items()}
     modes = {p: preview_mode(d, preview) for p, d in decls.items()}
     mode_set = set(modes.values())
@@ -132,10 +141,15 @@ def run_isolated(
     try:
         if progress is not None:
             progress.value = -1
-        for _, proc, setup, _, _ in loops:
-            proc.reset(setup)
+        if joint:
+            loops[0][1].reset(
+                joint_setup_document({pair: setup for pair, _, setup, *_ in loops}, space.to_json())
+            )
+        else:
+            for _, proc, setup, _, _ in loops:
+                proc.reset(setup)
         traj = _simulate(loops, scenario, config, progress)
-        for pair, proc, *_ in loops:
+        for pair, proc, *_ in loops[:1] if joint else loops:
             described[pair], counters[pair] = proc.finish()
     except SandboxError as exc:
         row.status, row.error, row.traceback = "failed", str(exc), exc.traceback
@@ -161,6 +175,17 @@ def run_isolated(
         row.status = "violated"
         row.error = describe_breach(traj, config.workspace)
     return row
+
+
+def joint_row(decl: Declaration, scenario: Scenario, config: RunConfig) -> bool:
+    """True when the algorithm of ``decl`` cues every pair of ``scenario`` in one process:
+    it declares ``cues_jointly``, the scenario is combined and the workspace couples the
+    pairs (a disc)."""
+    return (
+        decl.cues_jointly
+        and len(scenario.axis_pairs) > 1
+        and as_platform_workspace(config.workspace).couples_pairs
+    )
 
 
 def _per_pair(docs: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
@@ -192,6 +217,9 @@ def _simulate(
     latency = np.zeros(n, dtype=np.int64)
     self_ns = np.zeros(n, dtype=np.int64)
     cpu_marks = np.zeros((len(pairs), n + 1), dtype=np.int64)
+    # A process that cues several pairs (a joint run) has its CPU time read once a step.
+    first = {id(entry[0]): i for i, entry in reversed(list(enumerate(pairs)))}
+    counts_cpu = [first[id(entry[0])] == i for i, entry in enumerate(pairs)]
     states = [(0.0, 0.0, 0.0, 0.0, 0.0)] * len(pairs)
     for k in range(n):
         if progress is not None:
@@ -206,7 +234,8 @@ def _simulate(
                 tail = ref[k].tobytes() * m
             # CPU time is read before each step is sent, when the algorithm waits for
             # input: the kernel's count of a waiting thread is up to date.
-            cpu_marks[i, k] = proc.cpu_ns()
+            if counts_cpu[i]:
+                cpu_marks[i, k] = proc.cpu_ns()
             t0 = proc.send_step(pack(k, f_list[k], w_list[k], *states[i]) + tail, k)
             if i == 0:
                 sent = t0
@@ -223,7 +252,8 @@ def _simulate(
             out[:, k] = states[i]
         latency[k] = arrived - sent
     for i, (proc, *_) in enumerate(pairs):
-        cpu_marks[i, n] = proc.cpu_ns()
+        if counts_cpu[i]:
+            cpu_marks[i, n] = proc.cpu_ns()
     cpu = None if (cpu_marks < 0).any() else np.diff(cpu_marks, axis=1).sum(axis=0)
     return Trajectory.of_run(
         {pair: entry[8] for (pair, *_), entry in zip(loops, pairs, strict=True)},

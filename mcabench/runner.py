@@ -7,7 +7,9 @@ at the end, scores the run with the shared vestibular model and metrics.
 
 A scenario of several axis pairs (a combined run) has one algorithm instance per pair, each
 seeing its pair in the pair's cueing frame (:mod:`mcabench.axes`); a step's time is the sum
-of the pairs' ``step()`` calls.
+of the pairs' ``step()`` calls. Where the workspace couples the pairs (a disc) and the
+algorithm cues them jointly (``CueingAlgorithm.cues_jointly``), one instance cues them all
+through ``reset_joint`` / ``step_joint``, and a step's time is that call's.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import time
 import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,11 +29,13 @@ from numpy.typing import NDArray
 from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.metrics import compute_metrics
 from mcabench.platform import Platform
+from mcabench.row import RunResult, Status, describe_breach, pairing_name, unsupported_reason
 from mcabench.trajectory import Trajectory
 from mcabench.types import (
     CueingAlgorithm,
     CueingInput,
     CueingSetup,
+    JointSetup,
     PlatformCommand,
     PreviewMode,
     Scenario,
@@ -40,9 +44,20 @@ from mcabench.types import (
 from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
 from mcabench.workspace import PlatformWorkspace, as_platform_workspace
 
-Status = Literal["ok", "violated", "failed", "unsupported"]
-"""How a row ended. ``unsupported``: the scenario has an axis pair the algorithm does not
-cue; the row is listed, not run and not ranked."""
+__all__ = [
+    "RunConfig",
+    "RunResult",
+    "Status",
+    "StepError",
+    "describe_breach",
+    "joint_instance",
+    "make_setup",
+    "pairing_name",
+    "per_pair",
+    "run",
+    "simulate",
+    "unsupported_reason",
+]
 
 
 @dataclass(frozen=True)
@@ -159,6 +174,19 @@ def per_pair(algorithm: Cueing, scenario: Scenario) -> dict[str, CueingAlgorithm
     return {p: algorithm[p] for p in pairs}
 
 
+def joint_instance(
+    algorithm: Cueing, scenario: Scenario, workspace: Workspace | PlatformWorkspace
+) -> CueingAlgorithm | None:
+    """The one instance that cues every pair of ``scenario`` together, or None: a single
+    algorithm that :attr:`~mcabench.types.CueingAlgorithm.cues_jointly`, on a combined
+    scenario whose workspace couples the pairs."""
+    if not isinstance(algorithm, CueingAlgorithm) or algorithm.cues_jointly is not True:
+        return None
+    if len(scenario.axis_pairs) < 2 or not as_platform_workspace(workspace).couples_pairs:
+        return None
+    return algorithm
+
+
 def unsupported_pairs(algorithms: Mapping[str, CueingAlgorithm]) -> list[str]:
     """Pairs whose algorithm does not declare it cues them."""
     return [p for p, alg in algorithms.items() if p not in getattr(alg, "axis_pairs", ("lateral",))]
@@ -198,9 +226,12 @@ def simulate(
     *,
     warmup_steps: int = 0,
     progress: Any = None,
+    joint: JointSetup | None = None,
 ) -> Trajectory:
     """Run ``algorithm`` (one per axis pair on a combined scenario) through ``scenario`` in
     closed loop with the platform; ``setup`` per pair likewise (:func:`make_setup`).
+    With ``joint``, ``algorithm`` is one instance that cues every pair together
+    (``reset_joint`` / ``step_joint``).
 
     ``progress``, when given, is an object whose ``value`` is set to the index of the step
     about to run (a shared-memory integer lets a supervisor name the step of a hang).
@@ -211,8 +242,16 @@ def simulate(
         If ``step`` raises or returns something that is not a finite
         :class:`PlatformCommand`; the error names the step.
     """
-    algorithms = per_pair(algorithm, scenario)
-    setups = {p: setup for p in algorithms} if isinstance(setup, CueingSetup) else dict(setup)
+    one: CueingAlgorithm | None = None  # the instance of a joint run
+    if joint is not None:
+        if not isinstance(algorithm, CueingAlgorithm):
+            raise TypeError("a joint run takes one algorithm instance for every pair")
+        one = algorithm
+        algorithms = dict.fromkeys(scenario.axis_pairs, one)
+        setups = dict(joint.pairs)
+    else:
+        algorithms = per_pair(algorithm, scenario)
+        setups = {p: setup for p in algorithms} if isinstance(setup, CueingSetup) else dict(setup)
     loops = [_PairLoop(alg, scenario, setups[p]) for p, alg in algorithms.items()]
     n = scenario.n_steps
     empty = np.zeros((0, 2))
@@ -221,13 +260,19 @@ def simulate(
     cpu = np.zeros(n, dtype=np.int64)
     if progress is not None:
         progress.value = -1  # -1: in reset()
-    for loop, s in zip(loops, setups.values(), strict=True):
-        loop.algorithm.reset(setup=s)
+    if one is not None and joint is not None:
+        one.reset_joint(setup=joint)
+    else:
+        for loop, s in zip(loops, setups.values(), strict=True):
+            loop.algorithm.reset(setup=s)
     clock = time.perf_counter_ns
     cpu_clock = time.thread_time_ns  # CPU time: what the step cost, preemption excluded
     for k in range(n):
         if progress is not None:
             progress.value = k
+        if one is not None:
+            _joint_step(one, loops, list(algorithms), k, empty, latency, cpu)
+            continue
         for loop in loops:
             inp = CueingInput(
                 k=k, f_v=loop.f_list[k], omega_v=loop.w_list[k], preview=loop.preview(k, empty),
@@ -258,77 +303,45 @@ def simulate(
     )  # fmt: skip
 
 
-@dataclass
-class RunResult:
-    """One row of a board: what ran, how it ended, its metrics and (in memory) its trajectory."""
-
-    algorithm: str
-    algorithm_version: str
-    scenario: str
-    scenario_hash: str
-    seed: int
-    preview: PreviewMode
-    status: Status
-    error: str | None = None
-    metrics: dict[str, Any] | None = None
-    config: dict[str, Any] = field(default_factory=dict)
-    trajectory: Trajectory | None = None
-    traceback: str | None = None
-    key: str | None = None
-    log: str | None = None
-    trajectory_sha256: str | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        """The results.json ``runs`` entry (schema 1)."""
-        return {
-            "algorithm": self.algorithm,
-            "algorithm_version": self.algorithm_version,
-            "config": self.config,
-            "scenario": self.scenario,
-            "scenario_hash": self.scenario_hash,
-            "seed": self.seed,
-            "preview": self.preview,
-            "status": self.status,
-            "error": self.error,
-            "metrics": self.metrics,
-            "key": self.key,
-            "log": self.log,
-            "trajectory_sha256": self.trajectory_sha256,
-        }
-
-    @classmethod
-    def from_json(cls, doc: dict[str, Any]) -> RunResult:
-        """A row read back from results.json (no trajectory)."""
-        return cls(
-            algorithm=doc["algorithm"],
-            algorithm_version=doc["algorithm_version"],
-            scenario=doc["scenario"],
-            scenario_hash=doc.get("scenario_hash", ""),
-            seed=doc["seed"],
-            preview=doc["preview"],
-            status=doc["status"],
-            error=doc.get("error"),
-            metrics=doc.get("metrics"),
-            config=doc.get("config") or {},
-            key=doc.get("key"),
-            log=doc.get("log"),
-            trajectory_sha256=doc.get("trajectory_sha256"),
+def _joint_step(
+    algorithm: CueingAlgorithm,
+    loops: list[_PairLoop],
+    pairs: list[str],
+    k: int,
+    empty: NDArray[np.float64],
+    latency: NDArray[np.int64],
+    cpu: NDArray[np.int64],
+) -> None:
+    """Step ``k`` of a joint run: one ``step_joint`` call for every pair, timed as one."""
+    inputs = {
+        p: CueingInput(
+            k=k, f_v=loop.f_list[k], omega_v=loop.w_list[k], preview=loop.preview(k, empty),
+            platform=loop.platform.state,
         )
-
-
-def pairing_name(ids: Mapping[str, str]) -> str:
-    """A row's algorithm name from its pairs' algorithm ids: the one id, or
-    ``lateral-id+longitudinal-id`` when they differ (the form ``mcabench run --algorithms``
-    takes)."""
-    if len(set(ids.values())) == 1:
-        return next(iter(ids.values()))
-    return "+".join(ids[p] for p in ("lateral", "longitudinal") if p in ids)
-
-
-def unsupported_reason(scenario: str, ids: Mapping[str, str], missing: list[str]) -> str:
-    """The ``error`` of an ``unsupported`` row: which pairs, and which algorithms lack them."""
-    who = ", ".join(sorted({ids[p] for p in missing}))
-    return f"{scenario} carries the {' and '.join(missing)} pair, which {who} does not cue"
+        for p, loop in zip(pairs, loops, strict=True)
+    }  # fmt: skip
+    c0 = time.thread_time_ns()
+    t0 = time.perf_counter_ns()
+    try:
+        commands = algorithm.step_joint(inputs)
+    except Exception as exc:  # the algorithm's fault: report it with its step
+        raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
+    latency[k] = time.perf_counter_ns() - t0
+    cpu[k] = time.thread_time_ns() - c0
+    if not isinstance(commands, Mapping) or set(commands) != set(pairs):
+        raise StepError(
+            k, f"step_joint() must return a PlatformCommand for each of {', '.join(pairs)}"
+        )
+    for p, loop in zip(pairs, loops, strict=True):
+        cmd = commands[p]
+        if not isinstance(cmd, PlatformCommand):
+            raise StepError(
+                k, f"step_joint()[{p!r}] must be a PlatformCommand, got {type(cmd).__name__}"
+            )
+        st = loop.platform.apply(
+            PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
+        )
+        loop.out[:, k] = (st.y, st.v, st.a, st.phi, st.omega)
 
 
 def run(
@@ -349,7 +362,12 @@ def run(
     scored; a scenario with a pair the algorithm does not cue gives an ``unsupported`` row.
     """
     config = config or RunConfig()
-    algorithms = per_pair(algorithm, scenario)
+    joint_alg = joint_instance(algorithm, scenario, config.workspace)
+    algorithms = (
+        dict.fromkeys(scenario.axis_pairs, joint_alg)
+        if joint_alg is not None
+        else per_pair(algorithm, scenario)
+    )
     vestibular = VestibularModel(config.vestibular, config.dt)
     row = RunResult(
         algorithm=pairing_name({p: alg.id for p, alg in algorithms.items()}),
@@ -378,10 +396,14 @@ def run(
     modes = set(s.preview_mode for s in setups.values())
     row.preview = modes.pop() if len(modes) == 1 else preview
     row.config = _configs(algorithms)
+    joint = None
+    if joint_alg is not None:
+        joint = JointSetup(setups, as_platform_workspace(config.workspace).to_json())
     try:
         traj = simulate(
-            algorithms, scenario, setups, warmup_steps=config.warmup_steps, progress=progress
-        )
+            joint_alg if joint_alg is not None else algorithms, scenario, setups,
+            warmup_steps=config.warmup_steps, progress=progress, joint=joint,
+        )  # fmt: skip
     except StepError as exc:
         row.status, row.error = "failed", str(exc)
         row.traceback = traceback.format_exc()
@@ -389,7 +411,7 @@ def run(
     row.trajectory = traj
     row.config = _configs(algorithms)  # after reset(): what the run actually used
     row.metrics = compute_metrics(traj, vestibular, config.workspace)
-    _add_counters(row.metrics, list(algorithms.values()))
+    _add_counters(row.metrics, list({id(a): a for a in algorithms.values()}.values()))
     violations = row.metrics["workspace_violations"]
     if violations:
         row.status = "violated"
@@ -398,8 +420,9 @@ def run(
 
 
 def _configs(algorithms: Mapping[str, CueingAlgorithm]) -> dict[str, Any]:
-    # One pair: the algorithm's own description; several: one per pair.
-    if len(algorithms) == 1:
+    # One pair (or one instance cueing every pair): the algorithm's own description;
+    # several instances: one per pair.
+    if len({id(a) for a in algorithms.values()}) == 1:
         return described(next(iter(algorithms.values())))
     return {p: described(alg) for p, alg in algorithms.items()}
 
@@ -456,22 +479,3 @@ def described(algorithm: CueingAlgorithm) -> dict[str, Any]:
 
     result: dict[str, Any] = plain(config)
     return result
-
-
-def describe_breach(traj: Trajectory, workspace: Workspace | PlatformWorkspace) -> str:
-    """One line: the first step outside the workspace, which limit, and the worst excess."""
-    space = as_platform_workspace(workspace)
-    tracks = {p: t.platform for p, t in traj.tracks.items()}
-    mask = space.breach_mask(tracks)
-    first = int(np.argmax(mask))
-    parts, worst = [], []
-    for c in space.constraints(tracks):
-        excess = np.abs(c.signal) - c.limit
-        if excess[first] > 0:
-            parts.append(f"|{c.name}| = {abs(c.signal[first]):.4g} {c.unit} > {c.limit:.4g}")
-        if excess.max() > 0:
-            worst.append(f"{c.name} by {excess.max():.4g} {c.unit}")
-    return (
-        f"left the workspace at step {first} ({', '.join(parts)}); "
-        f"{int(mask.sum())} steps outside, worst excess {', '.join(worst)}"
-    )

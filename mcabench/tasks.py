@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from mcabench.executors import Progress
-from mcabench.isolated import run_isolated
+from mcabench.isolated import joint_row, run_isolated
 from mcabench.registry import scenario_generator
 from mcabench.results import run_config_json, run_name
 from mcabench.runner import RunConfig, RunResult, unsupported_reason
@@ -70,7 +70,8 @@ def resolve_scenario(task: RunTask) -> Scenario:
 
 def pairing(algorithm: str, pairs: tuple[str, ...]) -> dict[str, str]:
     """The algorithm id of each axis pair of a row: ``ID`` cues every pair (an instance per
-    pair), ``LAT+LONG`` pairs the lateral algorithm ``LAT`` with the longitudinal ``LONG``
+    pair, or one for all where it cues them jointly on a workspace that couples them),
+    ``LAT+LONG`` pairs the lateral algorithm ``LAT`` with the longitudinal ``LONG``
     (the part of a pair the scenario lacks is not run)."""
     if "+" not in algorithm:
         return dict.fromkeys(pairs, algorithm)
@@ -163,6 +164,14 @@ def _execute(
     procs: dict[str, AlgorithmProcess] = {}
     try:
         for pair, alg in ids.items():
+            first = next(iter(procs.values()), None)
+            if (
+                first is not None
+                and first.algorithm_id == alg
+                and joint_row(first.declaration, scenario, task.config)
+            ):
+                procs[pair] = first  # one process cues every pair together
+                continue
             try:
                 procs[pair] = AlgorithmProcess(alg, limits=limits, log_fd=log_fd)
             except SandboxError as exc:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
@@ -194,6 +195,26 @@ class CueingInput:
     platform: PlatformState
 
 
+@dataclass(frozen=True)
+class JointSetup:
+    """What an algorithm that cues a combined run's pairs together knows before the run.
+
+    Attributes
+    ----------
+    pairs : dict of str to CueingSetup
+        Each pair's setup, canonical order (:data:`mcabench.axes.AXIS_PAIRS`), as one
+        instance per pair would get it: its cueing frame, its per-axis limits (on a disc,
+        the box that holds the disc) and its vestibular model.
+    workspace : dict
+        The whole platform's workspace as results.json records it
+        (:meth:`mcabench.workspace.PlatformWorkspace.to_json`), e.g. ``{"kind": "disc",
+        "radius": 1.2, ...}``: the coupling the pairs' setups alone do not state.
+    """
+
+    pairs: Mapping[str, CueingSetup]
+    workspace: Mapping[str, Any]
+
+
 class CueingAlgorithm(ABC):
     """Base class for motion cueing algorithms.
 
@@ -217,6 +238,11 @@ class CueingAlgorithm(ABC):
     sees_whole_run: ClassVar[bool] = False
     """True for an algorithm given the whole run before it starts (``CueingSetup.run``), as
     a washout tuned on the run it is scored on; its rows say preview ``whole-run``."""
+    cues_jointly: ClassVar[bool] = False
+    """True for an algorithm that cues the pairs of a combined run together, in one
+    instance, where the workspace couples them (a disc over x and y): the runner then calls
+    :meth:`reset_joint` and :meth:`step_joint` instead of one instance per pair. Where the
+    workspace does not couple them (a per-axis box), one instance per pair as usual."""
 
     @abstractmethod
     def reset(self, *, setup: CueingSetup) -> None:
@@ -225,6 +251,16 @@ class CueingAlgorithm(ABC):
     @abstractmethod
     def step(self, inp: CueingInput) -> PlatformCommand:
         """Return the platform command for one step. Must not train, print or do I/O."""
+
+    def reset_joint(self, *, setup: JointSetup) -> None:
+        """Prepare a combined run in which this one instance cues every pair of
+        ``setup.pairs`` (only called when :attr:`cues_jointly` is True)."""
+        raise NotImplementedError(f"{type(self).__name__} does not cue axis pairs jointly")
+
+    def step_joint(self, inputs: Mapping[str, CueingInput]) -> Mapping[str, PlatformCommand]:
+        """One step of every pair: their inputs by pair name in, a command per pair out.
+        Must not train, print or do I/O."""
+        raise NotImplementedError(f"{type(self).__name__} does not cue axis pairs jointly")
 
     def run_metrics(self) -> dict[str, float | int]:
         """Counters of the run just finished that only this algorithm knows (solver failures,

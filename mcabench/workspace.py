@@ -16,7 +16,10 @@ the actuator strokes computed from the same tracks.
 
 An algorithm that cues one pair is told that pair's per-axis limits (:meth:`for_pair`): on
 a disc, the box that holds it, so a pair's algorithm that stays in its box can still leave
-the disc on a combined run. That is scored, not hidden.
+the disc on a combined run. That is scored, not hidden. An algorithm that cues the pairs
+jointly (:attr:`~mcabench.types.CueingAlgorithm.cues_jointly`) is also given the whole
+workspace (:meth:`PlatformWorkspace.to_json`) where it couples the pairs
+(:attr:`PlatformWorkspace.couples_pairs`).
 """
 
 from __future__ import annotations
@@ -104,6 +107,13 @@ class PlatformWorkspace(ABC):
     def to_json(self) -> dict[str, Any]:
         """The workspace as recorded in results.json (``kind`` and its parameters)."""
 
+    @property
+    def couples_pairs(self) -> bool:
+        """True when one pair's motion limits another's (a disc over x and y, a hexapod's
+        actuators): an algorithm that :attr:`~mcabench.types.CueingAlgorithm.cues_jointly`
+        then cues a combined run's pairs in one instance. A per-axis box couples nothing."""
+        return True
+
     def breach_mask(self, tracks: Mapping[str, PlatformTrajectory]) -> NDArray[np.bool_]:
         """True at every step outside the workspace."""
         mask: NDArray[np.bool_] | None = None
@@ -125,6 +135,10 @@ class AxisBox(PlatformWorkspace):
 
     def for_pair(self, pair: str) -> Workspace:
         return dict(self.per_pair).get(pair, self.limits)
+
+    @property
+    def couples_pairs(self) -> bool:
+        return False
 
     def constraints(self, tracks: Mapping[str, PlatformTrajectory]) -> list[Constraint]:
         out = []

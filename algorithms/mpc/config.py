@@ -98,6 +98,10 @@ class MPCConfig:
         rows; :func:`~mcabench.algorithms.mpc.problem.condense`): the same problem, about
         half the work per iteration. ``False``: the sparse QP with the states as variables
         (mcabench 0.1's form).
+    disc_sides : int
+        Sides of the regular polygon, inscribed in the disc, that stands for the disc
+        workspace in the joint QP of a combined run (:mod:`~mcabench.algorithms.mpc.joint`):
+        16 gives up 1.9 % of the radius, 32 0.5 %, at twice the polygon rows.
     """
 
     horizon: float = 2.4
@@ -134,6 +138,7 @@ class MPCConfig:
     rho: float = 0.01
     check_dualgap: bool = False
     condensed: bool = True
+    disc_sides: int = 16
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -154,11 +159,13 @@ class MPCConfig:
                 raise ValueError(f"MPCConfig.{name} must be positive")
         if self.tilt_rate_max == 0:
             raise ValueError("MPCConfig.tilt_rate_max must be positive or None")
-        for name in ("lead_steps", "max_iter", "check_termination", "tilt_steps"):
+        for name in ("lead_steps", "max_iter", "check_termination", "tilt_steps", "disc_sides"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"MPCConfig.{name} must be an int")
         if self.max_iter < 1 or self.check_termination < 1:
             raise ValueError("MPCConfig.max_iter and check_termination must be >= 1")
+        if self.disc_sides < 3:
+            raise ValueError(f"MPCConfig.disc_sides must be >= 3, got {self.disc_sides}")
         if self.a_brake > self.a_max:
             raise ValueError("MPCConfig.a_brake must not exceed a_max")
         if self.horizon < self.block:

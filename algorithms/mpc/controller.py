@@ -17,6 +17,7 @@ counted (``run_metrics``), as are the commands the projection had to change.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar
 
@@ -27,6 +28,7 @@ from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
 
 from mcabench.algorithms.mpc.condensed import condensed_for
 from mcabench.algorithms.mpc.config import MPCConfig
+from mcabench.algorithms.mpc.joint import JointQP, step_joint
 from mcabench.algorithms.mpc.osqp_backend import (
     CAPPED,
     OSQP_INFTY,
@@ -39,42 +41,20 @@ from mcabench.algorithms.mpc.problem import (
     N_PLATFORM,
     N_U,
     CueingQP,
-    Limits,
 )
-from mcabench.algorithms.mpc.qp_files import cached_qp
+from mcabench.algorithms.mpc.projection import brake, project
+from mcabench.algorithms.mpc.qp_files import qp_for
 from mcabench.constants import PITCH_RATE_THRESHOLD, ROLL_RATE_THRESHOLD
 from mcabench.types import (
     CueingAlgorithm,
     CueingInput,
     CueingSetup,
+    JointSetup,
     PlatformCommand,
     PlatformState,
 )
 
 FloatArray = NDArray[np.float64]
-
-SAFETY = 1e-9
-"""Relative slack of the projection's bounds, so that the platform's own float arithmetic
-(which sums in another order) cannot land a hair outside a limit."""
-
-
-_QP_CACHE: dict[tuple[Any, ...], CueingQP] = {}
-_QP_CACHE_SIZE = 8
-
-
-def _qp_for(config: MPCConfig, setup: CueingSetup) -> CueingQP:
-    """The QP of ``setup``, derived once per (config, dt, vestibular preset, workspace, g):
-    deriving takes about a second and a board resets the same problem many times, each row
-    in a process of its own (so the derived matrices are also kept on disk, .qp_files)."""
-    key = (config, setup.dt, setup.vestibular.name, setup.axis_pair, setup.workspace, setup.g)
-    qp = _QP_CACHE.get(key)
-    if qp is None:
-        qp = cached_qp(config, setup.dt, setup.vestibular, setup.axis_pair, setup.workspace,
-                       setup.g)  # fmt: skip
-        if len(_QP_CACHE) >= _QP_CACHE_SIZE:
-            _QP_CACHE.pop(next(iter(_QP_CACHE)))
-        _QP_CACHE[key] = qp
-    return qp
 
 
 @dataclass(frozen=True)
@@ -116,62 +96,6 @@ class _Shift:
         return cls(u_idx, s_idx, y_idx)
 
 
-def project(
-    a: float,
-    omega: float,
-    state: PlatformState,
-    limits: Limits,
-    dt: float,
-    omega_ref: float | None = None,
-) -> tuple[float, float, bool]:
-    """Closest command to ``(a, omega)`` whose next state is inside the hard limits.
-
-    The limits are the bounds on a, omega, v, phi and y of the next state and the
-    stoppability condition |y + v t_stop| <= y_max; each is linear in the command, so the
-    admissible set is a box. From any state that satisfies them, braking at a = -v/t_stop
-    with omega = 0 stays inside, so the box is never empty (up to rounding, where the
-    braking command is returned).
-
-    With ``omega_ref`` (the vehicle's roll rate, rad/s) and a tilt-rate limit, ``omega`` is
-    also kept within ``limits.tilt_rate_max`` of it where the hard roll limits allow; where
-    they do not, the admissible roll rate nearest to that band is returned.
-
-    Returns
-    -------
-    a, omega : float
-        The command, m/s^2 and rad/s.
-    feasible : bool
-        False when the box was empty and braking was returned instead.
-    """
-    y, v, phi = state.y, state.v, state.phi
-    s = 1.0 - SAFETY
-    ym, vm, T = limits.y_max * s, limits.v_max * s, limits.t_stop
-    lo, hi = -limits.a_max * s, limits.a_max * s
-    # v' = v + a dt
-    lo, hi = max(lo, (-vm - v) / dt), min(hi, (vm - v) / dt)
-    # y' = y + v dt + a dt^2 / 2
-    k = 0.5 * dt * dt
-    lo, hi = max(lo, (-ym - y - v * dt) / k), min(hi, (ym - y - v * dt) / k)
-    # y' + T v' = y + v (dt + T) + a (dt^2 / 2 + T dt)
-    k2 = k + T * dt
-    c = y + v * (dt + T)
-    lo, hi = max(lo, (-ym - c) / k2), min(hi, (ym - c) / k2)
-    pm, wm = limits.phi_max * s, limits.omega_max * s
-    w_lo, w_hi = max(-wm, (-pm - phi) / dt), min(wm, (pm - phi) / dt)
-    if lo > hi or w_lo > w_hi:
-        return brake(state, limits, dt), 0.0, False
-    if omega_ref is not None and limits.tilt_rate_max is not None:
-        r = limits.tilt_rate_max * s
-        omega = min(max(omega, omega_ref - r), omega_ref + r)
-    return min(max(a, lo), hi), min(max(omega, w_lo), w_hi), True
-
-
-def brake(state: PlatformState, limits: Limits, dt: float) -> float:
-    """Braking acceleration a = -v / t_stop (at most a_max), m/s^2: it keeps y + v t_stop
-    constant while v decays, so a stoppable state stays stoppable."""
-    return min(max(-state.v / max(limits.t_stop, dt), -limits.a_max), limits.a_max)
-
-
 class MPC(CueingAlgorithm):
     """Linear model predictive cueing with the scoring vestibular model in the loop.
 
@@ -188,13 +112,16 @@ class MPC(CueingAlgorithm):
     """
 
     id: ClassVar[str] = "mpc"
+    # 3: both pairs in one QP on a combined run with the disc workspace (box runs as 2);
     # 2: the condensed QP (rho 0.01, no duality-gap test); 1: the sparse QP.
-    version: ClassVar[str] = "2"
+    version: ClassVar[str] = "3"
     # The board reads the class attribute to decide whether to run both previews; an
     # instance with another config sets its own in __init__.
     preview_steps: int = MPCConfig().preview_steps
 
     axis_pairs = ("longitudinal", "lateral")
+    # On a combined run with the disc workspace both pairs are one QP (.joint).
+    cues_jointly: ClassVar[bool] = True
 
     def __init__(self, config: MPCConfig | None = None) -> None:
         self.config = config or MPCConfig()
@@ -212,6 +139,8 @@ class MPC(CueingAlgorithm):
         self._active = self.config
         self._qp: CueingQP | None = None
         self._solver: Any = None
+        self._joint: JointQP | None = None
+        self._pair_controllers: dict[str, MPC] = {}
         self._reset_counters()
 
     def _reset_counters(self) -> None:
@@ -223,10 +152,40 @@ class MPC(CueingAlgorithm):
         self._tilt_overrides = 0
         self._iters: list[int] = []
 
+    def reset_joint(self, *, setup: JointSetup) -> None:
+        """Set up one QP of both pairs for a combined run on the disc workspace
+        (:mod:`.joint`): each pair's problem as :meth:`reset` builds it, and the disc as an
+        inscribed polygon of ``config.disc_sides`` sides over both."""
+        kind = setup.workspace.get("kind")
+        if kind != "disc":
+            raise ValueError(
+                f"{self.id} cues pairs jointly on the disc workspace only, got {kind!r}"
+            )
+        if set(setup.pairs) != {"longitudinal", "lateral"}:
+            raise ValueError(f"a joint run needs both pairs, got {', '.join(setup.pairs)}")
+        self._qp = None
+        self._pair_controllers = {}
+        for pair, pair_setup in setup.pairs.items():
+            controller = MPC(self.config)
+            controller.reset(setup=pair_setup)
+            self._pair_controllers[pair] = controller
+        self._joint = JointQP(
+            self._pair_controllers, float(setup.workspace["radius"]), self.config.disc_sides
+        )
+
+    def step_joint(self, inputs: Mapping[str, CueingInput]) -> dict[str, PlatformCommand]:
+        """Solve both pairs' joint QP of this cycle; each pair's first command, projected
+        onto both pairs' hard limits and the polygon."""
+        if self._joint is None:
+            raise RuntimeError("call reset_joint(setup=...) before step_joint()")
+        return step_joint(self._joint, inputs)
+
     def reset(self, *, setup: CueingSetup) -> None:
         """Derive (or fetch) the QP for ``setup`` and set OSQP up from scratch."""
+        self._joint = None
+        self._pair_controllers = {}
         c = self._active = self.longitudinal if setup.axis_pair == "longitudinal" else self.config
-        qp = _qp_for(c, setup)
+        qp = qp_for(c, setup)
         self._qp = qp
         self._dt, self._g = qp.dt, qp.g
         self._limits = qp.limits
@@ -304,6 +263,8 @@ class MPC(CueingAlgorithm):
         moved into the tilt band by more than 1e-6 rad/s; ``tilt_rate_overrides``: cycles
         the hard roll limits kept it outside the band.
         """
+        if self._joint is not None:
+            return self._joint_metrics()
         iters = np.array(self._iters) if self._iters else np.zeros(1)
         out: dict[str, float | int] = {
             "solver_failures": self._failures,
@@ -317,6 +278,19 @@ class MPC(CueingAlgorithm):
         if self._active.tilt_rate_max is not None:
             out["tilt_rate_clamps"] = self._tilt_clamps
             out["tilt_rate_overrides"] = self._tilt_overrides
+        return out
+
+    def _joint_metrics(self) -> dict[str, float | int]:
+        """A joint run's counters: the QP's (failures, iterations, capped) once, as each
+        pair's controller saw the same solves; the commands' (projections, braking, tilt
+        clamps) summed over the pairs, as on a combined run of one instance per pair."""
+        by_pair = [c.run_metrics() for c in self._pair_controllers.values()]
+        once = ("solver_failures", "solver_iter_p50", "solver_iter_max", "solver_capped")
+        out = dict(by_pair[0])
+        for other in by_pair[1:]:
+            for name, value in other.items():
+                if name not in once:
+                    out[name] = out.get(name, 0) + value
         return out
 
     def describe(self) -> dict[str, Any]:
@@ -345,9 +319,29 @@ class MPC(CueingAlgorithm):
 
     def step(self, inp: CueingInput) -> PlatformCommand:
         """Solve the QP of this cycle and return its first command, inside the limits."""
-        qp = self._qp
-        if qp is None:
+        if self._qp is None:
             raise RuntimeError("call reset(setup=...) before step()")
+        if not self._load(inp):
+            # Zero state, reference and last command: q = 0 and zero right-hand sides, so
+            # the strictly convex QP's unique solution is z = 0. Return it exactly (OSQP's
+            # iterate would be 0 only to its tolerance) and restart the plan from rest.
+            self._rest()
+            return PlatformCommand(a=0.0, omega=0.0)
+        self._pose()
+        status, iters, x, y = self._solve(self._z0, self._y)
+        a, omega = self._accept(status, iters, x, y, inp.platform)
+        tilt = self._tilt_limit
+        a_p, w_p, feasible = project(
+            a, omega, inp.platform, self._limits, self._dt, inp.omega_v if tilt else None
+        )
+        self._count_projection(a, omega, a_p, w_p, feasible, inp.omega_v)
+        return PlatformCommand(a=a_p, omega=w_p)
+
+    def _load(self, inp: CueingInput) -> bool:
+        """Advance the error state and fill this cycle's parameters ``p`` and tilt bounds;
+        False when ``p`` is all zero."""
+        qp = self._qp
+        assert qp is not None
         s = inp.platform
         if self._started:
             # What the driver's vestibular system got last cycle: the true (sin) motion.
@@ -378,26 +372,28 @@ class MPC(CueingAlgorithm):
             else:
                 self._l[self._tilt_rows] = lo
                 self._u[self._tilt_rows] = hi
+        return bool(p.any())
 
-        if not p.any():
-            # Zero state, reference and last command: q = 0 and zero right-hand sides, so
-            # the strictly convex QP's unique solution is z = 0. Return it exactly (OSQP's
-            # iterate would be 0 only to its tolerance) and restart the plan from rest.
-            self._solved[:] = 0.0
-            self._u_ws[:] = 0.0
-            self._s_ws[:] = 0.0
-            self._y[:] = 0.0
-            self._plan_age = 0
-            return PlatformCommand(a=0.0, omega=0.0)
+    def _rest(self) -> None:
+        """Restart the plan from rest (a cycle whose solution is exactly zero)."""
+        self._solved[:] = 0.0
+        self._u_ws[:] = 0.0
+        self._s_ws[:] = 0.0
+        self._y[:] = 0.0
+        self._plan_age = 0
 
+    def _pose(self) -> None:
+        """This cycle's QP data from ``p``: the linear cost ``q``, the bounds ``l``, ``u``
+        and the warm start ``z0`` (the duals are ``_y``)."""
+        qp = self._qp
+        assert qp is not None
         # [q; b] = M p, into the preallocated buffer (scipy's own CSR kernel: M @ p).
         M, qb = self._M, self._qb
         qb.fill(0.0)
-        _csr_matvec(M.shape[0], M.shape[1], M.indptr, M.indices, M.data, p, qb)
+        _csr_matvec(M.shape[0], M.shape[1], M.indptr, M.indices, M.data, self._p, qb)
         b = self._b
         n_u, z0 = self._n_u, self._z0
-        u_ws = self._u_ws
-        z0[:n_u] = u_ws
+        z0[:n_u] = self._u_ws
         if self._cqp is not None:
             # Condensed: the bounds move with the state, l_in - F p <= A w <= u_in - F p;
             # the warm start is the last iterate's commands and slacks, shifted.
@@ -412,47 +408,56 @@ class MPC(CueingAlgorithm):
             # to from the new state (so the dynamics hold exactly), and its shifted duals.
             x_ws = self._x_ws
             np.matmul(qp.X_from_b, b, out=x_ws)
-            np.matmul(qp.X_from_u, u_ws, out=self._x_tmp)
+            np.matmul(qp.X_from_u, self._u_ws, out=self._x_tmp)
             x_ws -= self._x_tmp
             z0[self._n_ux :] = self._s_ws
-        status, iters, x, y = self._solve(z0, self._y)
+
+    def _accept(
+        self, status: int, iters: int, x: FloatArray, y: FloatArray, s: PlatformState
+    ) -> tuple[float, float]:
+        """Take a solve's iterate ``(x, y)``: keep it, shifted, as the next warm start, and
+        return the command to apply (the plan's first; on failure the last solved plan's,
+        or braking)."""
+        qp = self._qp
+        assert qp is not None
         self._iters.append(iters)
         shift = self._shift
+        n_u = self._n_u
         # Even an unconverged iterate is a better start for the next cycle than the old
         # plan: restarting from the old plan after a failure can fail for ever.
         self._u_ws = x[shift.u_idx]  # u_idx indexes the commands, the leading part of z
         self._s_ws = x[self._s_off :][shift.s_idx]
         self._y = y[self._y_idx]
-        limits, dt = self._limits, self._dt
         capped = self._active.use_capped and status in CAPPED
         if status == SOLVED or capped:
             self._capped += capped
             self._solved = x[:n_u].copy()
             self._plan_age = 0
-            a, omega = float(x[0]), float(x[1])
-        else:
-            # Not converged or infeasible: follow the last solved plan, at the cycle it
-            # has reached; once it has run out, brake.
-            self._failures += 1
-            self._plan_age += 1
-            if self._plan_age < qp.n_cycles:
-                j = N_U * int(self._cycle_step[self._plan_age])
-                a, omega = float(self._solved[j]), float(self._solved[j + 1])
-            else:
-                self._brakes += 1
-                a, omega = brake(s, limits, dt), 0.0
-        tilt = self._tilt_limit
-        a_p, w_p, feasible = project(a, omega, s, limits, dt, inp.omega_v if tilt else None)
+            return float(x[0]), float(x[1])
+        # Not converged or infeasible: follow the last solved plan, at the cycle it has
+        # reached; once it has run out, brake.
+        self._failures += 1
+        self._plan_age += 1
+        if self._plan_age < qp.n_cycles:
+            j = N_U * int(self._cycle_step[self._plan_age])
+            return float(self._solved[j]), float(self._solved[j + 1])
+        self._brakes += 1
+        return brake(s, self._limits, self._dt), 0.0
+
+    def _count_projection(
+        self, a: float, omega: float, a_p: float, w_p: float, feasible: bool, omega_ref: float
+    ) -> None:
+        """Count what the projection of ``(a, omega)`` to ``(a_p, w_p)`` changed."""
         if not feasible:
             self._brakes += 1
         if abs(a_p - a) > 1e-6 or abs(w_p - omega) > 1e-6:
             self._projections += 1
+        tilt = self._tilt_limit
         if tilt is not None:
-            if abs(w_p - omega) > 1e-6 and abs(omega - inp.omega_v) > tilt:
+            if abs(w_p - omega) > 1e-6 and abs(omega - omega_ref) > tilt:
                 self._tilt_clamps += 1
-            if abs(w_p - inp.omega_v) > tilt:
+            if abs(w_p - omega_ref) > tilt:
                 self._tilt_overrides += 1
-        return PlatformCommand(a=a_p, omega=w_p)
 
 
 FREE_TILT_CONFIG = MPCConfig(
@@ -479,6 +484,7 @@ class MPCFreeTilt(MPC):
 
     id: ClassVar[str] = "mpc-free-tilt"
     version: ClassVar[str] = "1"  # unchanged: its config keeps the sparse QP, bit for bit
+    cues_jointly: ClassVar[bool] = False  # the joint QP is built on the condensed one
     preview_steps: int = FREE_TILT_CONFIG.preview_steps
 
     def __init__(self, config: MPCConfig | None = None) -> None:

@@ -30,7 +30,7 @@ from mcabench.algorithms.mpc.problem import CueingQP, Limits
 from mcabench.cache import user_cache_dir
 from mcabench.platform import discrete_model
 from mcabench.results import atomic_write_bytes
-from mcabench.types import Workspace
+from mcabench.types import CueingSetup, Workspace
 from mcabench.vestibular import VestibularModel
 
 FORMAT = 1
@@ -139,4 +139,24 @@ def cached_qp(
         save_qp(qp, path)
     except OSError:
         pass  # a read-only cache costs the derivation next time, nothing else
+    return qp
+
+
+_QP_CACHE: dict[tuple[Any, ...], CueingQP] = {}
+_QP_CACHE_SIZE = 8
+
+
+def qp_for(config: MPCConfig, setup: CueingSetup) -> CueingQP:
+    """The QP of ``setup``, derived once per (config, dt, vestibular preset, workspace, g):
+    deriving takes about a second and a board resets the same problem many times, each row
+    in a process of its own (so the derived matrices are also kept on disk,
+    :func:`cached_qp`)."""
+    key = (config, setup.dt, setup.vestibular.name, setup.axis_pair, setup.workspace, setup.g)
+    qp = _QP_CACHE.get(key)
+    if qp is None:
+        qp = cached_qp(config, setup.dt, setup.vestibular, setup.axis_pair, setup.workspace,
+                       setup.g)  # fmt: skip
+        if len(_QP_CACHE) >= _QP_CACHE_SIZE:
+            _QP_CACHE.pop(next(iter(_QP_CACHE)))
+        _QP_CACHE[key] = qp
     return qp

@@ -82,6 +82,7 @@ class Declaration:
     landlock_abi: int | None
     description: str = ""
     axis_pairs: tuple[str, ...] = ("lateral",)
+    cues_jointly: bool = False
 
     @classmethod
     def from_json(cls, doc: dict[str, Any], requested: str) -> Declaration:
@@ -119,6 +120,7 @@ class Declaration:
             landlock_abi=abi if isinstance(abi, int) else None,
             description=str(doc.get("description") or "")[:500],
             axis_pairs=tuple(dict.fromkeys(pairs)),
+            cues_jointly=doc.get("cues_jointly") is True,
         )
 
 
@@ -463,6 +465,15 @@ def setup_document(
     return doc
 
 
+def joint_setup_document(
+    pairs: dict[str, dict[str, Any]], workspace: dict[str, Any]
+) -> dict[str, Any]:
+    """The ``R`` frame of a joint run: each pair's :func:`setup_document` (canonical order,
+    the order its ``S`` frames come in) and the whole workspace
+    (:class:`~mcabench.types.JointSetup`)."""
+    return {"joint": True, "pairs": pairs, "workspace": workspace}
+
+
 __all__ = [
     "AlgorithmProcess",
     "Declaration",
@@ -471,5 +482,6 @@ __all__ = [
     "death_reason",
     "declare",
     "declare_all",
+    "joint_setup_document",
     "setup_document",
 ]

@@ -21,6 +21,7 @@ import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -94,6 +95,33 @@ def _setup(doc: dict[str, Any]) -> Any:
     )
 
 
+def _bad_command(cmd: Any, what: str) -> str | None:
+    """Why ``cmd`` (a PlatformCommand) is not one of two real numbers; None when it is."""
+    if type(cmd.a) is float and type(cmd.omega) is float:  # the usual case, quickly
+        return None
+    bad = [n for n in ("a", "omega") if not _is_real(getattr(cmd, n))]
+    if not bad:
+        return None
+    value = getattr(cmd, bad[0])
+    shape = getattr(value, "shape", None)
+    kind = type(value).__name__ + (f" of shape {shape}" if shape is not None else "")
+    return f"{what}.{bad[0]} must be a real number, got {kind}"
+
+
+def _bad_joint(commands: Any, pairs: list[str], command_type: type) -> str | None:
+    """Why what ``step_joint`` returned is not a command per pair; None when it is."""
+    if not isinstance(commands, Mapping) or set(commands) != set(pairs):
+        return f"step_joint() must return a PlatformCommand for each of {', '.join(pairs)}"
+    for p in pairs:
+        if not isinstance(commands[p], command_type):
+            return (f"step_joint()[{p!r}] must be a PlatformCommand, "
+                    f"got {type(commands[p]).__name__}")  # fmt: skip
+        problem = _bad_command(commands[p], f"step_joint()[{p!r}]")
+        if problem:
+            return problem
+    return None
+
+
 def _declaration(algorithm: Any, landlock: int | None) -> dict[str, Any]:
     return {
         "id": str(getattr(algorithm, "id", "")),
@@ -101,6 +129,7 @@ def _declaration(algorithm: Any, landlock: int | None) -> dict[str, Any]:
         "preview_steps": algorithm.preview_steps,
         "sees_whole_run": algorithm.sees_whole_run is True,
         "axis_pairs": list(_axis_pairs(algorithm)),
+        "cues_jointly": getattr(algorithm, "cues_jointly", False) is True,
         "describe": _plain(algorithm.describe(), f"{algorithm.id}.describe()"),
         "landlock_abi": landlock,
         "description": _description(algorithm),
@@ -212,22 +241,56 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
     clock = time.perf_counter_ns
     new = object.__new__
     empty = np.zeros((0, 2))
+
+    def step_input(payload: bytes, m: int) -> Any:
+        k, f_v, omega_v, y, v, a, phi, omega = protocol.STEP.unpack_from(payload)
+        preview = empty
+        if m:
+            preview = np.frombuffer(payload, dtype="<f8", offset=protocol.STEP.size)
+            preview = preview.reshape(m, 2)
+        # The frozen dataclasses' own __init__ costs ~1 us a field: fill them directly
+        # (the same objects, every field set; this loop runs every 12 ms of the run).
+        state = new(PlatformState)
+        state.__dict__.update(y=y, v=v, a=a, phi=phi, omega=omega)
+        inp = new(CueingInput)
+        inp.__dict__.update(k=k, f_v=f_v, omega_v=omega_v, preview=preview, platform=state)
+        return inp
+
     m = 0
+    # A joint run (reset_joint): the pairs' S frames of a step come in this order, and
+    # step_joint answers them all once the last is in, one C frame per pair.
+    joint_pairs: list[tuple[str, int]] = []
+    joint_inputs: dict[str, Any] = {}
     reader = protocol.FrameReader(sock)
     while True:
         kind, payload = reader.read()
-        if kind == b"S":
-            k, f_v, omega_v, y, v, a, phi, omega = protocol.STEP.unpack_from(payload)
-            preview = empty
-            if m:
-                preview = np.frombuffer(payload, dtype="<f8", offset=protocol.STEP.size)
-                preview = preview.reshape(m, 2)
-            # The frozen dataclasses' own __init__ costs ~1 us a field: fill them directly
-            # (the same objects, every field set; this loop runs every 12 ms of the run).
-            state = new(PlatformState)
-            state.__dict__.update(y=y, v=v, a=a, phi=phi, omega=omega)
-            inp = new(CueingInput)
-            inp.__dict__.update(k=k, f_v=f_v, omega_v=omega_v, preview=preview, platform=state)
+        if kind == b"S" and joint_pairs:
+            pair, m_pair = joint_pairs[len(joint_inputs)]
+            joint_inputs[pair] = inp = step_input(payload, m_pair)
+            if len(joint_inputs) < len(joint_pairs):
+                continue
+            inputs, joint_inputs = joint_inputs, {}
+            t0 = clock()
+            try:
+                commands = algorithm.step_joint(inputs)
+            except Exception as exc:
+                _error(sock, f"step {inp.k}: {type(exc).__name__}: {exc}")
+                continue
+            t1 = clock()
+            problem = _bad_joint(commands, [p for p, _ in joint_pairs], PlatformCommand)
+            if problem:
+                _error(sock, f"step {inp.k}: {problem}")
+                continue
+            own = t1 - t0  # the call's own time goes with the first pair's command
+            frames = []
+            for p, _ in joint_pairs:
+                cmd = commands[p]
+                frames.append(protocol.frame(b"C", protocol.COMMAND.pack(cmd.a, cmd.omega, own)))
+                own = 0
+            sock.sendall(b"".join(frames))
+        elif kind == b"S":
+            inp = step_input(payload, m)
+            k = inp.k
             t0 = clock()
             try:
                 cmd = algorithm.step(inp)
@@ -239,25 +302,28 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
                 _error(sock, f"step {k}: step() must return a PlatformCommand, "
                              f"got {type(cmd).__name__}")  # fmt: skip
                 continue
-            if type(cmd.a) is float and type(cmd.omega) is float:  # the usual case, quickly
-                bad = []
-            else:
-                bad = [n for n in ("a", "omega") if not _is_real(getattr(cmd, n))]
-            if bad:
-                value = getattr(cmd, bad[0])
-                shape = getattr(value, "shape", None)
-                what = type(value).__name__ + (f" of shape {shape}" if shape is not None else "")
-                _error(sock, f"step {k}: command.{bad[0]} must be a real number, got {what}")
+            problem = _bad_command(cmd, "command")
+            if problem:
+                _error(sock, f"step {k}: {problem}")
                 continue
             protocol.send(sock, b"C", protocol.COMMAND.pack(cmd.a, cmd.omega, t1 - t0))
         elif kind == b"R":
             doc = protocol.load_json(payload, "the setup")
+            joint_pairs, joint_inputs = [], {}
             try:
-                setup = _setup(doc)
-                m = setup.preview_steps
-                algorithm.reset(setup=setup)
+                if doc.get("joint") is True:
+                    from mcabench.types import JointSetup
+
+                    setups = {p: _setup(d) for p, d in doc["pairs"].items()}
+                    algorithm.reset_joint(setup=JointSetup(setups, doc["workspace"]))
+                    joint_pairs = [(p, su.preview_steps) for p, su in setups.items()]
+                else:
+                    setup = _setup(doc)
+                    m = setup.preview_steps
+                    algorithm.reset(setup=setup)
             except Exception as exc:
-                _error(sock, f"reset() raised {type(exc).__name__}: {exc}")
+                which = "reset_joint()" if doc.get("joint") is True else "reset()"
+                _error(sock, f"{which} raised {type(exc).__name__}: {exc}")
                 continue
             protocol.send(sock, b"K")
         elif kind == b"F":

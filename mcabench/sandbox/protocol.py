@@ -11,6 +11,9 @@ Frames, trusted side -> algorithm:
 - ``R`` reset (JSON: the setup, see :func:`setup_document`), answered by ``K`` or ``E``;
 - ``S`` step: ``k`` (int64), ``f_v``, ``omega_v``, the platform state ``y, v, a, phi,
   omega`` and the preview rows (float64), answered by ``C`` or ``E``;
+- on a joint run (``R`` with ``"joint": true`` and one setup per pair), the pairs' ``S``
+  frames of a step in the order of the setup's pairs, answered, once the last is in, by
+  one ``C`` per pair in the same order (the algorithm's own timing on the first);
 - ``F`` finish, answered by ``M`` (JSON: ``describe`` and ``run_metrics``) or ``E``.
 
 Algorithm -> trusted side: ``D`` declaration (JSON, sent unasked once the algorithm is
@@ -44,9 +47,14 @@ class ChannelClosed(ProtocolError):
     """The other end closed the channel (the algorithm process ended)."""
 
 
+def frame(kind: bytes, payload: bytes = b"") -> bytes:
+    """One frame's bytes (to send several with one system call)."""
+    return HEADER.pack(len(payload), kind[0]) + payload
+
+
 def send(sock: socket.socket, kind: bytes, payload: bytes = b"") -> None:
     """Send one frame."""
-    sock.sendall(HEADER.pack(len(payload), kind[0]) + payload)
+    sock.sendall(frame(kind, payload))
 
 
 class FrameReader:

@@ -406,7 +406,7 @@ def test_missing_extra_names_the_install_command(monkeypatch: pytest.MonkeyPatch
 def test_the_qp_read_from_the_cache_folder_is_the_derived_one_bit_for_bit(
     dlc: Scenario, tmp_path: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from mcabench.algorithms.mpc import controller, qp_files
+    from mcabench.algorithms.mpc import qp_files
 
     monkeypatch.setenv("MCABENCH_CACHE", str(tmp_path))
     built = _qp(TIGHT)
@@ -427,7 +427,7 @@ def test_the_qp_read_from_the_cache_folder_is_the_derived_one_bit_for_bit(
     # an emptied in-memory cache) reads it back and gives the same commands exactly.
     rows = []
     for _ in range(2):
-        monkeypatch.setattr(controller, "_QP_CACHE", {})
+        monkeypatch.setattr(qp_files, "_QP_CACHE", {})
         rows.append(run(MPC(), dlc, preview="oracle"))
     files = list((tmp_path / "mpc-qp").glob("*.npz"))
     assert len(files) == 1
@@ -438,7 +438,7 @@ def test_the_qp_read_from_the_cache_folder_is_the_derived_one_bit_for_bit(
 
     # An unreadable file is derived again and replaced.
     files[0].write_bytes(b"not a QP")
-    monkeypatch.setattr(controller, "_QP_CACHE", {})
+    monkeypatch.setattr(qp_files, "_QP_CACHE", {})
     again = run(MPC(), dlc, preview="oracle")
     np.testing.assert_array_equal(again.trajectory.platform.a, rows[0].trajectory.platform.a)
     assert qp_files.load_qp(files[0]).n_p == built.n_p

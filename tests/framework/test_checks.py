@@ -35,6 +35,7 @@ def test_every_builtin_passes_conformance(alg_id: str) -> None:
         "determinism",
         "zero input",
         "reset",
+        "joint",
         "quiet",
     ]
     assert all(r.passed for r in results), [r for r in results if not r.passed]
@@ -248,3 +249,53 @@ def test_quiet_alone_captures_one_run(capsys: pytest.CaptureFixture[str]) -> Non
     n = round(40.0 / 0.012)
     assert quiet.message.startswith(f"step() printed {n:,} lines; first at step 0: 'k=0 f=0.00'")
     assert check_quiet(Stateful, RunConfig()).passed
+
+
+class JointDrift(_Base):
+    """Cues both pairs jointly; its joint state survives ``reset_joint`` unless ``clean``,
+    and it creeps sideways when nothing is to be cued unless ``still``."""
+
+    id: ClassVar[str] = "joint-drift"
+    axis_pairs = ("longitudinal", "lateral")
+    cues_jointly: ClassVar[bool] = True
+    clean: ClassVar[bool] = False
+    still: ClassVar[bool] = True
+
+    def __init__(self) -> None:
+        self.total = 0.0
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        return PlatformCommand(a=0.01 * inp.f_v, omega=0.0)
+
+    def reset_joint(self, *, setup: object) -> None:
+        if self.clean:
+            self.total = 0.0
+
+    def step_joint(self, inputs: dict[str, CueingInput]) -> dict[str, PlatformCommand]:  # type: ignore[override]
+        x, y = inputs["longitudinal"], inputs["lateral"]
+        self.total += 1e-4 * (x.f_v + y.f_v)
+        creep = 0.0 if self.still else 1e-3
+        return {
+            "longitudinal": PlatformCommand(a=0.01 * x.f_v - self.total, omega=0.0),
+            "lateral": PlatformCommand(a=0.01 * y.f_v + creep, omega=0.0),
+        }
+
+
+def test_the_joint_check_catches_state_across_runs_and_motion_at_zero() -> None:
+    stale = {r.name: r for r in check_algorithm(JointDrift)}["joint"]
+    assert not stale.passed and "reset_joint() must clear" in stale.message
+
+    class Clean(JointDrift):
+        clean = True
+
+    assert {r.name: r for r in check_algorithm(Clean)}["joint"].passed
+
+    class Creeping(JointDrift):
+        clean = True
+        still = False
+
+    creep = {r.name: r for r in check_algorithm(Creeping)}["joint"]
+    assert not creep.passed and "zero reference on both pairs moved" in creep.message
+    # An algorithm of one instance per pair passes without a joint run.
+    lateral = {r.name: r for r in check_algorithm(Stateful)}["joint"]
+    assert lateral.passed and "instance of its own" in lateral.message

@@ -1,0 +1,113 @@
+"""One row of a board: what ran, how it ended, its metrics; and the words for how it ended.
+
+Shared by the in-process runner (:mod:`mcabench.runner`) and the board's isolated rows
+(:mod:`mcabench.isolated`); results.json stores :meth:`RunResult.to_json`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from mcabench.trajectory import Trajectory
+from mcabench.types import PreviewMode, Workspace
+from mcabench.workspace import PlatformWorkspace, as_platform_workspace
+
+Status = Literal["ok", "violated", "failed", "unsupported"]
+"""How a row ended. ``unsupported``: the scenario has an axis pair the algorithm does not
+cue; the row is listed, not run and not ranked."""
+
+
+@dataclass
+class RunResult:
+    """One row of a board: what ran, how it ended, its metrics and (in memory) its trajectory."""
+
+    algorithm: str
+    algorithm_version: str
+    scenario: str
+    scenario_hash: str
+    seed: int
+    preview: PreviewMode
+    status: Status
+    error: str | None = None
+    metrics: dict[str, Any] | None = None
+    config: dict[str, Any] = field(default_factory=dict)
+    trajectory: Trajectory | None = None
+    traceback: str | None = None
+    key: str | None = None
+    log: str | None = None
+    trajectory_sha256: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The results.json ``runs`` entry (schema 1)."""
+        return {
+            "algorithm": self.algorithm,
+            "algorithm_version": self.algorithm_version,
+            "config": self.config,
+            "scenario": self.scenario,
+            "scenario_hash": self.scenario_hash,
+            "seed": self.seed,
+            "preview": self.preview,
+            "status": self.status,
+            "error": self.error,
+            "metrics": self.metrics,
+            "key": self.key,
+            "log": self.log,
+            "trajectory_sha256": self.trajectory_sha256,
+        }
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> RunResult:
+        """A row read back from results.json (no trajectory)."""
+        return cls(
+            algorithm=doc["algorithm"],
+            algorithm_version=doc["algorithm_version"],
+            scenario=doc["scenario"],
+            scenario_hash=doc.get("scenario_hash", ""),
+            seed=doc["seed"],
+            preview=doc["preview"],
+            status=doc["status"],
+            error=doc.get("error"),
+            metrics=doc.get("metrics"),
+            config=doc.get("config") or {},
+            key=doc.get("key"),
+            log=doc.get("log"),
+            trajectory_sha256=doc.get("trajectory_sha256"),
+        )
+
+
+def pairing_name(ids: Mapping[str, str]) -> str:
+    """A row's algorithm name from its pairs' algorithm ids: the one id, or
+    ``lateral-id+longitudinal-id`` when they differ (the form ``mcabench run --algorithms``
+    takes)."""
+    if len(set(ids.values())) == 1:
+        return next(iter(ids.values()))
+    return "+".join(ids[p] for p in ("lateral", "longitudinal") if p in ids)
+
+
+def unsupported_reason(scenario: str, ids: Mapping[str, str], missing: list[str]) -> str:
+    """The ``error`` of an ``unsupported`` row: which pairs, and which algorithms lack them."""
+    who = ", ".join(sorted({ids[p] for p in missing}))
+    return f"{scenario} carries the {' and '.join(missing)} pair, which {who} does not cue"
+
+
+def describe_breach(traj: Trajectory, workspace: Workspace | PlatformWorkspace) -> str:
+    """One line: the first step outside the workspace, which limit, and the worst excess."""
+    space = as_platform_workspace(workspace)
+    tracks = {p: t.platform for p, t in traj.tracks.items()}
+    mask = space.breach_mask(tracks)
+    first = int(np.argmax(mask))
+    parts, worst = [], []
+    for c in space.constraints(tracks):
+        excess = np.abs(c.signal) - c.limit
+        if excess[first] > 0:
+            parts.append(f"|{c.name}| = {abs(c.signal[first]):.4g} {c.unit} > {c.limit:.4g}")
+        if excess.max() > 0:
+            worst.append(f"{c.name} by {excess.max():.4g} {c.unit}")
+    return (
+        f"left the workspace at step {first} ({', '.join(parts)}); "
+        f"{int(mask.sum())} steps outside, worst excess {', '.join(worst)}"
+    )

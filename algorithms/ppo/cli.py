@@ -55,13 +55,21 @@ _MCABENCH_MDP: tuple[str, ...] = (
     "--lr-schedule", "linear",
 )  # fmt: skip
 
+_J_REWARD: tuple[str, ...] = (
+    "--actor", "odd-tanh", "--amplitude-range", "0.3,1.4", "--return-share", "0.5",
+    "--return-gap", "1.5,6.0", "--lr-schedule", "linear", "--sensed-reward",
+    "--error-penalty", "square",
+)  # fmt: skip
+
 ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-paper": ("--odd-actor",),
-    "ppo": _MCABENCH_MDP,
+    "ppo": _J_REWARD,
     "ppo-preview": (*_MCABENCH_MDP, "--guard-y", "0.8", "--preview", "10:120"),
 }
-"""The training options of each shipped row's policies (docs/algorithms/ppo.md): the
-paper's MDP, mcabench's, and mcabench's with a preview and the sway guard inside the MDP."""
+"""The training options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
+paper's MDP; mcabench's evasive sections with the board's J on sensed signals as the error
+terms (``ppo``); mcabench's MDP with the roll-rate hinge, a preview and the sway guard
+inside the MDP (``ppo-preview``)."""
 
 LONGITUDINAL_OPTIONS: tuple[str, ...] = (
     "--actor", "odd-tanh", "--lr-schedule", "linear", "--axis-pair", "longitudinal",

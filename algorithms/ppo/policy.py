@@ -32,11 +32,15 @@ FloatArray = NDArray[np.float64]
 POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
-DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-evasive-seed1.npz"
-"""The policy the ``ppo`` algorithm loads by default: mcabench's MDP (one-pass odd actor,
-roll-rate hinge, evasive lane changes of amplitude U(0.3, 1.4), linear learning-rate
-decay), the seed and checkpoint the fixed rules chose on validation episodes
-(docs/algorithms/ppo.md)."""
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-jreward-seed1.npz"
+"""The policy the ``ppo`` algorithm loads by default: mcabench's evasive lane changes of
+amplitude U(0.3, 1.4), the one-pass odd actor, linear learning-rate decay, and the board's J
+on sensed signals as the reward's error terms (as the longitudinal policy), the seed and
+checkpoint the fixed rules chose on validation episodes (docs/algorithms/ppo.md)."""
+
+HINGE_POLICY = POLICY_DIR / "ppo-lateral-evasive-seed1.npz"
+"""``ppo``'s lateral policy before: the same sections and actor with the paper's absolute
+error terms and a roll-rate hinge; kept for comparison (``PPOConfig(policy=...)``)."""
 
 LONGITUDINAL_POLICY = POLICY_DIR / "ppo-longitudinal-seed1.npz"
 """``ppo``'s policy of the longitudinal pair: ``ppo``'s MDP on ``brake-random`` episodes

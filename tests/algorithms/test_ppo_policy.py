@@ -260,7 +260,7 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
 # The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals:
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
-    "ppo": (0.508, 0.949, 0.475),
+    "ppo": (0.321, 0.985, 0.583),
     "ppo-paper": (0.496, 0.947, 0.674),
     "ppo-preview": (0.402, 0.964, 0.225),
 }
@@ -276,6 +276,18 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
     got = (m["sensed_f_y_rmse"], m["sensed_f_y_pearson"], m["max_abs_y"])
     np.testing.assert_allclose(got, SHIPPED_DLC[row], atol=5e-4)
     assert result.preview == ("oracle" if row == "ppo-preview" else "none")
+
+
+def test_the_hinge_policy_shipped_before_is_kept_for_comparison(dlc: Scenario) -> None:
+    """``ppo``'s lateral policy before the J reward gives the DLC row docs/algorithms/ppo.md
+    reports for it (to the table's 3 decimals)."""
+    from mcabench.algorithms.ppo.policy import HINGE_POLICY
+
+    row = run(PPOCueing(PPOConfig(guard=True, policy=HINGE_POLICY.name)), dlc)
+    assert row.status == "ok" and row.metrics is not None
+    m = row.metrics
+    got = (m["sensed_f_y_rmse"], m["sensed_f_y_pearson"], m["max_abs_y"])
+    np.testing.assert_allclose(got, (0.508, 0.949, 0.475), atol=5e-4)
 
 
 def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
@@ -371,7 +383,9 @@ def test_sensed_variant_ships_its_own_policy(dlc: Scenario) -> None:
 
     alg = PPOSensedCueing()
     assert alg.id == "ppo-sensed"
-    assert alg.policy.mdp.sensed_reward and not PPOCueing().policy.mdp.sensed_reward
+    # The paper's absolute error terms on sensed signals; ppo's are J's squared ones.
+    assert alg.policy.mdp.sensed_reward and alg.policy.mdp.error_penalty == "abs"
+    assert PPOCueing().policy.mdp.error_penalty == "square"
     row = run(alg, dlc)
     assert row.status == "ok" and row.metrics is not None
     assert row.metrics["workspace_violations"] == 0

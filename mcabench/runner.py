@@ -265,8 +265,6 @@ def simulate(
     else:
         for loop, s in zip(loops, setups.values(), strict=True):
             loop.algorithm.reset(setup=s)
-    clock = time.perf_counter_ns
-    cpu_clock = time.thread_time_ns  # CPU time: what the step cost, preemption excluded
     for k in range(n):
         if progress is not None:
             progress.value = k
@@ -278,29 +276,42 @@ def simulate(
                 k=k, f_v=loop.f_list[k], omega_v=loop.w_list[k], preview=loop.preview(k, empty),
                 platform=loop.platform.state,
             )  # fmt: skip
-            c0 = cpu_clock()
-            t0 = clock()
-            try:
-                cmd = loop.algorithm.step(inp)
-            except Exception as exc:  # the algorithm's fault: report it with its step
-                raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
-            t1 = clock()
-            cpu[k] += cpu_clock() - c0
-            latency[k] += t1 - t0
+            cmd = _timed_step(loop.algorithm.step, inp, k, latency, cpu)
             if not isinstance(cmd, PlatformCommand):
                 raise StepError(
                     k, f"step() must return a PlatformCommand, got {type(cmd).__name__}"
                 )
-            st = loop.platform.apply(
-                PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
-            )
-            loop.out[:, k] = (st.y, st.v, st.a, st.phi, st.omega)
+            _apply(loop, cmd, k)
     return Trajectory.of_run(
         {p: loop.reference for p, loop in zip(algorithms, loops, strict=True)},
         {p: loop.out for p, loop in zip(algorithms, loops, strict=True)},
         dt=setups[next(iter(algorithms))].dt, g=setups[next(iter(algorithms))].g,
         latency_ns=latency, cpu_ns=cpu, warmup_steps=warmup_steps,
     )  # fmt: skip
+
+
+def _timed_step(
+    call: Any, arg: Any, k: int, latency: NDArray[np.int64], cpu: NDArray[np.int64]
+) -> Any:
+    """``call(arg)`` (a step), its wall and CPU time added to step ``k``'s; a StepError
+    naming the step when it raises."""
+    c0 = time.thread_time_ns()  # CPU time: what the step cost, preemption excluded
+    t0 = time.perf_counter_ns()
+    try:
+        out = call(arg)
+    except Exception as exc:  # the algorithm's fault: report it with its step
+        raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
+    latency[k] += time.perf_counter_ns() - t0
+    cpu[k] += time.thread_time_ns() - c0
+    return out
+
+
+def _apply(loop: _PairLoop, cmd: PlatformCommand, k: int) -> None:
+    """Integrate step ``k``'s command (checked to be two finite numbers) on ``loop``'s pair."""
+    st = loop.platform.apply(
+        PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
+    )
+    loop.out[:, k] = (st.y, st.v, st.a, st.phi, st.omega)
 
 
 def _joint_step(
@@ -320,14 +331,7 @@ def _joint_step(
         )
         for p, loop in zip(pairs, loops, strict=True)
     }  # fmt: skip
-    c0 = time.thread_time_ns()
-    t0 = time.perf_counter_ns()
-    try:
-        commands = algorithm.step_joint(inputs)
-    except Exception as exc:  # the algorithm's fault: report it with its step
-        raise StepError(k, f"{type(exc).__name__}: {exc}") from exc
-    latency[k] = time.perf_counter_ns() - t0
-    cpu[k] = time.thread_time_ns() - c0
+    commands = _timed_step(algorithm.step_joint, inputs, k, latency, cpu)
     if not isinstance(commands, Mapping) or set(commands) != set(pairs):
         raise StepError(
             k, f"step_joint() must return a PlatformCommand for each of {', '.join(pairs)}"
@@ -338,10 +342,7 @@ def _joint_step(
             raise StepError(
                 k, f"step_joint()[{p!r}] must be a PlatformCommand, got {type(cmd).__name__}"
             )
-        st = loop.platform.apply(
-            PlatformCommand(a=_as_float(cmd.a, "a", k), omega=_as_float(cmd.omega, "omega", k))
-        )
-        loop.out[:, k] = (st.y, st.v, st.a, st.phi, st.omega)
+        _apply(loop, cmd, k)
 
 
 def run(

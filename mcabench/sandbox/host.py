@@ -95,6 +95,10 @@ def _setup(doc: dict[str, Any]) -> Any:
     )
 
 
+FAILED = object()
+"""What :func:`_serve`'s timed call gives for a step that raised (its error already sent)."""
+
+
 def _bad_command(cmd: Any, what: str) -> str | None:
     """Why ``cmd`` (a PlatformCommand) is not one of two real numbers; None when it is."""
     if type(cmd.a) is float and type(cmd.omega) is float:  # the usual case, quickly
@@ -256,6 +260,16 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
         inp.__dict__.update(k=k, f_v=f_v, omega_v=omega_v, preview=preview, platform=state)
         return inp
 
+    def timed(call: Any, arg: Any, k: int) -> tuple[Any, int]:
+        """``call(arg)`` and its own time in ns; FAILED (the error sent) when it raised."""
+        t0 = clock()
+        try:
+            out = call(arg)
+        except Exception as exc:
+            _error(sock, f"step {k}: {type(exc).__name__}: {exc}")
+            return FAILED, 0
+        return out, clock() - t0
+
     m = 0
     # A joint run (reset_joint): the pairs' S frames of a step come in this order, and
     # step_joint answers them all once the last is in, one C frame per pair.
@@ -270,18 +284,14 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
             if len(joint_inputs) < len(joint_pairs):
                 continue
             inputs, joint_inputs = joint_inputs, {}
-            t0 = clock()
-            try:
-                commands = algorithm.step_joint(inputs)
-            except Exception as exc:
-                _error(sock, f"step {inp.k}: {type(exc).__name__}: {exc}")
+            commands, own = timed(algorithm.step_joint, inputs, inp.k)
+            if commands is FAILED:
                 continue
-            t1 = clock()
             problem = _bad_joint(commands, [p for p, _ in joint_pairs], PlatformCommand)
             if problem:
                 _error(sock, f"step {inp.k}: {problem}")
                 continue
-            own = t1 - t0  # the call's own time goes with the first pair's command
+            # The call's own time goes with the first pair's command.
             frames = []
             for p, _ in joint_pairs:
                 cmd = commands[p]
@@ -291,13 +301,9 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
         elif kind == b"S":
             inp = step_input(payload, m)
             k = inp.k
-            t0 = clock()
-            try:
-                cmd = algorithm.step(inp)
-            except Exception as exc:
-                _error(sock, f"step {k}: {type(exc).__name__}: {exc}")
+            cmd, own = timed(algorithm.step, inp, k)
+            if cmd is FAILED:
                 continue
-            t1 = clock()
             if not isinstance(cmd, PlatformCommand):
                 _error(sock, f"step {k}: step() must return a PlatformCommand, "
                              f"got {type(cmd).__name__}")  # fmt: skip
@@ -306,7 +312,7 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
             if problem:
                 _error(sock, f"step {k}: {problem}")
                 continue
-            protocol.send(sock, b"C", protocol.COMMAND.pack(cmd.a, cmd.omega, t1 - t0))
+            protocol.send(sock, b"C", protocol.COMMAND.pack(cmd.a, cmd.omega, own))
         elif kind == b"R":
             doc = protocol.load_json(payload, "the setup")
             joint_pairs, joint_inputs = [], {}

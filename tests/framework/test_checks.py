@@ -156,7 +156,7 @@ def test_each_fault_fails_its_check(cls: type[CueingAlgorithm], failing: set[str
 
 def test_cli_check_exit_status(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", "classical-washout"]) == 0
-    assert "6 passed, 0 failed" in capsys.readouterr().out
+    assert "7 passed, 0 failed" in capsys.readouterr().out
     assert main(["check", "no-such-algorithm"]) == 2
     assert "unknown algorithm 'no-such-algorithm'" in capsys.readouterr().err
 

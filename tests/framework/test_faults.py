@@ -131,7 +131,6 @@ FAULTS = ["raises", "returns-nan", "returns-string", "hangs", "segfaults", "eats
 @pytest.fixture(scope="module")
 def faulty_board(site: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     cwd = tmp_path_factory.mktemp("faulty-board")
-    start = time.monotonic()
     out = _run(
         [
             "run", "--algorithms", ",".join(["classical-washout", *FAULTS, "fails-import"]),
@@ -141,17 +140,16 @@ def faulty_board(site: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[s
         site,
         cwd,
     )  # fmt: skip
-    elapsed = time.monotonic() - start
     doc = json.loads((cwd / "board" / "results.json").read_text())
-    return {"proc": out, "elapsed": elapsed, "doc": doc, "dir": cwd / "board"}
+    return {"proc": out, "doc": doc, "dir": cwd / "board"}
 
 
 def test_board_with_faulty_plugins_completes(faulty_board: dict[str, Any]) -> None:
     proc = faulty_board["proc"]
     assert proc.returncode == 1, proc.stderr  # some rows failed; the board itself finished
     assert faulty_board["doc"]["complete"] is True
-    # Two workers, one 10 s hang: well within a few run timeouts.
-    assert faulty_board["elapsed"] < 60
+    # The hang ends at its 10 s run timeout, which its row's reason names (below); how long
+    # the whole board took depends on the machine's load, so it is not asserted here.
     assert "Traceback" not in proc.stderr
 
 

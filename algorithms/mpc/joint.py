@@ -19,7 +19,7 @@ took 1.7 times the solve time of the stopping points alone for a slightly higher
 (docs/algorithms/mpc.md).
 
 The first command is then projected onto the exact hard limits of the next state
-(:func:`~.projection.project_joint`): each pair's box and the polygon at the next position
+(:class:`~.projection.JointProjection`): each pair's box and the polygon at the next position
 and the next stopping point.
 """
 
@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from mcabench.algorithms.mpc.osqp_backend import OSQP_INFTY, core_solver, osqp_settings
-from mcabench.algorithms.mpc.projection import PAIR_ORDER, project_joint
+from mcabench.algorithms.mpc.projection import PAIR_ORDER, JointProjection
 from mcabench.types import PlatformCommand
 
 if TYPE_CHECKING:
@@ -119,6 +119,10 @@ class JointQP:
         self.solver = osqp.OSQP()
         self.solver.setup(P, self._q, A, self._l, self._u, **osqp_settings(config))
         self.core = core_solver(self.solver)
+        self.project = JointProjection(
+            {p: c._limits for p, c in zip(PAIR_ORDER, self.controllers, strict=True)},
+            first._dt, self.normals, self.apothem,
+        )  # fmt: skip
 
     def _node_shift(self, blocks: tuple[int, ...]) -> NDArray[np.intp]:
         """Index map of the polygon rows' duals from one cycle to the next: each node takes
@@ -182,11 +186,7 @@ def step_joint(joint: JointQP, inputs: Mapping[str, CueingInput]) -> dict[str, P
     }
     states = {p: inputs[p].platform for p in PAIR_ORDER}
     refs = {p: inputs[p].omega_v for p in PAIR_ORDER}
-    limits = {p: controllers[p]._limits for p in PAIR_ORDER}
-    projected, feasible = project_joint(
-        targets, states, limits, controllers[PAIR_ORDER[0]]._dt, refs, joint.normals,
-        joint.apothem,
-    )  # fmt: skip
+    projected, feasible = joint.project(targets, states, refs)
     for p in PAIR_ORDER:
         (a, w), (a_p, w_p) = targets[p], projected[p]
         controllers[p]._count_projection(a, w, a_p, w_p, feasible, refs[p])

@@ -2,7 +2,7 @@
 applied command of ``mpc`` exactly admissible, whatever the solver returned.
 
 One pair (:func:`project`): each limit of the next state is linear in the command, so the
-admissible commands are a box. Both pairs of a joint run on the disc (:func:`project_joint`):
+admissible commands are a box. Both pairs of a joint run on the disc (:class:`JointProjection`):
 each pair's box and the inscribed polygon at the next position and stopping point, a small
 convex set in the two accelerations.
 """
@@ -59,10 +59,18 @@ def project(
     if bounds is None:
         return brake(state, limits, dt), 0.0, False
     lo, hi, w_lo, w_hi = bounds
+    return min(max(a, lo), hi), clamp_rate(omega, w_lo, w_hi, limits, omega_ref), True
+
+
+def clamp_rate(
+    omega: float, w_lo: float, w_hi: float, limits: Limits, omega_ref: float | None
+) -> float:
+    """``omega`` within ``tilt_rate_max`` of ``omega_ref`` (when both are given), then
+    within the hard bounds ``[w_lo, w_hi]``, which win."""
     if omega_ref is not None and limits.tilt_rate_max is not None:
         r = limits.tilt_rate_max * (1.0 - SAFETY)
         omega = min(max(omega, omega_ref - r), omega_ref + r)
-    return min(max(a, lo), hi), min(max(omega, w_lo), w_hi), True
+    return min(max(omega, w_lo), w_hi)
 
 
 def command_bounds(
@@ -124,58 +132,62 @@ def closest_admissible(target: FloatArray, G: FloatArray, h: FloatArray) -> Floa
     return np.asarray(inside[np.argmin(((inside - target) ** 2).sum(axis=1))])
 
 
-def project_joint(
-    targets: Mapping[str, tuple[float, float]],
-    states: Mapping[str, PlatformState],
-    limits: Mapping[str, Limits],
-    dt: float,
-    omega_refs: Mapping[str, float],
-    normals: FloatArray,
-    apothem: float,
-) -> tuple[dict[str, tuple[float, float]], bool]:
-    """Closest commands to ``targets`` (``(a, omega)`` per pair) whose next states are
-    inside every pair's hard limits and inside the polygon of ``normals`` and ``apothem``
-    (:func:`~mcabench.algorithms.mpc.joint.polygon`) at the next position and the next
-    stopping point; braking on both pairs when that set is empty (``False``).
+class JointProjection:
+    """Projection of both pairs' commands on a joint run (the disc): the closest commands
+    to the targets whose next states are inside every pair's hard limits and inside the
+    polygon of ``normals`` and ``apothem`` (:func:`~mcabench.algorithms.mpc.joint.polygon`)
+    at the next position and the next stopping point; braking on both pairs when that set
+    is empty.
 
-    The roll and pitch rates are each pair's own (:func:`project`); the accelerations are
-    the point of the convex set nearest to the targets'. From any state whose position and
-    stopping point are inside, braking both pairs at ``a = -v / t_stop`` (one ``t_stop`` for
-    both) moves both along the segment between them, so the set is never empty.
+    The roll and pitch rates are each pair's own (as :func:`project`); the accelerations
+    are the point of the convex set nearest to the targets'. From any state whose position
+    and stopping point are inside, braking both pairs at ``a = -v / t_stop`` (one ``t_stop``
+    for both) moves both along the segment between them, so the set is never empty. The
+    constraint directions are fixed for a run and built once; each cycle sets their bounds.
     """
-    x, y = (states[p] for p in PAIR_ORDER)
-    lx, ly = (limits[p] for p in PAIR_ORDER)
-    bx, by = command_bounds(x, lx, dt), command_bounds(y, ly, dt)
-    if bx is None or by is None:
-        return {p: (brake(states[p], limits[p], dt), 0.0) for p in PAIR_ORDER}, False
-    (ax_lo, ax_hi, wx_lo, wx_hi), (ay_lo, ay_hi, wy_lo, wy_hi) = bx, by
-    k = 0.5 * dt * dt
-    kx, ky = k + lx.t_stop * dt, k + ly.t_stop * dt
-    reach = apothem * (1.0 - SAFETY)
-    c, s = normals[:, 0], normals[:, 1]
-    # Rows G a <= h: the two boxes, the polygon at the next position, at the next stop.
-    G = np.vstack((
-        [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]],
-        np.column_stack((c * k, s * k)),
-        np.column_stack((c * kx, s * ky)),
-    ))  # fmt: skip
-    h = np.concatenate((
-        [ax_hi, -ax_lo, ay_hi, -ay_lo],
-        reach - c * (x.y + x.v * dt) - s * (y.y + y.v * dt),
-        reach - c * (x.y + x.v * (dt + lx.t_stop)) - s * (y.y + y.v * (dt + ly.t_stop)),
-    ))  # fmt: skip
-    (a_x, w_x), (a_y, w_y) = (targets[p] for p in PAIR_ORDER)
-    a = closest_admissible(np.array([a_x, a_y]), G, h)
-    if a is None:
-        return {p: (brake(states[p], limits[p], dt), 0.0) for p in PAIR_ORDER}, False
-    out = {}
-    for p, acc, w, lo, hi in (
-        ("longitudinal", a[0], w_x, wx_lo, wx_hi),
-        ("lateral", a[1], w_y, wy_lo, wy_hi),
-    ):
-        tilt = limits[p].tilt_rate_max
-        if tilt is not None:
-            r = tilt * (1.0 - SAFETY)
-            w = min(max(w, omega_refs[p] - r), omega_refs[p] + r)
-        out[p] = (float(acc), min(max(w, lo), hi))
-    return out, True
+
+    def __init__(
+        self, limits: Mapping[str, Limits], dt: float, normals: FloatArray, apothem: float
+    ) -> None:
+        self.limits = [limits[p] for p in PAIR_ORDER]
+        self.dt = dt
+        lx, ly = self.limits
+        k = 0.5 * dt * dt
+        c, s = normals[:, 0], normals[:, 1]
+        self._c, self._s = c, s
+        self._reach = apothem * (1.0 - SAFETY)
+        # Rows G a <= h: the two boxes, the polygon at the next position, at the next stop.
+        self._G = np.vstack((
+            [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]],
+            np.column_stack((c * k, s * k)),
+            np.column_stack((c * (k + lx.t_stop * dt), s * (k + ly.t_stop * dt))),
+        ))  # fmt: skip
+
+    def __call__(
+        self,
+        targets: Mapping[str, tuple[float, float]],
+        states: Mapping[str, PlatformState],
+        omega_refs: Mapping[str, float],
+    ) -> tuple[dict[str, tuple[float, float]], bool]:
+        """``(a, omega)`` per pair, and False when both pairs had to brake instead."""
+        dt, (lx, ly) = self.dt, self.limits
+        x, y = (states[p] for p in PAIR_ORDER)
+        bx, by = command_bounds(x, lx, dt), command_bounds(y, ly, dt)
+        a = None
+        if bx is not None and by is not None:
+            c, s, reach = self._c, self._s, self._reach
+            h = np.concatenate((
+                [bx[1], -bx[0], by[1], -by[0]],
+                reach - c * (x.y + x.v * dt) - s * (y.y + y.v * dt),
+                reach - c * (x.y + x.v * (dt + lx.t_stop)) - s * (y.y + y.v * (dt + ly.t_stop)),
+            ))  # fmt: skip
+            target = np.array([targets[p][0] for p in PAIR_ORDER])
+            a = closest_admissible(target, self._G, h)
+        if a is None or bx is None or by is None:
+            braking = zip(PAIR_ORDER, self.limits, strict=True)
+            return {p: (brake(states[p], lim, dt), 0.0) for p, lim in braking}, False
+        out = {}
+        for p, acc, lim, bounds in zip(PAIR_ORDER, a, self.limits, (bx, by), strict=True):
+            w = clamp_rate(targets[p][1], bounds[2], bounds[3], lim, omega_refs[p])
+            out[p] = (float(acc), w)
+        return out, True

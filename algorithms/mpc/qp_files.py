@@ -120,43 +120,30 @@ def load_qp(path: Path) -> CueingQP:
     return CueingQP(**values)
 
 
-def cached_qp(
-    config: MPCConfig,
-    dt: float,
-    vestibular: VestibularModel,
-    pair: str,
-    workspace: Workspace,
-    g: float,
-) -> CueingQP:
-    """The QP of these inputs: read from the cache folder, else derived and written there."""
-    path = qp_path(qp_key(config, dt, vestibular, pair, workspace, g))
-    try:
-        return load_qp(path)
-    except (OSError, ValueError, KeyError):
-        pass  # none yet, or unreadable: derive it
-    qp = problem.build_qp(config, dt, vestibular, workspace, g)
-    try:
-        save_qp(qp, path)
-    except OSError:
-        pass  # a read-only cache costs the derivation next time, nothing else
-    return qp
-
-
 _QP_CACHE: dict[tuple[Any, ...], CueingQP] = {}
 _QP_CACHE_SIZE = 8
 
 
 def qp_for(config: MPCConfig, setup: CueingSetup) -> CueingQP:
-    """The QP of ``setup``, derived once per (config, dt, vestibular preset, workspace, g):
-    deriving takes about a second and a board resets the same problem many times, each row
-    in a process of its own (so the derived matrices are also kept on disk,
-    :func:`cached_qp`)."""
+    """The QP of ``setup``: kept in memory per (config, dt, vestibular preset, pair,
+    workspace, g), since a board resets the same problem many times; on a miss read from
+    the cache folder, else derived (about a second) and written there, since each board row
+    starts in a process of its own."""
     key = (config, setup.dt, setup.vestibular.name, setup.axis_pair, setup.workspace, setup.g)
     qp = _QP_CACHE.get(key)
-    if qp is None:
-        qp = cached_qp(config, setup.dt, setup.vestibular, setup.axis_pair, setup.workspace,
-                       setup.g)  # fmt: skip
-        if len(_QP_CACHE) >= _QP_CACHE_SIZE:
-            _QP_CACHE.pop(next(iter(_QP_CACHE)))
-        _QP_CACHE[key] = qp
+    if qp is not None:
+        return qp
+    path = qp_path(qp_key(config, setup.dt, setup.vestibular, setup.axis_pair,
+                          setup.workspace, setup.g))  # fmt: skip
+    try:
+        qp = load_qp(path)
+    except (OSError, ValueError, KeyError):  # none yet, or unreadable: derive it
+        qp = problem.build_qp(config, setup.dt, setup.vestibular, setup.workspace, setup.g)
+        try:
+            save_qp(qp, path)
+        except OSError:
+            pass  # a read-only cache costs the derivation next time, nothing else
+    if len(_QP_CACHE) >= _QP_CACHE_SIZE:
+        _QP_CACHE.pop(next(iter(_QP_CACHE)))
+    _QP_CACHE[key] = qp
     return qp

@@ -275,6 +275,7 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
     # step_joint answers them all once the last is in, one C frame per pair.
     joint_pairs: list[tuple[str, int]] = []
     joint_inputs: dict[str, Any] = {}
+    joint_names: list[str] = []
     reader = protocol.FrameReader(sock)
     while True:
         kind, payload = reader.read()
@@ -287,7 +288,7 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
             commands, own = timed(algorithm.step_joint, inputs, inp.k)
             if commands is FAILED:
                 continue
-            problem = _bad_joint(commands, [p for p, _ in joint_pairs], PlatformCommand)
+            problem = _bad_joint(commands, joint_names, PlatformCommand)
             if problem:
                 _error(sock, f"step {inp.k}: {problem}")
                 continue
@@ -323,6 +324,7 @@ def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None
                     setups = {p: _setup(d) for p, d in doc["pairs"].items()}
                     algorithm.reset_joint(setup=JointSetup(setups, doc["workspace"]))
                     joint_pairs = [(p, su.preview_steps) for p, su in setups.items()]
+                    joint_names = list(setups)
                 else:
                     setup = _setup(doc)
                     m = setup.preview_steps

@@ -18,7 +18,7 @@ import scipy.optimize
 from mcabench.algorithms.mpc import MPC, MPCConfig
 from mcabench.algorithms.mpc.joint import polygon
 from mcabench.algorithms.mpc.problem import N_U, Limits, build_qp
-from mcabench.algorithms.mpc.projection import PAIR_ORDER, closest_admissible, project_joint
+from mcabench.algorithms.mpc.projection import PAIR_ORDER, JointProjection, closest_admissible
 from mcabench.platform import advance
 from mcabench.runner import RunConfig, make_setup, run
 from mcabench.tasks import RunTask, execute
@@ -77,6 +77,7 @@ def test_the_joint_projection_keeps_both_pairs_inside_the_polygon_and_never_empt
     limits = Limits.of(MPCConfig(), DISC.for_pair("lateral"))
     normals, apothem = polygon(16, DISC.radius)
     rng = np.random.default_rng(3)
+    project = JointProjection(dict.fromkeys(PAIR_ORDER, limits), DT, normals, apothem)
     n_inside = 0
     for _ in range(4000):
         pos, vel = rng.uniform(-1.2, 1.2, 2), rng.uniform(-1.5, 1.5, 2)
@@ -87,8 +88,7 @@ def test_the_joint_projection_keeps_both_pairs_inside_the_polygon_and_never_empt
         states = {p: PlatformState(y=pos[i], v=vel[i], phi=rng.uniform(-0.3, 0.3))
                   for i, p in enumerate(PAIR_ORDER)}  # fmt: skip
         targets = {p: tuple(rng.normal(0.0, [8.0, 0.8])) for p in PAIR_ORDER}
-        out, feasible = project_joint(targets, states, dict.fromkeys(PAIR_ORDER, limits), DT,
-                                      dict.fromkeys(PAIR_ORDER, 0.0), normals, apothem)  # fmt: skip
+        out, feasible = project(targets, states, dict.fromkeys(PAIR_ORDER, 0.0))
         assert feasible
         nxt, nstop = np.zeros(2), np.zeros(2)
         for i, p in enumerate(PAIR_ORDER):

@@ -15,6 +15,7 @@ it for both. A :class:`VestibularModel` discretises them once at its
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -105,6 +106,55 @@ def _ss_matrices(sys: control.StateSpace) -> tuple[FloatArray, ...]:
     return tuple(np.asarray(m, dtype=np.float64) for m in (sys.A, sys.B, sys.C, sys.D))
 
 
+# Building a model (python-control's transfer-function arithmetic, the discretisation) takes
+# tens of milliseconds, more than sensing a whole run: every board row, algorithm process
+# and training episode makes one. The results are read-only and depend only on the preset's
+# constructor, the pair and dt, so each is built once per process.
+
+
+@functools.lru_cache(maxsize=32)
+def _preset(factory: Callable[[str], VestibularPreset], pair: str) -> VestibularPreset:
+    return factory(pair)
+
+
+@functools.lru_cache(maxsize=64)
+def _discretised(
+    factory: Callable[[str], VestibularPreset], pair: str, dt: float
+) -> DiscreteStateSpace:
+    """The discrete state space (first-order hold) of a preset's pair at ``dt``."""
+    preset = _preset(factory, pair)
+    oto = control.sample_system(control.tf2ss(preset.otolith), dt, method="foh")
+    scc = control.sample_system(control.tf2ss(preset.canal), dt, method="foh")
+    a1, b1, c1, d1 = _ss_matrices(oto)
+    a2, b2, c2, d2 = _ss_matrices(scc)
+    n1, n2 = a1.shape[0], a2.shape[0]
+    A = np.zeros((n1 + n2, n1 + n2))
+    A[:n1, :n1], A[n1:, n1:] = a1, a2
+    B = np.zeros((n1 + n2, 2))
+    B[:n1, :1], B[n1:, 1:] = b1, b2
+    C = np.zeros((2, n1 + n2))
+    C[:1, :n1], C[1:, n1:] = c1, c2
+    D = np.diag([d1[0, 0], d2[0, 0]])
+    for m in (A, B, C, D):
+        m.setflags(write=False)
+    return DiscreteStateSpace(A, B, C, D, dt, n1)
+
+
+@functools.lru_cache(maxsize=64)
+def _filters(
+    factory: Callable[[str], VestibularPreset], pair: str, dt: float
+) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray]]:
+    """Scalar-transfer-function form ``(b, a)`` of the otolith and of the canal of the same
+    discrete model, for ``scipy.signal.lfilter``."""
+    ss = _discretised(factory, pair, dt)
+    n = ss.n_otolith
+    oto = scipy.signal.ss2tf(ss.A[:n, :n], ss.B[:n, :1], ss.C[:1, :n], ss.D[:1, :1])
+    scc = scipy.signal.ss2tf(ss.A[n:, n:], ss.B[n:, 1:], ss.C[1:, n:], ss.D[1:, 1:])
+    for m in (*oto, *scc):
+        m.setflags(write=False)
+    return oto, scc
+
+
 class VestibularModel:
     """Otolith and canal model of one preset, discretised at ``dt``.
 
@@ -130,14 +180,10 @@ class VestibularModel:
         if pair not in ("lateral", "longitudinal"):
             raise ValueError(f"unknown axis pair {pair!r}")
         self.pair = pair
-        self.preset = PRESETS[preset](pair)
+        self._factory = PRESETS[preset]
+        self.preset = _preset(self._factory, pair)
         self.dt = float(dt)
-        self._discrete: dict[float, DiscreteStateSpace] = {}
-        ss = self.state_space(self.dt)
-        n = ss.n_otolith
-        # Scalar-transfer-function form of the same discrete model, for scipy.signal.lfilter.
-        self._oto_ba = scipy.signal.ss2tf(ss.A[:n, :n], ss.B[:n, :1], ss.C[:1, :n], ss.D[:1, :1])
-        self._scc_ba = scipy.signal.ss2tf(ss.A[n:, n:], ss.B[n:, 1:], ss.C[1:, n:], ss.D[1:, 1:])
+        self._oto_ba, self._scc_ba = _filters(self._factory, pair, self.dt)
 
     @property
     def name(self) -> str:
@@ -162,27 +208,7 @@ class VestibularModel:
 
     def state_space(self, dt: float | None = None) -> DiscreteStateSpace:
         """Discrete state space (first-order hold) at ``dt`` (default: the model's ``dt``)."""
-        dt = self.dt if dt is None else float(dt)
-        cached = self._discrete.get(dt)
-        if cached is not None:
-            return cached
-        oto = control.sample_system(control.tf2ss(self.preset.otolith), dt, method="foh")
-        scc = control.sample_system(control.tf2ss(self.preset.canal), dt, method="foh")
-        a1, b1, c1, d1 = _ss_matrices(oto)
-        a2, b2, c2, d2 = _ss_matrices(scc)
-        n1, n2 = a1.shape[0], a2.shape[0]
-        A = np.zeros((n1 + n2, n1 + n2))
-        A[:n1, :n1], A[n1:, n1:] = a1, a2
-        B = np.zeros((n1 + n2, 2))
-        B[:n1, :1], B[n1:, 1:] = b1, b2
-        C = np.zeros((2, n1 + n2))
-        C[:1, :n1], C[1:, n1:] = c1, c2
-        D = np.diag([d1[0, 0], d2[0, 0]])
-        for m in (A, B, C, D):
-            m.setflags(write=False)
-        out = DiscreteStateSpace(A, B, C, D, dt, n1)
-        self._discrete[dt] = out
-        return out
+        return _discretised(self._factory, self.pair, self.dt if dt is None else float(dt))
 
     # -- batch -------------------------------------------------------------------------
 

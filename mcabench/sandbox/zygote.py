@@ -57,6 +57,7 @@ def main(fd: int) -> None:
             importlib.import_module(name)
         except ImportError:
             pass
+    _warm_vestibular()
     set_subreaper()
     sock = socket.socket(fileno=fd)
     statuses: dict[int, int] = {}
@@ -99,6 +100,16 @@ def main(fd: int) -> None:
         for f in fds:
             os.close(f)
         sock.send(json.dumps({"pid": pid}).encode())
+
+
+def _warm_vestibular() -> None:
+    """Build the default vestibular models once here, so that every forked process finds
+    them in its module cache instead of spending tens of ms on each at its reset."""
+    from mcabench.constants import DEFAULT_DT
+    from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
+
+    for pair in ("lateral", "longitudinal"):
+        VestibularModel(DEFAULT_PRESET, DEFAULT_DT, pair)
 
 
 def _kill_descendants() -> None:

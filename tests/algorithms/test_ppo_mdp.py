@@ -317,3 +317,21 @@ def test_new_options_refuse_bad_values(changes: dict, match: str) -> None:
 
 def test_new_options_round_trip_through_the_policy_record() -> None:
     assert MDPConfig.from_dict(EVASIVE_GUARDED.to_dict()) == EVASIVE_GUARDED
+
+
+def test_sensed_reference_is_the_discrete_models_response_from_one_model_per_mdp() -> None:
+    """The sensed reward's reference equals scipy's ``dlsim`` of the same discrete state
+    space from rest, and every reset reuses one vestibular model (building one costs more
+    than sensing a whole episode)."""
+    import scipy.signal
+
+    from mcabench.algorithms.ppo.mdp import episode_reference, sense_reference, vestibular_model
+
+    config = MDPConfig(n_sections=2, sensed_reward=True, amplitude_range=(0.3, 1.4))
+    f, w = episode_reference(np.random.default_rng(3), config)
+    ss = vestibular_model(config)
+    assert vestibular_model(config) is ss  # one model: its cached discretisation
+    sf, sw = sense_reference(f, w, config)
+    _, y, _ = scipy.signal.dlsim((ss.A, ss.B, ss.C, ss.D, ss.dt), np.column_stack((f, w)))
+    for got, want in ((sf, y[:, 0]), (sw, y[:, 1])):
+        assert np.max(np.abs(got - want)) <= 1e-9 * np.max(np.abs(want))

@@ -229,6 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(square: 1.0 e_f^2 + 20 e_omega^2; with --sensed-reward on sensed signals)",
     )
     p.add_argument(
+        "--tilt-hinge",
+        action="store_true",
+        help="with --error-penalty square: also charge the paper's roll-rate hinge on the "
+        "raw roll rates (the tilt rate beyond 3 deg/s)",
+    )
+    p.add_argument(
         "--axis-pair",
         choices=("lateral", "longitudinal"),
         default=None,
@@ -328,6 +334,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["omega_penalty"] = args.omega_penalty
     if args.error_penalty is not None:
         changes["error_penalty"] = args.error_penalty
+    if args.tilt_hinge:
+        changes["tilt_hinge"] = True
     if args.guard_y is not None:
         changes["guard_y_max"] = args.guard_y
     if args.preview is not None:

@@ -104,6 +104,13 @@ class MDPConfig:
         With ``error_penalty="square"``: weight of ``e_f^2`` (per (m/s^2)^2), J's 1.0.
     w_omega_square : float
         With ``error_penalty="square"``: weight of ``e_omega^2`` (per (rad/s)^2), J's 20.0.
+    tilt_hinge : bool
+        With ``error_penalty="square"``: also charge the paper's roll-rate hinge,
+        ``w_omega (|omega - omega_v| - omega_tolerance)`` where positive, on the raw
+        (unsensed) roll rates even with ``sensed_reward``: the tilt rate beyond the roll
+        perception threshold, which the washouts' tilt coordination and ``mpc`` keep and
+        the board's ``tilt_rate_over_limit_fraction`` counts. J's sensed terms alone let a
+        policy tilt faster than a driver should notice.
     guard_y_max : float or None
         Run the sway guard (:class:`~.guard.SwayGuard`) inside the MDP with this limit, m:
         every step's sway action is lowered where the platform could otherwise not stop
@@ -146,6 +153,7 @@ class MDPConfig:
     error_penalty: ErrorPenalty = "abs"
     w_f_square: float = W_F
     w_omega_square: float = W_OMEGA
+    tilt_hinge: bool = False
     guard_y_max: float | None = None
     preview_offsets: tuple[int, ...] = ()
     axis_pair: str = "lateral"
@@ -183,6 +191,13 @@ class MDPConfig:
             raise ValueError(
                 f"MDPConfig.error_penalty must be abs or square, got {self.error_penalty!r}"
             )
+        if not isinstance(self.tilt_hinge, bool):
+            raise ValueError(f"MDPConfig.tilt_hinge must be a bool, got {self.tilt_hinge!r}")
+        if self.tilt_hinge and self.error_penalty != "square":
+            raise ValueError(
+                "MDPConfig.tilt_hinge adds the roll-rate hinge to the square error terms "
+                "(error_penalty='square'); the paper's abs terms have their own (omega_penalty)"
+            )
         if self.guard_y_max is not None:
             g_y = self.guard_y_max
             if (
@@ -208,6 +223,7 @@ class MDPConfig:
             if f.name in (
                 "sensed_reward", "vestibular", "amplitude_range", "return_gap",
                 "omega_penalty", "error_penalty", "guard_y_max", "preview_offsets", "axis_pair",
+                "tilt_hinge",
             ):  # fmt: skip
                 continue
             values = value if isinstance(value, tuple) else (value,)

@@ -119,7 +119,9 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         k = self._k
         if self._ss is not None:
             f_s, w_s, self._x_vest = sense_step(self._x_vest, f_m, w, self._ss)
-            terms = reward_terms(f_s, w_s, self._sf_v[k], self._sw_v[k], y, phi, c)
+            terms = reward_terms(
+                f_s, w_s, self._sf_v[k], self._sw_v[k], y, phi, c, raw_omega=(w, self._w_v[k])
+            )
         else:
             terms = reward_terms(f_m, w, self._f_v[k], self._w_v[k], y, phi, c)
         self._k += 1
@@ -130,6 +132,7 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
             "r_omega": float(terms.r_omega),
             "r_direction": float(terms.r_direction),
             "r_y": float(terms.r_y),
+            "r_tilt": float(terms.r_tilt),
         }
         return self._obs(), float(terms.total), terminated, truncated, info
 

@@ -138,7 +138,8 @@ def direction(f: T, tolerance: float) -> T:
 
 @dataclass(frozen=True)
 class RewardTerms:
-    """The six penalties of one step (arrays of shape (n,) or floats), before summing."""
+    """The penalties of one step (arrays of shape (n,) or floats), before summing: the
+    paper's six and the tilt-rate hinge (``MDPConfig.tilt_hinge``; 0 without it)."""
 
     r_f: FloatArray
     r_omega: FloatArray
@@ -146,16 +147,24 @@ class RewardTerms:
     r_y: FloatArray
     r_ws_y: FloatArray
     r_ws_phi: FloatArray
+    r_tilt: FloatArray | float = 0.0
 
     @property
     def total(self) -> FloatArray:
-        """``R = 1 - r_f - r_omega - r_F - r_x - r_ws,x - r_ws,phi``."""
+        """``R = 1 - r_f - r_omega - r_F - r_x - r_ws,x - r_ws,phi`` (``- r_tilt``)."""
         penalties = self.r_f + self.r_omega + self.r_direction + self.r_y
-        return np.asarray(1.0 - penalties - self.r_ws_y - self.r_ws_phi)
+        return np.asarray(1.0 - penalties - self.r_ws_y - self.r_ws_phi - self.r_tilt)
 
 
 def reward_terms(
-    f_m: T, omega_m: T, f_v: T, omega_v: T, y: T, phi: T, config: MDPConfig
+    f_m: T,
+    omega_m: T,
+    f_v: T,
+    omega_v: T,
+    y: T,
+    phi: T,
+    config: MDPConfig,
+    raw_omega: tuple[T, T] | None = None,
 ) -> RewardTerms:
     """The paper's reward terms for one step (``config.error_penalty="square"``: the error
     terms of J instead of the paper's absolute ones).
@@ -170,6 +179,9 @@ def reward_terms(
         Platform sway (m) and roll (rad) after the step.
     config : MDPConfig
         Weights, tolerances and limits.
+    raw_omega : (omega_m, omega_v), optional
+        The raw roll rates of simulator and vehicle (rad/s), for ``config.tilt_hinge`` when
+        ``omega_m``, ``omega_v`` are sensed; default: ``omega_m``, ``omega_v``.
     """
     c = config
     e_w = np.abs(np.subtract(omega_m, omega_v))
@@ -190,7 +202,14 @@ def reward_terms(
         r_y=np.asarray(c.w_y * np.abs(y)),
         r_ws_y=np.where(np.abs(y) >= c.y_max, c.w_ws_y, 0.0),
         r_ws_phi=np.where(np.abs(phi) >= c.phi_max, c.w_ws_phi, 0.0),
+        r_tilt=_tilt_hinge(*(raw_omega or (omega_m, omega_v)), c) if c.tilt_hinge else 0.0,
     )
+
+
+def _tilt_hinge(omega_m: T, omega_v: T, config: MDPConfig) -> FloatArray:
+    """``w_omega (|omega_m - omega_v| - omega_tolerance)`` where positive, else 0."""
+    excess = np.abs(np.subtract(omega_m, omega_v)) - config.omega_tolerance
+    return np.asarray(config.w_omega * np.maximum(excess, 0.0))
 
 
 def at_limit(y: T, phi: T, config: MDPConfig) -> T:

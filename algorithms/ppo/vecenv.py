@@ -154,7 +154,10 @@ class BatchedLateralCueing(VecEnv):
         rows, k = self._rows, self._k
         if self._ss is not None:
             f_s, w_s, self._x_vest = sense_step(self._x_vest, f_m, w, self._ss)
-            terms = reward_terms(f_s, w_s, self._sf_v[rows, k], self._sw_v[rows, k], y, phi, c)
+            terms = reward_terms(
+                f_s, w_s, self._sf_v[rows, k], self._sw_v[rows, k], y, phi, c,
+                raw_omega=(w, self._w_v[rows, k]),
+            )  # fmt: skip
         else:
             terms = reward_terms(f_m, w, self._f_v[rows, k], self._w_v[rows, k], y, phi, c)
         reward = terms.total

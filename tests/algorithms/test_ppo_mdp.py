@@ -25,6 +25,29 @@ G = 9.81
 # -- the MDP ------------------------------------------------------------------------------
 
 
+def test_tilt_hinge_charges_the_raw_roll_rate_beyond_the_threshold() -> None:
+    c = MDPConfig(error_penalty="square", sensed_reward=True, tilt_hinge=True)
+    tol = c.omega_tolerance  # 3 deg/s
+    plain = MDPConfig(error_penalty="square", sensed_reward=True)
+    # Sensed errors 0.2 m/s^2 and 0.01 rad/s: J's terms 0.04 + 20 * 1e-4; the raw roll
+    # rates differ by tol + 0.02 rad/s, so the hinge adds 18.91 * 0.02.
+    args = (0.5, 0.01, 0.3, 0.0, 0.0, 0.0)  # forces of one direction: r_F = 0
+    t = reward_terms(*args, c, raw_omega=(tol + 0.05, 0.03))
+    assert float(t.r_f) == pytest.approx(0.04, abs=1e-15)
+    assert float(t.r_omega) == pytest.approx(20 * 1e-4, abs=1e-15)
+    assert float(t.r_tilt) == pytest.approx(18.91 * 0.02, abs=1e-12)
+    assert float(t.total) == pytest.approx(1 - 0.04 - 0.002 - 18.91 * 0.02, abs=1e-12)
+    # Within the threshold it is free, and without the option the sum is J's, bit for bit.
+    assert float(reward_terms(*args, c, raw_omega=(tol - 1e-6, 0.0)).r_tilt) == 0.0
+    assert float(reward_terms(*args, plain).total) == 1 - 0.04 - 20 * 0.01**2
+    # Arrays: the hinge per element, on the raw pair given.
+    w = np.array([0.0, tol, tol + 0.1, -(tol + 0.1)])
+    got = reward_terms(w, w, w, w, w * 0, w * 0, c, raw_omega=(w, np.zeros(4))).r_tilt
+    np.testing.assert_allclose(got, [0.0, 0.0, 18.91 * 0.1, 18.91 * 0.1], atol=1e-12)
+    with pytest.raises(ValueError, match="tilt_hinge"):
+        MDPConfig(tilt_hinge=True)
+
+
 def test_reward_terms_match_the_paper() -> None:
     c = MDPConfig()
     # f error 0.5 -> 0.165; roll-rate error 0.1 rad/s > 3 deg/s -> 1.891; directions agree;
@@ -204,8 +227,9 @@ EVASIVE_GUARDED = MDPConfig(
         MDPConfig(n_sections=1, preview_offsets=(5, 50, 100)),
         EVASIVE_GUARDED,
         MDPConfig(n_sections=1, error_penalty="square", sensed_reward=True),
+        MDPConfig(n_sections=1, error_penalty="square", sensed_reward=True, tilt_hinge=True),
     ],
-    ids=["hinge", "guard", "preview", "all", "square-sensed"],
+    ids=["hinge", "guard", "preview", "all", "square-sensed", "square-sensed-tilt"],
 )
 def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:
     n, seed = 4, 23

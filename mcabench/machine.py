@@ -40,7 +40,15 @@ def git_sha() -> str | None:
 
 @functools.cache
 def cpu_model() -> str:
-    """The CPU's model name (py-cpuinfo), or the platform's processor string."""
+    """The CPU's model name (Linux's /proc/cpuinfo, else py-cpuinfo), or the platform's
+    processor string."""
+    try:  # py-cpuinfo reads the same line on Linux, after seconds of probing the CPU
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
     try:
         import cpuinfo
 

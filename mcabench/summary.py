@@ -7,6 +7,7 @@ confidence interval of that mean (seeded, so the same rows give the same interva
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,8 +37,18 @@ def bootstrap_ci(
         raise ValueError("bootstrap_ci needs at least one value")
     if len(x) == 1 or np.all(x == x[0]):
         return float(x[0]), float(x[0])
+    return _bootstrap_ci(tuple(x.tolist()), n_resamples, confidence, seed)
+
+
+# A board summarises its rows for results.json, leaderboard.md and the printed table, each
+# time the same values: one bootstrap (about a millisecond with scipy's checks) per group
+# and metric, then the same interval from here.
+@functools.lru_cache(maxsize=16384)
+def _bootstrap_ci(
+    values: tuple[float, ...], n_resamples: int, confidence: float, seed: int
+) -> tuple[float, float]:
     ci = scipy.stats.bootstrap(
-        (x,),
+        (np.array(values),),
         np.mean,
         n_resamples=n_resamples,
         confidence_level=confidence,

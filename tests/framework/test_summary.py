@@ -7,7 +7,7 @@ import pytest
 
 from mcabench.leaderboard import format_table
 from mcabench.runner import RunResult
-from mcabench.summary import bootstrap_ci, summarise
+from mcabench.summary import _bootstrap_ci, bootstrap_ci, summarise
 
 
 def test_bootstrap_interval_of_the_mean_matches_the_normal_approximation() -> None:
@@ -19,7 +19,9 @@ def test_bootstrap_interval_of_the_mean_matches_the_normal_approximation() -> No
     # For n = 200 the percentile bootstrap is close to mean +- 1.96 standard errors.
     assert lo == pytest.approx(x.mean() - 1.96 * se, abs=0.25 * se)
     assert hi == pytest.approx(x.mean() + 1.96 * se, abs=0.25 * se)
+    _bootstrap_ci.cache_clear()  # computed again, not remembered
     assert bootstrap_ci(x) == (lo, hi)  # seeded: the same rows, the same interval
+    assert bootstrap_ci(x, seed=1) != (lo, hi)
 
 
 def test_bootstrap_degenerate_cases() -> None:

@@ -185,16 +185,27 @@ def comparison_figure(costs: Sequence[CostInterval]) -> Figure:
     the top; log scale where every J is positive. Rows that left the workspace are red."""
     scenarios = sorted({c.scenario for c in costs})
     rows = max((sum(c.scenario == s for c in costs) for s in scenarios), default=1)
-    fig = plt.figure(
-        figsize=(5.5 * max(len(scenarios), 1), 1.0 + 0.35 * rows), layout="constrained"
-    )
-    axes = fig.subplots(1, max(len(scenarios), 1), squeeze=False)[0]
+    n = max(len(scenarios), 1)
+    width, height = 5.5 * n, 1.0 + 0.35 * rows
+    fig = plt.figure(figsize=(width, height))
+    # Fixed margins, the row labels' room measured once (constrained layout measured every
+    # label of every panel on each save: most of this figure's drawing time).
+    label_in = _text_width_in(fig, [c.label for c in costs], fontsize=8) + 0.15
+    slot = width / n
+    left, right, bottom, top = label_in, 0.25, 0.5, 0.75
+    panel_w = max(slot - left - right, 0.5) / width
+    panel_h = max(height - bottom - top, 0.3) / height
+    axes = [
+        fig.add_axes(((i * slot + left) / width, bottom / height, panel_w, panel_h))
+        for i in range(n)
+    ]
     for ax, scenario in zip(axes, scenarios, strict=False):
         mine = [c for c in costs if c.scenario == scenario]
         y = np.arange(len(mine))
         for k, c in zip(y, mine, strict=True):
             if c.mean is None:
-                ax.annotate("no J (failed)", (0.01, k), xycoords=("axes fraction", "data"),
+                why = "not run (unsupported)" if "unsupported" in c.status else "no J (failed)"
+                ax.annotate(why, (0.01, k), xycoords=("axes fraction", "data"),
                             va="center", fontsize=8, color="grey")  # fmt: skip
                 continue
             colour = "tab:red" if "violated" in c.status else "tab:blue"
@@ -220,6 +231,17 @@ def comparison_figure(costs: Sequence[CostInterval]) -> Figure:
         fontsize=10,
     )
     return fig
+
+
+def _text_width_in(fig: Figure, texts: Sequence[str], fontsize: float) -> float:
+    """Width of the widest of ``texts`` at ``fontsize`` in ``fig``, inches."""
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # Agg has one
+    widest = 0.0
+    for text in set(texts):
+        t = fig.text(0, 0, text, fontsize=fontsize)
+        widest = max(widest, t.get_window_extent(renderer).width / fig.dpi)
+        t.remove()
+    return widest
 
 
 def _save(fig: Figure, path: Path) -> Path:

@@ -218,11 +218,16 @@ class AlgorithmProcess:
                 doc = protocol.load_json(payload, "an error")
                 tb = doc.get("traceback") if isinstance(doc.get("traceback"), str) else None
                 raise SandboxError(str(doc.get("error", "failed"))[:2000], step, tb)
-            now = time.monotonic()
-            if now - self._last_memory_check > MEMORY_CHECK_S:
-                self._last_memory_check = now
-                self._check_memory(step)
             return kind, payload
+
+    def _check_memory_now_and_then(self, step: int) -> None:
+        """The memory check of a process that keeps answering, every MEMORY_CHECK_S: after
+        a command's arrival is timed (it scans the process tree, milliseconds), so that it
+        never counts in a step's latency."""
+        now = time.monotonic()
+        if now - self._last_memory_check > MEMORY_CHECK_S:
+            self._last_memory_check = now
+            self._check_memory(step)
 
     def _check(self, step: int, deadline: float) -> bool:
         """Memory and time limits (SandboxError past one); True when the process is gone."""
@@ -337,6 +342,7 @@ class AlgorithmProcess:
         it arrived (perf_counter_ns), self-timed ns)``."""
         kind, reply = self._recv(step=k)
         t1 = time.perf_counter_ns()
+        self._check_memory_now_and_then(k)
         if kind != b"C":
             raise SandboxError(f"answered step {k} with a {kind!r} frame", k)
         try:

@@ -124,8 +124,9 @@ class PPOCueing(CueingAlgorithm):
     # 4: mcabench's MDP (guard, hinge, evasive sections, one-pass odd actor), five seeds;
     # 5: a policy of the longitudinal pair too; 6: that policy continued to 10.5 M steps;
     # 7: the longitudinal policy trained on the board's J (sensed, squared errors);
-    # 8: the lateral policy trained so too
-    version: ClassVar[str] = "8"
+    # 8: the lateral policy trained so too; 9: and with the paper's roll-rate hinge on the
+    # raw tilt rate
+    version: ClassVar[str] = "9"
     # The state already holds the step's reference, the paper's f_v(t+1); a policy trained
     # with a preview sets its own count in __init__.
     preview_steps = 0

@@ -32,11 +32,16 @@ FloatArray = NDArray[np.float64]
 POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
-DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-jreward-seed1.npz"
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-jtilt-seed3.npz"
 """The policy the ``ppo`` algorithm loads by default: mcabench's evasive lane changes of
-amplitude U(0.3, 1.4), the one-pass odd actor, linear learning-rate decay, and the board's J
-on sensed signals as the reward's error terms (as the longitudinal policy), the seed and
-checkpoint the fixed rules chose on validation episodes (docs/algorithms/ppo.md)."""
+amplitude U(0.3, 1.4), the one-pass odd actor, linear learning-rate decay, the board's J on
+sensed signals as the reward's error terms (as the longitudinal policy) and the paper's
+roll-rate hinge on the raw tilt rate (``--tilt-hinge``), the seed and checkpoint the fixed
+rules chose on validation episodes (docs/algorithms/ppo.md)."""
+
+JREWARD_POLICY = POLICY_DIR / "ppo-lateral-jreward-seed1.npz"
+"""``ppo``'s lateral policy of version 8: the same without the tilt-rate hinge; kept for
+comparison (``PPOConfig(policy=...)``)."""
 
 HINGE_POLICY = POLICY_DIR / "ppo-lateral-evasive-seed1.npz"
 """``ppo``'s lateral policy before: the same sections and actor with the paper's absolute

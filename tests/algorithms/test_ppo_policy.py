@@ -260,7 +260,7 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
 # The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals:
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
-    "ppo": (0.321, 0.985, 0.583),
+    "ppo": (0.403, 0.972, 0.592),
     "ppo-paper": (0.496, 0.947, 0.674),
     "ppo-preview": (0.402, 0.964, 0.225),
 }
@@ -278,16 +278,24 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
     assert result.preview == ("oracle" if row == "ppo-preview" else "none")
 
 
-def test_the_hinge_policy_shipped_before_is_kept_for_comparison(dlc: Scenario) -> None:
-    """``ppo``'s lateral policy before the J reward gives the DLC row docs/algorithms/ppo.md
-    reports for it (to the table's 3 decimals)."""
-    from mcabench.algorithms.ppo.policy import HINGE_POLICY
+@pytest.mark.parametrize(
+    ("name", "documented"),
+    [("HINGE_POLICY", (0.508, 0.949, 0.475)), ("JREWARD_POLICY", (0.321, 0.985, 0.583))],
+)
+def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
+    name: str, documented: tuple[float, float, float], dlc: Scenario
+) -> None:
+    """``ppo``'s lateral policies before (the hinge reward of version 7, the J reward
+    without the tilt-rate hinge of version 8) give the DLC rows docs/algorithms/ppo.md
+    reports for them (to the table's 3 decimals)."""
+    from mcabench.algorithms.ppo import policy as shipped
 
-    row = run(PPOCueing(PPOConfig(guard=True, policy=HINGE_POLICY.name)), dlc)
+    path = getattr(shipped, name)
+    row = run(PPOCueing(PPOConfig(guard=True, policy=path.name)), dlc)
     assert row.status == "ok" and row.metrics is not None
     m = row.metrics
     got = (m["sensed_f_y_rmse"], m["sensed_f_y_pearson"], m["max_abs_y"])
-    np.testing.assert_allclose(got, (0.508, 0.949, 0.475), atol=5e-4)
+    np.testing.assert_allclose(got, documented, atol=5e-4)
 
 
 def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:

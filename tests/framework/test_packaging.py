@@ -38,7 +38,7 @@ def test_wheel_installs_the_mapped_packages(tmp_path: Path) -> None:
     assert "mcabench/scenarios/iso3888.py" in names
     assert "mcabench/py.typed" in names
     # the shipped PPO policy and the validation scores its record points to
-    policy = "mcabench/algorithms/ppo/policy/ppo-lateral-jreward-seed1"
+    policy = "mcabench/algorithms/ppo/policy/ppo-lateral-jtilt-seed3"
     assert f"{policy}.npz" in names and f"{policy}-validation.csv" in names
     assert not any(n.startswith(("algorithms/", "scenarios/")) for n in names)
     # Every source package is in the wheel (pyproject.toml lists them one by one).

@@ -181,9 +181,14 @@ class VestibularModel:
             raise ValueError(f"unknown axis pair {pair!r}")
         self.pair = pair
         self._factory = PRESETS[preset]
-        self.preset = _preset(self._factory, pair)
         self.dt = float(dt)
         self._oto_ba, self._scc_ba = _filters(self._factory, pair, self.dt)
+
+    @property
+    def preset(self) -> VestibularPreset:
+        """The preset's continuous transfer functions for this pair (read-only: the discrete
+        model is derived from the preset's constructor, :data:`PRESETS`)."""
+        return _preset(self._factory, self.pair)
 
     @property
     def name(self) -> str:

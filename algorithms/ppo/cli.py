@@ -67,9 +67,8 @@ ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-preview": (*_MCABENCH_MDP, "--guard-y", "0.8", "--preview", "10:120"),
 }
 """The training options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
-paper's MDP; mcabench's evasive sections with the board's J on sensed signals as the error
-terms and the paper's roll-rate hinge on the raw tilt rate (``ppo``); mcabench's MDP with the roll-rate hinge, a preview and the sway guard
-inside the MDP (``ppo-preview``)."""
+paper's MDP; evasive sections, J's sensed terms and the roll-rate hinge on the raw tilt rate
+(``ppo``); the hinge, a preview and the sway guard inside the MDP (``ppo-preview``)."""
 
 LONGITUDINAL_OPTIONS: tuple[str, ...] = (
     "--actor", "odd-tanh", "--lr-schedule", "linear", "--axis-pair", "longitudinal",

@@ -467,13 +467,18 @@ def test_the_cache_key_follows_the_vestibular_models_numbers_not_only_its_name(
     """An edit of a preset's transfer function (same name) must not read the old QP."""
     from dataclasses import replace
 
+    from mcabench import vestibular
     from mcabench.algorithms.mpc.qp_files import qp_key
 
     model = VestibularModel()
     key = qp_key(MPCConfig(), DT, model, "lateral", Workspace(), G)
+    original = vestibular.PRESETS["telban2005"]
+
+    def slower(pair: str) -> vestibular.VestibularPreset:
+        preset = original(pair)
+        return replace(preset, otolith=preset.otolith * 0.9)
+
+    monkeypatch.setitem(vestibular.PRESETS, "telban2005", slower)  # the same name, edited
     edited = VestibularModel()
-    slower = replace(edited.preset, otolith=edited.preset.otolith * 0.9)
-    monkeypatch.setattr(edited, "preset", slower)
-    edited._discrete.clear()
     assert edited.name == model.name
     assert qp_key(MPCConfig(), DT, edited, "lateral", Workspace(), G) != key

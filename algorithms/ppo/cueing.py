@@ -210,6 +210,7 @@ class PPOCueing(CueingAlgorithm):
             "preview_offsets": list(mdp.preview_offsets),
             "omega_penalty": mdp.omega_penalty,
             "error_penalty": mdp.error_penalty,
+            "tilt_hinge": mdp.tilt_hinge,
         }
 
     def reset(self, *, setup: CueingSetup) -> None:

@@ -464,3 +464,17 @@ def test_ppo_cues_the_longitudinal_pair_with_its_shipped_policy() -> None:
     assert run(PPOPaperCueing(), brake).status == "unsupported"
     with pytest.raises(ValueError, match="longitudinal pair, not the lateral"):
         PPOCueing(PPOConfig(policy=LONGITUDINAL_POLICY.name))
+
+
+def test_each_ppo_row_records_the_reward_its_policy_was_trained_with() -> None:
+    from mcabench.registry import make_algorithm
+
+    shipped = make_algorithm("ppo").describe()
+    assert (shipped["sensed_reward"], shipped["error_penalty"], shipped["tilt_hinge"]) == (
+        True, "square", True,
+    )  # fmt: skip
+    assert "--tilt-hinge" in shipped["training"]["command"]
+    paper = make_algorithm("ppo-paper").describe()
+    assert (paper["sensed_reward"], paper["error_penalty"], paper["tilt_hinge"]) == (
+        False, "abs", False,
+    )  # fmt: skip

@@ -19,7 +19,7 @@ import numpy as np
 
 from mcabench.metrics import compute_metrics
 from mcabench.platform import advance
-from mcabench.runner import RunConfig, RunResult, describe_breach, pairing_name
+from mcabench.runner import RunConfig, RunResult, describe_breach, pairing_name, runs_jointly
 from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
 from mcabench.sandbox.client import joint_setup_document, setup_document
 from mcabench.sandbox.protocol import STEP
@@ -181,11 +181,7 @@ def joint_row(decl: Declaration, scenario: Scenario, config: RunConfig) -> bool:
     """True when the algorithm of ``decl`` cues every pair of ``scenario`` in one process:
     it declares ``cues_jointly``, the scenario is combined and the workspace couples the
     pairs (a disc)."""
-    return (
-        decl.cues_jointly
-        and len(scenario.axis_pairs) > 1
-        and as_platform_workspace(config.workspace).couples_pairs
-    )
+    return runs_jointly(decl.cues_jointly, scenario, config.workspace)
 
 
 def _per_pair(docs: Mapping[str, dict[str, Any]]) -> dict[str, Any]:

@@ -55,6 +55,7 @@ __all__ = [
     "pairing_name",
     "per_pair",
     "run",
+    "runs_jointly",
     "simulate",
     "unsupported_reason",
 ]
@@ -180,11 +181,22 @@ def joint_instance(
     """The one instance that cues every pair of ``scenario`` together, or None: a single
     algorithm that :attr:`~mcabench.types.CueingAlgorithm.cues_jointly`, on a combined
     scenario whose workspace couples the pairs."""
-    if not isinstance(algorithm, CueingAlgorithm) or algorithm.cues_jointly is not True:
+    if not isinstance(algorithm, CueingAlgorithm):
         return None
-    if len(scenario.axis_pairs) < 2 or not as_platform_workspace(workspace).couples_pairs:
-        return None
-    return algorithm
+    return algorithm if runs_jointly(algorithm.cues_jointly, scenario, workspace) else None
+
+
+def runs_jointly(
+    cues_jointly: bool, scenario: Scenario, workspace: Workspace | PlatformWorkspace
+) -> bool:
+    """True when an algorithm that declares ``cues_jointly`` cues every pair of ``scenario``
+    in one instance: the scenario is combined and the workspace couples the pairs (a disc).
+    The in-process runner and the board's processes decide it here alike."""
+    return (
+        cues_jointly is True
+        and len(scenario.axis_pairs) > 1
+        and as_platform_workspace(workspace).couples_pairs
+    )
 
 
 def unsupported_pairs(algorithms: Mapping[str, CueingAlgorithm]) -> list[str]:

@@ -70,6 +70,7 @@ class JointQP:
 
     def __init__(self, controllers: Mapping[str, MPC], radius: float, n_sides: int) -> None:
         self.controllers = [controllers[p] for p in PAIR_ORDER]
+        self.by_pair = dict(zip(PAIR_ORDER, self.controllers, strict=True))
         for c in self.controllers:
             if c._cqp is None:
                 raise ValueError("joint cueing needs the condensed QP (MPCConfig.condensed)")
@@ -170,7 +171,7 @@ class JointQP:
 def step_joint(joint: JointQP, inputs: Mapping[str, CueingInput]) -> dict[str, PlatformCommand]:
     """One cycle of both pairs: load, pose, solve together, take each pair's plan, project
     jointly; each pair's controller counts what happened to its command."""
-    controllers = dict(zip(PAIR_ORDER, joint.controllers, strict=True))
+    controllers = joint.by_pair
     moving = [controllers[p]._load(inputs[p]) for p in PAIR_ORDER]
     if not any(moving):
         for c in joint.controllers:

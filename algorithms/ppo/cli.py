@@ -31,6 +31,7 @@ from mcabench.executors import JobFailed
 
 from .config import MDPConfig
 from .export import export_checkpoint, select_checkpoint
+from .pretrain import CloningSettings
 from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
 from .training import (
     PAPER_GAMMA,
@@ -64,11 +65,22 @@ _J_REWARD: tuple[str, ...] = (
 ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-paper": ("--odd-actor",),
     "ppo": (*_J_REWARD, "--tilt-hinge"),
-    "ppo-preview": (*_MCABENCH_MDP, "--guard-y", "0.8", "--preview", "10:120"),
-}
-"""The training options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
+    "ppo-preview": (
+        *_J_REWARD, "--tilt-hinge", "--guard-y", "0.8", "--preview", "10:120",
+        "--log-std-init", "-1.5",
+    ),
+}  # fmt: skip
+"""The PPO options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
 paper's MDP; evasive sections, J's sensed terms and the roll-rate hinge on the raw tilt rate
-(``ppo``); the hinge, a preview and the sway guard inside the MDP (``ppo-preview``)."""
+(``ppo``); the same with a preview, the sway guard inside the MDP and a smaller initial
+action noise (``ppo-preview``, whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
+
+ROW_TEACHER: dict[str, tuple[str, ...]] = {"ppo-preview": ("--teacher", "mpc")}
+"""The options that clone a teacher into a row's actor before its PPO (``ROW_OPTIONS``)."""
+
+ROW_TIMESTEPS: dict[str, int] = {"ppo-paper": 8_000_000, "ppo": 8_000_000,
+                                 "ppo-preview": 2_097_152}  # fmt: skip
+"""PPO steps of each row's trainings (``--timesteps``)."""
 
 LONGITUDINAL_OPTIONS: tuple[str, ...] = (
     "--actor", "odd-tanh", "--lr-schedule", "linear", "--axis-pair", "longitudinal",
@@ -173,6 +185,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="steps between checkpoints",
     )  # fmt: skip
     mode.add_argument("--resume", type=Path, default=None, help="checkpoint .zip to continue from")
+    p.add_argument(
+        "--teacher",
+        default=None,
+        metavar="ID",
+        help="clone this registered algorithm's actions (oracle preview) into the actor "
+        "before PPO: behaviour cloning, then DAgger rounds (e.g. mpc)",
+    )
+    p.add_argument(
+        "--teacher-rounds", type=int, default=None, metavar="N",
+        help=f"with --teacher: DAgger rounds after the first (default {CloningSettings().rounds})",
+    )  # fmt: skip
     p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
     p.add_argument(
         "--amplitude-range",
@@ -367,6 +390,24 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     if args.odd_actor and args.actor not in (None, "odd"):
         parser.error(f"--odd-actor is --actor odd; it contradicts --actor {args.actor}")
     args.actor = "odd" if args.odd_actor else (args.actor or "mlp")
+    if args.teacher is None and args.teacher_rounds is not None:
+        parser.error("--teacher-rounds needs --teacher")
+    if args.teacher is not None and (args.resume is not None or args.select or args.export):
+        parser.error("--teacher starts a training; it cannot go with --resume, --select or "
+                     "--export")  # fmt: skip
+    if args.teacher is not None:
+        from mcabench.registry import RegistryError, algorithm_class
+
+        try:
+            algorithm_class(args.teacher)
+        except RegistryError as exc:
+            parser.error(f"--teacher: {exc}")
+    args.cloning = CloningSettings()
+    if args.teacher_rounds is not None:
+        try:
+            args.cloning = CloningSettings(rounds=args.teacher_rounds)
+        except ValueError as exc:
+            parser.error(str(exc))
     if args.select is None and (args.reserve is not None or args.validation_episodes is not None):
         parser.error("--reserve and --validation-episodes need --select")
     if args.select is not None and args.out.resolve() == args.select.resolve():
@@ -394,6 +435,8 @@ def training_run(args: argparse.Namespace, argv: list[str]) -> TrainingRun:
         update=cast(Update, args.update),
         norm_reward=args.norm_reward,
         log_std_init=args.log_std_init,
+        teacher=args.teacher,
+        cloning=args.cloning,
         progress_bar=not args.no_progress,
         command=command_line(argv),
     )

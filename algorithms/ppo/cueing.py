@@ -364,7 +364,9 @@ class PPOPreviewCueing(PPOCueing):
     board's preview mode (``oracle`` by default), as the MPC rows are."""
 
     id: ClassVar[str] = "ppo-preview"
-    version: ClassVar[str] = "1"
+    # 2: the actor cloned from mpc (oracle preview) before PPO, on J's sensed terms and the
+    # tilt-rate hinge
+    version: ClassVar[str] = "2"
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         super().__init__(config or PPOConfig(policy=PREVIEW_POLICY.name))

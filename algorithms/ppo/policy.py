@@ -56,9 +56,15 @@ training."""
 PAPER_POLICY = POLICY_DIR / "ppo-lateral-paper-seed2.npz"
 """The ``ppo-paper`` policy: the paper's MDP as printed (odd actor), chosen by the same rule."""
 
-PREVIEW_POLICY = POLICY_DIR / "ppo-lateral-preview-seed4.npz"
-"""The ``ppo-preview`` policy: ``ppo``'s MDP with the reference 0.12-1.44 s ahead and the
-sway guard at 0.8 m inside the MDP."""
+PREVIEW_POLICY = POLICY_DIR / "ppo-lateral-preview-mpc-seed1.npz"
+"""The ``ppo-preview`` policy: ``ppo``'s MDP (J's sensed terms, the tilt-rate hinge) with
+the reference 0.12-1.44 s ahead and the sway guard at 0.8 m inside the MDP; its actor cloned
+from ``mpc`` with oracle preview (behaviour cloning and DAgger, ``--teacher mpc``), then
+trained by PPO; the checkpoint (the clone among them) and seed the fixed rules chose."""
+
+PREVIEW_SCRATCH_POLICY = POLICY_DIR / "ppo-lateral-preview-seed4.npz"
+"""``ppo-preview``'s policy of version 1: PPO from a random start, on the paper's absolute
+error terms with a roll-rate hinge, the same preview and guard; kept for comparison."""
 
 WIDE_POLICY = POLICY_DIR / "ppo-lateral-wide-seed2.npz"
 """The default before (odd actor, amplitudes U(0.3, 1.4), chosen on validation episodes):

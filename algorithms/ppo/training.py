@@ -8,6 +8,7 @@ max grad norm 0.5), 57 million steps.
 A run writes into its folder (:attr:`TrainingRun.out`)::
 
     train.json         the settings, written when the run starts
+    pretrain.log       with a teacher: each cloning round (the clone is checkpoints/ppo_0.zip)
     progress.csv       one row per PPO update (:mod:`.learning_curve`)
     learning_curve.png mean episode reward against steps
     checkpoints/       ppo_<steps>.zip every checkpoint_every steps (SB3 format, resumable)
@@ -26,13 +27,14 @@ import json
 import platform
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from mcabench.executors import Job, JobFailed, Limits, Progress, make_executor
 
 from .config import MDPConfig
+from .pretrain import CloningSettings
 
 PAPER_BATCH = 2**18
 """Samples per PPO update (n_steps * n_envs), the paper's "batch size"."""
@@ -113,6 +115,13 @@ class TrainingRun:
         Scale the learner's rewards by a running std of the return (SB3 ``VecNormalize``).
     log_std_init : float
         Initial log std of the action noise.
+    teacher : str or None
+        A registered cueing algorithm whose actions the actor is cloned from before PPO
+        starts (:mod:`.pretrain`: behaviour cloning and DAgger rounds on the MDP's own
+        episodes); the clone is saved as the run's checkpoint of step 0. None: PPO from
+        the random initialisation (the paper).
+    cloning : CloningSettings
+        Episodes, rounds and fits of the cloning (with ``teacher``).
     progress_bar : bool
         Show a tqdm bar.
     command : str
@@ -135,6 +144,8 @@ class TrainingRun:
     norm_reward: bool = True
     log_std_init: float = 0.0
     lr_schedule: LrSchedule = "constant"
+    teacher: str | None = None
+    cloning: CloningSettings = field(default_factory=CloningSettings)
     progress_bar: bool = True
     command: str = ""
 
@@ -240,6 +251,33 @@ def _resumed_model(run: TrainingRun, resume: Path) -> Any:
     return model
 
 
+def _clone_teacher(run: TrainingRun, model: Any) -> dict[str, Any]:
+    """Pretrain ``model``'s actor on ``run.teacher``'s actions; save it as the run's
+    checkpoint of step 0 (so that checkpoint selection can choose the clone itself);
+    returns the record of the cloning."""
+    from mcabench.registry import make_algorithm
+
+    from .callbacks import checkpoint_path
+    from .pretrain import pretrain, save_pretrained
+
+    teacher = run.teacher
+    assert teacher is not None
+    make_algorithm(teacher)  # an unknown id fails here, before any episode
+    log_path = run.out / "pretrain.log"
+    with log_path.open("w") as log_file:
+
+        def log(line: str) -> None:
+            print(line, file=log_file, flush=True)
+
+        rounds = pretrain(
+            model, run.mdp, lambda: make_algorithm(teacher), run.cloning, run.seed, log=log
+        )
+    path = checkpoint_path(run.out, 0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_pretrained(model, path)
+    return {"id": teacher, "settings": asdict(run.cloning), "rounds": rounds}
+
+
 def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
     """Run the training ``run``; returns the record saved with the policy.
 
@@ -268,6 +306,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
             update=run.update,
             lr_schedule=run.lr_schedule,
         )
+    cloned = _clone_teacher(run, model) if run.teacher is not None else None
     remaining = max(0, run.timesteps - model.num_timesteps)
     start = {
         "command": run.command,
@@ -278,6 +317,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
         "actor": run.actor,
         "update": run.update,
         "lr_schedule": run.lr_schedule,
+        "teacher": cloned,
     }
     (out / "train.json").write_text(json.dumps(start, indent=2) + "\n")
     log = TrainingLog(out, run.checkpoint_every, run.progress_bar, run.timesteps, progress)

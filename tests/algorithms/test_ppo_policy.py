@@ -257,12 +257,13 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
     assert ppo["sensed_f_y_pearson"] > washout["sensed_f_y_pearson"]
 
 
-# The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals:
+# The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals (4
+# for ppo-preview, whose max |y| lies on a rounding edge):
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
     "ppo": (0.403, 0.972, 0.592),
     "ppo-paper": (0.496, 0.947, 0.674),
-    "ppo-preview": (0.402, 0.964, 0.225),
+    "ppo-preview": (0.0609, 0.9970, 0.7395),
 }
 
 
@@ -280,14 +281,18 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
 
 @pytest.mark.parametrize(
     ("name", "documented"),
-    [("HINGE_POLICY", (0.508, 0.949, 0.475)), ("JREWARD_POLICY", (0.321, 0.985, 0.583))],
+    [
+        ("HINGE_POLICY", (0.508, 0.949, 0.475)),
+        ("JREWARD_POLICY", (0.321, 0.985, 0.583)),
+        ("PREVIEW_SCRATCH_POLICY", (0.402, 0.964, 0.225)),
+    ],
 )
 def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
     name: str, documented: tuple[float, float, float], dlc: Scenario
 ) -> None:
     """``ppo``'s lateral policies before (the hinge reward of version 7, the J reward
-    without the tilt-rate hinge of version 8) give the DLC rows docs/algorithms/ppo.md
-    reports for them (to the table's 3 decimals)."""
+    without the tilt-rate hinge of version 8) and ``ppo-preview``'s of version 1 give the
+    DLC rows docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
     from mcabench.algorithms.ppo import policy as shipped
 
     path = getattr(shipped, name)
@@ -359,19 +364,22 @@ def test_shipped_policy_record_says_how_it_was_chosen(row: str) -> None:
 
 @pytest.mark.parametrize("row", SHIPPED_ROWS)
 def test_shipped_rows_were_trained_with_their_row_options(row: str) -> None:
-    """cli.ROW_OPTIONS (what the docs and the throughput benchmark use) is what trained
-    each shipped policy: the same MDP, actor and schedule, 8 M steps."""
-    from mcabench.algorithms.ppo.cli import ROW_OPTIONS, parse_args
+    """cli.ROW_OPTIONS, ROW_TEACHER and ROW_TIMESTEPS (what the docs and the throughput
+    benchmark use) are what trained each shipped policy: the same MDP, actor, schedule,
+    initial noise, teacher and steps."""
+    from mcabench.algorithms.ppo.cli import ROW_OPTIONS, ROW_TEACHER, ROW_TIMESTEPS, parse_args
     from mcabench.registry import make_algorithm
 
     alg = make_algorithm(row)
     assert isinstance(alg, PPOCueing)
-    args = parse_args(list(ROW_OPTIONS[row]))
+    args = parse_args([*ROW_OPTIONS[row], *ROW_TEACHER.get(row, ())])
     meta = alg.policy.meta
     assert alg.policy.mdp == args.mdp
     # records written before --lr-schedule existed trained at the constant rate
     assert (meta["actor"], meta.get("lr_schedule", "constant")) == (args.actor, args.lr_schedule)
-    assert meta["target_timesteps"] == 8_000_000
+    assert meta["target_timesteps"] == ROW_TIMESTEPS[row]
+    assert meta.get("log_std_init", 0.0) == args.log_std_init
+    assert (meta.get("teacher") or {}).get("id") == args.teacher
     assert alg.preview_steps == args.mdp.preview_steps
 
 

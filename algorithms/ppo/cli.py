@@ -196,6 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--teacher-rounds", type=int, default=None, metavar="N",
         help=f"with --teacher: DAgger rounds after the first (default {CloningSettings().rounds})",
     )  # fmt: skip
+    p.add_argument(
+        "--teacher-workspace", choices=("platform", "guard"), default=None,
+        help="with --teacher: the sway limit the teacher plans with, the platform's (default) "
+        "or the --guard-y limit",
+    )  # fmt: skip
     p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
     p.add_argument(
         "--amplitude-range",
@@ -390,8 +395,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     if args.odd_actor and args.actor not in (None, "odd"):
         parser.error(f"--odd-actor is --actor odd; it contradicts --actor {args.actor}")
     args.actor = "odd" if args.odd_actor else (args.actor or "mlp")
-    if args.teacher is None and args.teacher_rounds is not None:
-        parser.error("--teacher-rounds needs --teacher")
+    if args.teacher is None and (
+        args.teacher_rounds is not None or args.teacher_workspace is not None
+    ):
+        parser.error("--teacher-rounds and --teacher-workspace need --teacher")
+    if args.teacher_workspace == "guard" and args.guard_y is None:
+        parser.error("--teacher-workspace guard needs --guard-y")
     if args.teacher is not None and (args.resume is not None or args.select or args.export):
         parser.error("--teacher starts a training; it cannot go with --resume, --select or "
                      "--export")  # fmt: skip
@@ -402,12 +411,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
             algorithm_class(args.teacher)
         except RegistryError as exc:
             parser.error(f"--teacher: {exc}")
-    args.cloning = CloningSettings()
+    cloning: dict[str, Any] = {}
     if args.teacher_rounds is not None:
-        try:
-            args.cloning = CloningSettings(rounds=args.teacher_rounds)
-        except ValueError as exc:
-            parser.error(str(exc))
+        cloning["rounds"] = args.teacher_rounds
+    if args.teacher_workspace is not None:
+        cloning["teacher_workspace"] = args.teacher_workspace
+    try:
+        args.cloning = CloningSettings(**cloning)
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.select is None and (args.reserve is not None or args.validation_episodes is not None):
         parser.error("--reserve and --validation-episodes need --select")
     if args.select is not None and args.out.resolve() == args.select.resolve():

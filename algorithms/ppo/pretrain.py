@@ -13,12 +13,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
+from mcabench.types import Workspace
+
 from .config import MDPConfig
 from .teacher import TeacherData, teacher_data
+
+TeacherWorkspace = Literal["platform", "guard"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,10 @@ class CloningSettings:
         to 0; a later round starts from the weights of the one before).
     batch_size : int
         Samples per gradient step.
+    teacher_workspace : {"platform", "guard"}
+        The sway limit the teacher plans with: the platform's 1.2 m, or the MDP's guard
+        limit (``MDPConfig.guard_y_max``, where the student's sway is cut), so that the
+        teacher's plans stay inside what the student can do.
     """
 
     teacher_episodes: int = 48
@@ -50,6 +58,7 @@ class CloningSettings:
     first_learning_rate: float = 1e-3
     learning_rate: float = 5e-4
     batch_size: int = 4096
+    teacher_workspace: TeacherWorkspace = "platform"
 
     def __post_init__(self) -> None:
         for name in ("teacher_episodes", "student_episodes", "first_epochs", "epochs",
@@ -58,6 +67,17 @@ class CloningSettings:
                 raise ValueError(f"CloningSettings.{name} must be >= 1, got {getattr(self, name)}")
         if self.rounds < 0:
             raise ValueError(f"CloningSettings.rounds must be >= 0, got {self.rounds}")
+        if self.teacher_workspace not in ("platform", "guard"):
+            raise ValueError(
+                "CloningSettings.teacher_workspace must be platform or guard, got "
+                f"{self.teacher_workspace!r}"
+            )
+
+    def workspace(self, mdp: MDPConfig) -> Workspace:
+        """The limits the teacher is told on ``mdp``."""
+        if self.teacher_workspace == "guard" and mdp.guard_y_max is not None:
+            return Workspace(y_max=mdp.guard_y_max)
+        return Workspace()
 
 
 def fit_actor(
@@ -134,7 +154,7 @@ def pretrain(
         count = settings.teacher_episodes if r == 0 else settings.student_episodes
         student = None if r == 0 else student_of(model, mdp)
         new = teacher_data(make_teacher, mdp, range(first, first + count), seed=seed,
-                           student=student)  # fmt: skip
+                           student=student, workspace=settings.workspace(mdp))  # fmt: skip
         first += count
         data = new if data is None else TeacherData.concat([data, new])
         losses = fit_actor(

@@ -99,6 +99,7 @@ def teacher_episode(
     *,
     student: Actor | None = None,
     seed: int = 0,
+    workspace: Workspace | None = None,
 ) -> TeacherData:
     """One MDP episode drawn from ``rng``, labelled by ``teacher``.
 
@@ -115,6 +116,9 @@ def teacher_episode(
         Drives the platform when given; None: the teacher's own actions do.
     seed : int
         The teacher's ``CueingSetup.seed``.
+    workspace : Workspace or None
+        The limits the teacher is told (its ``CueingSetup.workspace``); None: the
+        platform's (``Workspace()``, 1.2 m).
     """
     f_v, w_v = episode_reference(rng, mdp)
     n = len(f_v)
@@ -123,7 +127,7 @@ def teacher_episode(
     w_pad = np.concatenate((w_v, np.full(p, w_v[-1])))
     setup = CueingSetup(
         dt=mdp.dt,
-        workspace=Workspace(),
+        workspace=workspace or Workspace(),
         vestibular=VestibularModel(mdp.vestibular, dt=mdp.dt),
         g=mdp.g,
         preview_steps=p,
@@ -173,10 +177,18 @@ def teacher_data(
     *,
     seed: int,
     student: Actor | None = None,
+    workspace: Workspace | None = None,
 ) -> TeacherData:
     """:func:`teacher_episode` over the episodes ``episodes`` of data seed ``seed``."""
     parts = [
-        teacher_episode(make_teacher(), mdp, episode_rng(seed, i), student=student, seed=seed)
+        teacher_episode(
+            make_teacher(),
+            mdp,
+            episode_rng(seed, i),
+            student=student,
+            seed=seed,
+            workspace=workspace,
+        )
         for i in episodes
     ]
     return TeacherData.concat(parts)

@@ -115,6 +115,8 @@ def test_a_training_with_a_teacher_keeps_the_clone_as_step_0(tmp_path: Path) -> 
         ["--teacher", "mpc", "--resume", "x.zip"],
         ["--teacher", "mpc", "--teacher-rounds", "-1"],
         ["--teacher", "no-such-mca"],
+        ["--teacher-workspace", "guard"],
+        ["--teacher", "mpc", "--teacher-workspace", "guard"],  # no --guard-y
     ],
 )
 def test_teacher_options_refuse_what_they_cannot_do(argv: list[str]) -> None:
@@ -128,3 +130,20 @@ def test_an_unknown_teacher_fails_before_any_episode(tmp_path: Path) -> None:
     with pytest.raises(RegistryError, match="no-such-mca"):
         train(run)
     assert not (tmp_path / "run" / "pretrain.log").exists()
+
+
+def test_the_teacher_plans_inside_the_limit_it_is_told() -> None:
+    """``teacher_workspace="guard"`` tells the teacher the MDP's guard limit: ``mpc`` then
+    keeps its sway inside it, where with the platform's 1.2 m it goes beyond."""
+    mdp = MDPConfig(n_sections=1, preview_offsets=(10,), guard_y_max=0.25)
+    told = CloningSettings(teacher_workspace="guard").workspace(mdp)
+    assert told.y_max == 0.25
+    assert CloningSettings().workspace(mdp).y_max == 1.2
+    assert CloningSettings(teacher_workspace="guard").workspace(MDP).y_max == 1.2  # no guard
+    free = MDPConfig(n_sections=1, preview_offsets=(10,))
+    wide = teacher_episode(make_algorithm("mpc"), free, episode_rng(0, 1))
+    inside = teacher_episode(make_algorithm("mpc"), free, episode_rng(0, 1), workspace=told)
+    y_wide = np.abs(wide.obs[:, 0] * free.obs_divisor[0]).max()
+    y_inside = np.abs(inside.obs[:, 0] * free.obs_divisor[0]).max()
+    assert y_wide > 0.3
+    assert y_inside <= 0.25 + 1e-6

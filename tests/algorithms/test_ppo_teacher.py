@@ -59,6 +59,7 @@ def test_a_student_drives_and_the_teacher_labels_its_states() -> None:
     np.testing.assert_allclose(still.action[0], own.action[0], atol=1e-15)
 
 
+@pytest.mark.slow
 def test_fit_actor_learns_an_odd_map() -> None:
     """The odd tanh actor fits a bounded odd target of the state by least squares."""
     model = make_model(BatchedLateralCueing(2, MDP, seed=0), n_steps=8, batch_size=8,
@@ -72,6 +73,7 @@ def test_fit_actor_learns_an_odd_map() -> None:
     assert losses[-1] < 1e-3
 
 
+@pytest.mark.slow
 def test_pretrain_runs_its_rounds_on_new_episodes() -> None:
     """Round 0 is the teacher's, each later round the student's, on episodes no earlier
     round used; the data set grows by each round's states."""
@@ -91,6 +93,7 @@ def test_pretrain_runs_its_rounds_on_new_episodes() -> None:
     assert all(not np.array_equal(first[i], first[j]) for i in range(4) for j in range(i))
 
 
+@pytest.mark.slow
 def test_a_training_with_a_teacher_keeps_the_clone_as_step_0(tmp_path: Path) -> None:
     run = TrainingRun(
         out=tmp_path / "run", timesteps=128, n_envs=2, n_steps=64, batch_size=64, mdp=MDP,
@@ -132,6 +135,7 @@ def test_an_unknown_teacher_fails_before_any_episode(tmp_path: Path) -> None:
     assert not (tmp_path / "run" / "pretrain.log").exists()
 
 
+@pytest.mark.slow
 def test_the_teacher_plans_inside_the_limit_it_is_told() -> None:
     """``teacher_workspace="guard"`` tells the teacher the MDP's guard limit: ``mpc`` then
     keeps its sway inside it, where with the platform's 1.2 m it goes beyond."""

@@ -75,7 +75,9 @@ paper's MDP; evasive sections, J's sensed terms and the roll-rate hinge on the r
 (``ppo``); the same with a preview, the sway guard inside the MDP and a smaller initial
 action noise (``ppo-preview``, whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
 
-ROW_TEACHER: dict[str, tuple[str, ...]] = {"ppo-preview": ("--teacher", "mpc")}
+ROW_TEACHER: dict[str, tuple[str, ...]] = {
+    "ppo-preview": ("--teacher", "mpc", "--teacher-workspace", "guard"),
+}
 """The options that clone a teacher into a row's actor before its PPO (``ROW_OPTIONS``)."""
 
 ROW_TIMESTEPS: dict[str, int] = {"ppo-paper": 8_000_000, "ppo": 8_000_000,

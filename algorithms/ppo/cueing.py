@@ -365,8 +365,8 @@ class PPOPreviewCueing(PPOCueing):
 
     id: ClassVar[str] = "ppo-preview"
     # 2: the actor cloned from mpc (oracle preview) before PPO, on J's sensed terms and the
-    # tilt-rate hinge
-    version: ClassVar[str] = "2"
+    # tilt-rate hinge; 3: the teacher planning inside the guard's limit
+    version: ClassVar[str] = "3"
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         super().__init__(config or PPOConfig(policy=PREVIEW_POLICY.name))

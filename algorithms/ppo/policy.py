@@ -56,11 +56,16 @@ training."""
 PAPER_POLICY = POLICY_DIR / "ppo-lateral-paper-seed2.npz"
 """The ``ppo-paper`` policy: the paper's MDP as printed (odd actor), chosen by the same rule."""
 
-PREVIEW_POLICY = POLICY_DIR / "ppo-lateral-preview-mpc-seed1.npz"
+PREVIEW_POLICY = POLICY_DIR / "ppo-lateral-preview-mpcguard-seed1.npz"
 """The ``ppo-preview`` policy: ``ppo``'s MDP (J's sensed terms, the tilt-rate hinge) with
 the reference 0.12-1.44 s ahead and the sway guard at 0.8 m inside the MDP; its actor cloned
-from ``mpc`` with oracle preview (behaviour cloning and DAgger, ``--teacher mpc``), then
-trained by PPO; the checkpoint (the clone among them) and seed the fixed rules chose."""
+from ``mpc`` with oracle preview, planning inside the guard's 0.8 m (behaviour cloning and
+DAgger, ``--teacher mpc --teacher-workspace guard``), then trained by PPO; the checkpoint
+(the clone among them) and seed the fixed rules chose."""
+
+PREVIEW_TEACHER_PLATFORM_POLICY = POLICY_DIR / "ppo-lateral-preview-mpc-seed1.npz"
+"""``ppo-preview``'s policy of version 2: the same with the teacher planning for the
+platform's 1.2 m; kept for comparison."""
 
 PREVIEW_SCRATCH_POLICY = POLICY_DIR / "ppo-lateral-preview-seed4.npz"
 """``ppo-preview``'s policy of version 1: PPO from a random start, on the paper's absolute

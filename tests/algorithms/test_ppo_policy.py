@@ -258,12 +258,12 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
 
 
 # The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals (4
-# for ppo-preview, whose max |y| lies on a rounding edge):
+# for ppo-preview):
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
     "ppo": (0.403, 0.972, 0.592),
     "ppo-paper": (0.496, 0.947, 0.674),
-    "ppo-preview": (0.0609, 0.9970, 0.7395),
+    "ppo-preview": (0.0934, 0.9923, 0.6170),
 }
 
 
@@ -285,14 +285,15 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
         ("HINGE_POLICY", (0.508, 0.949, 0.475)),
         ("JREWARD_POLICY", (0.321, 0.985, 0.583)),
         ("PREVIEW_SCRATCH_POLICY", (0.402, 0.964, 0.225)),
+        ("PREVIEW_TEACHER_PLATFORM_POLICY", (0.0609, 0.9970, 0.7395)),
     ],
 )
 def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
     name: str, documented: tuple[float, float, float], dlc: Scenario
 ) -> None:
     """``ppo``'s lateral policies before (the hinge reward of version 7, the J reward
-    without the tilt-rate hinge of version 8) and ``ppo-preview``'s of version 1 give the
-    DLC rows docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
+    without the tilt-rate hinge of version 8) and ``ppo-preview``'s of versions 1 and 2 give
+    the DLC rows docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
     from mcabench.algorithms.ppo import policy as shipped
 
     path = getattr(shipped, name)
@@ -379,7 +380,12 @@ def test_shipped_rows_were_trained_with_their_row_options(row: str) -> None:
     assert (meta["actor"], meta.get("lr_schedule", "constant")) == (args.actor, args.lr_schedule)
     assert meta["target_timesteps"] == ROW_TIMESTEPS[row]
     assert meta.get("log_std_init", 0.0) == args.log_std_init
-    assert (meta.get("teacher") or {}).get("id") == args.teacher
+    teacher = meta.get("teacher") or {}
+    assert teacher.get("id") == args.teacher
+    if args.teacher is not None:
+        from dataclasses import asdict
+
+        assert teacher["settings"] == asdict(args.cloning)
     assert alg.preview_steps == args.mdp.preview_steps
 
 

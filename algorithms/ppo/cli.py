@@ -31,6 +31,7 @@ from mcabench.executors import JobFailed
 
 from .config import MDPConfig
 from .export import export_checkpoint, select_checkpoint
+from .option_types import amplitude_range, positive_int, preview_offsets, reserve_share
 from .pretrain import CloningSettings
 from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
 from .training import (
@@ -50,101 +51,8 @@ PROG = "mcabench train ppo"
 
 DEFAULT_OUT = Path("out/ppo-train")
 
-_MCABENCH_MDP: tuple[str, ...] = (
-    "--actor", "odd-tanh", "--omega-penalty", "hinge",
-    "--amplitude-range", "0.3,1.4", "--return-share", "0.5", "--return-gap", "1.5,6.0",
-    "--lr-schedule", "linear",
-)  # fmt: skip
-
-_J_REWARD: tuple[str, ...] = (
-    "--actor", "odd-tanh", "--amplitude-range", "0.3,1.4", "--return-share", "0.5",
-    "--return-gap", "1.5,6.0", "--lr-schedule", "linear", "--sensed-reward",
-    "--error-penalty", "square",
-)  # fmt: skip
-
-ROW_OPTIONS: dict[str, tuple[str, ...]] = {
-    "ppo-paper": ("--odd-actor",),
-    "ppo": (*_J_REWARD, "--tilt-hinge"),
-    "ppo-preview": (
-        *_J_REWARD, "--tilt-hinge", "--guard-y", "0.8", "--preview", "10:120",
-        "--log-std-init", "-1.5",
-    ),
-}  # fmt: skip
-"""The PPO options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
-paper's MDP; evasive sections, J's sensed terms and the roll-rate hinge on the raw tilt rate
-(``ppo``); the same with a preview, the sway guard inside the MDP and a smaller initial
-action noise (``ppo-preview``, whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
-
-ROW_TEACHER: dict[str, tuple[str, ...]] = {
-    "ppo-preview": ("--teacher", "mpc", "--teacher-workspace", "guard"),
-}
-"""The options that clone a teacher into a row's actor before its PPO (``ROW_OPTIONS``)."""
-
-ROW_TIMESTEPS: dict[str, int] = {"ppo-paper": 8_000_000, "ppo": 8_000_000,
-                                 "ppo-preview": 2_097_152}  # fmt: skip
-"""PPO steps of each row's trainings (``--timesteps``)."""
-
-LONGITUDINAL_OPTIONS: tuple[str, ...] = (
-    "--actor", "odd-tanh", "--lr-schedule", "linear", "--axis-pair", "longitudinal",
-    "--sensed-reward", "--error-penalty", "square",
-)  # fmt: skip
-"""The training options of ``ppo``'s longitudinal policy: ``ppo``'s actor and learning rate
-on ``brake-random`` episodes (the lane-change section options do not apply there), with the
-board's J on sensed signals as the error terms (the roll-rate hinge then does not apply);
-5 M steps per seed, then continued from that checkpoint to 10,485,760
-(docs/algorithms/ppo.md)."""
-
 EXECUTORS: dict[str, ExecutorName] = {"local": "process", "ray": "ray"}
 """``--executor`` names (the board's) and the :mod:`mcabench.executors` kind of each."""
-
-
-def positive_int(text: str) -> int:
-    """An argparse ``type``: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-    return value
-
-
-def reserve_share(text: str) -> float:
-    """An argparse ``type``: a share in [0, 1) (``--reserve``)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a share in [0, 1), got {text!r}")
-    return value
-
-
-def amplitude_range(text: str) -> tuple[float, float]:
-    """An argparse ``type``: ``--amplitude-range LO,HI`` as two floats with 0 <= LO <= HI."""
-    try:
-        lo, hi = (float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
-    if not 0 <= lo <= hi:
-        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, got {text!r}")
-    return lo, hi
-
-
-def preview_offsets(text: str) -> tuple[int, ...]:
-    """An argparse ``type``: ``--preview 10,20,30`` or ``--preview 10:120`` (every 10 steps
-    up to 120) as increasing step offsets >= 1."""
-    try:
-        if ":" in text:
-            every, last = (int(x) for x in text.split(":"))
-            offsets = tuple(range(every, last + 1, every)) if every >= 1 else ()
-        else:
-            offsets = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected N,N,... or EVERY:LAST, got {text!r}") from None
-    if not offsets or list(offsets) != sorted(set(offsets)) or offsets[0] < 1:
-        raise argparse.ArgumentTypeError(f"expected increasing steps >= 1, got {text!r}")
-    return offsets
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -365,10 +365,11 @@ def test_shipped_policy_record_says_how_it_was_chosen(row: str) -> None:
 
 @pytest.mark.parametrize("row", SHIPPED_ROWS)
 def test_shipped_rows_were_trained_with_their_row_options(row: str) -> None:
-    """cli.ROW_OPTIONS, ROW_TEACHER and ROW_TIMESTEPS (what the docs and the throughput
+    """row_options.ROW_OPTIONS, ROW_TEACHER and ROW_TIMESTEPS (what the docs and the throughput
     benchmark use) are what trained each shipped policy: the same MDP, actor, schedule,
     initial noise, teacher and steps."""
-    from mcabench.algorithms.ppo.cli import ROW_OPTIONS, ROW_TEACHER, ROW_TIMESTEPS, parse_args
+    from mcabench.algorithms.ppo.cli import parse_args
+    from mcabench.algorithms.ppo.row_options import ROW_OPTIONS, ROW_TEACHER, ROW_TIMESTEPS
     from mcabench.registry import make_algorithm
 
     alg = make_algorithm(row)
@@ -435,14 +436,15 @@ def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
 
 
 def test_ppo_cues_the_longitudinal_pair_with_its_shipped_policy() -> None:
-    """``ppo``'s longitudinal policy: trained with cli.LONGITUDINAL_OPTIONS, the checkpoint
+    """``ppo``'s longitudinal policy: trained with row_options.LONGITUDINAL_OPTIONS, the checkpoint
     and seed its record names are the ones the fixed rules pick, and it runs an emergency
     braking inside the workspace, nose down."""
     import json
 
     from mcabench.algorithms.ppo import PPOPaperCueing
-    from mcabench.algorithms.ppo.cli import LONGITUDINAL_OPTIONS, parse_args
+    from mcabench.algorithms.ppo.cli import parse_args
     from mcabench.algorithms.ppo.policy import LONGITUDINAL_POLICY
+    from mcabench.algorithms.ppo.row_options import LONGITUDINAL_OPTIONS
     from mcabench.algorithms.ppo.selection import (
         DEFAULT_RESERVE,
         Validation,

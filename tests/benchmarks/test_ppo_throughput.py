@@ -6,7 +6,7 @@ overall environment steps per second (rollout plus update) in ``extra_info``. In
 test run (benchmarks disabled) it runs one tiny update and checks the log it writes.
 
 It runs at the paper's settings (SB3's plain ``MlpPolicy``) and with the training options
-of each shipped row (``cli.ROW_OPTIONS``). The same figure from the command line::
+of each shipped row (``row_options.ROW_OPTIONS``). The same figure from the command line::
 
     mcabench train ppo --timesteps 786432 --out out/ppo-bench --no-progress [ROW OPTIONS]
 """
@@ -21,7 +21,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from mcabench.algorithms.ppo.cli import ROW_OPTIONS, train_main
+from mcabench.algorithms.ppo.cli import train_main
+from mcabench.algorithms.ppo.row_options import ROW_OPTIONS
 
 CONFIGURATIONS = {"paper-mlp": (), **ROW_OPTIONS}
 

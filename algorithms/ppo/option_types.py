@@ -1,0 +1,55 @@
+"""The argparse ``type`` functions of ``mcabench train ppo``'s options: each turns one
+option's text into its value or raises ``argparse.ArgumentTypeError`` with the reason."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type``: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def reserve_share(text: str) -> float:
+    """An argparse ``type``: a share in [0, 1) (``--reserve``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a share in [0, 1), got {text!r}")
+    return value
+
+
+def amplitude_range(text: str) -> tuple[float, float]:
+    """An argparse ``type``: ``--amplitude-range LO,HI`` as two floats with 0 <= LO <= HI."""
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not 0 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def preview_offsets(text: str) -> tuple[int, ...]:
+    """An argparse ``type``: ``--preview 10,20,30`` or ``--preview 10:120`` (every 10 steps
+    up to 120) as increasing step offsets >= 1."""
+    try:
+        if ":" in text:
+            every, last = (int(x) for x in text.split(":"))
+            offsets = tuple(range(every, last + 1, every)) if every >= 1 else ()
+        else:
+            offsets = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N,N,... or EVERY:LAST, got {text!r}") from None
+    if not offsets or list(offsets) != sorted(set(offsets)) or offsets[0] < 1:
+        raise argparse.ArgumentTypeError(f"expected increasing steps >= 1, got {text!r}")
+    return offsets

@@ -1,0 +1,45 @@
+"""The ``mcabench train ppo`` options of every shipped policy, in one place.
+
+The docs quote them, the throughput benchmark trains with them, and a test checks that each
+shipped policy's record was made with them (tests/algorithms/test_ppo_policy.py).
+"""
+
+from __future__ import annotations
+
+_J_REWARD: tuple[str, ...] = (
+    "--actor", "odd-tanh", "--amplitude-range", "0.3,1.4", "--return-share", "0.5",
+    "--return-gap", "1.5,6.0", "--lr-schedule", "linear", "--sensed-reward",
+    "--error-penalty", "square",
+)  # fmt: skip
+
+ROW_OPTIONS: dict[str, tuple[str, ...]] = {
+    "ppo-paper": ("--odd-actor",),
+    "ppo": (*_J_REWARD, "--tilt-hinge"),
+    "ppo-preview": (
+        *_J_REWARD, "--tilt-hinge", "--guard-y", "0.8", "--preview", "10:120",
+        "--log-std-init", "-1.5",
+    ),
+}  # fmt: skip
+"""The PPO options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
+paper's MDP; evasive sections, J's sensed terms and the roll-rate hinge on the raw tilt rate
+(``ppo``); the same with a preview, the sway guard inside the MDP and a smaller initial
+action noise (``ppo-preview``, whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
+
+ROW_TEACHER: dict[str, tuple[str, ...]] = {
+    "ppo-preview": ("--teacher", "mpc", "--teacher-workspace", "guard"),
+}
+"""The options that clone a teacher into a row's actor before its PPO (``ROW_OPTIONS``)."""
+
+ROW_TIMESTEPS: dict[str, int] = {"ppo-paper": 8_000_000, "ppo": 8_000_000,
+                                 "ppo-preview": 2_097_152}  # fmt: skip
+"""PPO steps of each row's trainings (``--timesteps``)."""
+
+LONGITUDINAL_OPTIONS: tuple[str, ...] = (
+    "--actor", "odd-tanh", "--lr-schedule", "linear", "--axis-pair", "longitudinal",
+    "--sensed-reward", "--error-penalty", "square",
+)  # fmt: skip
+"""The training options of ``ppo``'s longitudinal policy: ``ppo``'s actor and learning rate
+on ``brake-random`` episodes (the lane-change section options do not apply there), with the
+board's J on sensed signals as the error terms (the roll-rate hinge then does not apply);
+5 M steps per seed, then continued from that checkpoint to 10,485,760
+(docs/algorithms/ppo.md)."""

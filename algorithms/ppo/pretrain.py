@@ -3,8 +3,8 @@
 The actor of the SB3 model (its mean, the action the board runs) is fitted by least
 squares to the actions of :mod:`.teacher` data; the critic and the log standard deviation
 are left to PPO. DAgger rounds (:func:`pretrain`) then run the fitted student, let the
-teacher label the states it reaches and refit on everything seen so far. The result is a
-checkpoint with zero steps that ``mcabench train ppo --resume`` trains on from there.
+teacher label the states it reaches and refit on everything seen so far. The training saves the
+result as its checkpoint of step 0 and trains on from there.
 """
 
 from __future__ import annotations
@@ -12,12 +12,11 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from mcabench.types import Workspace
+from mcabench.types import CueingAlgorithm, Workspace
 
 from .config import MDPConfig
 from .teacher import TeacherData, teacher_data
@@ -135,7 +134,7 @@ def student_of(model: Any, mdp: MDPConfig) -> Callable[[np.ndarray], np.ndarray]
 def pretrain(
     model: Any,
     mdp: MDPConfig,
-    make_teacher: Callable[[], object],
+    make_teacher: Callable[[], CueingAlgorithm],
     settings: CloningSettings,
     seed: int,
     log: Callable[[str], None] = print,
@@ -184,10 +183,3 @@ def pretrain(
         )
         records.append(rec)
     return records
-
-
-def save_pretrained(model: Any, path: Path) -> Path:
-    """Save ``model`` as a zero-step checkpoint for ``mcabench train ppo --resume``."""
-    model.num_timesteps = 0
-    model.save(path)
-    return path

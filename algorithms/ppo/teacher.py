@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.platform import advance
-from mcabench.types import CueingInput, CueingSetup, PlatformState, Workspace
+from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformState, Workspace
 from mcabench.vestibular import VestibularModel
 
 from .config import MDPConfig
@@ -93,7 +93,7 @@ def episode_rng(seed: int, episode: int) -> np.random.Generator:
 
 
 def teacher_episode(
-    teacher: object,
+    teacher: CueingAlgorithm,
     mdp: MDPConfig,
     rng: np.random.Generator,
     *,
@@ -122,7 +122,7 @@ def teacher_episode(
     """
     f_v, w_v = episode_reference(rng, mdp)
     n = len(f_v)
-    p = int(getattr(teacher, "preview_steps", 0))
+    p = teacher.preview_steps
     f_pad = np.concatenate((f_v, np.full(p, f_v[-1])))
     w_pad = np.concatenate((w_v, np.full(p, w_v[-1])))
     setup = CueingSetup(
@@ -136,7 +136,7 @@ def teacher_episode(
         n_steps=n,
         axis_pair=mdp.axis_pair,
     )
-    teacher.reset(setup=setup)  # type: ignore[attr-defined]
+    teacher.reset(setup=setup)
     guard = make_guard(mdp)
     obs = np.zeros((n, mdp.obs_dim))
     labels = np.zeros((n, 2))
@@ -148,7 +148,7 @@ def teacher_episode(
             prev = preview_values(f_v, w_v, k, mdp.preview_offsets)
         obs[k] = observation(y, v, a, phi, w, f_v[k], w_v[k], mdp, prev)
         future = np.stack((f_pad[k + 1 : k + 1 + p], w_pad[k + 1 : k + 1 + p]), axis=1)
-        cmd = teacher.step(  # type: ignore[attr-defined]
+        cmd = teacher.step(
             CueingInput(k, float(f_v[k]), float(w_v[k]), future, PlatformState(y, v, a, phi, w))
         )
         labels[k] = ((cmd.a - a) / mdp.da_max, (cmd.omega - w) / mdp.domega_max)
@@ -171,7 +171,7 @@ def teacher_episode(
 
 
 def teacher_data(
-    make_teacher: Callable[[], object],
+    make_teacher: Callable[[], CueingAlgorithm],
     mdp: MDPConfig,
     episodes: range,
     *,

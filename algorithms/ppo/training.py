@@ -258,7 +258,7 @@ def _clone_teacher(run: TrainingRun, model: Any) -> dict[str, Any]:
     from mcabench.registry import make_algorithm
 
     from .callbacks import checkpoint_path
-    from .pretrain import pretrain, save_pretrained
+    from .pretrain import pretrain
 
     teacher = run.teacher
     assert teacher is not None
@@ -274,7 +274,7 @@ def _clone_teacher(run: TrainingRun, model: Any) -> dict[str, Any]:
         )
     path = checkpoint_path(run.out, 0)
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_pretrained(model, path)
+    model.save(path)  # a fresh model: num_timesteps is 0
     return {"id": teacher, "settings": asdict(run.cloning), "rounds": rounds}
 
 

@@ -203,6 +203,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="observe the reference this many steps ahead too: a list (10,20,30) or "
         "EVERY:LAST (10:120 = every 10 steps up to 120)",
     )
+    p.add_argument(
+        "--history",
+        type=preview_offsets,
+        default=None,
+        metavar="STEPS",
+        help="observe the reference this many steps back too (no preview: every algorithm "
+        "has seen it), the same forms as --preview (5:60 = every 5 steps back to 60)",
+    )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument(
         "--update",
@@ -277,6 +285,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["guard_y_max"] = args.guard_y
     if args.preview is not None:
         changes["preview_offsets"] = args.preview
+    if args.history is not None:
+        changes["history_offsets"] = args.history
     if args.axis_pair is not None:
         changes["axis_pair"] = args.axis_pair
     return MDPConfig(**changes)

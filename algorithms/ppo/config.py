@@ -121,6 +121,12 @@ class MDPConfig:
         Steps ahead whose reference ``f_v[k + o]``, ``omega_v[k + o]`` the state also holds
         (after the paper's eight entries, scaled as ``f_v`` and ``omega_v``); past the end
         of the episode the last value is held. Empty (the paper): no preview.
+    history_offsets : tuple of int
+        Steps back whose reference ``f_v[k - o]``, ``omega_v[k - o]`` the state also holds
+        (after the preview entries, scaled alike); before the episode's first step its first
+        value is held. Every algorithm has seen these samples, so a history is no preview:
+        it lets a memoryless actor see where the reference is heading. Empty (the paper):
+        none.
     axis_pair : {"lateral", "longitudinal"}
         The pair the policy cues, in its cueing frame (:mod:`mcabench.axes`: the same MDP on
         either pair). ``"longitudinal"`` draws each episode from ``brake-random`` (seeds from
@@ -156,6 +162,7 @@ class MDPConfig:
     tilt_hinge: bool = False
     guard_y_max: float | None = None
     preview_offsets: tuple[int, ...] = ()
+    history_offsets: tuple[int, ...] = ()
     axis_pair: str = "lateral"
 
     def __post_init__(self) -> None:
@@ -210,20 +217,21 @@ class MDPConfig:
                     f"got {g_y!r}"
                 )
             object.__setattr__(self, "guard_y_max", float(g_y))
-        offsets = tuple(self.preview_offsets)
-        if any(isinstance(o, bool) or not isinstance(o, int) or o < 1 for o in offsets) or list(
-            offsets
-        ) != sorted(set(offsets)):
-            raise ValueError(
-                f"MDPConfig.preview_offsets must be increasing integers >= 1, got {offsets!r}"
-            )
-        object.__setattr__(self, "preview_offsets", offsets)
+        for name in ("preview_offsets", "history_offsets"):
+            offsets = tuple(getattr(self, name))
+            if any(isinstance(o, bool) or not isinstance(o, int) or o < 1 for o in offsets) or list(
+                offsets
+            ) != sorted(set(offsets)):
+                raise ValueError(
+                    f"MDPConfig.{name} must be increasing integers >= 1, got {offsets!r}"
+                )
+            object.__setattr__(self, name, offsets)
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in (
                 "sensed_reward", "vestibular", "amplitude_range", "return_gap",
                 "omega_penalty", "error_penalty", "guard_y_max", "preview_offsets", "axis_pair",
-                "tilt_hinge",
+                "tilt_hinge", "history_offsets",
             ):  # fmt: skip
                 continue
             values = value if isinstance(value, tuple) else (value,)
@@ -237,8 +245,8 @@ class MDPConfig:
 
     @property
     def obs_dim(self) -> int:
-        """Entries of the state: the paper's eight, then two per preview offset."""
-        return len(OBS_NAMES) + 2 * len(self.preview_offsets)
+        """Entries of the state: the paper's eight, then two per preview and history offset."""
+        return len(OBS_NAMES) + 2 * len(self.reference_offsets)
 
     @property
     def preview_steps(self) -> int:
@@ -246,11 +254,17 @@ class MDPConfig:
         return self.preview_offsets[-1] if self.preview_offsets else 0
 
     @property
+    def reference_offsets(self) -> tuple[int, ...]:
+        """Signed step offsets of the state's extra reference samples, in the state's order:
+        the preview offsets, then the history offsets negated (the past)."""
+        return self.preview_offsets + tuple(-o for o in self.history_offsets)
+
+    @property
     def obs_divisor(self) -> NDArray[np.float64]:
         """Divisors of the whole state, shape (obs_dim,): ``obs_scale``, then the scales of
-        ``f_v`` and ``omega_v`` for each preview offset."""
-        preview = self.obs_scale[6:8] * len(self.preview_offsets)
-        return np.asarray(self.obs_scale + preview, dtype=np.float64)
+        ``f_v`` and ``omega_v`` for each preview and history offset."""
+        extra = self.obs_scale[6:8] * len(self.reference_offsets)
+        return np.asarray(self.obs_scale + extra, dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable record (saved with every policy)."""
@@ -259,13 +273,15 @@ class MDPConfig:
         d["amplitude_range"] = list(self.amplitude_range)
         d["return_gap"] = list(self.return_gap)
         d["preview_offsets"] = list(self.preview_offsets)
+        d["history_offsets"] = list(self.history_offsets)
         return d
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
         values = dict(values)
-        for name in ("obs_scale", "amplitude_range", "return_gap", "preview_offsets"):  # lists
+        lists = ("obs_scale", "amplitude_range", "return_gap", "preview_offsets", "history_offsets")
+        for name in lists:
             if name in values:
                 values[name] = tuple(values[name])
         return config_from_dict(cls, values)

@@ -195,6 +195,12 @@ class PPOCueing(CueingAlgorithm):
         # inp.preview is step k + 1 + i, so offset o is row o - 1.
         self.preview_steps = mdp.preview_steps
         self._preview_rows = np.asarray(mdp.preview_offsets, dtype=np.int64) - 1
+        # A policy that observes the past reference keeps it: a ring of the last
+        # max(offset) + 1 references, filled with the run's first one at its first step
+        # (the MDP holds an episode's first sample before its start).
+        self._history = np.asarray(mdp.history_offsets, dtype=np.int64)
+        self._ring = np.zeros((int(self._history[-1]) + 1 if len(self._history) else 0, 2))
+        self._k = 0
 
     def describe(self) -> dict[str, Any]:
         """Configuration and the (current pair's) policy's training record, as recorded in
@@ -208,6 +214,7 @@ class PPOCueing(CueingAlgorithm):
             "sensed_reward": mdp.sensed_reward,
             "guard_y_max": mdp.guard_y_max,
             "preview_offsets": list(mdp.preview_offsets),
+            "history_offsets": list(mdp.history_offsets),
             "omega_penalty": mdp.omega_penalty,
             "error_penalty": mdp.error_penalty,
             "tilt_hinge": mdp.tilt_hinge,
@@ -215,9 +222,11 @@ class PPOCueing(CueingAlgorithm):
 
     def reset(self, *, setup: CueingSetup) -> None:
         """Take the policy of ``setup.axis_pair``, check the run's step matches the policy's
-        and set the guard to the run's workspace; the policy itself has no state."""
+        and set the guard to the run's workspace; the only state is the history of a policy
+        that observes one."""
         self._load(setup.axis_pair)
         self._guard = None
+        self._k = 0
         if abs(setup.dt - self.policy.mdp.dt) > 1e-12:
             raise ValueError(
                 f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "
@@ -275,6 +284,8 @@ class PPOCueing(CueingAlgorithm):
         )
         if self.preview_steps:
             x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
+        if len(self._history):
+            x = np.concatenate((x, self._past(inp.f_v, inp.omega_v)))
         # ndarray.dot, not @: the same BLAS product to the last bit, without the matmul
         # ufunc's dispatch (about 1.5 us a product here, three products a step)
         z = x.dot(self._w0)
@@ -291,6 +302,18 @@ class PPOCueing(CueingAlgorithm):
         if self._guard is not None:
             step_a = self._guard.filter(p.y, p.v, p.a, step_a)
         return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
+
+    def _past(self, f_v: float, omega_v: float) -> np.ndarray:
+        """Record this step's reference and return the history entries ``f_v[k - o],
+        omega_v[k - o]``, interleaved, the first reference held before the run's start."""
+        ring, k = self._ring, self._k
+        n = len(ring)
+        if k == 0:
+            ring[:] = (f_v, omega_v)
+        else:
+            ring[k % n] = (f_v, omega_v)
+        self._k = k + 1
+        return ring[np.maximum(k - self._history, 0) % n].ravel()
 
     def _relu_action(self, z: np.ndarray) -> tuple[float, float]:
         """The ReLU actors' normalised action from the first layer's product ``z``."""

@@ -82,8 +82,8 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         k = min(self._k, self.n_episode_steps - 1)  # past the end the last value is held
         c = self.config
         preview = None
-        if c.preview_offsets:
-            preview = preview_values(self._f_v, self._w_v, k, c.preview_offsets)
+        if c.reference_offsets:
+            preview = preview_values(self._f_v, self._w_v, k, c.reference_offsets)
         return observation(y, v, a, phi, w, self._f_v[k], self._w_v[k], c, preview).astype(
             np.float32
         )

@@ -60,8 +60,8 @@ def observation(
     config : MDPConfig
         Supplies ``g`` and the divisors ``obs_scale``.
     preview : ndarray, shape (2 P,) or (n, 2 P), optional
-        The preview entries of :func:`preview_values` (needed when ``config`` has
-        ``preview_offsets``).
+        The preview and history entries, :func:`preview_values` at
+        ``config.reference_offsets`` (needed when ``config`` has any).
 
     Returns
     -------
@@ -70,9 +70,12 @@ def observation(
     """
     f_m = a + config.g * np.sin(phi)
     raw = np.stack(np.broadcast_arrays(y, v, a, f_m, phi, omega, f_v, omega_v), axis=-1)
-    if config.preview_offsets:
+    if config.reference_offsets:
         if preview is None:
-            raise ValueError("this MDP observes a preview: pass preview=preview_values(...)")
+            raise ValueError(
+                "this MDP observes a preview or a history: pass "
+                "preview=preview_values(f_v, omega_v, k, config.reference_offsets)"
+            )
         raw = np.concatenate((raw, preview), axis=-1)
     return np.asarray(raw / config.obs_divisor, dtype=np.float64)
 
@@ -81,7 +84,8 @@ def preview_values(
     f_v: FloatArray, omega_v: FloatArray, k: int | NDArray[np.int64], offsets: tuple[int, ...]
 ) -> FloatArray:
     """The preview entries of the state at step ``k``: ``f_v[k + o], omega_v[k + o]`` for
-    each offset, interleaved, the last sample held past the end.
+    each offset, interleaved, the last sample held past the end. A negative offset is a
+    history entry (the past), the first sample held before the start.
 
     ``f_v``, ``omega_v`` have shape (T,) with an int ``k`` (returns (2 P,)), or (n, T) with
     ``k`` of shape (n,) (returns (n, 2 P)).
@@ -89,9 +93,9 @@ def preview_values(
     offs = np.asarray(offsets, dtype=np.int64)
     last = f_v.shape[-1] - 1
     if f_v.ndim == 1:
-        idx = np.minimum(int(k) + offs, last)
+        idx = np.clip(int(k) + offs, 0, last)
         return np.stack((f_v[idx], omega_v[idx]), axis=-1).reshape(-1)
-    idx = np.minimum(np.asarray(k)[:, None] + offs[None, :], last)
+    idx = np.clip(np.asarray(k)[:, None] + offs[None, :], 0, last)
     rows = np.arange(f_v.shape[0])[:, None]
     return np.stack((f_v[rows, idx], omega_v[rows, idx]), axis=-1).reshape(f_v.shape[0], -1)
 

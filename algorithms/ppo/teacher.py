@@ -144,8 +144,8 @@ def teacher_episode(
     steps, at_lim = n, False
     for k in range(n):
         prev = None
-        if mdp.preview_offsets:
-            prev = preview_values(f_v, w_v, k, mdp.preview_offsets)
+        if mdp.reference_offsets:
+            prev = preview_values(f_v, w_v, k, mdp.reference_offsets)
         obs[k] = observation(y, v, a, phi, w, f_v[k], w_v[k], mdp, prev)
         future = np.stack((f_pad[k + 1 : k + 1 + p], w_pad[k + 1 : k + 1 + p]), axis=1)
         cmd = teacher.step(

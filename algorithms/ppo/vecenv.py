@@ -121,8 +121,8 @@ class BatchedLateralCueing(VecEnv):
         f_v, w_v = self._f_v[self._rows, k], self._w_v[self._rows, k]
         c = self.config
         preview = (
-            preview_values(self._f_v, self._w_v, k, c.preview_offsets)
-            if c.preview_offsets
+            preview_values(self._f_v, self._w_v, k, c.reference_offsets)
+            if c.reference_offsets
             else None
         )
         return observation(y, v, a, phi, w, f_v, w_v, c, preview).astype(np.float32)

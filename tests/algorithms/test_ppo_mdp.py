@@ -228,8 +228,19 @@ EVASIVE_GUARDED = MDPConfig(
         EVASIVE_GUARDED,
         MDPConfig(n_sections=1, error_penalty="square", sensed_reward=True),
         MDPConfig(n_sections=1, error_penalty="square", sensed_reward=True, tilt_hinge=True),
+        MDPConfig(n_sections=1, history_offsets=(1, 5, 60, 700)),
+        MDPConfig(n_sections=1, preview_offsets=(10, 120), history_offsets=(5, 60)),
     ],
-    ids=["hinge", "guard", "preview", "all", "square-sensed", "square-sensed-tilt"],
+    ids=[
+        "hinge",
+        "guard",
+        "preview",
+        "all",
+        "square-sensed",
+        "square-sensed-tilt",
+        "history",
+        "preview-history",
+    ],
 )
 def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:
     n, seed = 4, 23
@@ -322,10 +333,35 @@ def test_preview_entries_are_the_future_reference_scaled() -> None:
         observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c)
 
 
+def test_history_entries_are_the_past_reference_scaled_after_the_preview() -> None:
+    from mcabench.algorithms.ppo.mdp import preview_values
+
+    f_v, w_v = np.arange(10.0), -np.arange(10.0) / 100
+    # negative offsets are the past; before the first step the first sample is held
+    np.testing.assert_array_equal(
+        preview_values(f_v, w_v, 3, (-1, -3, -5)), [2.0, -0.02, 0.0, 0.0, 0.0, 0.0]
+    )
+    batch = preview_values(np.stack((f_v, 2 * f_v)), np.stack((w_v, w_v)), np.array([0, 8]), (-2,))
+    np.testing.assert_array_equal(batch, [[0.0, 0.0], [6.0 * 2, -0.06]])
+    c = MDPConfig(preview_offsets=(4,), history_offsets=(1, 3))
+    assert c.reference_offsets == (4, -1, -3)
+    assert c.obs_dim == 14 and c.preview_steps == 4  # a history asks the board for nothing
+    obs = observation(
+        0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c, preview_values(f_v, w_v, 5, c.reference_offsets)
+    )
+    # preview f_v[9], then the history f_v[4], f_v[2], each scaled as f_v and omega_v
+    np.testing.assert_allclose(obs[8:], [4.5, -0.9, 2.0, -0.4, 1.0, -0.2])
+    assert MDPConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(ValueError, match="history"):
+        observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, MDPConfig(history_offsets=(2,)))
+
+
 @pytest.mark.parametrize(
     ("changes", "match"),
     [
         ({"omega_penalty": "linear"}, "cliff or hinge"),
+        ({"history_offsets": (0, 5)}, "increasing"),
+        ({"history_offsets": (5, 2)}, "increasing"),
         ({"error_penalty": "huber"}, "abs or square"),
         ({"error_penalty": "square", "w_f_square": -1.0}, "w_f_square"),
         ({"guard_y_max": 1.2}, "guard_y_max"),

@@ -116,10 +116,17 @@ def _tanh_policy(mdp: MDPConfig, seed: int = 0) -> NumpyPolicy:
     return NumpyPolicy(weights, mdp, {"actor": "odd-tanh"})
 
 
-def test_board_algorithm_with_guard_and_preview_is_the_env_system(tmp_path: Path) -> None:
-    """A policy that learnt with the guard and a preview runs behind that guard on the board,
-    with the preview rows it observed in training: the board and the env are one system."""
-    mdp = MDPConfig(guard_y_max=0.5, preview_offsets=(1, 20, 90), omega_penalty="hinge")
+@pytest.mark.parametrize("history", [(), (1, 5, 60, 400)], ids=["preview", "preview-history"])
+def test_board_algorithm_with_guard_and_preview_is_the_env_system(
+    tmp_path: Path, history: tuple[int, ...]
+) -> None:
+    """A policy that learnt with the guard and a preview (and a history) runs behind that
+    guard on the board, with the preview rows it observed in training and the past reference
+    it keeps itself: the board and the env are one system."""
+    mdp = MDPConfig(
+        guard_y_max=0.5, preview_offsets=(1, 20, 90), omega_penalty="hinge",
+        history_offsets=history,
+    )  # fmt: skip
     path = _tanh_policy(mdp).save(tmp_path / "p.npz")
     alg = PPOCueing(PPOConfig(policy=str(path)))
     assert alg.preview_steps == 90
@@ -131,16 +138,20 @@ def test_board_algorithm_with_guard_and_preview_is_the_env_system(tmp_path: Path
     assert setup.preview_steps == 90
     traj = simulate(alg, scenario, setup)
     guarded = 0
+    y_env = []
     for _ in range(n):
         obs, _, term, _, _ = env.step(alg.action(obs.astype(np.float64)).astype(np.float32))
         assert not term
+        y_env.append(env._state[0])  # the trajectory's row k: the platform after step k
         guarded += abs(env._state[0]) > 0.49
     assert guarded > 20  # the random policy leans on the guard
     assert np.max(np.abs(traj.platform.y)) <= 0.5 + 1e-12
     y, _, a, phi, _ = env._state
     p = traj.platform
-    # The preview rows past the scenario's end are held on both sides; float32 in the env.
-    np.testing.assert_allclose([p.y[-1], p.a[-1], p.phi[-1]], [y, a, phi], atol=1e-4)
+    # float32 in the env: 3e-5 m apart at most; a history read one step off gives 4e-2 m
+    np.testing.assert_allclose(p.y, y_env, atol=1e-3)
+    # The preview rows past the scenario's end are held on both sides.
+    np.testing.assert_allclose([p.y[-1], p.a[-1], p.phi[-1]], [y, a, phi], atol=1e-4, rtol=1e-4)
 
 
 def test_policy_file_roundtrip(tmp_path: Path) -> None:

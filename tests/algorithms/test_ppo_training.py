@@ -41,6 +41,8 @@ def test_preview_option_forms() -> None:
 
     assert parse_args(["--preview", "10:40"]).mdp.preview_offsets == (10, 20, 30, 40)
     assert parse_args(["--preview", "1,5,60"]).mdp.preview_offsets == (1, 5, 60)
+    history = parse_args(["--history", "5:20"]).mdp
+    assert history.history_offsets == (5, 10, 15, 20) and history.preview_steps == 0
     args = parse_args(["--odd-actor", "--omega-penalty", "hinge", "--guard-y", "0.8"])
     assert args.actor == "odd" and args.mdp.omega_penalty == "hinge"
     assert args.mdp.guard_y_max == 0.8

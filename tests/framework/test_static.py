@@ -1,4 +1,5 @@
-"""The code base stays lint- and type-clean (ruff and mypy, configured in pyproject.toml)."""
+"""The code base stays lint-, format- and type-clean (ruff and mypy, configured in
+pyproject.toml)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,17 @@ def _tool(name: str) -> list[str]:
 def test_ruff_is_clean() -> None:
     out = subprocess.run(
         [*_tool("ruff"), "check", "."], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_ruff_format_is_clean() -> None:
+    out = subprocess.run(
+        [*_tool("ruff"), "format", "--check", "."],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert out.returncode == 0, out.stdout + out.stderr
 

@@ -196,10 +196,18 @@ class PPOCueing(CueingAlgorithm):
         self.preview_steps = mdp.preview_steps
         self._preview_rows = np.asarray(mdp.preview_offsets, dtype=np.int64) - 1
         # A policy that observes the past reference keeps it: a ring of the last
-        # max(offset) + 1 references, filled with the run's first one at its first step
-        # (the MDP holds an episode's first sample before its start).
-        self._history = np.asarray(mdp.history_offsets, dtype=np.int64)
-        self._ring = np.zeros((int(self._history[-1]) + 1 if len(self._history) else 0, 2))
+        # n = max(offset) + 1 references (flat: f_v, omega_v per slot), filled with the run's
+        # first one at its first step. Slot k % n holds step k; step k - o is then slot
+        # (k - o) % n, and for k < o that is a slot not written since the fill, which holds
+        # the first reference, as the MDP holds an episode's first sample before its start.
+        offsets = np.asarray(mdp.history_offsets, dtype=np.int64)
+        self._n_ring = int(offsets[-1]) + 1 if len(offsets) else 0
+        self._ring = np.zeros(2 * self._n_ring)
+        slots = (np.arange(self._n_ring)[:, None] - offsets[None, :]) % max(self._n_ring, 1)
+        # row r: the flat ring entries of the history at any step k with k % n == r
+        self._ring_take = np.stack((2 * slots, 2 * slots + 1), axis=2).reshape(
+            self._n_ring, 2 * len(offsets)
+        )
         self._k = 0
 
     def describe(self) -> dict[str, Any]:
@@ -284,7 +292,7 @@ class PPOCueing(CueingAlgorithm):
         )
         if self.preview_steps:
             x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
-        if len(self._history):
+        if self._n_ring:
             x = np.concatenate((x, self._past(inp.f_v, inp.omega_v)))
         # ndarray.dot, not @: the same BLAS product to the last bit, without the matmul
         # ufunc's dispatch (about 1.5 us a product here, three products a step)
@@ -304,16 +312,17 @@ class PPOCueing(CueingAlgorithm):
         return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
 
     def _past(self, f_v: float, omega_v: float) -> np.ndarray:
-        """Record this step's reference and return the history entries ``f_v[k - o],
-        omega_v[k - o]``, interleaved, the first reference held before the run's start."""
+        """Record this step's reference in the ring and return the history entries
+        ``f_v[k - o], omega_v[k - o]``, interleaved."""
         ring, k = self._ring, self._k
-        n = len(ring)
+        slot = k % self._n_ring
         if k == 0:
-            ring[:] = (f_v, omega_v)
+            ring[0::2], ring[1::2] = f_v, omega_v
         else:
-            ring[k % n] = (f_v, omega_v)
+            ring[2 * slot], ring[2 * slot + 1] = f_v, omega_v
         self._k = k + 1
-        return ring[np.maximum(k - self._history, 0) % n].ravel()
+        # a gather, not np.take(..., out=): that one buffers its output and is 6x slower
+        return ring[self._ring_take[slot]]
 
     def _relu_action(self, z: np.ndarray) -> tuple[float, float]:
         """The ReLU actors' normalised action from the first layer's product ``z``."""

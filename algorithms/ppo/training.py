@@ -64,13 +64,19 @@ class LinearSchedule:
     """SB3 learning-rate schedule ``initial * progress_remaining``: from ``initial`` at the
     start of a training to 0 at its target steps (a resumed run continues the same line,
     since SB3 counts progress against the total steps). A class, not a lambda, so that a
-    checkpoint names what it holds."""
+    checkpoint names what it holds.
+
+    Held at 0 past the target: SB3 collects whole rollouts, so the last update of a run whose
+    target is not a multiple of the rollout (8,000,000 steps in updates of 2^18 end at
+    8,126,464) sees a negative progress, and the rate would turn negative: gradient ascent
+    on the PPO loss, which Adam's normalised steps make a full-size step at every minibatch.
+    """
 
     def __init__(self, initial: float) -> None:
         self.initial = float(initial)
 
     def __call__(self, progress_remaining: float) -> float:
-        return self.initial * progress_remaining
+        return self.initial * max(progress_remaining, 0.0)
 
     def __repr__(self) -> str:
         return f"LinearSchedule({self.initial})"

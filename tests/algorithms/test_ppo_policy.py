@@ -87,6 +87,23 @@ def test_one_pass_odd_actor_has_no_biases_and_one_pass() -> None:
     assert calls == [torch.Size([5, 8])]  # one pass over the batch, not over [s; -s]
 
 
+def test_linear_schedule_never_turns_negative_past_the_target(tmp_path: Path) -> None:
+    """A run whose target is not a multiple of the rollout ends with an update past it; its
+    rate is 0 there, not negative (gradient ascent on the loss)."""
+    from mcabench.algorithms.ppo.training import PAPER_LEARNING_RATE, make_model
+
+    model = make_model(
+        BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3,
+        lr_schedule="linear",
+    )  # fmt: skip
+    assert model.lr_schedule(-0.0158) == 0.0  # 8,126,464 steps of a target of 8,000,000
+    model.learn(total_timesteps=200)  # two updates of 128 steps: the second at 256 > 200
+    assert model._current_progress_remaining < 0
+    rates = [g["lr"] for g in model.policy.optimizer.param_groups]
+    assert rates == [0.0]
+    assert model.lr_schedule(0.5) == 0.5 * PAPER_LEARNING_RATE
+
+
 def test_linear_schedule_decays_to_zero_over_the_training() -> None:
     from mcabench.algorithms.ppo.training import PAPER_LEARNING_RATE, make_model
 

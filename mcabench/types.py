@@ -389,21 +389,38 @@ class Scenario:
         return self.n_steps * self.dt
 
     def content_hash(self) -> str:
-        """SHA-256 of dt and the signals: identifies the data, whatever its name.
+        """SHA-256 of dt and the signals on a grid of 1e-6 (m/s^2, rad/s): identifies the
+        data, whatever its name and whatever machine generated it.
 
-        A lateral scenario hashes as it always has (dt, f_y, omega_x); a scenario with the
-        longitudinal pair adds a tag and its two signals.
+        The same generator gives the same signals to the last bit or two on every machine,
+        not to the bit: numpy's vectorised functions take other code paths on other CPUs
+        (the scenarios of an AMD EPYC and an Intel Xeon host differ by about 1e-16,
+        relatively). So the signals are rounded to integer multiples of
+        :data:`HASH_RESOLUTION` first; a value then changes its hash only if a last-bit
+        difference straddles a grid boundary (about 1 in 10^9 values), while any edit of a
+        scenario moves its values by far more than the grid. The lateral pair is hashed
+        first (dt, f_y, omega_x); a scenario with the longitudinal pair adds a tag and its
+        two signals.
         """
         h = hashlib.sha256()
         h.update(np.float64(self.dt).tobytes())
         if self.f_v is not None and self.omega_v is not None:
-            h.update(self.f_v.tobytes())
-            h.update(self.omega_v.tobytes())
+            h.update(_on_grid(self.f_v))
+            h.update(_on_grid(self.omega_v))
         if self.f_x is not None and self.omega_y is not None:
             h.update(b"longitudinal")
-            h.update(self.f_x.tobytes())
-            h.update(self.omega_y.tobytes())
+            h.update(_on_grid(self.f_x))
+            h.update(_on_grid(self.omega_y))
         return h.hexdigest()
+
+
+HASH_RESOLUTION = 1e-6
+"""Grid of :meth:`Scenario.content_hash`, in the signals' SI units (m/s^2, rad/s)."""
+
+
+def _on_grid(signal: NDArray[np.float64]) -> bytes:
+    """``signal`` as int64 multiples of :data:`HASH_RESOLUTION` (no -0.0 to tell apart)."""
+    return np.rint(np.asarray(signal, dtype=np.float64) / HASH_RESOLUTION).astype("<i8").tobytes()
 
 
 class ScenarioGenerator(ABC):

@@ -344,3 +344,27 @@ def test_a_combined_runs_pairs_step_side_by_side_and_the_cycle_waits_for_the_las
     latency = row.trajectory.latency_ns
     np.testing.assert_array_equal(latency, np.full(n, 5_100))
     np.testing.assert_array_equal(row.trajectory.self_ns, np.full(n, 8_000))
+
+
+def test_content_hash_ignores_last_bit_differences_and_sees_edits() -> None:
+    """Other CPUs generate the same scenario to about 1e-16 relatively: the same hash. An
+    edit of one sample by 1e-5, or a negative zero for a zero, is told apart or not as it
+    should be."""
+    from mcabench.registry import scenario_generator
+
+    sc = scenario_generator("iso3888-1-dlc").generate(seed=0, dt=DT)
+    assert sc.f_v is not None and sc.omega_v is not None
+    # a few ulps on every sample, the size of the differences between hosts
+    nudged = np.nextafter(np.nextafter(sc.f_v, np.inf), np.inf)
+    wobble = sc.omega_v * (1 + 2e-16 * np.sign(np.sin(np.arange(sc.n_steps))))
+    assert np.any(nudged != sc.f_v) and np.any(wobble != sc.omega_v)
+    same = Scenario("other name", DT, nudged, wobble)
+    assert same.content_hash() == sc.content_hash()
+    edited = sc.f_v.copy()
+    edited[700] += 1e-5
+    assert Scenario("x", DT, edited, sc.omega_v).content_hash() != sc.content_hash()
+    zeros = np.zeros(10)
+    assert (
+        Scenario("z", DT, zeros, zeros).content_hash()
+        == Scenario("z", DT, -zeros, zeros).content_hash()
+    )

@@ -39,6 +39,12 @@ sensed signals as the reward's error terms (as the longitudinal policy) and the 
 roll-rate hinge on the raw tilt rate (``--tilt-hinge``), the seed and checkpoint the fixed
 rules chose on validation episodes (docs/algorithms/ppo.md)."""
 
+HISTORY_POLICY = POLICY_DIR / "ppo-lateral-history-seed1.npz"
+"""``ppo``'s MDP of version 9 with the reference 0.06-0.72 s back in the state
+(``--history 5:60``, no preview), PPO from a random start, the checkpoint and seed the same
+rules chose: the candidate that passed its rule to replace version 9 (docs/algorithms/ppo.md,
+"A history and a teacher for `ppo`"); not yet the board's ``ppo``."""
+
 JREWARD_POLICY = POLICY_DIR / "ppo-lateral-jreward-seed1.npz"
 """``ppo``'s lateral policy of version 8: the same without the tilt-rate hinge; kept for
 comparison (``PPOConfig(policy=...)``)."""

@@ -314,14 +314,16 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
         ("JREWARD_POLICY", (0.321, 0.985, 0.583)),
         ("PREVIEW_SCRATCH_POLICY", (0.402, 0.964, 0.225)),
         ("PREVIEW_TEACHER_PLATFORM_POLICY", (0.0609, 0.9970, 0.7395)),
+        ("HISTORY_POLICY", (0.404, 0.944, 0.760)),
     ],
 )
 def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
     name: str, documented: tuple[float, float, float], dlc: Scenario
 ) -> None:
     """``ppo``'s lateral policies before (the hinge reward of version 7, the J reward
-    without the tilt-rate hinge of version 8) and ``ppo-preview``'s of versions 1 and 2 give
-    the DLC rows docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
+    without the tilt-rate hinge of version 8), ``ppo-preview``'s of versions 1 and 2 and the
+    history candidate give the DLC rows docs/algorithms/ppo.md reports for them (to the
+    table's 3 decimals); the history policy with the past reference it keeps itself."""
     from mcabench.algorithms.ppo import policy as shipped
 
     path = getattr(shipped, name)

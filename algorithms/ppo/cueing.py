@@ -125,8 +125,8 @@ class PPOCueing(CueingAlgorithm):
     # 5: a policy of the longitudinal pair too; 6: that policy continued to 10.5 M steps;
     # 7: the longitudinal policy trained on the board's J (sensed, squared errors);
     # 8: the lateral policy trained so too; 9: and with the paper's roll-rate hinge on the
-    # raw tilt rate
-    version: ClassVar[str] = "9"
+    # raw tilt rate; 10: and the reference 0.06-0.72 s back in the state (a history)
+    version: ClassVar[str] = "10"
     # The state already holds the step's reference, the paper's f_v(t+1); a policy trained
     # with a preview sets its own count in __init__.
     preview_steps = 0

@@ -32,18 +32,20 @@ FloatArray = NDArray[np.float64]
 POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
-DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-jtilt-seed3.npz"
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-history-seed1.npz"
 """The policy the ``ppo`` algorithm loads by default: mcabench's evasive lane changes of
 amplitude U(0.3, 1.4), the one-pass odd actor, linear learning-rate decay, the board's J on
-sensed signals as the reward's error terms (as the longitudinal policy) and the paper's
-roll-rate hinge on the raw tilt rate (``--tilt-hinge``), the seed and checkpoint the fixed
-rules chose on validation episodes (docs/algorithms/ppo.md)."""
+sensed signals as the reward's error terms (as the longitudinal policy), the paper's
+roll-rate hinge on the raw tilt rate (``--tilt-hinge``) and the reference 0.06-0.72 s back
+in the state (``--history 5:60``, no preview), the seed and checkpoint the fixed rules
+chose on validation episodes (docs/algorithms/ppo.md)."""
 
-HISTORY_POLICY = POLICY_DIR / "ppo-lateral-history-seed1.npz"
-"""``ppo``'s MDP of version 9 with the reference 0.06-0.72 s back in the state
-(``--history 5:60``, no preview), PPO from a random start, the checkpoint and seed the same
-rules chose: the candidate that passed its rule to replace version 9 (docs/algorithms/ppo.md,
-"A history and a teacher for `ppo`"); not yet the board's ``ppo``."""
+HISTORY_POLICY = DEFAULT_POLICY
+"""The same file under the name the docs gave it while it was a candidate."""
+
+JTILT_POLICY = POLICY_DIR / "ppo-lateral-jtilt-seed3.npz"
+"""``ppo``'s lateral policy of version 9: the same without the history; kept for comparison
+(``PPOConfig(policy=...)``)."""
 
 JREWARD_POLICY = POLICY_DIR / "ppo-lateral-jreward-seed1.npz"
 """``ppo``'s lateral policy of version 8: the same without the tilt-rate hinge; kept for

@@ -14,16 +14,17 @@ _J_REWARD: tuple[str, ...] = (
 
 ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-paper": ("--odd-actor",),
-    "ppo": (*_J_REWARD, "--tilt-hinge"),
+    "ppo": (*_J_REWARD, "--tilt-hinge", "--history", "5:60"),
     "ppo-preview": (
         *_J_REWARD, "--tilt-hinge", "--guard-y", "0.8", "--preview", "10:120",
         "--log-std-init", "-1.5",
     ),
 }  # fmt: skip
 """The PPO options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
-paper's MDP; evasive sections, J's sensed terms and the roll-rate hinge on the raw tilt rate
-(``ppo``); the same with a preview, the sway guard inside the MDP and a smaller initial
-action noise (``ppo-preview``, whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
+paper's MDP; evasive sections, J's sensed terms, the roll-rate hinge on the raw tilt rate
+and the past reference in the state (``ppo``); the same without the history and with a
+preview, the sway guard inside the MDP and a smaller initial action noise (``ppo-preview``,
+whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
 
 ROW_TEACHER: dict[str, tuple[str, ...]] = {
     "ppo-preview": ("--teacher", "mpc", "--teacher-workspace", "guard"),

@@ -289,7 +289,7 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
 # for ppo-preview):
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
-    "ppo": (0.403, 0.972, 0.592),
+    "ppo": (0.404, 0.944, 0.760),
     "ppo-paper": (0.496, 0.947, 0.674),
     "ppo-preview": (0.0934, 0.9923, 0.6170),
 }
@@ -314,16 +314,16 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
         ("JREWARD_POLICY", (0.321, 0.985, 0.583)),
         ("PREVIEW_SCRATCH_POLICY", (0.402, 0.964, 0.225)),
         ("PREVIEW_TEACHER_PLATFORM_POLICY", (0.0609, 0.9970, 0.7395)),
-        ("HISTORY_POLICY", (0.404, 0.944, 0.760)),
+        ("JTILT_POLICY", (0.403, 0.972, 0.592)),
     ],
 )
 def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
     name: str, documented: tuple[float, float, float], dlc: Scenario
 ) -> None:
     """``ppo``'s lateral policies before (the hinge reward of version 7, the J reward
-    without the tilt-rate hinge of version 8), ``ppo-preview``'s of versions 1 and 2 and the
-    history candidate give the DLC rows docs/algorithms/ppo.md reports for them (to the
-    table's 3 decimals); the history policy with the past reference it keeps itself."""
+    without the tilt-rate hinge of version 8, the tilt hinge without the history of
+    version 9) and ``ppo-preview``'s of versions 1 and 2 give the DLC rows
+    docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
     from mcabench.algorithms.ppo import policy as shipped
 
     path = getattr(shipped, name)

@@ -27,7 +27,7 @@ from .mdp import (
     episode_steps,
     make_guard,
     observation,
-    preview_values,
+    reference_values,
     reward_terms,
     sense_reference,
     sense_step,
@@ -83,7 +83,7 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         c = self.config
         preview = None
         if c.reference_offsets:
-            preview = preview_values(self._f_v, self._w_v, k, c.reference_offsets)
+            preview = reference_values(self._f_v, self._w_v, k, c.reference_offsets)
         return observation(y, v, a, phi, w, self._f_v[k], self._w_v[k], c, preview).astype(
             np.float32
         )

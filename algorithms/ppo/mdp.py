@@ -60,7 +60,7 @@ def observation(
     config : MDPConfig
         Supplies ``g`` and the divisors ``obs_scale``.
     preview : ndarray, shape (2 P,) or (n, 2 P), optional
-        The preview and history entries, :func:`preview_values` at
+        The preview and history entries, :func:`reference_values` at
         ``config.reference_offsets`` (needed when ``config`` has any).
 
     Returns
@@ -74,18 +74,19 @@ def observation(
         if preview is None:
             raise ValueError(
                 "this MDP observes a preview or a history: pass "
-                "preview=preview_values(f_v, omega_v, k, config.reference_offsets)"
+                "preview=reference_values(f_v, omega_v, k, config.reference_offsets)"
             )
         raw = np.concatenate((raw, preview), axis=-1)
     return np.asarray(raw / config.obs_divisor, dtype=np.float64)
 
 
-def preview_values(
+def reference_values(
     f_v: FloatArray, omega_v: FloatArray, k: int | NDArray[np.int64], offsets: tuple[int, ...]
 ) -> FloatArray:
-    """The preview entries of the state at step ``k``: ``f_v[k + o], omega_v[k + o]`` for
-    each offset, interleaved, the last sample held past the end. A negative offset is a
-    history entry (the past), the first sample held before the start.
+    """The preview and history entries of the state at step ``k``: ``f_v[k + o],
+    omega_v[k + o]`` for each offset, interleaved; a positive offset is the future, the last
+    sample held past the end, a negative one the past, the first sample held before the
+    start (``MDPConfig.reference_offsets``).
 
     ``f_v``, ``omega_v`` have shape (T,) with an int ``k`` (returns (2 P,)), or (n, T) with
     ``k`` of shape (n,) (returns (n, 2 P)).

@@ -40,9 +40,6 @@ roll-rate hinge on the raw tilt rate (``--tilt-hinge``) and the reference 0.06-0
 in the state (``--history 5:60``, no preview), the seed and checkpoint the fixed rules
 chose on validation episodes (docs/algorithms/ppo.md)."""
 
-HISTORY_POLICY = DEFAULT_POLICY
-"""The same file under the name the docs gave it while it was a candidate."""
-
 JTILT_POLICY = POLICY_DIR / "ppo-lateral-jtilt-seed3.npz"
 """``ppo``'s lateral policy of version 9: the same without the history; kept for comparison
 (``PPOConfig(policy=...)``)."""

@@ -37,7 +37,7 @@ from .mdp import (
     episode_reference,
     make_guard,
     observation,
-    preview_values,
+    reference_values,
 )
 
 FloatArray = NDArray[np.float64]
@@ -145,7 +145,7 @@ def teacher_episode(
     for k in range(n):
         prev = None
         if mdp.reference_offsets:
-            prev = preview_values(f_v, w_v, k, mdp.reference_offsets)
+            prev = reference_values(f_v, w_v, k, mdp.reference_offsets)
         obs[k] = observation(y, v, a, phi, w, f_v[k], w_v[k], mdp, prev)
         future = np.stack((f_pad[k + 1 : k + 1 + p], w_pad[k + 1 : k + 1 + p]), axis=1)
         cmd = teacher.step(

@@ -39,7 +39,7 @@ from .mdp import (
     episode_steps,
     make_guard,
     observation,
-    preview_values,
+    reference_values,
     reward_terms,
     sense_reference,
     sense_step,
@@ -121,7 +121,7 @@ class BatchedLateralCueing(VecEnv):
         f_v, w_v = self._f_v[self._rows, k], self._w_v[self._rows, k]
         c = self.config
         preview = (
-            preview_values(self._f_v, self._w_v, k, c.reference_offsets)
+            reference_values(self._f_v, self._w_v, k, c.reference_offsets)
             if c.reference_offsets
             else None
         )

@@ -317,37 +317,41 @@ def test_square_error_terms_are_the_per_step_terms_of_the_boards_j() -> None:
 
 
 def test_preview_entries_are_the_future_reference_scaled() -> None:
-    from mcabench.algorithms.ppo.mdp import preview_values
+    from mcabench.algorithms.ppo.mdp import reference_values
 
     f_v, w_v = np.arange(10.0), -np.arange(10.0) / 100
     np.testing.assert_array_equal(
-        preview_values(f_v, w_v, 3, (1, 4, 9)), [4.0, -0.04, 7.0, -0.07, 9.0, -0.09]
+        reference_values(f_v, w_v, 3, (1, 4, 9)), [4.0, -0.04, 7.0, -0.07, 9.0, -0.09]
     )
-    batch = preview_values(np.stack((f_v, 2 * f_v)), np.stack((w_v, w_v)), np.array([0, 8]), (2,))
+    batch = reference_values(np.stack((f_v, 2 * f_v)), np.stack((w_v, w_v)), np.array([0, 8]), (2,))
     np.testing.assert_array_equal(batch, [[2.0, -0.02], [9.0 * 2, -0.09]])  # end held
     c = MDPConfig(preview_offsets=(1, 4, 9))
     assert c.obs_dim == 14 and c.preview_steps == 9
-    obs = observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c, preview_values(f_v, w_v, 3, (1, 4, 9)))
+    obs = observation(
+        0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c, reference_values(f_v, w_v, 3, (1, 4, 9))
+    )
     np.testing.assert_allclose(obs[8:], [2.0, -0.4, 3.5, -0.7, 4.5, -0.9])
     with pytest.raises(ValueError, match="preview"):
         observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c)
 
 
 def test_history_entries_are_the_past_reference_scaled_after_the_preview() -> None:
-    from mcabench.algorithms.ppo.mdp import preview_values
+    from mcabench.algorithms.ppo.mdp import reference_values
 
     f_v, w_v = np.arange(10.0), -np.arange(10.0) / 100
     # negative offsets are the past; before the first step the first sample is held
     np.testing.assert_array_equal(
-        preview_values(f_v, w_v, 3, (-1, -3, -5)), [2.0, -0.02, 0.0, 0.0, 0.0, 0.0]
+        reference_values(f_v, w_v, 3, (-1, -3, -5)), [2.0, -0.02, 0.0, 0.0, 0.0, 0.0]
     )
-    batch = preview_values(np.stack((f_v, 2 * f_v)), np.stack((w_v, w_v)), np.array([0, 8]), (-2,))
+    batch = reference_values(
+        np.stack((f_v, 2 * f_v)), np.stack((w_v, w_v)), np.array([0, 8]), (-2,)
+    )
     np.testing.assert_array_equal(batch, [[0.0, 0.0], [6.0 * 2, -0.06]])
     c = MDPConfig(preview_offsets=(4,), history_offsets=(1, 3))
     assert c.reference_offsets == (4, -1, -3)
     assert c.obs_dim == 14 and c.preview_steps == 4  # a history asks the board for nothing
     obs = observation(
-        0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c, preview_values(f_v, w_v, 5, c.reference_offsets)
+        0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, c, reference_values(f_v, w_v, 5, c.reference_offsets)
     )
     # preview f_v[9], then the history f_v[4], f_v[2], each scaled as f_v and omega_v
     np.testing.assert_allclose(obs[8:], [4.5, -0.9, 2.0, -0.4, 1.0, -0.2])

@@ -35,6 +35,7 @@ from .option_types import amplitude_range, positive_int, preview_offsets, reserv
 from .pretrain import CloningSettings
 from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
 from .training import (
+    PAPER_EPOCHS,
     PAPER_GAMMA,
     PAPER_MINIBATCH,
     PAPER_TIMESTEPS,
@@ -89,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--n-steps", type=int, default=None, help="steps per env per update (default 2^18/n-envs)"
     )
     p.add_argument("--batch-size", type=int, default=PAPER_MINIBATCH, help="SB3 minibatch")
+    p.add_argument(
+        "--n-epochs", type=positive_int, default=PAPER_EPOCHS,
+        help=f"passes over each rollout per update (default {PAPER_EPOCHS}, SB3's)",
+    )  # fmt: skip
     p.add_argument("--gamma", type=float, default=PAPER_GAMMA)
     p.add_argument(
         "--checkpoint-every", type=positive_int, default=4_000_000,
@@ -358,6 +363,7 @@ def training_run(args: argparse.Namespace, argv: list[str]) -> TrainingRun:
         n_envs=args.n_envs,
         n_steps=args.n_steps,
         batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
         gamma=args.gamma,
         checkpoint_every=args.checkpoint_every,
         resume=args.resume,

@@ -53,7 +53,16 @@ from .policy import (
     NumpyPolicy,
 )
 
+TanhActor: type[_kernels.TanhActor] | None
+try:  # the optional C build of the one-pass actor (setuptools builds it where it can)
+    from . import _kernels
+
+    TanhActor = _kernels.TanhActor
+except ImportError:  # pragma: no cover - exercised where no compiler was at hand
+    TanhActor = None
+
 ZeroMode = Literal["rest", "odd", "offset", "raw"]
+ActorKernel = Literal["auto", "c", "numpy"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,11 @@ class PPOConfig:
     longitudinal_policy : str or None
         Policy file of the longitudinal pair (trained with ``--axis-pair longitudinal``);
         ``None``: the algorithm cues the lateral pair only.
+    actor_kernel : {"auto", "c", "numpy"}
+        What evaluates a one-pass (tanh) actor: the C extension ``_kernels`` (``"c"``;
+        an error where it was not built), NumPy, or the C one where it was built
+        (``"auto"``). Both give the same actions to ~1e-14; C takes a quarter of the time.
+        Other actors always run on NumPy.
     """
 
     policy: str = DEFAULT_POLICY.name
@@ -85,6 +99,7 @@ class PPOConfig:
     guard: bool = False
     guard_margin: float = 0.01
     longitudinal_policy: str | None = None
+    actor_kernel: ActorKernel = "auto"
 
     def __post_init__(self) -> None:
         if self.zero_mode not in ("rest", "odd", "offset", "raw"):
@@ -95,6 +110,15 @@ class PPOConfig:
             raise ValueError(f"PPOConfig.rest_tolerance must be >= 0, got {self.rest_tolerance!r}")
         if not (math.isfinite(self.guard_margin) and self.guard_margin >= 0):
             raise ValueError(f"PPOConfig.guard_margin must be >= 0, got {self.guard_margin!r}")
+        if self.actor_kernel not in ("auto", "c", "numpy"):
+            raise ValueError(
+                f"PPOConfig.actor_kernel must be auto, c or numpy, not {self.actor_kernel!r}"
+            )
+        if self.actor_kernel == "c" and TanhActor is None:
+            raise ValueError(
+                "PPOConfig.actor_kernel='c' needs the C extension _kernels, which was not "
+                "built in this install (reinstall with a C compiler, or use 'auto')"
+            )
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> PPOConfig:
@@ -176,6 +200,10 @@ class PPOCueing(CueingAlgorithm):
         # The observation scaling folded into the first layer: one product less per step.
         self._w0 = np.ascontiguousarray(w0 * self._inv_scale[:, None])
         self._hidden = np.empty((2, len(self._b0)))
+        self._kernel = None
+        if self.policy.activation == "tanh" and self.config.actor_kernel != "numpy":
+            if TanhActor is not None:
+                self._kernel = TanhActor(self._w0, self._w1, self._w2)
         self._offset = (0.0, 0.0)
         if self.config.zero_mode == "offset":
             off = np.clip(self.policy.mean(np.zeros(mdp.obs_dim)), -1.0, 1.0)
@@ -195,6 +223,9 @@ class PPOCueing(CueingAlgorithm):
         # inp.preview is step k + 1 + i, so offset o is row o - 1.
         self.preview_steps = mdp.preview_steps
         self._preview_rows = np.asarray(mdp.preview_offsets, dtype=np.int64) - 1
+        # the same rows as flat indices of inp.preview (f_v, omega_v of each), for the kernel
+        self._preview_flat = np.stack((2 * self._preview_rows, 2 * self._preview_rows + 1),
+                                      axis=1).ravel()  # fmt: skip
         # A policy that observes the past reference keeps it: a ring of the last
         # n = max(offset) + 1 references (flat: f_v, omega_v per slot), filled with the run's
         # first one at its first step. Slot k % n holds step k; step k - o is then slot
@@ -209,6 +240,8 @@ class PPOCueing(CueingAlgorithm):
             self._n_ring, 2 * len(offsets)
         )
         self._k = 0
+        # a state with both a preview and a history: the kernel takes its tail in one array
+        self._tail_all = np.arange(2 * (len(mdp.preview_offsets) + len(offsets)), dtype=np.int64)
 
     def describe(self) -> dict[str, Any]:
         """Configuration and the (current pair's) policy's training record, as recorded in
@@ -226,6 +259,7 @@ class PPOCueing(CueingAlgorithm):
             "omega_penalty": mdp.omega_penalty,
             "error_penalty": mdp.error_penalty,
             "tilt_hinge": mdp.tilt_hinge,
+            "actor_kernel_used": "c" if self._kernel is not None else "numpy",
         }
 
     def reset(self, *, setup: CueingSetup) -> None:
@@ -270,9 +304,11 @@ class PPOCueing(CueingAlgorithm):
     def step(self, inp: CueingInput) -> PlatformCommand:
         """Observation -> actor -> ``a += da``, ``omega += domega``.
 
-        The same arithmetic as :meth:`action`, arranged for a ~10 us step: the first layer is
-        linear in the observation, so ``W0 (-s) = -(W0 s)`` and the odd part's second pass
-        costs no extra product there; clipping is done on Python floats.
+        The same arithmetic as :meth:`action`, arranged for a short step: a one-pass actor
+        runs in the C kernel where it was built (one call: ~4 us against ~15 us in NumPy).
+        On NumPy the first layer is linear in the observation, so ``W0 (-s) = -(W0 s)`` and
+        the odd part's second pass costs no extra product there; clipping is done on Python
+        floats.
         """
         p = inp.platform
         if self._rest:
@@ -287,42 +323,60 @@ class PPOCueing(CueingAlgorithm):
                 and abs(inp.omega_v) <= tol
             ):
                 return PlatformCommand(a=p.a, omega=p.omega)  # hold still: nothing to cue
-        x = np.array(
-            (p.y, p.v, p.a, p.a + self._g * math.sin(p.phi), p.phi, p.omega, inp.f_v, inp.omega_v)
-        )
-        if self.preview_steps:
-            x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
-        if self._n_ring:
-            x = np.concatenate((x, self._past(inp.f_v, inp.omega_v)))
-        # ndarray.dot, not @: the same BLAS product to the last bit, without the matmul
-        # ufunc's dispatch (about 1.5 us a product here, three products a step)
-        z = x.dot(self._w0)
-        if self._tanh:  # bias-free tanh: odd in one pass, no zero handling needed
-            np.tanh(z, out=z)
-            z = z.dot(self._w1)
-            np.tanh(z, out=z)
-            out_a, out_w = z.dot(self._w2).tolist()
-            da = min(1.0, max(-1.0, out_a))
-            dw = min(1.0, max(-1.0, out_w))
+        head = (p.y, p.v, p.a, p.a + self._g * math.sin(p.phi), p.phi, p.omega, inp.f_v,
+                inp.omega_v)  # fmt: skip
+        if self._kernel is not None:
+            da, dw = self._kernel_action(head, inp)
         else:
-            da, dw = self._relu_action(z)
+            x = np.array(head)
+            if self.preview_steps:
+                x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
+            if self._n_ring:
+                x = np.concatenate((x, self._ring[self._ring_take[self._record(inp)]]))
+            # ndarray.dot, not @: the same BLAS product to the last bit, without the matmul
+            # ufunc's dispatch (about 1.5 us a product here, three products a step)
+            z = x.dot(self._w0)
+            if self._tanh:  # bias-free tanh: odd in one pass, no zero handling needed
+                np.tanh(z, out=z)
+                z = z.dot(self._w1)
+                np.tanh(z, out=z)
+                out_a, out_w = z.dot(self._w2).tolist()
+                da = min(1.0, max(-1.0, out_a))
+                dw = min(1.0, max(-1.0, out_w))
+            else:
+                da, dw = self._relu_action(z)
         step_a = self._da * da
         if self._guard is not None:
             step_a = self._guard.filter(p.y, p.v, p.a, step_a)
         return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
 
-    def _past(self, f_v: float, omega_v: float) -> np.ndarray:
-        """Record this step's reference in the ring and return the history entries
-        ``f_v[k - o], omega_v[k - o]``, interleaved."""
+    def _record(self, inp: CueingInput) -> int:
+        """Record this step's reference in the ring; returns the row of ``_ring_take`` that
+        gathers the history entries ``f_v[k - o], omega_v[k - o]`` (interleaved)."""
         ring, k = self._ring, self._k
         slot = k % self._n_ring
         if k == 0:
-            ring[0::2], ring[1::2] = f_v, omega_v
+            ring[0::2], ring[1::2] = inp.f_v, inp.omega_v
         else:
-            ring[2 * slot], ring[2 * slot + 1] = f_v, omega_v
+            ring[2 * slot], ring[2 * slot + 1] = inp.f_v, inp.omega_v
         self._k = k + 1
-        # a gather, not np.take(..., out=): that one buffers its output and is 6x slower
-        return ring[self._ring_take[slot]]
+        return slot
+
+    def _kernel_action(self, head: tuple[float, ...], inp: CueingInput) -> tuple[float, float]:
+        """The one-pass actor's clipped action, evaluated by the C kernel: the tail of the
+        observation (preview, then history) is gathered there from ``src`` by index."""
+        src: np.ndarray | None = None
+        idx: np.ndarray | None = None
+        if self._n_ring:
+            src, idx = self._ring, self._ring_take[self._record(inp)]
+            if self.preview_steps:  # two sources: one array for the kernel
+                src = np.concatenate((inp.preview[self._preview_rows].ravel(), self._ring[idx]))
+                idx = self._tail_all
+        elif self.preview_steps:
+            src, idx = inp.preview, self._preview_flat
+        assert self._kernel is not None
+        out_a, out_w = self._kernel.mean(head, src, idx)
+        return min(1.0, max(-1.0, out_a)), min(1.0, max(-1.0, out_w))
 
     def _relu_action(self, z: np.ndarray) -> tuple[float, float]:
         """The ReLU actors' normalised action from the first layer's product ``z``."""

@@ -44,6 +44,9 @@ PAPER_MINIBATCH = 2**11
 
 PAPER_GAMMA = 0.999
 
+PAPER_EPOCHS = 10
+"""Passes over each rollout per update: SB3's default ``n_epochs``, which the paper keeps."""
+
 PAPER_TIMESTEPS = 57_000_000
 
 TRAINING_LIMITS = Limits(timeout_s=48 * 3600.0, memory_mb=4096.0)
@@ -102,6 +105,9 @@ class TrainingRun:
         Steps per environment per update; None: ``2^18 / n_envs``, the paper's batch.
     batch_size : int
         SB3's minibatch, samples.
+    n_epochs : int
+        Passes over each rollout per update (SB3's ``n_epochs``); the update's cost is
+        proportional to it.
     gamma : float
         Discount factor.
     checkpoint_every : int
@@ -141,6 +147,7 @@ class TrainingRun:
     n_envs: int = 256
     n_steps: int | None = None
     batch_size: int = PAPER_MINIBATCH
+    n_epochs: int = PAPER_EPOCHS
     gamma: float = PAPER_GAMMA
     checkpoint_every: int = 4_000_000
     resume: Path | None = None
@@ -168,6 +175,7 @@ def make_model(
     batch_size: int,
     gamma: float,
     seed: int,
+    n_epochs: int = PAPER_EPOCHS,
     log_std_init: float = 0.0,
     actor: Actor = "mlp",
     update: str = "lean",
@@ -212,6 +220,7 @@ def make_model(
         learning_rate=learning_rate,
         n_steps=n_steps,
         batch_size=batch_size,
+        n_epochs=n_epochs,
         gamma=gamma,
         policy_kwargs={
             "net_arch": {"pi": [64, 64], "vf": [64, 64]},
@@ -305,6 +314,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
             _make_venv(run, run.seed),
             n_steps=run.rollout_steps,
             batch_size=run.batch_size,
+            n_epochs=run.n_epochs,
             gamma=run.gamma,
             seed=run.seed,
             log_std_init=run.log_std_init,
@@ -343,6 +353,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
         "n_envs": run.n_envs,
         "n_steps": model.n_steps,
         "batch_size": model.batch_size,
+        "n_epochs": model.n_epochs,
         "gamma": model.gamma,
         "torch_threads": run.threads,
         "torch": torch.__version__,

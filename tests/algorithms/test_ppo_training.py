@@ -34,6 +34,7 @@ def test_train_cli_usage_errors() -> None:
     assert train_main(["--preview", "0:100"]) == 2
     assert train_main(["--actor", "odd-tanh", "--odd-actor"]) == 2
     assert train_main(["--return-gap", "2,1"]) == 2
+    assert train_main(["--n-epochs", "0"]) == 2
 
 
 def test_preview_option_forms() -> None:
@@ -47,6 +48,22 @@ def test_preview_option_forms() -> None:
     assert args.actor == "odd" and args.mdp.omega_penalty == "hinge"
     assert args.mdp.guard_y_max == 0.8
     assert parse_args([]).actor == "mlp" and parse_args([]).mdp == MDPConfig()
+
+
+def test_n_epochs_reaches_the_model() -> None:
+    """``--n-epochs`` (passes over each rollout per update) is the model's; SB3's 10 by default."""
+    from mcabench.algorithms.ppo.cli import parse_args, training_run
+    from mcabench.algorithms.ppo.training import make_model
+    from mcabench.algorithms.ppo.vecenv import BatchedLateralCueing
+
+    assert training_run(parse_args([]), []).n_epochs == 10
+    run = training_run(parse_args(["--n-epochs", "4", "--batch-size", "8192"]), [])
+    assert (run.n_epochs, run.batch_size) == (4, 8192)
+    model = make_model(
+        BatchedLateralCueing(4, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=0,
+        n_epochs=run.n_epochs,
+    )  # fmt: skip
+    assert model.n_epochs == 4
 
 
 BAD_COMBINATIONS = {

@@ -1,0 +1,350 @@
+/* The step of `ppo` in C: the one-pass odd actor and the sway guard's test.
+ *
+ * PPOCueing.step spent most of its time in interpreter and NumPy per-call overhead: three
+ * products and two tanh on vectors of 32-64 values, each call costing 1-2 us of dispatch
+ * for well under a microsecond of arithmetic, and more when a board's channel has left the
+ * caches cold; then the guard's test, a few Python calls.  This extension does each in one
+ * call.
+ *
+ *     actor = TanhActor(w0, w1, w2)        # float64 C-contiguous, (n_in, h1) (h1, h2) (h2, 2)
+ *     mean_a, mean_w = actor.mean(head, src, idx)
+ *
+ * The observation is `head` (a tuple of floats) followed by src.flat[idx] (src a 1-D or
+ * 2-D float64 array of any strides, idx a 1-D int64 array; both None when there is no
+ * tail).  The weights are copied at construction.  The arithmetic is NumPy's up to the
+ * order of the sums and tanh's last bits (outputs agree to ~1e-14).
+ *
+ *     sway_can_stop(y, v, a, da, y_limit, da_max, dt) -> bool
+ *
+ * is SwayGuard's test (guard.py) of whether `da` leaves a state that can still stop inside,
+ * operation for operation, so that it decides exactly as the Python does (built with
+ * -ffp-contract=off: no fused multiply-adds).  tests/algorithms/test_ppo_kernels.py checks
+ * both against the Python and NumPy code.
+ *
+ * Built by setuptools as an optional extension: where no compiler is at hand, PPOCueing
+ * runs the same step in Python and NumPy (cueing.py), and its results record which ran.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t n_in, n_h1, n_h2;
+    double *w0; /* n_in x n_h1, row-major */
+    double *w1; /* n_h1 x n_h2 */
+    double *w2; /* n_h2 x 2 */
+    double *x, *h1, *h2; /* work vectors */
+} TanhActor;
+
+static void
+TanhActor_dealloc(TanhActor *self)
+{
+    PyMem_Free(self->w0);
+    PyMem_Free(self->w1);
+    PyMem_Free(self->w2);
+    PyMem_Free(self->x);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* A copy of a float64 C-contiguous 2-D buffer of shape (rows, cols); rows/cols -1: any. */
+static double *
+copy_matrix(PyObject *obj, const char *name, Py_ssize_t rows, Py_ssize_t cols,
+            Py_ssize_t *rows_out, Py_ssize_t *cols_out)
+{
+    Py_buffer view;
+    if (PyObject_GetBuffer(obj, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return NULL;
+    double *copy = NULL;
+    if (view.ndim != 2 || view.format == NULL || strcmp(view.format, "d") != 0) {
+        PyErr_Format(PyExc_ValueError, "%s must be a 2-D float64 array", name);
+    }
+    else if ((rows >= 0 && view.shape[0] != rows) || (cols >= 0 && view.shape[1] != cols)) {
+        PyErr_Format(PyExc_ValueError, "%s has shape (%zd, %zd), expected (%zd, %zd)", name,
+                     view.shape[0], view.shape[1], rows, cols);
+    }
+    else if (view.shape[0] == 0 || view.shape[1] == 0) {
+        PyErr_Format(PyExc_ValueError, "%s is empty", name);
+    }
+    else {
+        copy = PyMem_Malloc((size_t)view.len);
+        if (copy == NULL)
+            PyErr_NoMemory();
+        else {
+            memcpy(copy, view.buf, (size_t)view.len);
+            *rows_out = view.shape[0];
+            *cols_out = view.shape[1];
+        }
+    }
+    PyBuffer_Release(&view);
+    return copy;
+}
+
+static int
+TanhActor_init(TanhActor *self, PyObject *args, PyObject *kwds)
+{
+    static char *kwlist[] = {"w0", "w1", "w2", NULL};
+    PyObject *o0, *o1, *o2;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOO", kwlist, &o0, &o1, &o2))
+        return -1;
+    if (self->w0 != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "TanhActor is initialised once");
+        return -1;
+    }
+    Py_ssize_t r, c, h1, h2;
+    self->w0 = copy_matrix(o0, "w0", -1, -1, &self->n_in, &h1);
+    if (self->w0 == NULL)
+        return -1;
+    self->w1 = copy_matrix(o1, "w1", h1, -1, &r, &h2);
+    if (self->w1 == NULL)
+        return -1;
+    self->w2 = copy_matrix(o2, "w2", h2, 2, &r, &c);
+    if (self->w2 == NULL)
+        return -1;
+    self->n_h1 = h1;
+    self->n_h2 = h2;
+    self->x = PyMem_Malloc(sizeof(double) * (size_t)(self->n_in + h1 + h2));
+    if (self->x == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->h1 = self->x + self->n_in;
+    self->h2 = self->h1 + h1;
+    return 0;
+}
+
+/* tanh from one exp: libm's tanh takes ~30 ns here and exp ~11 ns, and the hidden layers
+ * need 128 a step.  The absolute error is below 4e-16 (exp's half ulp, halved, plus the
+ * rounding of the subtraction); exp overflows to inf for large |x|, which gives 1. */
+static inline double
+tanh_exp(double x)
+{
+    const double t = 1.0 - 2.0 / (exp(2.0 * fabs(x)) + 1.0);
+    return copysign(t, x);
+}
+
+/* y = tanh(x W) for x of n, W n x m row-major: the sums run over x in order. */
+static void
+tanh_layer(const double *x, const double *w, Py_ssize_t n, Py_ssize_t m, double *y)
+{
+    for (Py_ssize_t j = 0; j < m; j++)
+        y[j] = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double xi = x[i];
+        const double *row = w + i * m;
+        for (Py_ssize_t j = 0; j < m; j++)
+            y[j] += xi * row[j];
+    }
+    for (Py_ssize_t j = 0; j < m; j++)
+        y[j] = tanh_exp(y[j]);
+}
+
+/* Gather src.flat[idx] into out; -1 with an exception set on a bad argument. */
+static int
+gather_tail(PyObject *src, PyObject *idx, Py_ssize_t n_tail, double *out)
+{
+    if (n_tail == 0) {
+        if (src == Py_None && idx == Py_None)
+            return 0;
+    }
+    else if (src == Py_None || idx == Py_None) {
+        PyErr_Format(PyExc_ValueError, "the actor takes %zd inputs after the head: give src "
+                     "and idx", n_tail);
+        return -1;
+    }
+    Py_buffer s, k;
+    if (PyObject_GetBuffer(src, &s, PyBUF_STRIDES | PyBUF_FORMAT) < 0)
+        return -1;
+    if (PyObject_GetBuffer(idx, &k, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&s);
+        return -1;
+    }
+    int status = -1;
+    if (s.ndim < 1 || s.ndim > 2 || s.format == NULL || strcmp(s.format, "d") != 0)
+        PyErr_SetString(PyExc_ValueError, "src must be a 1-D or 2-D float64 array");
+    else if (k.ndim != 1 || k.format == NULL || k.itemsize != 8
+             || (strcmp(k.format, "l") != 0 && strcmp(k.format, "q") != 0))
+        PyErr_SetString(PyExc_ValueError, "idx must be a 1-D int64 array");
+    else if (k.shape[0] != n_tail)
+        PyErr_Format(PyExc_ValueError, "idx has %zd entries, the actor takes %zd after the head",
+                     k.shape[0], n_tail);
+    else {
+        const int64_t *flat = (const int64_t *)k.buf;
+        const Py_ssize_t cols = s.ndim == 2 ? s.shape[1] : 1;
+        const Py_ssize_t size = s.shape[0] * cols;
+        const Py_ssize_t col_stride = s.ndim == 2 ? s.strides[1] : 0;
+        const char *base = (const char *)s.buf;
+        status = 0;
+        for (Py_ssize_t i = 0; i < n_tail; i++) {
+            const int64_t f = flat[i];
+            if (f < 0 || f >= size) {
+                PyErr_Format(PyExc_IndexError, "idx[%zd] = %lld is outside src (%zd values)",
+                             i, (long long)f, size);
+                status = -1;
+                break;
+            }
+            const Py_ssize_t row = (Py_ssize_t)(f / cols), col = (Py_ssize_t)(f % cols);
+            out[i] = *(const double *)(base + row * s.strides[0] + col * col_stride);
+        }
+    }
+    PyBuffer_Release(&k);
+    PyBuffer_Release(&s);
+    return status;
+}
+
+static PyObject *
+TanhActor_mean(TanhActor *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "mean(head, src, idx) takes 3 arguments");
+        return NULL;
+    }
+    PyObject *head = args[0];
+    if (!PyTuple_Check(head)) {
+        PyErr_SetString(PyExc_TypeError, "head must be a tuple of floats");
+        return NULL;
+    }
+    const Py_ssize_t n_head = PyTuple_GET_SIZE(head);
+    if (n_head > self->n_in) {
+        PyErr_Format(PyExc_ValueError, "head has %zd values, the actor takes %zd inputs",
+                     n_head, self->n_in);
+        return NULL;
+    }
+    double *x = self->x;
+    for (Py_ssize_t i = 0; i < n_head; i++) {
+        x[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(head, i));
+        if (x[i] == -1.0 && PyErr_Occurred())
+            return NULL;
+    }
+    if (gather_tail(args[1], args[2], self->n_in - n_head, x + n_head) < 0)
+        return NULL;
+    tanh_layer(x, self->w0, self->n_in, self->n_h1, self->h1);
+    tanh_layer(self->h1, self->w1, self->n_h1, self->n_h2, self->h2);
+    double out0 = 0.0, out1 = 0.0;
+    for (Py_ssize_t i = 0; i < self->n_h2; i++) {
+        out0 += self->h2[i] * self->w2[2 * i];
+        out1 += self->h2[i] * self->w2[2 * i + 1];
+    }
+    return Py_BuildValue("(dd)", out0, out1);
+}
+
+/* SwayGuard.peak: the highest y reached from (y, v, a) braking at the full rate `d` from the
+ * next step on; the same expressions in the same order as guard.py. */
+static double
+sway_peak(double y, double v, double a, double d, double dt)
+{
+    const double b = a - 0.5 * d;
+    const double disc = b * b + 2.0 * d * v / dt;
+    if (disc < 0.0)
+        return y;
+    const double root = (b + sqrt(disc)) / d;
+    if (root <= 0.0)
+        return y;
+    double best = y;
+    const double n0 = floor(root);
+    for (int step = 0; step < 2; step++) {
+        const double n = n0 + step;
+        if (n < 1.0)
+            continue;
+        const double sum_v = n * v + dt * (a * n * (n - 1.0) / 2.0
+                                           - d * (n - 1.0) * n * (n + 1.0) / 6.0);
+        const double sum_a = n * a - d * n * (n + 1.0) / 2.0;
+        const double y_n = y + dt * sum_v + 0.5 * dt * dt * sum_a;
+        if (y_n > best)
+            best = y_n;
+    }
+    return best;
+}
+
+static PyObject *
+sway_can_stop(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError,
+                        "sway_can_stop(y, v, a, da, y_limit, da_max, dt) takes 7 arguments");
+        return NULL;
+    }
+    double x[7];
+    for (int i = 0; i < 7; i++) {
+        x[i] = PyFloat_AsDouble(args[i]);
+        if (x[i] == -1.0 && PyErr_Occurred())
+            return NULL;
+    }
+    const double y = x[0], v = x[1], a = x[2], da = x[3], limit = x[4], d = x[5], dt = x[6];
+    /* SwayGuard._after: mcabench.platform.advance with the command a + da */
+    const double a1 = a + da;
+    const double y1 = y + v * dt + 0.5 * a1 * dt * dt;
+    const double v1 = v + a1 * dt;
+    if ((v1 > 0.0 || a1 > 0.0 ? sway_peak(y1, v1, a1, d, dt) : y1) > limit)
+        Py_RETURN_FALSE;
+    if ((v1 < 0.0 || a1 < 0.0 ? sway_peak(-y1, -v1, -a1, d, dt) : -y1) > limit)
+        Py_RETURN_FALSE;
+    Py_RETURN_TRUE;
+}
+
+static PyObject *
+TanhActor_n_in(TanhActor *self, void *Py_UNUSED(closure))
+{
+    return PyLong_FromSsize_t(self->n_in);
+}
+
+static PyMethodDef TanhActor_methods[] = {
+    {"mean", (PyCFunction)(void (*)(void))TanhActor_mean, METH_FASTCALL,
+     "mean(head, src, idx) -> (float, float): the actor's output for the observation "
+     "head + src.flat[idx]"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef TanhActor_getset[] = {
+    {"n_in", (getter)TanhActor_n_in, NULL, "inputs of the observation", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject TanhActorType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "mcabench.algorithms.ppo._kernels.TanhActor",
+    .tp_doc = PyDoc_STR("TanhActor(w0, w1, w2): a bias-free tanh MLP with two hidden layers "
+                        "and two outputs, weights copied (float64, C-contiguous)."),
+    .tp_basicsize = sizeof(TanhActor),
+    .tp_itemsize = 0,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)TanhActor_init,
+    .tp_dealloc = (destructor)TanhActor_dealloc,
+    .tp_methods = TanhActor_methods,
+    .tp_getset = TanhActor_getset,
+};
+
+static PyMethodDef module_methods[] = {
+    {"sway_can_stop", (PyCFunction)(void (*)(void))sway_can_stop, METH_FASTCALL,
+     "sway_can_stop(y, v, a, da, y_limit, da_max, dt) -> bool: whether SwayGuard.filter "
+     "keeps da (the platform can still stop inside after it)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "mcabench.algorithms.ppo._kernels",
+    .m_doc = PyDoc_STR("The step of ppo in C: the one-pass actor and the sway guard's test."),
+    .m_size = -1,
+    .m_methods = module_methods,
+};
+
+PyMODINIT_FUNC
+PyInit__kernels(void)
+{
+    if (PyType_Ready(&TanhActorType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    Py_INCREF(&TanhActorType);
+    if (PyModule_AddObject(m, "TanhActor", (PyObject *)&TanhActorType) < 0) {
+        Py_DECREF(&TanhActorType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

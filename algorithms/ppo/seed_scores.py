@@ -10,6 +10,12 @@ the mean over seeds 0-4) with the metrics the PPO acceptance targets name.
 It reports; it chooses nothing. Which seed ships is decided by the rule of
 docs/algorithms/ppo.md on validation episodes of the training MDP (``--select``), never on
 these scores.
+
+``--validation N`` instead scores each policy on N validation episodes of the
+``lane-change-random`` distribution (the paper's: the default ``MDPConfig``, whatever the
+policy trained on; the validation seeds of ``--select``, 20,000 on), behind the board's
+guard as the ``ppo`` row runs: the mean board J and the share of steps whose tilt rate is
+over the threshold, the figures the shipping rules of docs/algorithms/ppo.md compare.
 """
 
 from __future__ import annotations
@@ -24,8 +30,12 @@ from typing import Any
 
 from mcabench.registry import scenario_generator
 from mcabench.runner import RunConfig, run
+from mcabench.types import Scenario
 
+from .config import MDPConfig
 from .cueing import PPOConfig, PPOCueing
+from .mdp import episode_reference
+from .selection import VALIDATION_SEED
 
 SCENARIOS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("iso3888-1-dlc", (0,)),
@@ -76,6 +86,34 @@ def score_policy(
     return rows
 
 
+def validation_scores(path: Path, episodes: int) -> dict[str, Any]:
+    """Mean board J and tilt-rate share of the policy file ``path`` over ``episodes``
+    validation episodes of the ``lane-change-random`` distribution, behind the board's
+    guard."""
+    from gymnasium.utils import seeding
+
+    costs, tilt = [], []
+    for i in range(episodes):
+        algorithm = PPOCueing(PPOConfig(policy=str(path), guard=True))
+        mdp = algorithm.policy.mdp
+        # validation environment i of a VecEnv on the paper's distribution: its first episode
+        rng = seeding.np_random(VALIDATION_SEED + i)[0]
+        paper = MDPConfig(dt=mdp.dt, axis_pair=mdp.axis_pair)
+        f_v, omega_v = episode_reference(rng, paper, "validation")
+        scenario = Scenario(f"validation-{VALIDATION_SEED + i}", mdp.dt, f_v, omega_v)
+        result = run(algorithm, scenario, preview="oracle")
+        if result.status != "ok" or not result.metrics:
+            raise RuntimeError(f"{path.name} on {scenario.name}: {result.status} {result.error}")
+        costs.append(result.metrics["tuning_cost"])
+        tilt.append(result.metrics["tilt_rate_over_limit_fraction"])
+    return {
+        "policy": str(path),
+        "episodes": episodes,
+        "mean_J": statistics.fmean(costs),
+        "tilt_share": statistics.fmean(tilt),
+    }
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Score the policies named on the command line; print the table, write ``--out``."""
     parser = argparse.ArgumentParser(
@@ -91,7 +129,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=names,
         help=f"comma-separated subset of {','.join(names)} (default: all)",
     )
+    parser.add_argument(
+        "--validation", type=int, default=None, metavar="N",
+        help="score on the first N validation episodes instead (mean J, tilt share)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if args.validation is not None:
+        if args.validation < 1:
+            parser.error("--validation needs at least 1 episode")
+        for path in args.policies:
+            print(validation_scores(path, args.validation))
+        return 0
     unknown = sorted(set(args.scenarios) - set(names))
     if unknown:
         parser.error(f"unknown scenarios {unknown}; choose from {names}")

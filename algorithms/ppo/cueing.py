@@ -42,6 +42,7 @@ from mcabench.config import config_from_dict
 from mcabench.offline import OfflineCommand
 from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
 
+from . import kernels
 from .guard import SwayGuard
 from .policy import (
     DEFAULT_POLICY,
@@ -52,14 +53,6 @@ from .policy import (
     WIDE_POLICY,
     NumpyPolicy,
 )
-
-TanhActor: type[_kernels.TanhActor] | None
-try:  # the optional C build of the one-pass actor (setuptools builds it where it can)
-    from . import _kernels
-
-    TanhActor = _kernels.TanhActor
-except ImportError:  # pragma: no cover - exercised where no compiler was at hand
-    TanhActor = None
 
 ZeroMode = Literal["rest", "odd", "offset", "raw"]
 ActorKernel = Literal["auto", "c", "numpy"]
@@ -114,7 +107,7 @@ class PPOConfig:
             raise ValueError(
                 f"PPOConfig.actor_kernel must be auto, c or numpy, not {self.actor_kernel!r}"
             )
-        if self.actor_kernel == "c" and TanhActor is None:
+        if self.actor_kernel == "c" and kernels.TanhActor is None:
             raise ValueError(
                 "PPOConfig.actor_kernel='c' needs the C extension _kernels, which was not "
                 "built in this install (reinstall with a C compiler, or use 'auto')"
@@ -202,8 +195,8 @@ class PPOCueing(CueingAlgorithm):
         self._hidden = np.empty((2, len(self._b0)))
         self._kernel = None
         if self.policy.activation == "tanh" and self.config.actor_kernel != "numpy":
-            if TanhActor is not None:
-                self._kernel = TanhActor(self._w0, self._w1, self._w2)
+            if kernels.TanhActor is not None:
+                self._kernel = kernels.TanhActor(self._w0, self._w1, self._w2)
         self._offset = (0.0, 0.0)
         if self.config.zero_mode == "offset":
             off = np.clip(self.policy.mean(np.zeros(mdp.obs_dim)), -1.0, 1.0)

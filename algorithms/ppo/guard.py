@@ -27,7 +27,6 @@ workspace are not considered.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,11 +34,7 @@ from numpy.typing import NDArray
 
 from mcabench.platform import advance
 
-sway_can_stop: Callable[[float, float, float, float, float, float, float], bool] | None
-try:  # the same test in C (_kernels.c): one call instead of four Python ones, every step
-    from ._kernels import sway_can_stop
-except ImportError:  # pragma: no cover - exercised where no compiler was at hand
-    sway_can_stop = None
+from . import kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -120,9 +115,9 @@ class SwayGuard:
         nearest value in ``[-da_max, da_max]`` that can, found by bisection (the peak rises
         with ``da``, so the safe values form an interval).
         """
-        if sway_can_stop is not None and sway_can_stop(
-            y, v, a, da, self.y_limit, self.da_max, self.dt
-        ):
+        # the same test in C where it was built (kernels.py): one call instead of four
+        can_stop = kernels.sway_can_stop
+        if can_stop is not None and can_stop(y, v, a, da, self.y_limit, self.da_max, self.dt):
             return da
         y1, v1, a1 = self._after(y, v, a, da)
         # Moving away from a side, the peak there is y1 itself: one comparison, no roots.

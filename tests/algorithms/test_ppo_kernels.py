@@ -5,16 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mcabench.algorithms.ppo import cueing
-from mcabench.algorithms.ppo import guard as guard_module
+from mcabench.algorithms.ppo import kernels
 from mcabench.algorithms.ppo.cueing import PPOConfig, PPOCueing, PPOPreviewCueing
 from mcabench.algorithms.ppo.guard import SwayGuard
 from mcabench.algorithms.ppo.policy import LONGITUDINAL_POLICY
 from mcabench.registry import scenario_generator
 from mcabench.runner import make_setup, simulate
 
-TanhActor = cueing.TanhActor
-sway_can_stop = guard_module.sway_can_stop
+TanhActor = kernels.TanhActor
+sway_can_stop = kernels.sway_can_stop
 needs_kernels = pytest.mark.skipif(TanhActor is None, reason="the C extension was not built")
 
 
@@ -160,10 +159,18 @@ def test_actor_kernel_setting() -> None:
 
 @needs_kernels
 def test_actor_kernel_c_without_the_extension(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(cueing, "TanhActor", None)
+    monkeypatch.setattr(kernels, "TanhActor", None)
     with pytest.raises(ValueError, match="was not built"):
         PPOConfig(actor_kernel="c")
     assert PPOCueing().describe()["actor_kernel_used"] == "numpy"  # auto falls back
+
+
+def random_states(rng: np.random.Generator, n: int, y_span: float) -> list[list[float]]:
+    """``n`` random ``(y, v, a, da)`` of a platform with the MDP's action scale 0.1."""
+    return np.column_stack((
+        rng.uniform(-y_span, y_span, n), rng.uniform(-1.5, 1.5, n),
+        rng.uniform(-5.0, 5.0, n), rng.uniform(-0.1, 0.1, n),
+    )).tolist()  # fmt: skip
 
 
 def python_can_stop(guard: SwayGuard, y: float, v: float, a: float, da: float) -> bool:
@@ -180,10 +187,7 @@ def test_sway_can_stop_decides_as_the_python_guard() -> None:
     beyond them), where a last-bit difference would flip the decision."""
     rng = np.random.default_rng(6)
     guard = SwayGuard(1.19, 0.1, 0.012)
-    states = np.column_stack((
-        rng.uniform(-1.3, 1.3, 20_000), rng.uniform(-1.5, 1.5, 20_000),
-        rng.uniform(-5.0, 5.0, 20_000), rng.uniform(-0.1, 0.1, 20_000),
-    )).tolist()  # fmt: skip
+    states = random_states(rng, 20_000, 1.3)
     edge = []
     for y, v, a, da in states[:2000]:
         safe = guard._largest_safe(y, v, a, da)
@@ -202,10 +206,7 @@ def test_guard_filter_is_the_same_with_and_without_the_kernel(
 ) -> None:
     rng = np.random.default_rng(7)
     guard = SwayGuard(1.0, 0.1, 0.012)
-    states = np.column_stack((
-        rng.uniform(-1.1, 1.1, 3000), rng.uniform(-1.5, 1.5, 3000),
-        rng.uniform(-5.0, 5.0, 3000), rng.uniform(-0.1, 0.1, 3000),
-    )).tolist()  # fmt: skip
+    states = random_states(rng, 3000, 1.1)
     with_c = [guard.filter(*s) for s in states]
-    monkeypatch.setattr(guard_module, "sway_can_stop", None)
+    monkeypatch.setattr(kernels, "sway_can_stop", None)
     assert [guard.filter(*s) for s in states] == with_c

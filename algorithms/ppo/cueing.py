@@ -82,7 +82,7 @@ class PPOConfig:
     actor_kernel : {"auto", "c", "numpy"}
         What evaluates a one-pass (tanh) actor: the C extension ``_kernels`` (``"c"``;
         an error where it was not built), NumPy, or the C one where it was built
-        (``"auto"``). Both give the same actions to ~1e-14; C takes a quarter of the time.
+        (``"auto"``). Both give the same actions to ~1e-14; C about halves the step.
         Other actors always run on NumPy.
     """
 
@@ -298,7 +298,7 @@ class PPOCueing(CueingAlgorithm):
         """Observation -> actor -> ``a += da``, ``omega += domega``.
 
         The same arithmetic as :meth:`action`, arranged for a short step: a one-pass actor
-        runs in the C kernel where it was built (one call: ~4 us against ~15 us in NumPy).
+        runs in the C kernel where it was built (a step of 7.5 us against 12.6 us in NumPy).
         On NumPy the first layer is linear in the observation, so ``W0 (-s) = -(W0 s)`` and
         the odd part's second pass costs no extra product there; clipping is done on Python
         floats.

@@ -465,6 +465,23 @@ def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
         main([str(path), "--scenarios", "no-such"])
 
 
+def test_validation_scores_are_the_shipping_rules_figures() -> None:
+    """``seed_scores --validation``: episodes of the paper's lane-change distribution on the
+    validation seeds, run behind the board's guard. Golden values of the first three episodes
+    (the 64 of the rules give version 10's 0.01788 and version 9's 0.02228, docs/algorithms/
+    ppo.md), and the episodes are the paper's whatever the policy trained on."""
+    from mcabench.algorithms.ppo.policy import JTILT_POLICY
+    from mcabench.algorithms.ppo.seed_scores import main, validation_scores
+
+    v10, v9 = validation_scores(DEFAULT_POLICY, 3), validation_scores(JTILT_POLICY, 3)
+    np.testing.assert_allclose(v10["mean_J"], 0.0179194, rtol=1e-5)
+    assert v10["tilt_share"] == 0.0
+    np.testing.assert_allclose((v9["mean_J"], v9["tilt_share"]), (0.0222560, 0.0118776), rtol=1e-5)
+    assert NumpyPolicy.load(DEFAULT_POLICY).mdp.amplitude_range != MDPConfig().amplitude_range
+    with pytest.raises(SystemExit):
+        main([str(DEFAULT_POLICY), "--validation", "0"])
+
+
 def test_ppo_cues_the_longitudinal_pair_with_its_shipped_policy() -> None:
     """``ppo``'s longitudinal policy: trained with row_options.LONGITUDINAL_OPTIONS, the checkpoint
     and seed its record names are the ones the fixed rules pick, and it runs an emergency

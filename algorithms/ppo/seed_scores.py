@@ -92,13 +92,13 @@ def validation_scores(path: Path, episodes: int) -> dict[str, Any]:
     guard."""
     from gymnasium.utils import seeding
 
+    algorithm = PPOCueing(PPOConfig(policy=str(path), guard=True))  # reset by every run
+    mdp = algorithm.policy.mdp
+    paper = MDPConfig(dt=mdp.dt, axis_pair=mdp.axis_pair)
     costs, tilt = [], []
     for i in range(episodes):
-        algorithm = PPOCueing(PPOConfig(policy=str(path), guard=True))
-        mdp = algorithm.policy.mdp
         # validation environment i of a VecEnv on the paper's distribution: its first episode
         rng = seeding.np_random(VALIDATION_SEED + i)[0]
-        paper = MDPConfig(dt=mdp.dt, axis_pair=mdp.axis_pair)
         f_v, omega_v = episode_reference(rng, paper, "validation")
         scenario = Scenario(f"validation-{VALIDATION_SEED + i}", mdp.dt, f_v, omega_v)
         result = run(algorithm, scenario, preview="oracle")

@@ -193,10 +193,6 @@ class PPOCueing(CueingAlgorithm):
         # The observation scaling folded into the first layer: one product less per step.
         self._w0 = np.ascontiguousarray(w0 * self._inv_scale[:, None])
         self._hidden = np.empty((2, len(self._b0)))
-        self._kernel = None
-        if self.policy.activation == "tanh" and self.config.actor_kernel != "numpy":
-            if kernels.TanhActor is not None:
-                self._kernel = kernels.TanhActor(self._w0, self._w1, self._w2)
         self._offset = (0.0, 0.0)
         if self.config.zero_mode == "offset":
             off = np.clip(self.policy.mean(np.zeros(mdp.obs_dim)), -1.0, 1.0)
@@ -205,6 +201,9 @@ class PPOCueing(CueingAlgorithm):
         # as the policy as trained, which is exactly zero at the zero state.
         self._odd_actor = self.policy.odd_actor
         self._tanh = self.policy.activation == "tanh"  # the one-pass odd actor
+        self._kernel = None  # its C build, where there is one and the config allows it
+        if self._tanh and self.config.actor_kernel != "numpy" and kernels.TanhActor is not None:
+            self._kernel = kernels.TanhActor(self._w0, self._w1, self._w2)
         self._odd = self.config.zero_mode == "odd" and not self._tanh
         self._two_pass = self._odd or self._odd_actor
         self._rest = self.config.zero_mode == "rest" and not self._tanh

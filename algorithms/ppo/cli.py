@@ -216,6 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="observe the reference this many steps back too (no preview: every algorithm "
         "has seen it), the same forms as --preview (5:60 = every 5 steps back to 60)",
     )
+    p.add_argument(
+        "--error-state",
+        action="store_true",
+        help="observe the vestibular error state too: the sensed error the past carries "
+        "into this step and 1 s later (the sensed reward's slow states)",
+    )
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument(
         "--update",
@@ -292,6 +298,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["preview_offsets"] = args.preview
     if args.history is not None:
         changes["history_offsets"] = args.history
+    if args.error_state:
+        changes["error_state"] = True
     if args.axis_pair is not None:
         changes["axis_pair"] = args.axis_pair
     return MDPConfig(**changes)

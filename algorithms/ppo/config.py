@@ -20,7 +20,7 @@ from mcabench.config import config_from_dict
 from mcabench.constants import DEFAULT_DT, GRAVITY, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 from mcabench.metrics import W_F, W_OMEGA
 from mcabench.scenarios.lane_change import AMPLITUDE_RANGE, SECTION_DURATION, TEMPLATE_DURATION
-from mcabench.vestibular import DEFAULT_PRESET
+from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
 
 OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omega_v")
 """The eight entries of the state S_t, in the paper's order."""
@@ -88,7 +88,7 @@ class MDPConfig:
         Compute r_f, r_omega and r_F on vestibular-sensed signals (simulator and vehicle
         through the same model) instead of the raw ones: the paper's stated future work.
     vestibular : str
-        Vestibular preset for ``sensed_reward``.
+        Vestibular preset for ``sensed_reward`` and ``error_state``.
     omega_penalty : {"cliff", "hinge"}
         ``"cliff"`` (the paper): ``w_omega |e|`` once ``|e| > omega_tolerance``, so the
         penalty jumps from 0 to 0.99 at the threshold; ``"hinge"``: ``w_omega (|e| -
@@ -163,6 +163,7 @@ class MDPConfig:
     guard_y_max: float | None = None
     preview_offsets: tuple[int, ...] = ()
     history_offsets: tuple[int, ...] = ()
+    error_state: bool = False
     axis_pair: str = "lateral"
 
     def __post_init__(self) -> None:
@@ -198,8 +199,9 @@ class MDPConfig:
             raise ValueError(
                 f"MDPConfig.error_penalty must be abs or square, got {self.error_penalty!r}"
             )
-        if not isinstance(self.tilt_hinge, bool):
-            raise ValueError(f"MDPConfig.tilt_hinge must be a bool, got {self.tilt_hinge!r}")
+        for flag in ("tilt_hinge", "error_state"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ValueError(f"MDPConfig.{flag} must be a bool, got {getattr(self, flag)!r}")
         if self.tilt_hinge and self.error_penalty != "square":
             raise ValueError(
                 "MDPConfig.tilt_hinge adds the roll-rate hinge to the square error terms "
@@ -231,7 +233,7 @@ class MDPConfig:
             if f.name in (
                 "sensed_reward", "vestibular", "amplitude_range", "return_gap",
                 "omega_penalty", "error_penalty", "guard_y_max", "preview_offsets", "axis_pair",
-                "tilt_hinge", "history_offsets",
+                "tilt_hinge", "history_offsets", "error_state",
             ):  # fmt: skip
                 continue
             values = value if isinstance(value, tuple) else (value,)
@@ -245,8 +247,17 @@ class MDPConfig:
 
     @property
     def obs_dim(self) -> int:
-        """Entries of the state: the paper's eight, then two per preview and history offset."""
-        return len(OBS_NAMES) + 2 * len(self.reference_offsets)
+        """Entries of the state: the paper's eight, the error state's (``error_state``),
+        then two per preview and history offset."""
+        return len(OBS_NAMES) + self.n_error_state + 2 * len(self.reference_offsets)
+
+    @property
+    def n_error_state(self) -> int:
+        """Entries of the vestibular error state in the state: the model's state count
+        with ``error_state`` (4 for ``telban2005``), else 0."""
+        if not self.error_state:
+            return 0
+        return int(VestibularModel(self.vestibular, self.dt).state_space().A.shape[0])
 
     @property
     def preview_steps(self) -> int:
@@ -261,10 +272,15 @@ class MDPConfig:
 
     @property
     def obs_divisor(self) -> NDArray[np.float64]:
-        """Divisors of the whole state, shape (obs_dim,): ``obs_scale``, then the scales of
+        """Divisors of the whole state, shape (obs_dim,): ``obs_scale``, the perception
+        thresholds for the error state's otolith and canal entries, then the scales of
         ``f_v`` and ``omega_v`` for each preview and history offset."""
+        error: tuple[float, ...] = ()
+        if self.error_state:
+            n_oto = VestibularModel(self.vestibular, self.dt).state_space().n_otolith
+            error = (SF_THRESHOLD,) * n_oto + (ROLL_RATE_THRESHOLD,) * (self.n_error_state - n_oto)
         extra = self.obs_scale[6:8] * len(self.reference_offsets)
-        return np.asarray(self.obs_scale + extra, dtype=np.float64)
+        return np.asarray(self.obs_scale + error + extra, dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable record (saved with every policy)."""

@@ -44,6 +44,7 @@ from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCo
 
 from . import kernels
 from .guard import SwayGuard
+from .mdp import error_state_map, vestibular_model
 from .policy import (
     DEFAULT_POLICY,
     LONGITUDINAL_POLICY,
@@ -192,6 +193,19 @@ class PPOCueing(CueingAlgorithm):
         (w0, self._b0), (self._w1, self._b1), (self._w2, self._b2) = layers
         # The observation scaling folded into the first layer: one product less per step.
         self._w0 = np.ascontiguousarray(w0 * self._inv_scale[:, None])
+        # A policy that observes the vestibular error state (MDPConfig.error_state) steps it
+        # here on its own measured f_m, omega and the references: the state's entries are
+        # error_state_map @ x, a linear map folded into the first layer too, so the step
+        # passes the raw state x after the eight entries.
+        self._n_err = mdp.n_error_state
+        self._err_A = self._err_B = np.zeros((0, 0))
+        if self._n_err:
+            ss = vestibular_model(mdp)
+            self._err_A, self._err_B = ss.A, ss.B
+            rows = slice(8, 8 + self._n_err)
+            self._w0[rows] = error_state_map(mdp).T @ self._w0[rows]
+        self._x_err = np.zeros(self._n_err)
+        self._prev_ref: tuple[float, float] | None = None
         self._hidden = np.empty((2, len(self._b0)))
         self._offset = (0.0, 0.0)
         if self.config.zero_mode == "offset":
@@ -251,16 +265,19 @@ class PPOCueing(CueingAlgorithm):
             "omega_penalty": mdp.omega_penalty,
             "error_penalty": mdp.error_penalty,
             "tilt_hinge": mdp.tilt_hinge,
+            "error_state": mdp.error_state,
             "actor_kernel_used": "c" if self._kernel is not None else "numpy",
         }
 
     def reset(self, *, setup: CueingSetup) -> None:
         """Take the policy of ``setup.axis_pair``, check the run's step matches the policy's
         and set the guard to the run's workspace; the only state is the history of a policy
-        that observes one."""
+        that observes one and the error state of one that observes it."""
         self._load(setup.axis_pair)
         self._guard = None
         self._k = 0
+        self._x_err = np.zeros(self._n_err)
+        self._prev_ref = None
         if abs(setup.dt - self.policy.mdp.dt) > 1e-12:
             raise ValueError(
                 f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "
@@ -303,6 +320,9 @@ class PPOCueing(CueingAlgorithm):
         floats.
         """
         p = inp.platform
+        f_m = p.a + self._g * math.sin(p.phi)
+        if self._n_err:
+            x = self._error_state(f_m, p.omega, inp)
         if self._rest:
             tol = self._rest_tol
             if (
@@ -315,8 +335,9 @@ class PPOCueing(CueingAlgorithm):
                 and abs(inp.omega_v) <= tol
             ):
                 return PlatformCommand(a=p.a, omega=p.omega)  # hold still: nothing to cue
-        head = (p.y, p.v, p.a, p.a + self._g * math.sin(p.phi), p.phi, p.omega, inp.f_v,
-                inp.omega_v)  # fmt: skip
+        head = (p.y, p.v, p.a, f_m, p.phi, p.omega, inp.f_v, inp.omega_v)
+        if self._n_err:
+            head += tuple(x.tolist())
         if self._kernel is not None:
             da, dw = self._kernel_action(head, inp)
         else:
@@ -341,6 +362,18 @@ class PPOCueing(CueingAlgorithm):
         if self._guard is not None:
             step_a = self._guard.filter(p.y, p.v, p.a, step_a)
         return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
+
+    def _error_state(self, f_m: float, omega: float, inp: CueingInput) -> np.ndarray:
+        """Step the vestibular error state by the last step's errors (the measured
+        ``f_m``, ``omega`` against the previous step's reference) and keep this step's
+        reference for the next; at a run's first step the state is at rest."""
+        x = self._x_err
+        if self._prev_ref is not None:
+            f_prev, w_prev = self._prev_ref
+            x = self._err_A.dot(x) + self._err_B.dot((f_m - f_prev, omega - w_prev))
+            self._x_err = x
+        self._prev_ref = (inp.f_v, inp.omega_v)
+        return x
 
     def _record(self, inp: CueingInput) -> int:
         """Record this step's reference in the ring; returns the row of ``_ring_take`` that

@@ -31,6 +31,7 @@ from .mdp import (
     reward_terms,
     sense_reference,
     sense_step,
+    step_error_state,
     vestibular_model,
 )
 
@@ -52,7 +53,8 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
     Notes
     -----
     Observation: ``Box(-inf, inf, (obs_dim,), float32)``, the normalised
-    ``[y, v, a, f_m, phi, omega, f_v, omega_v]`` and the preview entries, if any. Action:
+    ``[y, v, a, f_m, phi, omega, f_v, omega_v]``, the error state's and the preview and
+    history entries, if any. Action:
     ``Box(-1, 1, (2,), float32)``, ``[delta a / da_max, delta omega / domega_max]``.
     ``info`` holds the reward terms.
     """
@@ -76,6 +78,8 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         self._sf_v = self._f_v
         self._sw_v = self._w_v
         self._x_vest = np.zeros(0 if self._ss is None else self._ss.A.shape[0])
+        self._err_ss = vestibular_model(self.config) if self.config.error_state else None
+        self._x_err = np.zeros(self.config.n_error_state)
 
     def _obs(self) -> ObsArray:
         y, v, a, phi, w = self._state
@@ -84,9 +88,9 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         preview = None
         if c.reference_offsets:
             preview = reference_values(self._f_v, self._w_v, k, c.reference_offsets)
-        return observation(y, v, a, phi, w, self._f_v[k], self._w_v[k], c, preview).astype(
-            np.float32
-        )
+        return observation(
+            y, v, a, phi, w, self._f_v[k], self._w_v[k], c, preview, self._x_err
+        ).astype(np.float32)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -95,6 +99,7 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
         super().reset(seed=seed)
         self._state = np.zeros(5)
         self._k = 0
+        self._x_err = np.zeros(self.config.n_error_state)
         self._f_v, self._w_v = episode_reference(self.np_random, self.config)
         if self._ss is not None:
             self._sf_v, self._sw_v = sense_reference(self._f_v, self._w_v, self.config)
@@ -124,6 +129,10 @@ class LateralCueingEnv(gym.Env[ObsArray, NDArray[np.float32]]):
             )
         else:
             terms = reward_terms(f_m, w, self._f_v[k], self._w_v[k], y, phi, c)
+        if self._err_ss is not None:
+            self._x_err = step_error_state(
+                self._x_err, f_m - self._f_v[k], w - self._w_v[k], self._err_ss
+            )
         self._k += 1
         terminated = bool(at_limit(y, phi, c))
         truncated = not terminated and self._k >= self.n_episode_steps

@@ -48,6 +48,7 @@ def observation(
     omega_v: T,
     config: MDPConfig,
     preview: FloatArray | None = None,
+    error: FloatArray | None = None,
 ) -> FloatArray:
     """The normalised state S_t.
 
@@ -62,14 +63,25 @@ def observation(
     preview : ndarray, shape (2 P,) or (n, 2 P), optional
         The preview and history entries, :func:`reference_values` at
         ``config.reference_offsets`` (needed when ``config`` has any).
+    error : ndarray, shape (nx,) or (n, nx), optional
+        The vestibular error state (:func:`step_error_state`), needed with
+        ``config.error_state``; it enters as :func:`error_state_map` ``@ error``.
 
     Returns
     -------
     ndarray, shape (obs_dim,) or (n, obs_dim)
-        ``[y, v, a, f_m, phi, omega, f_v, omega_v, preview...] / obs_divisor``, float64.
+        ``[y, v, a, f_m, phi, omega, f_v, omega_v, error..., preview...] / obs_divisor``,
+        float64.
     """
     f_m = a + config.g * np.sin(phi)
     raw = np.stack(np.broadcast_arrays(y, v, a, f_m, phi, omega, f_v, omega_v), axis=-1)
+    if config.error_state:
+        if error is None:
+            raise ValueError(
+                "this MDP observes the vestibular error state: pass error=the state of "
+                "step_error_state"
+            )
+        raw = np.concatenate((raw, np.asarray(error) @ error_state_map(config).T), axis=-1)
     if config.reference_offsets:
         if preview is None:
             raise ValueError(
@@ -314,6 +326,44 @@ def sense_reference(
 ) -> tuple[FloatArray, FloatArray]:
     """Sensed reference of a whole episode, from rest (same model as :func:`sense_step`)."""
     return VestibularModel(config.vestibular, config.dt).sense(f_v, omega_v)
+
+
+@functools.lru_cache(maxsize=16)
+def error_state_map(config: MDPConfig) -> FloatArray:
+    """The matrix that turns the vestibular error state into the state's entries.
+
+    The error state ``x`` is the vestibular model's state driven by the errors
+    ``f_m - f_v``, ``omega_m - omega_v`` of the steps so far (the sensed simulator's state
+    minus the sensed vehicle's: the model is linear). Its realisation's coordinates mean
+    nothing, so the state observes the *free response* instead: for each channel (otolith,
+    canal) with ``n`` states, the sensed error ``C A^h x`` that the past leaves at horizons
+    h = 0, 1 s, ..., (n - 1) s if the errors were zero from now on. The model is observable,
+    so this is a one-to-one map of the state, in m/s^2 and rad/s.
+
+    Returns
+    -------
+    ndarray, shape (nx, nx)
+        Row ``j`` gives entry ``j`` (SI units) as a combination of the model's states; the
+        otolith's rows first. Read-only.
+    """
+    ss = vestibular_model(config)
+    nx, n_oto = ss.A.shape[0], ss.n_otolith
+    h = round(1.0 / config.dt)
+    rows = np.zeros((nx, nx))
+    for out, states in ((0, range(n_oto)), (1, range(n_oto, nx))):
+        s = list(states)
+        c = ss.C[out, s]
+        a_h = np.linalg.matrix_power(ss.A[np.ix_(s, s)], h)
+        for j, state in enumerate(s):
+            rows[state, s] = c @ np.linalg.matrix_power(a_h, j)
+    rows.setflags(write=False)
+    return rows
+
+
+def step_error_state(x: FloatArray, e_f: T, e_omega: T, ss: DiscreteStateSpace) -> FloatArray:
+    """The vestibular error state after one step's errors ``e_f = f_m - f_v`` (m/s^2) and
+    ``e_omega = omega_m - omega_v`` (rad/s); ``x`` has shape (nx,) or (n, nx)."""
+    return sense_step(x, e_f, e_omega, ss)[2]
 
 
 def sense_step(

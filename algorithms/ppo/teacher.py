@@ -38,6 +38,8 @@ from .mdp import (
     make_guard,
     observation,
     reference_values,
+    step_error_state,
+    vestibular_model,
 )
 
 FloatArray = NDArray[np.float64]
@@ -138,6 +140,8 @@ def teacher_episode(
     )
     teacher.reset(setup=setup)
     guard = make_guard(mdp)
+    err_ss = vestibular_model(mdp) if mdp.error_state else None
+    x_err = np.zeros(mdp.n_error_state)
     obs = np.zeros((n, mdp.obs_dim))
     labels = np.zeros((n, 2))
     y = v = a = phi = w = 0.0
@@ -146,7 +150,7 @@ def teacher_episode(
         prev = None
         if mdp.reference_offsets:
             prev = reference_values(f_v, w_v, k, mdp.reference_offsets)
-        obs[k] = observation(y, v, a, phi, w, f_v[k], w_v[k], mdp, prev)
+        obs[k] = observation(y, v, a, phi, w, f_v[k], w_v[k], mdp, prev, x_err)
         future = np.stack((f_pad[k + 1 : k + 1 + p], w_pad[k + 1 : k + 1 + p]), axis=1)
         cmd = teacher.step(
             CueingInput(k, float(f_v[k]), float(w_v[k]), future, PlatformState(y, v, a, phi, w))
@@ -156,6 +160,9 @@ def teacher_episode(
         a_new, w_new = apply_guarded_action(y, v, a, w, np.clip(action, -1.0, 1.0), mdp, guard)
         a, w = float(a_new), float(w_new)
         y, v, phi = advance(y, v, phi, a, w, mdp.dt)
+        if err_ss is not None:
+            f_m = a + mdp.g * np.sin(phi)
+            x_err = step_error_state(x_err, f_m - f_v[k], w - w_v[k], err_ss)
         if at_limit(y, phi, mdp):
             steps, at_lim = k + 1, True
             break

@@ -43,6 +43,7 @@ from .mdp import (
     reward_terms,
     sense_reference,
     sense_step,
+    step_error_state,
     vestibular_model,
 )
 
@@ -97,6 +98,9 @@ class BatchedLateralCueing(VecEnv):
         if self._ss is not None:
             self._sf_v, self._sw_v = self._f_v.copy(), self._w_v.copy()
         self._x_vest = np.zeros((n, nx))
+        # the vestibular error state (MDPConfig.error_state), driven by f_m - f_v, w_m - w_v
+        self._err_ss = vestibular_model(self.config) if self.config.error_state else None
+        self._x_err = np.zeros((n, self.config.n_error_state))
         self._ep_return = np.zeros(n)
         self._ep_start = np.full(n, time.time())
         self._t0 = time.time()
@@ -112,6 +116,7 @@ class BatchedLateralCueing(VecEnv):
         if self._ss is not None:
             self._sf_v[i], self._sw_v[i] = sense_reference(self._f_v[i], self._w_v[i], self.config)
             self._x_vest[i] = 0.0
+        self._x_err[i] = 0.0
         self._ep_return[i] = 0.0
         self._ep_start[i] = time.time()
 
@@ -125,7 +130,7 @@ class BatchedLateralCueing(VecEnv):
             if c.reference_offsets
             else None
         )
-        return observation(y, v, a, phi, w, f_v, w_v, c, preview).astype(np.float32)
+        return observation(y, v, a, phi, w, f_v, w_v, c, preview, self._x_err).astype(np.float32)
 
     # -- VecEnv API ------------------------------------------------------------------------
 
@@ -160,6 +165,10 @@ class BatchedLateralCueing(VecEnv):
             )  # fmt: skip
         else:
             terms = reward_terms(f_m, w, self._f_v[rows, k], self._w_v[rows, k], y, phi, c)
+        if self._err_ss is not None:
+            self._x_err = step_error_state(
+                self._x_err, f_m - self._f_v[rows, k], w - self._w_v[rows, k], self._err_ss
+            )
         reward = terms.total
         self._k = k + 1
         self._ep_return += reward

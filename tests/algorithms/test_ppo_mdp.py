@@ -219,6 +219,47 @@ EVASIVE_GUARDED = MDPConfig(
 )
 
 
+@pytest.mark.parametrize("preset", ["telban2005", "reid-nahon"])
+def test_error_state_entries_are_the_sensed_error_the_past_carries(preset: str) -> None:
+    """The error state's entries are the sensed simulator-minus-vehicle error at this step
+    and 1 s later when the simulator matches the vehicle exactly from this step on
+    (reid-nahon's canal has three states: 2 s too); the vestibular model's own filter of
+    whole signals is the oracle."""
+    from mcabench.algorithms.ppo.mdp import step_error_state, vestibular_model
+    from mcabench.vestibular import VestibularModel
+
+    c = MDPConfig(error_state=True, vestibular=preset, history_offsets=(3,))
+    ss, model = vestibular_model(c), VestibularModel(preset, c.dt)
+    n_oto, nx, h = ss.n_otolith, ss.A.shape[0], round(1.0 / c.dt)
+    assert c.obs_dim == 8 + nx + 2 and c.n_error_state == nx
+    rng = np.random.default_rng(5)
+    n, k = 800, 300
+    f_v, w_v = rng.normal(size=n), 0.05 * rng.normal(size=n)
+    # a sustained error (white noise alone would leave little to carry)
+    f_m, w_m = f_v + 0.5 + 0.3 * rng.normal(size=n), w_v + 0.03 + 0.02 * rng.normal(size=n)
+    f_m[k:], w_m[k:] = f_v[k:], w_v[k:]
+    x = np.zeros(nx)
+    for j in range(k):
+        x = step_error_state(x, f_m[j] - f_v[j], w_m[j] - w_v[j], ss)
+    obs = observation(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, c, np.zeros(2), x)
+    entries = obs[8 : 8 + nx] * c.obs_divisor[8 : 8 + nx]
+    np.testing.assert_array_equal(obs[8 + nx :], [0.0, 0.0])  # the history after them
+    (sf_m, sw_m), (sf_v, sw_v) = model.sense(f_m, w_m), model.sense(f_v, w_v)
+    e_f, e_w = sf_m - sf_v, sw_m - sw_v
+    expected = [e_f[k + j * h] for j in range(n_oto)] + [e_w[k + j * h] for j in range(nx - n_oto)]
+    assert np.min(np.abs(expected)) > 3e-3  # a carry-over to see, not zeros
+    np.testing.assert_allclose(entries, expected, rtol=1e-8, atol=1e-12)
+    # divided by the perception thresholds: 1 is an error at the threshold
+    np.testing.assert_allclose(
+        c.obs_divisor[8 : 8 + nx], [0.17] * n_oto + [math.radians(3.0)] * (nx - n_oto)
+    )
+    assert MDPConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(ValueError, match="error state"):
+        observation(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, MDPConfig(error_state=True))
+    with pytest.raises(ValueError, match="error_state must be a bool"):
+        MDPConfig(error_state=1)  # type: ignore[arg-type]
+
+
 @pytest.mark.parametrize(
     "config",
     [
@@ -230,6 +271,15 @@ EVASIVE_GUARDED = MDPConfig(
         MDPConfig(n_sections=1, error_penalty="square", sensed_reward=True, tilt_hinge=True),
         MDPConfig(n_sections=1, history_offsets=(1, 5, 60, 700)),
         MDPConfig(n_sections=1, preview_offsets=(10, 120), history_offsets=(5, 60)),
+        MDPConfig(n_sections=1, error_state=True),
+        MDPConfig(
+            n_sections=1,
+            error_penalty="square",
+            sensed_reward=True,
+            tilt_hinge=True,
+            history_offsets=(5, 60),
+            error_state=True,
+        ),
     ],
     ids=[
         "hinge",
@@ -240,6 +290,8 @@ EVASIVE_GUARDED = MDPConfig(
         "square-sensed-tilt",
         "history",
         "preview-history",
+        "error-state",
+        "square-sensed-history-error-state",
     ],
 )
 def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:

@@ -25,7 +25,7 @@ gym = pytest.importorskip("gymnasium")
 pytest.importorskip("stable_baselines3")
 
 from mcabench.algorithms.ppo import PPOConfig, PPOCueing  # noqa: E402
-from mcabench.algorithms.ppo.cueing import ZeroMode  # noqa: E402
+from mcabench.algorithms.ppo.cueing import ActorKernel, ZeroMode  # noqa: E402
 from mcabench.algorithms.ppo.env import LateralCueingEnv  # noqa: E402
 from mcabench.algorithms.ppo.vecenv import BatchedLateralCueing  # noqa: E402
 
@@ -133,19 +133,29 @@ def _tanh_policy(mdp: MDPConfig, seed: int = 0) -> NumpyPolicy:
     return NumpyPolicy(weights, mdp, {"actor": "odd-tanh"})
 
 
-@pytest.mark.parametrize("history", [(), (1, 5, 60, 400)], ids=["preview", "preview-history"])
+@pytest.mark.parametrize(
+    ("history", "error_state", "kernel"),
+    [
+        ((), False, "auto"),
+        ((1, 5, 60, 400), False, "auto"),
+        ((1, 5, 60, 400), True, "auto"),
+        ((1, 5, 60, 400), True, "numpy"),
+    ],
+    ids=["preview", "preview-history", "preview-history-error", "preview-history-error-numpy"],
+)
 def test_board_algorithm_with_guard_and_preview_is_the_env_system(
-    tmp_path: Path, history: tuple[int, ...]
+    tmp_path: Path, history: tuple[int, ...], error_state: bool, kernel: ActorKernel
 ) -> None:
-    """A policy that learnt with the guard and a preview (and a history) runs behind that
-    guard on the board, with the preview rows it observed in training and the past reference
-    it keeps itself: the board and the env are one system."""
+    """A policy that learnt with the guard and a preview (and a history, and the error
+    state) runs behind that guard on the board, with the preview rows it observed in
+    training and the past reference and error state it keeps itself: the board and the env
+    are one system."""
     mdp = MDPConfig(
         guard_y_max=0.5, preview_offsets=(1, 20, 90), omega_penalty="hinge",
-        history_offsets=history,
+        history_offsets=history, error_state=error_state,
     )  # fmt: skip
     path = _tanh_policy(mdp).save(tmp_path / "p.npz")
-    alg = PPOCueing(PPOConfig(policy=str(path)))
+    alg = PPOCueing(PPOConfig(policy=str(path), actor_kernel=kernel))
     assert alg.preview_steps == 90
     env = LateralCueingEnv(mdp)
     obs, _ = env.reset(seed=4)

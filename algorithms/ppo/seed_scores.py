@@ -5,7 +5,8 @@ policy (as the ``ppo`` algorithm runs it: :class:`~.cueing.PPOCueing`, the guard
 with, oracle preview rows if it observes a preview) in the in-process loop
 (:func:`mcabench.runner.run`) on the unseen DLC, the harsher validation manoeuvres and the
 five lane changes of the board, and writes one row per policy and scenario (lane changes:
-the mean over seeds 0-4) with the metrics the PPO acceptance targets name.
+the mean over seeds 0-4) with the metrics the PPO acceptance targets name. ``--guard`` runs
+them behind the board's sway guard, as the ``ppo`` row does.
 
 It reports; it chooses nothing. Which seed ships is decided by the rule of
 docs/algorithms/ppo.md on validation episodes of the training MDP (``--select``), never on
@@ -59,10 +60,13 @@ METRICS: tuple[str, ...] = (
 
 
 def score_policy(
-    path: Path, config: RunConfig | None = None, scenarios: Sequence[str] | None = None
+    path: Path,
+    config: RunConfig | None = None,
+    scenarios: Sequence[str] | None = None,
+    guard: bool = False,
 ) -> list[dict[str, Any]]:
     """One row per scenario of :data:`SCENARIOS` (or of those named) for the policy file
-    ``path``."""
+    ``path``; ``guard``: behind the board's sway guard, as the ``ppo`` row runs."""
     rows = []
     for name, seeds in SCENARIOS:
         if scenarios is not None and name not in scenarios:
@@ -70,7 +74,7 @@ def score_policy(
         generator = scenario_generator(name)
         results = []
         for seed in seeds:
-            algorithm = PPOCueing(PPOConfig(policy=str(path)))
+            algorithm = PPOCueing(PPOConfig(policy=str(path), guard=guard))
             scenario = generator.generate(seed=seed, dt=algorithm.policy.mdp.dt)
             results.append(run(algorithm, scenario, preview="oracle", config=config, seed=seed))
         statuses = sorted({r.status for r in results})
@@ -133,6 +137,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--validation", type=int, default=None, metavar="N",
         help="score on the first N validation episodes instead (mean J, tilt share)",
     )  # fmt: skip
+    parser.add_argument(
+        "--guard",
+        action="store_true",
+        help="run behind the board's sway guard, as the ppo row does (--validation always does)",
+    )
     args = parser.parse_args(argv)
     if args.validation is not None:
         if args.validation < 1:
@@ -143,7 +152,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     unknown = sorted(set(args.scenarios) - set(names))
     if unknown:
         parser.error(f"unknown scenarios {unknown}; choose from {names}")
-    rows = [row for path in args.policies for row in score_policy(path, None, args.scenarios)]
+    rows = [
+        row
+        for path in args.policies
+        for row in score_policy(path, None, args.scenarios, guard=args.guard)
+    ]
     fields = ["policy", "scenario", "status", *METRICS]
     writer = csv.DictWriter(sys.stdout, fields, extrasaction="ignore")
     writer.writeheader()

@@ -468,6 +468,14 @@ def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
     assert direct.metrics is not None
     assert row["sensed_f_y_rmse"] == direct.metrics["sensed_f_y_rmse"]
     assert row["max_abs_y"] <= 0.6 + 1e-12  # behind the guard it was trained with
+    # a policy trained without a guard, behind the board's (as the ppo row runs) or not
+    free = _tanh_policy(MDPConfig(), seed=3).save(tmp_path / "free.npz")
+    (guarded,) = score_policy(free, scenarios=["iso3888-2-lc"], guard=True)
+    (unguarded,) = score_policy(free, scenarios=["iso3888-2-lc"])
+    direct = run(PPOCueing(PPOConfig(policy=str(free), guard=True)), scenario)
+    assert direct.metrics is not None
+    assert guarded["sensed_f_y_rmse"] == direct.metrics["sensed_f_y_rmse"]
+    assert guarded["max_abs_y"] <= 1.19 + 1e-12 < unguarded["max_abs_y"]
     out = tmp_path / "scores.csv"
     assert main([str(path), "--scenarios", "iso3888-2-lc", "--out", str(out)]) == 0
     assert out.read_text().splitlines()[0].startswith("policy,scenario,status,")

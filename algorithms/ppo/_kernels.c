@@ -14,6 +14,12 @@
  * tail).  The weights are copied at construction.  The arithmetic is NumPy's up to the
  * order of the sums and tanh's last bits (outputs agree to ~1e-14).
  *
+ *     actor = TanhActor(w0, w1, w2, err_a=A, err_b=B)   # (n, n) and (n, 2)
+ *     actor.error_step(e_f, e_omega); actor.error_reset()
+ *
+ * gives the actor a linear filter x <- A x + B e of its own (the vestibular error state of
+ * MDPConfig.error_state), whose n states follow the head in the observation.
+ *
  *     sway_can_stop(y, v, a, da, y_limit, da_max, dt) -> bool
  *
  * is SwayGuard's test (guard.py) of whether `da` leaves a state that can still stop inside,
@@ -37,6 +43,10 @@ typedef struct {
     double *w1; /* n_h1 x n_h2 */
     double *w2; /* n_h2 x 2 */
     double *x, *h1, *h2; /* work vectors */
+    Py_ssize_t n_err;     /* states of the error filter (0: none), after the head */
+    double *err_a;        /* n_err x n_err */
+    double *err_b;        /* n_err x 2 */
+    double *err_x;        /* its state, then n_err of work space */
 } TanhActor;
 
 static void
@@ -46,6 +56,9 @@ TanhActor_dealloc(TanhActor *self)
     PyMem_Free(self->w1);
     PyMem_Free(self->w2);
     PyMem_Free(self->x);
+    PyMem_Free(self->err_a);
+    PyMem_Free(self->err_b);
+    PyMem_Free(self->err_x);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -85,9 +98,9 @@ copy_matrix(PyObject *obj, const char *name, Py_ssize_t rows, Py_ssize_t cols,
 static int
 TanhActor_init(TanhActor *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"w0", "w1", "w2", NULL};
-    PyObject *o0, *o1, *o2;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOO", kwlist, &o0, &o1, &o2))
+    static char *kwlist[] = {"w0", "w1", "w2", "err_a", "err_b", NULL};
+    PyObject *o0, *o1, *o2, *oa = Py_None, *ob = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOO|OO", kwlist, &o0, &o1, &o2, &oa, &ob))
         return -1;
     if (self->w0 != NULL) {
         PyErr_SetString(PyExc_RuntimeError, "TanhActor is initialised once");
@@ -112,6 +125,30 @@ TanhActor_init(TanhActor *self, PyObject *args, PyObject *kwds)
     }
     self->h1 = self->x + self->n_in;
     self->h2 = self->h1 + h1;
+    if ((oa == Py_None) != (ob == Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "give both err_a and err_b, or neither");
+        return -1;
+    }
+    if (oa != Py_None) {
+        Py_ssize_t n;
+        self->err_a = copy_matrix(oa, "err_a", -1, -1, &n, &c);
+        if (self->err_a == NULL)
+            return -1;
+        if (c != n || n >= self->n_in) {
+            PyErr_Format(PyExc_ValueError, "err_a must be square with fewer states than the "
+                         "actor's %zd inputs, got (%zd, %zd)", self->n_in, n, c);
+            return -1;
+        }
+        self->err_b = copy_matrix(ob, "err_b", n, 2, &r, &c);
+        if (self->err_b == NULL)
+            return -1;
+        self->err_x = PyMem_Calloc((size_t)(2 * n), sizeof(double));
+        if (self->err_x == NULL) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        self->n_err = n;
+    }
     return 0;
 }
 
@@ -207,9 +244,9 @@ TanhActor_mean(TanhActor *self, PyObject *const *args, Py_ssize_t nargs)
         return NULL;
     }
     const Py_ssize_t n_head = PyTuple_GET_SIZE(head);
-    if (n_head > self->n_in) {
-        PyErr_Format(PyExc_ValueError, "head has %zd values, the actor takes %zd inputs",
-                     n_head, self->n_in);
+    if (n_head + self->n_err > self->n_in) {
+        PyErr_Format(PyExc_ValueError, "head has %zd values and the error filter %zd, the "
+                     "actor takes %zd inputs", n_head, self->n_err, self->n_in);
         return NULL;
     }
     double *x = self->x;
@@ -218,7 +255,10 @@ TanhActor_mean(TanhActor *self, PyObject *const *args, Py_ssize_t nargs)
         if (x[i] == -1.0 && PyErr_Occurred())
             return NULL;
     }
-    if (gather_tail(args[1], args[2], self->n_in - n_head, x + n_head) < 0)
+    const Py_ssize_t n_front = n_head + self->n_err;
+    for (Py_ssize_t i = 0; i < self->n_err; i++)
+        x[n_head + i] = self->err_x[i];
+    if (gather_tail(args[1], args[2], self->n_in - n_front, x + n_front) < 0)
         return NULL;
     tanh_layer(x, self->w0, self->n_in, self->n_h1, self->h1);
     tanh_layer(self->h1, self->w1, self->n_h1, self->n_h2, self->h2);
@@ -228,6 +268,61 @@ TanhActor_mean(TanhActor *self, PyObject *const *args, Py_ssize_t nargs)
         out1 += self->h2[i] * self->w2[2 * i + 1];
     }
     return Py_BuildValue("(dd)", out0, out1);
+}
+
+/* x <- A x + B (e_f, e_omega): the sums as NumPy's A.dot(x) + B.dot(e). */
+static PyObject *
+TanhActor_error_step(TanhActor *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "error_step(e_f, e_omega) takes 2 arguments");
+        return NULL;
+    }
+    if (self->n_err == 0) {
+        PyErr_SetString(PyExc_ValueError, "this actor has no error filter (err_a, err_b)");
+        return NULL;
+    }
+    const double e_f = PyFloat_AsDouble(args[0]);
+    if (e_f == -1.0 && PyErr_Occurred())
+        return NULL;
+    const double e_w = PyFloat_AsDouble(args[1]);
+    if (e_w == -1.0 && PyErr_Occurred())
+        return NULL;
+    const Py_ssize_t n = self->n_err;
+    double *x = self->err_x, *next = self->err_x + n;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (Py_ssize_t j = 0; j < n; j++)
+            sum += self->err_a[i * n + j] * x[j];
+        next[i] = sum + (self->err_b[2 * i] * e_f + self->err_b[2 * i + 1] * e_w);
+    }
+    memcpy(x, next, sizeof(double) * (size_t)n);
+    Py_RETURN_NONE;
+}
+
+static PyObject *
+TanhActor_error_reset(TanhActor *self, PyObject *Py_UNUSED(ignored))
+{
+    for (Py_ssize_t i = 0; i < self->n_err; i++)
+        self->err_x[i] = 0.0;
+    Py_RETURN_NONE;
+}
+
+static PyObject *
+TanhActor_error_state(TanhActor *self, void *Py_UNUSED(closure))
+{
+    PyObject *t = PyTuple_New(self->n_err);
+    if (t == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < self->n_err; i++) {
+        PyObject *v = PyFloat_FromDouble(self->err_x[i]);
+        if (v == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, v);
+    }
+    return t;
 }
 
 /* SwayGuard.peak: the highest y reached from (y, v, a) braking at the full rate `d` from the
@@ -293,20 +388,27 @@ TanhActor_n_in(TanhActor *self, void *Py_UNUSED(closure))
 static PyMethodDef TanhActor_methods[] = {
     {"mean", (PyCFunction)(void (*)(void))TanhActor_mean, METH_FASTCALL,
      "mean(head, src, idx) -> (float, float): the actor's output for the observation "
-     "head + src.flat[idx]"},
+     "head + src.flat[idx] (with an error filter: head + its state + src.flat[idx])"},
+    {"error_step", (PyCFunction)(void (*)(void))TanhActor_error_step, METH_FASTCALL,
+     "error_step(e_f, e_omega): the error filter's step x <- A x + B (e_f, e_omega)"},
+    {"error_reset", (PyCFunction)TanhActor_error_reset, METH_NOARGS,
+     "error_reset(): the error filter back to rest"},
     {NULL, NULL, 0, NULL},
 };
 
 static PyGetSetDef TanhActor_getset[] = {
     {"n_in", (getter)TanhActor_n_in, NULL, "inputs of the observation", NULL},
+    {"error_state", (getter)TanhActor_error_state, NULL, "the error filter's state", NULL},
     {NULL, NULL, NULL, NULL, NULL},
 };
 
 static PyTypeObject TanhActorType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "mcabench.algorithms.ppo._kernels.TanhActor",
-    .tp_doc = PyDoc_STR("TanhActor(w0, w1, w2): a bias-free tanh MLP with two hidden layers "
-                        "and two outputs, weights copied (float64, C-contiguous)."),
+    .tp_doc = PyDoc_STR("TanhActor(w0, w1, w2, err_a=None, err_b=None): a bias-free tanh MLP "
+                        "with two hidden layers and two outputs, weights copied (float64, "
+                        "C-contiguous), optionally with a linear error filter whose states "
+                        "follow the head in the observation."),
     .tp_basicsize = sizeof(TanhActor),
     .tp_itemsize = 0,
     .tp_flags = Py_TPFLAGS_DEFAULT,

@@ -217,7 +217,9 @@ class PPOCueing(CueingAlgorithm):
         self._tanh = self.policy.activation == "tanh"  # the one-pass odd actor
         self._kernel = None  # its C build, where there is one and the config allows it
         if self._tanh and self.config.actor_kernel != "numpy" and kernels.TanhActor is not None:
-            self._kernel = kernels.TanhActor(self._w0, self._w1, self._w2)
+            # with the error state, the kernel steps it too (its states follow the head)
+            err = (self._err_A, self._err_B) if self._n_err else (None, None)
+            self._kernel = kernels.TanhActor(self._w0, self._w1, self._w2, *err)
         self._odd = self.config.zero_mode == "odd" and not self._tanh
         self._two_pass = self._odd or self._odd_actor
         self._rest = self.config.zero_mode == "rest" and not self._tanh
@@ -278,6 +280,8 @@ class PPOCueing(CueingAlgorithm):
         self._k = 0
         self._x_err = np.zeros(self._n_err)
         self._prev_ref = None
+        if self._n_err and self._kernel is not None:
+            self._kernel.error_reset()
         if abs(setup.dt - self.policy.mdp.dt) > 1e-12:
             raise ValueError(
                 f"the PPO policy was trained at dt={self.policy.mdp.dt} s; this run has "
@@ -322,7 +326,7 @@ class PPOCueing(CueingAlgorithm):
         p = inp.platform
         f_m = p.a + self._g * math.sin(p.phi)
         if self._n_err:
-            x = self._error_state(f_m, p.omega, inp)
+            self._step_error_state(f_m, p.omega, inp)
         if self._rest:
             tol = self._rest_tol
             if (
@@ -336,8 +340,8 @@ class PPOCueing(CueingAlgorithm):
             ):
                 return PlatformCommand(a=p.a, omega=p.omega)  # hold still: nothing to cue
         head = (p.y, p.v, p.a, f_m, p.phi, p.omega, inp.f_v, inp.omega_v)
-        if self._n_err:
-            head += tuple(x.tolist())
+        if self._n_err and self._kernel is None:  # the kernel adds its own state
+            head += tuple(self._x_err.tolist())
         if self._kernel is not None:
             da, dw = self._kernel_action(head, inp)
         else:
@@ -363,17 +367,18 @@ class PPOCueing(CueingAlgorithm):
             step_a = self._guard.filter(p.y, p.v, p.a, step_a)
         return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
 
-    def _error_state(self, f_m: float, omega: float, inp: CueingInput) -> np.ndarray:
+    def _step_error_state(self, f_m: float, omega: float, inp: CueingInput) -> None:
         """Step the vestibular error state by the last step's errors (the measured
-        ``f_m``, ``omega`` against the previous step's reference) and keep this step's
-        reference for the next; at a run's first step the state is at rest."""
-        x = self._x_err
+        ``f_m``, ``omega`` against the previous step's reference; in the C kernel where it
+        runs the actor) and keep this step's reference for the next; at a run's first step
+        the state is at rest."""
         if self._prev_ref is not None:
-            f_prev, w_prev = self._prev_ref
-            x = self._err_A.dot(x) + self._err_B.dot((f_m - f_prev, omega - w_prev))
-            self._x_err = x
+            e_f, e_w = f_m - self._prev_ref[0], omega - self._prev_ref[1]
+            if self._kernel is not None:
+                self._kernel.error_step(e_f, e_w)
+            else:
+                self._x_err = self._err_A.dot(self._x_err) + self._err_B.dot((e_f, e_w))
         self._prev_ref = (inp.f_v, inp.omega_v)
-        return x
 
     def _record(self, inp: CueingInput) -> int:
         """Record this step's reference in the ring; returns the row of ``_ring_take`` that

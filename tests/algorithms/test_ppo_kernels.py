@@ -53,6 +53,45 @@ def test_mean_equals_the_numpy_actor(n_head: int, n_tail: int) -> None:
 
 
 @needs_kernels
+def test_the_error_filter_is_numpys_and_follows_the_head() -> None:
+    """``err_a``, ``err_b``: the actor's own filter ``x <- A x + B e`` (the vestibular error
+    state), stepped as NumPy's ``A.dot(x) + B.dot(e)``; its states enter after the head."""
+    from mcabench.algorithms.ppo.config import MDPConfig
+    from mcabench.algorithms.ppo.mdp import vestibular_model
+
+    ss = vestibular_model(MDPConfig(error_state=True))
+    rng = np.random.default_rng(6)
+    w0, w1, w2 = random_actor(rng, 8 + 4 + 6)
+    actor = TanhActor(w0, w1, w2, err_a=np.array(ss.A), err_b=np.array(ss.B))
+    x = np.zeros(4)
+    src = rng.normal(size=20)
+    idx = np.arange(6, dtype=np.int64)
+    for _ in range(500):
+        e = rng.normal(scale=(0.5, 0.05))
+        actor.error_step(float(e[0]), float(e[1]))
+        x = ss.A.dot(x) + ss.B.dot(e)
+        np.testing.assert_allclose(actor.error_state, x, rtol=1e-14, atol=1e-300)
+        head = rng.normal(size=8)
+        want = numpy_actor(np.concatenate((head, x, src[idx])), w0, w1, w2)
+        np.testing.assert_allclose(
+            actor.mean(tuple(head.tolist()), src, idx), want, rtol=0, atol=1e-13
+        )
+    assert np.max(np.abs(x)) > 1e-3  # a state that matters
+    actor.error_reset()
+    assert actor.error_state == (0.0,) * 4
+    with pytest.raises(ValueError, match="both err_a and err_b"):
+        TanhActor(w0, w1, w2, err_a=np.array(ss.A))
+    with pytest.raises(ValueError, match="square"):
+        TanhActor(w0, w1, w2, err_a=np.zeros((4, 3)), err_b=np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="err_b has shape"):
+        TanhActor(w0, w1, w2, err_a=np.array(ss.A), err_b=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="no error filter"):
+        TanhActor(w0, w1, w2).error_step(0.0, 0.0)
+    with pytest.raises(ValueError, match="error filter 4"):
+        actor.mean(tuple(range(15)), None, None)
+
+
+@needs_kernels
 def test_tail_from_a_strided_two_column_array() -> None:
     """A held preview is a broadcast (stride 0) view: gathered by its strides, not copied."""
     rng = np.random.default_rng(3)

@@ -339,7 +339,7 @@ class PPOCueing(CueingAlgorithm):
                 and abs(inp.omega_v) <= tol
             ):
                 return PlatformCommand(a=p.a, omega=p.omega)  # hold still: nothing to cue
-        head = (p.y, p.v, p.a, f_m, p.phi, p.omega, inp.f_v, inp.omega_v)
+        head: tuple[float, ...] = (p.y, p.v, p.a, f_m, p.phi, p.omega, inp.f_v, inp.omega_v)
         if self._n_err and self._kernel is None:  # the kernel adds its own state
             head += tuple(self._x_err.tolist())
         if self._kernel is not None:

@@ -151,3 +151,21 @@ def test_the_teacher_plans_inside_the_limit_it_is_told() -> None:
     y_inside = np.abs(inside.obs[:, 0] * free.obs_divisor[0]).max()
     assert y_wide > 0.3
     assert y_inside <= 0.25 + 1e-6
+
+
+def test_teacher_episode_observes_the_error_state_as_the_env_does() -> None:
+    """With ``error_state``, the teacher's rollout builds the state the Gymnasium env builds
+    for the same reference and actions (float32 in the env), error entries included."""
+    from mcabench.algorithms.ppo.env import LateralCueingEnv
+
+    mdp = MDPConfig(n_sections=1, da_max=1.0, domega_max=0.1, error_state=True)
+    data = teacher_episode(make_algorithm("classical-washout"), mdp, episode_rng(3, 0))
+    env = LateralCueingEnv(mdp)
+    env.reset(seed=0)
+    env._f_v, env._w_v = episode_reference(episode_rng(3, 0), mdp)  # the teacher's episode
+    obs = [env._obs()]
+    for action in data.action[:-1]:
+        obs.append(env.step(action.astype(np.float32))[0])
+    np.testing.assert_allclose(data.obs, obs, rtol=1e-5, atol=1e-5)
+    errors = data.obs[:, 8:12]
+    assert np.all(errors[0] == 0.0) and np.abs(errors).max() > 0.5  # from rest, then felt

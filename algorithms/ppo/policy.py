@@ -40,6 +40,12 @@ roll-rate hinge on the raw tilt rate (``--tilt-hinge``) and the reference 0.06-0
 in the state (``--history 5:60``, no preview), the seed and checkpoint the fixed rules
 chose on validation episodes (docs/algorithms/ppo.md)."""
 
+ERROR_STATE_POLICY = POLICY_DIR / "ppo-lateral-errstate-seed0.npz"
+"""Candidate E2, not shipped: version 10's options with the vestibular error state in the
+state (``--error-state``), 16 M steps; the best DLC of any ``ppo`` policy, above
+``classical-washout`` on ISO 3888-2, so it failed its shipping rule. Kept so that its
+documented scores can be checked and built on (``PPOConfig(policy=...)``)."""
+
 JTILT_POLICY = POLICY_DIR / "ppo-lateral-jtilt-seed3.npz"
 """``ppo``'s lateral policy of version 9: the same without the history; kept for comparison
 (``PPOConfig(policy=...)``)."""

@@ -344,6 +344,27 @@ def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
     np.testing.assert_allclose(got, documented, atol=5e-4)
 
 
+def test_the_error_state_candidate_is_kept_with_its_documented_rows(dlc: Scenario) -> None:
+    """Candidate E2 (docs/algorithms/ppo.md, not shipped) observes the vestibular error state
+    and gives, behind the board's guard, the DLC and ISO 3888-2 rows its section reports (to
+    the table's 3 decimals), on both actor kernels."""
+    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY
+    from mcabench.registry import scenario_generator
+
+    policy = NumpyPolicy.load(ERROR_STATE_POLICY)
+    assert policy.mdp.error_state and policy.mdp.obs_dim == 8 + 4 + 24
+    iso = scenario_generator("iso3888-2-lc").generate(seed=0, dt=0.012)
+    for kernel in ("auto", "numpy"):
+        config = PPOConfig(guard=True, policy=ERROR_STATE_POLICY.name, actor_kernel=kernel)
+        rows = [run(PPOCueing(config), scenario) for scenario in (dlc, iso)]
+        assert all(r.status == "ok" and r.metrics is not None for r in rows)
+        m_dlc, m_iso = (r.metrics for r in rows)
+        assert m_dlc is not None and m_iso is not None
+        got = (m_dlc["sensed_f_y_rmse"], m_dlc["sensed_f_y_pearson"], m_dlc["max_abs_y"])
+        np.testing.assert_allclose(got, (0.325, 0.975, 0.697), atol=5e-4)
+        assert m_iso["sensed_f_y_rmse"] == pytest.approx(1.851, abs=5e-4)
+
+
 def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
     """The policy shipped before (paper's amplitudes, 57 M steps, final weights) gives the
     DLC row docs/algorithms/ppo.md compares against (to the table's 3 decimals)."""

@@ -43,6 +43,7 @@ from mcabench.offline import OfflineCommand
 from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand
 
 from . import kernels
+from .config import OBS_NAMES
 from .guard import SwayGuard
 from .mdp import error_state_map, vestibular_model
 from .policy import (
@@ -202,7 +203,7 @@ class PPOCueing(CueingAlgorithm):
         if self._n_err:
             ss = vestibular_model(mdp)
             self._err_A, self._err_B = ss.A, ss.B
-            rows = slice(8, 8 + self._n_err)
+            rows = slice(len(OBS_NAMES), len(OBS_NAMES) + self._n_err)  # after the eight
             self._w0[rows] = error_state_map(mdp).T @ self._w0[rows]
         self._x_err = np.zeros(self._n_err)
         self._prev_ref: tuple[float, float] | None = None

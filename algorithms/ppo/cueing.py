@@ -45,7 +45,7 @@ from mcabench.types import CueingAlgorithm, CueingInput, CueingSetup, PlatformCo
 from . import kernels
 from .config import OBS_NAMES
 from .guard import SwayGuard
-from .mdp import error_state_map, vestibular_model
+from .mdp import error_state_map, reference_envelope, vestibular_model
 from .policy import (
     DEFAULT_POLICY,
     LONGITUDINAL_POLICY,
@@ -58,6 +58,7 @@ from .policy import (
 
 ZeroMode = Literal["rest", "odd", "offset", "raw"]
 ActorKernel = Literal["auto", "c", "numpy"]
+ReferenceLimit = Literal["none", "envelope"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,13 @@ class PPOConfig:
         an error where it was not built), NumPy, or the C one where it was built
         (``"auto"``). Both give the same actions to ~1e-14; C about halves the step.
         Other actors always run on NumPy.
+    reference_limit : {"none", "envelope"}
+        ``"envelope"``: the lateral policy sees the reference (``f_v``, ``omega_v``, and so
+        its history, preview and error state) clipped to the largest values of its training
+        distribution (:func:`~.mdp.reference_envelope`), so that a manoeuvre harsher than
+        any it trained on reaches it as the harshest it knows; the run is still scored
+        against the reference itself. It is the identity on anything inside the envelope
+        (the DLC, the lane changes). The longitudinal pair is never limited.
     """
 
     policy: str = DEFAULT_POLICY.name
@@ -95,6 +103,7 @@ class PPOConfig:
     guard_margin: float = 0.01
     longitudinal_policy: str | None = None
     actor_kernel: ActorKernel = "auto"
+    reference_limit: ReferenceLimit = "none"
 
     def __post_init__(self) -> None:
         if self.zero_mode not in ("rest", "odd", "offset", "raw"):
@@ -108,6 +117,10 @@ class PPOConfig:
         if self.actor_kernel not in ("auto", "c", "numpy"):
             raise ValueError(
                 f"PPOConfig.actor_kernel must be auto, c or numpy, not {self.actor_kernel!r}"
+            )
+        if self.reference_limit not in ("none", "envelope"):
+            raise ValueError(
+                f"PPOConfig.reference_limit must be none or envelope, not {self.reference_limit!r}"
             )
         if self.actor_kernel == "c" and kernels.TanhActor is None:
             raise ValueError(
@@ -187,6 +200,12 @@ class PPOCueing(CueingAlgorithm):
             )
         self._pair = pair
         mdp = self.policy.mdp
+        # the reference as the policy sees it is clipped to +-(f, omega) limits; inf: not
+        self._ref_limit = (math.inf, math.inf)
+        if self.config.reference_limit == "envelope" and pair == "lateral":
+            self._ref_limit = reference_envelope(mdp)
+        self._limited = math.isfinite(self._ref_limit[0])
+        self._ref_limit_row = np.array(self._ref_limit)  # a preview row is (f_v, omega_v)
         self._inv_scale = 1.0 / mdp.obs_divisor
         layers: tuple[tuple[np.ndarray, np.ndarray], ...] = self.policy._layers  # type: ignore[attr-defined]
         if len(layers) != 3:
@@ -270,6 +289,7 @@ class PPOCueing(CueingAlgorithm):
             "tilt_hinge": mdp.tilt_hinge,
             "error_state": mdp.error_state,
             "actor_kernel_used": "c" if self._kernel is not None else "numpy",
+            "reference_envelope": list(self._ref_limit) if self._limited else None,
         }
 
     def reset(self, *, setup: CueingSetup) -> None:
@@ -326,8 +346,14 @@ class PPOCueing(CueingAlgorithm):
         """
         p = inp.platform
         f_m = p.a + self._g * math.sin(p.phi)
+        f_v, omega_v, preview = inp.f_v, inp.omega_v, inp.preview
+        if self._limited:  # the reference as the policy sees it (PPOConfig.reference_limit)
+            lim_f, lim_w = self._ref_limit
+            f_v, omega_v = min(lim_f, max(-lim_f, f_v)), min(lim_w, max(-lim_w, omega_v))
+            if self.preview_steps:
+                preview = np.clip(preview, -self._ref_limit_row, self._ref_limit_row)
         if self._n_err:
-            self._step_error_state(f_m, p.omega, inp)
+            self._step_error_state(f_m, p.omega, f_v, omega_v)
         if self._rest:
             tol = self._rest_tol
             if (
@@ -336,21 +362,21 @@ class PPOCueing(CueingAlgorithm):
                 and abs(p.a) <= tol
                 and abs(p.phi) <= tol
                 and abs(p.omega) <= tol
-                and abs(inp.f_v) <= tol
-                and abs(inp.omega_v) <= tol
+                and abs(f_v) <= tol
+                and abs(omega_v) <= tol
             ):
                 return PlatformCommand(a=p.a, omega=p.omega)  # hold still: nothing to cue
-        head: tuple[float, ...] = (p.y, p.v, p.a, f_m, p.phi, p.omega, inp.f_v, inp.omega_v)
+        head: tuple[float, ...] = (p.y, p.v, p.a, f_m, p.phi, p.omega, f_v, omega_v)
         if self._n_err and self._kernel is None:  # the kernel adds its own state
             head += tuple(self._x_err.tolist())
         if self._kernel is not None:
-            da, dw = self._kernel_action(head, inp)
+            da, dw = self._kernel_action(head, preview, f_v, omega_v)
         else:
             x = np.array(head)
             if self.preview_steps:
-                x = np.concatenate((x, inp.preview[self._preview_rows].ravel()))
+                x = np.concatenate((x, preview[self._preview_rows].ravel()))
             if self._n_ring:
-                x = np.concatenate((x, self._ring[self._ring_take[self._record(inp)]]))
+                x = np.concatenate((x, self._ring[self._ring_take[self._record(f_v, omega_v)]]))
             # ndarray.dot, not @: the same BLAS product to the last bit, without the matmul
             # ufunc's dispatch (about 1.5 us a product here, three products a step)
             z = x.dot(self._w0)
@@ -368,7 +394,7 @@ class PPOCueing(CueingAlgorithm):
             step_a = self._guard.filter(p.y, p.v, p.a, step_a)
         return PlatformCommand(a=p.a + step_a, omega=p.omega + self._dw * dw)
 
-    def _step_error_state(self, f_m: float, omega: float, inp: CueingInput) -> None:
+    def _step_error_state(self, f_m: float, omega: float, f_v: float, omega_v: float) -> None:
         """Step the vestibular error state by the last step's errors (the measured
         ``f_m``, ``omega`` against the previous step's reference; in the C kernel where it
         runs the actor) and keep this step's reference for the next; at a run's first step
@@ -379,32 +405,35 @@ class PPOCueing(CueingAlgorithm):
                 self._kernel.error_step(e_f, e_w)
             else:
                 self._x_err = self._err_A.dot(self._x_err) + self._err_B.dot((e_f, e_w))
-        self._prev_ref = (inp.f_v, inp.omega_v)
+        self._prev_ref = (f_v, omega_v)
 
-    def _record(self, inp: CueingInput) -> int:
-        """Record this step's reference in the ring; returns the row of ``_ring_take`` that
-        gathers the history entries ``f_v[k - o], omega_v[k - o]`` (interleaved)."""
+    def _record(self, f_v: float, omega_v: float) -> int:
+        """Record this step's reference (as the policy sees it) in the ring; returns the row
+        of ``_ring_take`` that gathers the history entries ``f_v[k - o], omega_v[k - o]``
+        (interleaved)."""
         ring, k = self._ring, self._k
         slot = k % self._n_ring
         if k == 0:
-            ring[0::2], ring[1::2] = inp.f_v, inp.omega_v
+            ring[0::2], ring[1::2] = f_v, omega_v
         else:
-            ring[2 * slot], ring[2 * slot + 1] = inp.f_v, inp.omega_v
+            ring[2 * slot], ring[2 * slot + 1] = f_v, omega_v
         self._k = k + 1
         return slot
 
-    def _kernel_action(self, head: tuple[float, ...], inp: CueingInput) -> tuple[float, float]:
+    def _kernel_action(
+        self, head: tuple[float, ...], preview: np.ndarray, f_v: float, omega_v: float
+    ) -> tuple[float, float]:
         """The one-pass actor's clipped action, evaluated by the C kernel: the tail of the
         observation (preview, then history) is gathered there from ``src`` by index."""
         src: np.ndarray | None = None
         idx: np.ndarray | None = None
         if self._n_ring:
-            src, idx = self._ring, self._ring_take[self._record(inp)]
+            src, idx = self._ring, self._ring_take[self._record(f_v, omega_v)]
             if self.preview_steps:  # two sources: one array for the kernel
-                src = np.concatenate((inp.preview[self._preview_rows].ravel(), self._ring[idx]))
+                src = np.concatenate((preview[self._preview_rows].ravel(), self._ring[idx]))
                 idx = self._tail_all
         elif self.preview_steps:
-            src, idx = inp.preview, self._preview_flat
+            src, idx = preview, self._preview_flat
         assert self._kernel is not None
         out_a, out_w = self._kernel.mean(head, src, idx)
         return min(1.0, max(-1.0, out_a)), min(1.0, max(-1.0, out_w))

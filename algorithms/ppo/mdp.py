@@ -316,6 +316,49 @@ def _change_and_return(
     return f + f_back, w + w_back
 
 
+def reference_envelope(config: MDPConfig) -> tuple[float, float]:
+    """The largest ``|f_v|`` and ``|omega_v|`` of the lateral training distribution of
+    ``config``, computed, not sampled: the template at the largest amplitude, and, where
+    evasive sections are drawn (``return_share``), the template minus itself ``gap`` steps
+    later for every gap :func:`_change_and_return` can draw (the two changes overlap when
+    the gap is shorter than the template's 8.5 s).
+
+    A policy has seen nothing beyond this; ``PPOConfig.reference_limit`` clips the reference
+    to it (docs/algorithms/ppo.md). The longitudinal pair's episodes are recorded drives,
+    not sections, and have no such bound here: it raises.
+    """
+    if config.axis_pair != "lateral":
+        raise ValueError("reference_envelope is defined for the lateral lane-change MDP only")
+    return _lateral_envelope(
+        config.dt, float(config.amplitude_range[1]), config.return_share > 0,
+        tuple(float(g) for g in config.return_gap),
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=16)
+def _lateral_envelope(
+    dt: float, amplitude: float, evasive: bool, return_gap: tuple[float, ...]
+) -> tuple[float, float]:
+    tf, tw = lane_change_template(dt)
+    peak_f, peak_w = float(np.max(np.abs(tf))), float(np.max(np.abs(tw)))
+    if evasive:
+        n_tpl, n = len(tf), section_steps(dt)
+        # the gaps _change_and_return draws: round(U(lo, hi) / dt), capped at n - n_tpl
+        lo = min(round(return_gap[0] / dt), n - n_tpl)
+        hi = min(round(return_gap[1] / dt), n - n_tpl)
+        for gap in range(lo, hi + 1):
+            for tpl, peak in ((tf, "f"), (tw, "w")):
+                both = np.zeros(n_tpl + gap)
+                both[:n_tpl] += tpl
+                both[gap:] -= tpl
+                m = float(np.max(np.abs(both)))
+                if peak == "f":
+                    peak_f = max(peak_f, m)
+                else:
+                    peak_w = max(peak_w, m)
+    return amplitude * peak_f, amplitude * peak_w
+
+
 def vestibular_model(config: MDPConfig) -> DiscreteStateSpace:
     """The discrete vestibular model of ``config`` (for ``sensed_reward``)."""
     return VestibularModel(config.vestibular, config.dt).state_space()

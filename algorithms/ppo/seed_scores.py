@@ -6,7 +6,8 @@ with, oracle preview rows if it observes a preview) in the in-process loop
 (:func:`mcabench.runner.run`) on the unseen DLC, the harsher validation manoeuvres and the
 five lane changes of the board, and writes one row per policy and scenario (lane changes:
 the mean over seeds 0-4) with the metrics the PPO acceptance targets name. ``--guard`` runs
-them behind the board's sway guard, as the ``ppo`` row does.
+them behind the board's sway guard, as the ``ppo`` row does; ``--reference-limit envelope``
+with the reference clipped to the policy's training envelope (``PPOConfig.reference_limit``).
 
 It reports; it chooses nothing. Which seed ships is decided by the rule of
 docs/algorithms/ppo.md on validation episodes of the training MDP (``--select``), never on
@@ -34,7 +35,7 @@ from mcabench.runner import RunConfig, run
 from mcabench.types import Scenario
 
 from .config import MDPConfig
-from .cueing import PPOConfig, PPOCueing
+from .cueing import PPOConfig, PPOCueing, ReferenceLimit
 from .mdp import episode_reference
 from .selection import VALIDATION_SEED
 
@@ -64,9 +65,12 @@ def score_policy(
     config: RunConfig | None = None,
     scenarios: Sequence[str] | None = None,
     guard: bool = False,
+    reference_limit: ReferenceLimit = "none",
 ) -> list[dict[str, Any]]:
     """One row per scenario of :data:`SCENARIOS` (or of those named) for the policy file
-    ``path``; ``guard``: behind the board's sway guard, as the ``ppo`` row runs."""
+    ``path``; ``guard``: behind the board's sway guard, as the ``ppo`` row runs;
+    ``reference_limit``: :class:`~.cueing.PPOConfig`'s."""
+    ppo_config = PPOConfig(policy=str(path), guard=guard, reference_limit=reference_limit)
     rows = []
     for name, seeds in SCENARIOS:
         if scenarios is not None and name not in scenarios:
@@ -74,7 +78,7 @@ def score_policy(
         generator = scenario_generator(name)
         results = []
         for seed in seeds:
-            algorithm = PPOCueing(PPOConfig(policy=str(path), guard=guard))
+            algorithm = PPOCueing(ppo_config)
             scenario = generator.generate(seed=seed, dt=algorithm.policy.mdp.dt)
             results.append(run(algorithm, scenario, preview="oracle", config=config, seed=seed))
         statuses = sorted({r.status for r in results})
@@ -90,13 +94,16 @@ def score_policy(
     return rows
 
 
-def validation_scores(path: Path, episodes: int) -> dict[str, Any]:
+def validation_scores(
+    path: Path, episodes: int, reference_limit: ReferenceLimit = "none"
+) -> dict[str, Any]:
     """Mean board J and tilt-rate share of the policy file ``path`` over ``episodes``
     validation episodes of the ``lane-change-random`` distribution, behind the board's
-    guard."""
+    guard (and with ``reference_limit``, :class:`~.cueing.PPOConfig`'s)."""
     from gymnasium.utils import seeding
 
-    algorithm = PPOCueing(PPOConfig(policy=str(path), guard=True))  # reset by every run
+    config = PPOConfig(policy=str(path), guard=True, reference_limit=reference_limit)
+    algorithm = PPOCueing(config)  # reset by every run
     mdp = algorithm.policy.mdp
     paper = MDPConfig(dt=mdp.dt, axis_pair=mdp.axis_pair)
     costs, tilt = [], []
@@ -142,12 +149,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="run behind the board's sway guard, as the ppo row does (--validation always does)",
     )
+    parser.add_argument(
+        "--reference-limit",
+        choices=("none", "envelope"),
+        default="none",
+        help="clip the reference the policy sees to its training envelope (PPOConfig)",
+    )
     args = parser.parse_args(argv)
     if args.validation is not None:
         if args.validation < 1:
             parser.error("--validation needs at least 1 episode")
         for path in args.policies:
-            print(validation_scores(path, args.validation))
+            print(validation_scores(path, args.validation, args.reference_limit))
         return 0
     unknown = sorted(set(args.scenarios) - set(names))
     if unknown:
@@ -155,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = [
         row
         for path in args.policies
-        for row in score_policy(path, None, args.scenarios, guard=args.guard)
+        for row in score_policy(path, None, args.scenarios, args.guard, args.reference_limit)
     ]
     fields = ["policy", "scenario", "status", *METRICS]
     writer = csv.DictWriter(sys.stdout, fields, extrasaction="ignore")

@@ -171,6 +171,40 @@ def test_return_share_adds_the_change_back() -> None:
         MDPConfig(return_share=1.5)
 
 
+def test_reference_envelope_bounds_every_training_episode_and_is_reached() -> None:
+    """The envelope is the template's peak at the largest amplitude without evasive
+    sections; with them, the peak of a change and its change back at the worst gap the MDP
+    draws, built with the scenario's own section function. No sampled training episode
+    exceeds it, and 2,000 sections come within 10 % of it."""
+    from mcabench.algorithms.ppo.mdp import episode_reference, reference_envelope
+    from mcabench.scenarios.lane_change import lane_change_section, lane_change_template
+
+    dt = 0.012
+    tf, tw = lane_change_template(dt)
+    plain = MDPConfig(amplitude_range=(0.3, 1.4))
+    assert reference_envelope(plain) == pytest.approx(
+        (1.4 * np.abs(tf).max(), 1.4 * np.abs(tw).max()), rel=1e-12
+    )
+    evasive = MDPConfig(amplitude_range=(0.3, 1.4), return_share=0.5, return_gap=(1.5, 6.0))
+    peaks = np.zeros(2)
+    for gap in range(round(1.5 / dt), round(6.0 / dt) + 1):
+        n = len(tf) + gap
+        there = lane_change_section(dt=dt, amplitude=1.4, direction=1, start_step=0, n_steps=n)
+        back = lane_change_section(dt=dt, amplitude=1.4, direction=-1, start_step=gap, n_steps=n)
+        peaks = np.maximum(peaks, [np.abs(there[i] + back[i]).max() for i in (0, 1)])
+    envelope = np.array(reference_envelope(evasive))
+    np.testing.assert_allclose(envelope, peaks, rtol=1e-12)
+    assert envelope[0] > 2.0 * 1.4 * np.abs(tf).max() * 0.9  # overlapping changes add up
+    rng = np.random.default_rng(7)
+    sampled = np.zeros(2)
+    for _ in range(400):
+        f_v, w_v = episode_reference(rng, evasive)
+        sampled = np.maximum(sampled, [np.abs(f_v).max(), np.abs(w_v).max()])
+    assert np.all(sampled <= envelope) and np.all(sampled >= 0.9 * envelope)
+    with pytest.raises(ValueError, match="lateral"):
+        reference_envelope(MDPConfig(axis_pair="longitudinal"))
+
+
 # -- the batched VecEnv -------------------------------------------------------------------
 
 

@@ -365,6 +365,42 @@ def test_the_error_state_candidate_is_kept_with_its_documented_rows(dlc: Scenari
         assert m_iso["sensed_f_y_rmse"] == pytest.approx(1.851, abs=5e-4)
 
 
+@pytest.mark.parametrize("kernel", ["auto", "numpy"])
+@pytest.mark.parametrize("which", ["history", "error-state"])
+def test_reference_limit_is_the_policy_on_the_clipped_reference(
+    which: str, kernel: ActorKernel, dlc: Scenario
+) -> None:
+    """``reference_limit="envelope"`` runs the policy as if the reference were clipped to
+    its training envelope (head, history and error state alike), and only there: on ISO
+    3888-2 the platform moves exactly as the unlimited policy's on the clipped reference,
+    behind the guard; on the DLC, inside the envelope, exactly as without the limit."""
+    from mcabench.algorithms.ppo.mdp import reference_envelope
+    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY
+    from mcabench.registry import scenario_generator
+
+    path = DEFAULT_POLICY if which == "history" else ERROR_STATE_POLICY
+    name = path.name
+    iso = scenario_generator("iso3888-2-lc").generate(seed=0, dt=0.012)
+
+    def motion(limit: str, scenario: Scenario) -> np.ndarray:
+        config = PPOConfig(guard=True, policy=name, actor_kernel=kernel, reference_limit=limit)
+        alg = PPOCueing(config)
+        traj = simulate(alg, scenario, make_setup(alg, scenario, config=RunConfig()))
+        return np.stack((traj.platform.y, traj.platform.phi))
+
+    lim_f, lim_w = reference_envelope(NumpyPolicy.load(path).mdp)
+    f_v, w_v = np.asarray(iso.f_v), np.asarray(iso.omega_v)
+    assert np.mean(np.abs(w_v) > lim_w) > 0.2  # ISO 3888-2 lies well outside
+    clipped = Scenario("clipped", iso.dt, np.clip(f_v, -lim_f, lim_f), np.clip(w_v, -lim_w, lim_w))
+    limited = motion("envelope", iso)
+    np.testing.assert_array_equal(limited, motion("none", clipped))
+    assert np.max(np.abs(limited - motion("none", iso))) > 0.05  # the limit acts there
+    np.testing.assert_array_equal(motion("envelope", dlc), motion("none", dlc))
+    for limit, recorded in (("envelope", [lim_f, lim_w]), ("none", None)):
+        alg = PPOCueing(PPOConfig(policy=name, reference_limit=limit))
+        assert alg.describe()["reference_envelope"] == recorded
+
+
 def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
     """The policy shipped before (paper's amplitudes, 57 M steps, final weights) gives the
     DLC row docs/algorithms/ppo.md compares against (to the table's 3 decimals)."""

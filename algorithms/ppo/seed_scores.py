@@ -13,6 +13,10 @@ It reports; it chooses nothing. Which seed ships is decided by the rule of
 docs/algorithms/ppo.md on validation episodes of the training MDP (``--select``), never on
 these scores.
 
+``--harsh-eligible`` says for each policy whether it is below ``classical-washout`` on both
+harsh manoeuvres behind the guard: the filter of the seed choice (``selection.choose_seed``'s
+``eligible``), since the validation manoeuvres are for choosing.
+
 ``--validation N`` instead scores each policy on N validation episodes of the
 ``lane-change-random`` distribution (the paper's: the default ``MDPConfig``, whatever the
 policy trained on; the validation seeds of ``--select``, 20,000 on), behind the board's
@@ -94,6 +98,43 @@ def score_policy(
     return rows
 
 
+HARSH: tuple[str, ...] = ("iso3888-2-lc", "slalom")
+"""The harsher validation manoeuvres (seed 0 each): for choosing, never for training."""
+
+
+def washout_harsh_rmse(config: RunConfig | None = None) -> dict[str, float]:
+    """``classical-washout``'s f RMSE on each of :data:`HARSH` (as the board's row runs)."""
+    from mcabench.algorithms.washout import ClassicalWashout
+
+    out = {}
+    for name in HARSH:
+        scenario = scenario_generator(name).generate(seed=0, dt=0.012)
+        result = run(ClassicalWashout(), scenario, config=config, seed=0)
+        if result.status != "ok" or not result.metrics:
+            raise RuntimeError(f"classical-washout on {name}: {result.status} {result.error}")
+        out[name] = float(result.metrics["sensed_f_y_rmse"])
+    return out
+
+
+def harsh_eligible(
+    path: Path, washout: dict[str, float] | None = None, config: RunConfig | None = None
+) -> tuple[bool, list[dict[str, Any]]]:
+    """Whether the policy file ``path``, behind the board's guard as the ``ppo`` row runs,
+    has ok rows without a workspace violation and an f RMSE below ``classical-washout``'s
+    on every one of :data:`HARSH` (the seed-choice filter of
+    :func:`~.selection.choose_seed`); with its rows."""
+    washout = washout_harsh_rmse(config) if washout is None else washout
+    rows = score_policy(path, config, HARSH, guard=True)
+    ok = all(
+        r["status"] == "ok"
+        and r["workspace_violations"] == 0
+        and r["sensed_f_y_rmse"] is not None
+        and r["sensed_f_y_rmse"] < washout[r["scenario"]]
+        for r in rows
+    )
+    return ok and len(rows) == len(HARSH), rows
+
+
 def validation_scores(
     path: Path, episodes: int, reference_limit: ReferenceLimit = "none"
 ) -> dict[str, Any]:
@@ -150,6 +191,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="run behind the board's sway guard, as the ppo row does (--validation always does)",
     )
     parser.add_argument(
+        "--harsh-eligible",
+        action="store_true",
+        help="print whether each policy is below classical-washout on ISO 3888-2 and the "
+        "slalom behind the guard (the seed choice's filter)",
+    )
+    parser.add_argument(
         "--reference-limit",
         choices=("none", "envelope"),
         default="none",
@@ -161,6 +208,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error("--validation needs at least 1 episode")
         for path in args.policies:
             print(validation_scores(path, args.validation, args.reference_limit))
+        return 0
+    if args.harsh_eligible:
+        washout = washout_harsh_rmse()
+        print("classical-washout", washout)
+        for path in args.policies:
+            eligible, rows = harsh_eligible(path, washout)
+            rmse = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
+            print(path, "eligible" if eligible else "not eligible", rmse)
         return 0
     unknown = sorted(set(args.scenarios) - set(names))
     if unknown:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -201,13 +201,16 @@ def read_scores(path: Path) -> list[Validation]:
     return [Validation(**{k: kind(r[k]) for k, kind in kinds.items()}) for r in rows]
 
 
-def choose_seed(chosen: dict[int, Validation]) -> int:
+def choose_seed(chosen: dict[int, Validation], eligible: Collection[int] | None = None) -> int:
     """Which seed of a configuration ships: the one whose chosen checkpoint (``--select``)
     has the highest mean validation return; ties go to the lower seed.
 
     ``chosen`` maps each seed to the validation scores of its chosen checkpoint (the
-    ``"selection"`` entry of its ``policy.json``). The rule was fixed before any of the
-    shipped runs was scored (docs/algorithms/ppo.md)."""
+    ``"selection"`` entry of its ``policy.json``). ``eligible``, where given, restricts the
+    choice to those seeds (``seed_scores.harsh_eligible``: the validation manoeuvres), unless
+    it holds none of them; then every seed competes. The rules were fixed before the runs
+    they chose from were scored (docs/algorithms/ppo.md)."""
     if not chosen:
         raise ValueError("no seeds to choose from")
-    return max(sorted(chosen), key=lambda seed: (chosen[seed].mean_return, -seed))
+    pool = sorted(set(chosen) & set(eligible)) if eligible is not None else []
+    return max(pool or sorted(chosen), key=lambda seed: (chosen[seed].mean_return, -seed))

@@ -138,3 +138,8 @@ def test_seed_rule_takes_the_highest_validation_return_and_the_lower_seed_on_tie
     assert choose_seed({3: v(7100.0), 1: v(7100.0), 4: v(7000.0)}) == 1
     with pytest.raises(ValueError, match="no seeds"):
         choose_seed({})
+    # restricted to the eligible seeds; where none of them is there, every seed competes
+    seeds = {0: v(7000.0), 1: v(7100.0), 2: v(6900.0)}
+    assert choose_seed(seeds, eligible={0, 2}) == 0
+    assert choose_seed(seeds, eligible=[2]) == 2
+    assert choose_seed(seeds, eligible=()) == choose_seed(seeds, eligible={7}) == 1

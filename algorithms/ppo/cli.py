@@ -157,6 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="learning rate: SB3's constant 3e-4 (the paper's) or linear from 3e-4 to 0",
     )
     p.add_argument(
+        "--learning-rate",
+        type=float,
+        default=3e-4,
+        help="the (initial) learning rate (default 3e-4, SB3's and the paper's)",
+    )
+    p.add_argument(
         "--omega-penalty",
         choices=("cliff", "hinge"),
         default=None,
@@ -377,6 +383,7 @@ def training_run(args: argparse.Namespace, argv: list[str]) -> TrainingRun:
         resume=args.resume,
         actor=cast(Actor, args.actor),
         lr_schedule=cast(LrSchedule, args.lr_schedule),
+        learning_rate=args.learning_rate,
         threads=args.threads,
         update=cast(Update, args.update),
         norm_reward=args.norm_reward,

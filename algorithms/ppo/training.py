@@ -24,6 +24,7 @@ module.
 from __future__ import annotations
 
 import json
+import math
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -119,6 +120,8 @@ class TrainingRun:
         tanh odd actor (:mod:`.odd_policy`).
     lr_schedule : {"constant", "linear"}
         SB3's constant 3e-4 (the paper's) or a linear decay from 3e-4 to 0 at ``timesteps``.
+    learning_rate : float
+        The (initial) learning rate, 3e-4 by default (SB3's and the paper's).
     threads : int
         torch threads.
     update : {"lean", "sb3"}
@@ -157,6 +160,7 @@ class TrainingRun:
     norm_reward: bool = True
     log_std_init: float = 0.0
     lr_schedule: LrSchedule = "constant"
+    learning_rate: float = PAPER_LEARNING_RATE
     teacher: str | None = None
     cloning: CloningSettings = field(default_factory=CloningSettings)
     progress_bar: bool = True
@@ -180,13 +184,15 @@ def make_model(
     actor: Actor = "mlp",
     update: str = "lean",
     lr_schedule: LrSchedule = "constant",
+    learning_rate: float = PAPER_LEARNING_RATE,
 ) -> Any:
     """SB3 PPO with the paper's network and hyperparameters on ``venv``.
 
     ``actor="odd"`` swaps SB3's ``MlpPolicy`` for :class:`.odd_policy.OddActorCriticPolicy`
     (the same nets, the actor's mean made odd in the state), ``"odd-tanh"`` for
     :class:`.odd_policy.OddTanhActorCriticPolicy` (bias-free tanh actor, one pass).
-    ``lr_schedule="linear"`` decays the learning rate to 0 over the training.
+    ``lr_schedule="linear"`` decays the learning rate from ``learning_rate`` to 0 over the
+    training.
     ``update="lean"`` gives
     :class:`.lean_ppo.LeanPPO` with torch's fused Adam (one kernel for all parameters,
     SB3's ``eps=1e-5``); ``"sb3"`` SB3's ``PPO`` as it is.
@@ -206,9 +212,11 @@ def make_model(
         policy = OddTanhActorCriticPolicy
     elif actor != "mlp":
         raise ValueError(f"actor must be mlp, odd or odd-tanh, got {actor!r}")
-    learning_rate: Any = PAPER_LEARNING_RATE
+    if not (math.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"learning_rate must be > 0, got {learning_rate!r}")
+    rate: Any = learning_rate
     if lr_schedule == "linear":
-        learning_rate = LinearSchedule(PAPER_LEARNING_RATE)
+        rate = LinearSchedule(learning_rate)
     elif lr_schedule != "constant":
         raise ValueError(f"lr_schedule must be constant or linear, got {lr_schedule!r}")
     optimizer: dict[str, Any] = {}
@@ -217,7 +225,7 @@ def make_model(
     return lean_ppo_class(update)(
         policy,
         venv,
-        learning_rate=learning_rate,
+        learning_rate=rate,
         n_steps=n_steps,
         batch_size=batch_size,
         n_epochs=n_epochs,
@@ -321,6 +329,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
             actor=run.actor,
             update=run.update,
             lr_schedule=run.lr_schedule,
+            learning_rate=run.learning_rate,
         )
     cloned = _clone_teacher(run, model) if run.teacher is not None else None
     remaining = max(0, run.timesteps - model.num_timesteps)
@@ -333,6 +342,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
         "actor": run.actor,
         "update": run.update,
         "lr_schedule": run.lr_schedule,
+        "learning_rate": run.learning_rate,
         "teacher": cloned,
     }
     (out / "train.json").write_text(json.dumps(start, indent=2) + "\n")

@@ -122,6 +122,32 @@ def test_linear_schedule_decays_to_zero_over_the_training() -> None:
     )
 
 
+def test_learning_rate_sets_the_start_of_either_schedule() -> None:
+    """``--learning-rate``: the linear schedule starts there and the constant one stays
+    there; the optimiser steps at it; a rate that is not positive is refused."""
+    from mcabench.algorithms.ppo.cli import parse_args, training_run
+    from mcabench.algorithms.ppo.training import make_model
+
+    def model(schedule: str, rate: float) -> object:
+        return make_model(
+            BatchedLateralCueing(2, seed=0), n_steps=64, batch_size=64, gamma=0.999, seed=3,
+            lr_schedule=schedule, learning_rate=rate,
+        )  # fmt: skip
+
+    linear = model("linear", 6e-4)
+    assert linear.lr_schedule(1.0) == 6e-4 and linear.lr_schedule(0.25) == 1.5e-4
+    constant = model("constant", 6e-4)
+    assert constant.lr_schedule(0.25) == 6e-4
+    constant.learn(total_timesteps=128)
+    assert [g["lr"] for g in constant.policy.optimizer.param_groups] == [6e-4]
+    for bad in (0.0, -1e-4, float("nan")):
+        with pytest.raises(ValueError, match="learning_rate"):
+            model("constant", bad)
+    args = parse_args(["--learning-rate", "6e-4"])
+    assert training_run(args, []).learning_rate == 6e-4
+    assert training_run(parse_args([]), []).learning_rate == 3e-4
+
+
 def _tanh_policy(mdp: MDPConfig, seed: int = 0) -> NumpyPolicy:
     """A bias-free tanh actor with random weights giving actions of order 1."""
     rng = np.random.default_rng(seed)
@@ -476,6 +502,8 @@ def test_shipped_rows_were_trained_with_their_row_options(row: str) -> None:
     assert alg.policy.mdp == args.mdp
     # records written before --lr-schedule existed trained at the constant rate
     assert (meta["actor"], meta.get("lr_schedule", "constant")) == (args.actor, args.lr_schedule)
+    # records written before --learning-rate existed trained at SB3's 3e-4
+    assert meta.get("learning_rate", 3e-4) == args.learning_rate
     assert meta["target_timesteps"] == ROW_TIMESTEPS[row]
     assert meta.get("log_std_init", 0.0) == args.log_std_init
     teacher = meta.get("teacher") or {}

@@ -9,9 +9,10 @@ the mean over seeds 0-4) with the metrics the PPO acceptance targets name. ``--g
 them behind the board's sway guard, as the ``ppo`` row does; ``--reference-limit envelope``
 with the reference clipped to the policy's training envelope (``PPOConfig.reference_limit``).
 
-It reports; it chooses nothing. Which seed ships is decided by the rule of
-docs/algorithms/ppo.md on validation episodes of the training MDP (``--select``), never on
-these scores.
+Which seed ships is decided by the rule of docs/algorithms/ppo.md on validation episodes
+of the training MDP (``--select``) and, since candidate HE, on the harsh validation
+manoeuvres (``--harsh-eligible`` below); the DLC and the board's lane changes it reports
+choose nothing.
 
 ``--harsh-eligible`` says for each policy whether it is below ``classical-washout`` on both
 harsh manoeuvres behind the guard: the filter of the seed choice (``selection.choose_seed``'s

@@ -20,15 +20,14 @@ See docs/algorithms/ppo.md.
 from __future__ import annotations
 
 from mcabench.algorithms.ppo.config import MDPConfig
-from mcabench.algorithms.ppo.cueing import (
-    PPOConfig,
-    PPOCueing,
+from mcabench.algorithms.ppo.cueing import PPOConfig, PPOCueing
+from mcabench.algorithms.ppo.policy import NumpyPolicy
+from mcabench.algorithms.ppo.variants import (
     PPOGuardedCueing,
     PPOPaperCueing,
     PPOPreviewCueing,
     PPOSensedCueing,
 )
-from mcabench.algorithms.ppo.policy import NumpyPolicy
 
 __all__ = [
     "ENV_ID",

@@ -46,15 +46,7 @@ from . import kernels
 from .config import OBS_NAMES
 from .guard import SwayGuard
 from .mdp import error_state_map, reference_envelope, vestibular_model
-from .policy import (
-    DEFAULT_POLICY,
-    LONGITUDINAL_POLICY,
-    PAPER_POLICY,
-    POLICY_DIR,
-    PREVIEW_POLICY,
-    WIDE_POLICY,
-    NumpyPolicy,
-)
+from .policy import DEFAULT_POLICY, LONGITUDINAL_POLICY, POLICY_DIR, NumpyPolicy
 
 ZeroMode = Literal["rest", "odd", "offset", "raw"]
 ActorKernel = Literal["auto", "c", "numpy"]
@@ -463,56 +455,3 @@ class PPOCueing(CueingAlgorithm):
             da = min(1.0, max(-1.0, out[0])) - self._offset[0]
             dw = min(1.0, max(-1.0, out[1])) - self._offset[1]
         return da, dw
-
-
-SENSED_POLICY = POLICY_DIR / "ppo-lateral-sensed-seed0.npz"
-"""The policy trained with the reward on vestibular-sensed signals (the paper's future work)."""
-
-
-class PPOSensedCueing(PPOCueing):
-    """:class:`PPOCueing` with the policy trained on the sensed reward (``--sensed-reward``)."""
-
-    id: ClassVar[str] = "ppo-sensed"
-    version: ClassVar[str] = "4"  # lateral only: ppo's version 5 added the longitudinal pair
-
-    def __init__(self, config: PPOConfig | None = None) -> None:
-        super().__init__(config or PPOConfig(policy=SENSED_POLICY.name))
-
-
-class PPOGuardedCueing(PPOCueing):
-    """:class:`PPOCueing`'s board-side sway guard (``PPOConfig(guard=True)``, :mod:`.guard`)
-    on the policy shipped before the five-seed rows (kept for comparison)."""
-
-    id: ClassVar[str] = "ppo-guarded"
-    version: ClassVar[str] = "4"  # lateral only: ppo's version 5 added the longitudinal pair
-
-    def __init__(self, config: PPOConfig | None = None) -> None:
-        config = config or PPOConfig(policy=WIDE_POLICY.name, guard=True)
-        if not config.guard:
-            raise ValueError("ppo-guarded runs with PPOConfig.guard=True")
-        super().__init__(config)
-
-
-class PPOPaperCueing(PPOCueing):
-    """:class:`PPOCueing` with the policy of the paper's MDP as printed (``ppo-paper``): the
-    reproduction, kept beside what mcabench improves; no guard, as the paper's agent."""
-
-    id: ClassVar[str] = "ppo-paper"
-    version: ClassVar[str] = "1"
-
-    def __init__(self, config: PPOConfig | None = None) -> None:
-        super().__init__(config or PPOConfig(policy=PAPER_POLICY.name))
-
-
-class PPOPreviewCueing(PPOCueing):
-    """:class:`PPOCueing` with a policy that observes the reference 0.12-1.44 s ahead
-    (``ppo-preview``); it declares those preview rows, so its rows are labelled with the
-    board's preview mode (``oracle`` by default), as the MPC rows are."""
-
-    id: ClassVar[str] = "ppo-preview"
-    # 2: the actor cloned from mpc (oracle preview) before PPO, on J's sensed terms and the
-    # tilt-rate hinge; 3: the teacher planning inside the guard's limit
-    version: ClassVar[str] = "3"
-
-    def __init__(self, config: PPOConfig | None = None) -> None:
-        super().__init__(config or PPOConfig(policy=PREVIEW_POLICY.name))

@@ -340,23 +340,23 @@ def _lateral_envelope(
     dt: float, amplitude: float, evasive: bool, return_gap: tuple[float, ...]
 ) -> tuple[float, float]:
     tf, tw = lane_change_template(dt)
-    peak_f, peak_w = float(np.max(np.abs(tf))), float(np.max(np.abs(tw)))
+    gaps: range = range(0)
     if evasive:
-        n_tpl, n = len(tf), section_steps(dt)
         # the gaps _change_and_return draws: round(U(lo, hi) / dt), capped at n - n_tpl
-        lo = min(round(return_gap[0] / dt), n - n_tpl)
-        hi = min(round(return_gap[1] / dt), n - n_tpl)
-        for gap in range(lo, hi + 1):
-            for tpl, peak in ((tf, "f"), (tw, "w")):
-                both = np.zeros(n_tpl + gap)
-                both[:n_tpl] += tpl
-                both[gap:] -= tpl
-                m = float(np.max(np.abs(both)))
-                if peak == "f":
-                    peak_f = max(peak_f, m)
-                else:
-                    peak_w = max(peak_w, m)
-    return amplitude * peak_f, amplitude * peak_w
+        cap = section_steps(dt) - len(tf)
+        gaps = range(min(round(return_gap[0] / dt), cap), min(round(return_gap[1] / dt), cap) + 1)
+
+    def peak(tpl: FloatArray) -> float:
+        """The largest |value| of the template alone and of it with its change back."""
+        largest = float(np.max(np.abs(tpl)))
+        for gap in gaps:
+            both = np.zeros(len(tpl) + gap)
+            both[: len(tpl)] += tpl
+            both[gap:] -= tpl
+            largest = max(largest, float(np.max(np.abs(both))))
+        return largest
+
+    return amplitude * peak(tf), amplitude * peak(tw)
 
 
 def vestibular_model(config: MDPConfig) -> DiscreteStateSpace:

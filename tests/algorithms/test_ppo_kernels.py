@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from mcabench.algorithms.ppo import kernels
-from mcabench.algorithms.ppo.cueing import PPOConfig, PPOCueing, PPOPreviewCueing
+from mcabench.algorithms.ppo.cueing import PPOConfig, PPOCueing
 from mcabench.algorithms.ppo.guard import SwayGuard
 from mcabench.algorithms.ppo.policy import LONGITUDINAL_POLICY
+from mcabench.algorithms.ppo.variants import PPOPreviewCueing
 from mcabench.registry import scenario_generator
 from mcabench.runner import make_setup, simulate
 

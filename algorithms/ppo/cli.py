@@ -99,7 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--checkpoint-every", type=positive_int, default=4_000_000,
         help="steps between checkpoints",
     )  # fmt: skip
-    mode.add_argument("--resume", type=Path, default=None, help="checkpoint .zip to continue from")
+    mode.add_argument(
+        "--resume", type=Path, default=None,
+        help="checkpoint .zip to continue from, with the options it was started with",
+    )  # fmt: skip
     p.add_argument(
         "--teacher",
         default=None,

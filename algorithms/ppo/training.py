@@ -260,6 +260,7 @@ def _resumed_model(run: TrainingRun, resume: Path) -> Any:
     from .lean_ppo import lean_ppo_class
 
     model = lean_ppo_class(run.update).load(resume, device="cpu")
+    _check_resumed_update(run, model, resume)
     # Fresh episodes after a resume (the generators' states are not in the checkpoint).
     updates = model.num_timesteps // (run.rollout_steps * run.n_envs)
     venv_seed = run.seed + 1_000_003 * updates
@@ -272,6 +273,24 @@ def _resumed_model(run: TrainingRun, resume: Path) -> Any:
     model.set_env(venv)
     model.set_random_seed(venv_seed)
     return model
+
+
+def _check_resumed_update(run: TrainingRun, model: Any, resume: Path) -> None:
+    """A resumed training keeps its checkpoint's update (SB3 saves it with the model): a
+    command asking for another one is refused rather than silently ignored."""
+    rate = model.learning_rate
+    schedule = "linear" if isinstance(rate, LinearSchedule) else "constant"
+    start = rate.initial if isinstance(rate, LinearSchedule) else rate
+    asked = {"n_epochs": run.n_epochs, "batch_size": run.batch_size,
+             "lr_schedule": run.lr_schedule, "learning_rate": run.learning_rate}  # fmt: skip
+    saved = {"n_epochs": model.n_epochs, "batch_size": model.batch_size,
+             "lr_schedule": schedule, "learning_rate": start}  # fmt: skip
+    differ = [f"{k} {asked[k]!r} (checkpoint: {saved[k]!r})" for k in asked if asked[k] != saved[k]]
+    if differ:
+        raise ValueError(
+            f"--resume {resume.name} continues that training's update; this command asks for "
+            f"{', '.join(differ)}: give the options it was started with"
+        )
 
 
 def _clone_teacher(run: TrainingRun, model: Any) -> dict[str, Any]:

@@ -3,6 +3,7 @@ actor, the lean update against SB3's, several seeds on the executors."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -184,6 +185,29 @@ def test_checkpoint_and_resume(tmp_path: Path) -> None:
     record = json.loads((tmp_path / "policy.json").read_text())
     assert record["timesteps"] == 4096 and record["resumed_from"] == str(ckpt)
     assert NumpyPolicy.load(tmp_path / "policy.npz").meta["timesteps"] == 4096
+
+
+def test_resume_refuses_another_update_than_its_checkpoints(tmp_path: Path) -> None:
+    """SB3 keeps a checkpoint's passes, minibatch and learning rate: a resume that asks for
+    others is refused with what differs, not run with the checkpoint's in silence."""
+    from mcabench.algorithms.ppo.training import TrainingRun, train
+
+    small = {"n_envs": 2, "n_steps": 128, "batch_size": 64, "progress_bar": False,
+             "checkpoint_every": 256, "lr_schedule": "linear", "n_epochs": 2,
+             "learning_rate": 6e-4}  # fmt: skip
+    out = tmp_path / "run"
+    train(TrainingRun(out=out, timesteps=256, **small))
+    ckpt = out / "checkpoints" / "ppo_256.zip"
+    for change, shown in (
+        ({"n_epochs": 10}, "n_epochs 10 (checkpoint: 2)"),
+        ({"learning_rate": 3e-4}, "learning_rate 0.0003 (checkpoint: 0.0006)"),
+        ({"lr_schedule": "constant"}, "lr_schedule 'constant' (checkpoint: 'linear')"),
+        ({"batch_size": 128}, "batch_size 128 (checkpoint: 64)"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(shown)):
+            train(TrainingRun(out=out, timesteps=512, resume=ckpt, **{**small, **change}))
+    record = train(TrainingRun(out=out, timesteps=512, resume=ckpt, **small))
+    assert record["timesteps"] == 512 and record["learning_rate"] == 6e-4
 
 
 @pytest.mark.slow

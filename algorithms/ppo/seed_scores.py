@@ -31,13 +31,14 @@ import argparse
 import csv
 import statistics
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from mcabench.constants import DEFAULT_DT
 from mcabench.registry import scenario_generator
 from mcabench.runner import RunConfig, run
-from mcabench.types import Scenario
+from mcabench.types import CueingAlgorithm, Scenario
 
 from .config import MDPConfig
 from .cueing import PPOConfig, PPOCueing, ReferenceLimit
@@ -76,6 +77,17 @@ def score_policy(
     ``path``; ``guard``: behind the board's sway guard, as the ``ppo`` row runs;
     ``reference_limit``: :class:`~.cueing.PPOConfig`'s."""
     ppo_config = PPOConfig(policy=str(path), guard=guard, reference_limit=reference_limit)
+    return _score(lambda: PPOCueing(ppo_config), str(path), config, scenarios)
+
+
+def _score(
+    make: Callable[[], CueingAlgorithm],
+    label: str,
+    config: RunConfig | None,
+    scenarios: Sequence[str] | None,
+) -> list[dict[str, Any]]:
+    """The rows of :func:`score_policy` for a fresh ``make()`` per run (any algorithm;
+    ``label`` fills the ``policy`` column)."""
     rows = []
     for name, seeds in SCENARIOS:
         if scenarios is not None and name not in scenarios:
@@ -83,11 +95,10 @@ def score_policy(
         generator = scenario_generator(name)
         results = []
         for seed in seeds:
-            algorithm = PPOCueing(ppo_config)
-            scenario = generator.generate(seed=seed, dt=algorithm.policy.mdp.dt)
-            results.append(run(algorithm, scenario, preview="oracle", config=config, seed=seed))
+            scenario = generator.generate(seed=seed, dt=DEFAULT_DT)
+            results.append(run(make(), scenario, preview="oracle", config=config, seed=seed))
         statuses = sorted({r.status for r in results})
-        row: dict[str, Any] = {"policy": str(path), "scenario": name, "status": "/".join(statuses)}
+        row: dict[str, Any] = {"policy": label, "scenario": name, "status": "/".join(statuses)}
         for metric in METRICS:
             values = [
                 r.metrics[metric]
@@ -100,21 +111,18 @@ def score_policy(
 
 
 HARSH: tuple[str, ...] = ("iso3888-2-lc", "slalom")
-"""The harsher validation manoeuvres (seed 0 each): for choosing, never for training."""
+"""The harsher validation manoeuvres: for choosing, never for training."""
 
 
 def washout_harsh_rmse(config: RunConfig | None = None) -> dict[str, float]:
     """``classical-washout``'s f RMSE on each of :data:`HARSH` (as the board's row runs)."""
     from mcabench.algorithms.washout import ClassicalWashout
 
-    out = {}
-    for name in HARSH:
-        scenario = scenario_generator(name).generate(seed=0, dt=0.012)
-        result = run(ClassicalWashout(), scenario, config=config, seed=0)
-        if result.status != "ok" or not result.metrics:
-            raise RuntimeError(f"classical-washout on {name}: {result.status} {result.error}")
-        out[name] = float(result.metrics["sensed_f_y_rmse"])
-    return out
+    rows = _score(ClassicalWashout, "classical-washout", config, HARSH)
+    bad = [r for r in rows if r["status"] != "ok" or r["sensed_f_y_rmse"] is None]
+    if bad:
+        raise RuntimeError(f"classical-washout has no f RMSE on {[r['scenario'] for r in bad]}")
+    return {r["scenario"]: float(r["sensed_f_y_rmse"]) for r in rows}
 
 
 def harsh_eligible(

@@ -23,6 +23,11 @@ driver models of :mod:`mcabench.scenarios.vehicle` and :mod:`mcabench.scenarios.
   0.5 each; start time ``~ Uniform(0, (n_section - n_template) dt)`` seconds, rounded to the
   nearest step, so the whole manoeuvre fits in its section. Drawing the start in seconds
   keeps one seed's episode physically the same at any ``dt``.
+- **faster templates** (``lane_change_template(dt, speed)``, 8-14 m/s): the same path driven
+  faster, for training distributions harsher than the paper's (the PPO MDP's
+  ``template_speeds``); the ``lane-change-random`` scenario always uses the 8 m/s template.
+  At higher speeds the signals settle less completely by 8.5 s (below 6e-4 m/s^2 and
+  2e-5 rad/s at 14 m/s).
 """
 
 from __future__ import annotations
@@ -47,8 +52,11 @@ __all__ = [
     "SECTION_DURATION",
     "TEMPLATE_DURATION",
     "TEMPLATE_PATH_LENGTH",
+    "TEMPLATE_SPEED",
+    "TEMPLATE_SPEED_MAX",
     "LaneChangeRandom",
     "LaneChangeSection",
+    "check_template_speed",
     "lane_change_section",
     "lane_change_template",
     "lane_change_trajectory",
@@ -58,6 +66,9 @@ __all__ = [
 
 TEMPLATE_SPEED = 8.0
 """Speed of the template lane change, m/s."""
+
+TEMPLATE_SPEED_MAX = 14.0
+"""Fastest speed a template may be driven at, m/s (:func:`check_template_speed`)."""
 
 TEMPLATE_DISPLACEMENT = 2.84
 """Lateral displacement of the template, m, to the left."""
@@ -79,27 +90,47 @@ AMPLITUDE_RANGE = (0.3, 1.0)
 
 
 def lane_change_trajectory(
-    vehicle: VehicleParams | None = None, driver: DriverParams | None = None
+    vehicle: VehicleParams | None = None,
+    driver: DriverParams | None = None,
+    speed: float = TEMPLATE_SPEED,
 ) -> VehicleTrajectory:
     """The template lane change on the 1 ms internal grid (cached).
 
     The car starts one look-ahead distance before the path begins to bend, so the driver
     first steers at ``t = 0``; it ends :data:`TEMPLATE_DURATION` later, 2.84 m to the left.
+    ``speed`` drives the same path faster (:func:`check_template_speed`): a shorter manoeuvre
+    with a larger force, as a driver who changes lanes at a higher speed on the same
+    stretch of road.
     """
     vp = vehicle if vehicle is not None else VehicleParams()
     dp = driver if driver is not None else DriverParams()
-    return _lane_change_trajectory(vp, dp)
+    return _lane_change_trajectory(vp, dp, check_template_speed(speed))
 
 
-# Cached on the resolved arguments (defaults filled in), one simulation per car and driver.
-@functools.lru_cache(maxsize=4)
-def _lane_change_trajectory(vp: VehicleParams, dp: DriverParams) -> VehicleTrajectory:
-    ld = dp.look_ahead(TEMPLATE_SPEED)
-    x = np.arange(-ld - 5.0, TEMPLATE_DURATION * TEMPLATE_SPEED + ld + 10.0, 0.05)
+def check_template_speed(speed: float) -> float:
+    """``speed`` as a float if the template can be driven at it, else ValueError.
+
+    From the recorded 8 m/s to :data:`TEMPLATE_SPEED_MAX`: slower, the manoeuvre would not
+    settle within the template's 8.5 s; faster, the linear tyres of the vehicle model are
+    far outside their range.
+    """
+    v = float(speed)
+    if not (TEMPLATE_SPEED <= v <= TEMPLATE_SPEED_MAX):
+        raise ValueError(
+            f"template speed must be in [{TEMPLATE_SPEED}, {TEMPLATE_SPEED_MAX}] m/s, got {speed!r}"
+        )
+    return v
+
+
+# Cached on the resolved arguments (defaults filled in), one simulation per car, driver, speed.
+@functools.lru_cache(maxsize=16)
+def _lane_change_trajectory(vp: VehicleParams, dp: DriverParams, speed: float) -> VehicleTrajectory:
+    ld = dp.look_ahead(speed)
+    x = np.arange(-ld - 5.0, TEMPLATE_DURATION * speed + ld + 10.0, 0.05)
     y = TEMPLATE_DISPLACEMENT * smoothstep(x / TEMPLATE_PATH_LENGTH)
     return drive(
         ReferencePath(x, y),
-        speed=TEMPLATE_SPEED,
+        speed=speed,
         duration=TEMPLATE_DURATION,
         vehicle=vp,
         driver=dp,
@@ -108,9 +139,11 @@ def _lane_change_trajectory(vp: VehicleParams, dp: DriverParams) -> VehicleTraje
     )
 
 
-@functools.lru_cache(maxsize=16)
-def lane_change_template(dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The template (left lane change, amplitude 1) sampled every ``dt`` seconds (cached).
+def lane_change_template(
+    dt: float, speed: float = TEMPLATE_SPEED
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The template (left lane change, amplitude 1) sampled every ``dt`` seconds (cached),
+    driven at ``speed`` (m/s; the recorded 8 by default).
 
     Returns
     -------
@@ -121,7 +154,15 @@ def lane_change_template(dt: float) -> tuple[NDArray[np.float64], NDArray[np.flo
 
     Both arrays are read-only (they are shared through the cache).
     """
-    sampled = lane_change_trajectory().sample(dt)
+    return _lane_change_template(float(dt), check_template_speed(speed))
+
+
+# Cached on (dt, speed) as floats, so that every spelling of a call shares one entry.
+@functools.lru_cache(maxsize=64)
+def _lane_change_template(
+    dt: float, speed: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    sampled = lane_change_trajectory(speed=speed).sample(dt)
     f, w = sampled["f_y"], sampled["omega_x"]
     f.setflags(write=False)
     w.setflags(write=False)
@@ -168,6 +209,7 @@ def lane_change_section(
     direction: int,
     start_step: int,
     n_steps: int | None = None,
+    speed: float = TEMPLATE_SPEED,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One section: zeros with the scaled, signed template placed at ``start_step``.
 
@@ -183,6 +225,8 @@ def lane_change_section(
         Where the template starts, in steps from the section start.
     n_steps : int, optional
         Section length in steps (default :func:`section_steps`).
+    speed : float
+        Speed the template is driven at, m/s (:func:`lane_change_template`).
 
     Returns
     -------
@@ -201,7 +245,7 @@ def lane_change_section(
     if not (math.isfinite(amplitude) and amplitude >= 0):
         raise ValueError(f"amplitude must be >= 0, got {amplitude!r}")
     n = section_steps(dt) if n_steps is None else n_steps
-    tf, tw = lane_change_template(dt)
+    tf, tw = lane_change_template(dt, speed)
     if start_step < 0 or start_step + len(tf) > n:
         raise ValueError(
             f"template of {len(tf)} steps does not fit at step {start_step} of a {n}-step section"

@@ -31,7 +31,13 @@ from mcabench.executors import JobFailed
 
 from .config import MDPConfig
 from .export import export_checkpoint, select_checkpoint
-from .option_types import amplitude_range, positive_int, preview_offsets, reserve_share
+from .option_types import (
+    amplitude_range,
+    positive_int,
+    preview_offsets,
+    reserve_share,
+    template_speeds,
+)
 from .pretrain import CloningSettings
 from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
 from .training import (
@@ -202,6 +208,14 @@ def build_parser() -> argparse.ArgumentParser:
         "(default 2.6,7.8)",
     )
     p.add_argument(
+        "--template-speeds",
+        type=template_speeds,
+        default=None,
+        metavar="V,V,...",
+        help="speeds (m/s, 8-14) the sections' lane changes are driven at, one drawn per "
+        "section: faster, harsher changes (default: the recorded 8 m/s template)",
+    )
+    p.add_argument(
         "--guard-y",
         type=float,
         default=None,
@@ -295,6 +309,8 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         changes["return_share"] = args.return_share
     if args.return_gap is not None:
         changes["return_gap"] = args.return_gap
+    if args.template_speeds is not None:
+        changes["template_speeds"] = args.template_speeds
     if args.omega_penalty is not None:
         changes["omega_penalty"] = args.omega_penalty
     if args.error_penalty is not None:

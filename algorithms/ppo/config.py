@@ -19,7 +19,12 @@ from numpy.typing import NDArray
 from mcabench.config import config_from_dict
 from mcabench.constants import DEFAULT_DT, GRAVITY, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 from mcabench.metrics import W_F, W_OMEGA
-from mcabench.scenarios.lane_change import AMPLITUDE_RANGE, SECTION_DURATION, TEMPLATE_DURATION
+from mcabench.scenarios.lane_change import (
+    AMPLITUDE_RANGE,
+    SECTION_DURATION,
+    TEMPLATE_DURATION,
+    check_template_speed,
+)
 from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
 
 OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omega_v")
@@ -84,6 +89,13 @@ class MDPConfig:
     return_gap : tuple of 2 floats
         Bounds of the uniform time from the change's start to the return's start, s: 1 to
         3 times the template's 2.6 s manoeuvre.
+    template_speeds : tuple of float
+        Speeds, m/s, the sections' lane changes are driven at, one drawn per section
+        (uniformly, one more number of the generator, after the section's three): the same
+        2.84 m path taken faster gives a shorter change with a larger force (at 12 m/s the
+        template's peak is 3.08 m/s^2 against 1.80 at 8; the driver's look-ahead grows with
+        the speed). Empty (the default, the paper): the recorded 8 m/s template, no extra
+        draw.
     sensed_reward : bool
         Compute r_f, r_omega and r_F on vestibular-sensed signals (simulator and vehicle
         through the same model) instead of the raw ones: the paper's stated future work.
@@ -153,6 +165,7 @@ class MDPConfig:
     amplitude_range: tuple[float, float] = AMPLITUDE_RANGE
     return_share: float = 0.0
     return_gap: tuple[float, float] = (2.6, 7.8)
+    template_speeds: tuple[float, ...] = ()
     sensed_reward: bool = False
     vestibular: str = DEFAULT_PRESET
     omega_penalty: OmegaPenalty = "cliff"
@@ -189,6 +202,12 @@ class MDPConfig:
                 f"(the room a section leaves after the template), got {self.return_gap!r}"
             )
         object.__setattr__(self, "return_gap", (g_lo, g_hi))
+        speeds = tuple(check_template_speed(v) for v in self.template_speeds)
+        if list(speeds) != sorted(set(speeds)):
+            raise ValueError(
+                f"MDPConfig.template_speeds must be increasing, got {self.template_speeds!r}"
+            )
+        object.__setattr__(self, "template_speeds", speeds)
         if not 0 <= self.return_share <= 1:
             raise ValueError(f"MDPConfig.return_share must be in [0, 1], got {self.return_share!r}")
         if self.omega_penalty not in ("cliff", "hinge"):
@@ -231,7 +250,7 @@ class MDPConfig:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in (
-                "sensed_reward", "vestibular", "amplitude_range", "return_gap",
+                "sensed_reward", "vestibular", "amplitude_range", "return_gap", "template_speeds",
                 "omega_penalty", "error_penalty", "guard_y_max", "preview_offsets", "axis_pair",
                 "tilt_hinge", "history_offsets", "error_state",
             ):  # fmt: skip
@@ -288,6 +307,7 @@ class MDPConfig:
         d["obs_scale"] = list(self.obs_scale)
         d["amplitude_range"] = list(self.amplitude_range)
         d["return_gap"] = list(self.return_gap)
+        d["template_speeds"] = list(self.template_speeds)
         d["preview_offsets"] = list(self.preview_offsets)
         d["history_offsets"] = list(self.history_offsets)
         return d
@@ -296,7 +316,8 @@ class MDPConfig:
     def from_dict(cls, values: dict[str, Any]) -> MDPConfig:
         """Build from a mapping; unknown keys raise (a typo must not pass silently)."""
         values = dict(values)
-        lists = ("obs_scale", "amplitude_range", "return_gap", "preview_offsets", "history_offsets")
+        lists = ("obs_scale", "amplitude_range", "return_gap", "template_speeds",
+                 "preview_offsets", "history_offsets")  # fmt: skip
         for name in lists:
             if name in values:
                 values[name] = tuple(values[name])

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.scenarios.lane_change import (
+    TEMPLATE_SPEED,
     lane_change_section,
     lane_change_template,
     sample_section,
@@ -267,7 +268,8 @@ def episode_reference(
 
     The sections are drawn with :func:`mcabench.scenarios.lane_change.sample_section` (three
     draws of ``rng`` each) and built with ``lane_change_section``: the distribution of the
-    ``lane-change-random`` scenario (with ``config.amplitude_range`` as the amplitude bounds).
+    ``lane-change-random`` scenario (with ``config.amplitude_range`` as the amplitude bounds),
+    each section's template driven at one of ``config.template_speeds`` where given.
 
     Returns
     -------
@@ -283,36 +285,46 @@ def episode_reference(
             raise ValueError(f"brake-random episodes have {len(f)} steps, the MDP needs {n}")
         return f[:n].copy(), w[:n].copy()
     parts = []
+    speeds = config.template_speeds
     for _ in range(config.n_sections):
         s = sample_section(rng, config.dt, config.amplitude_range)
+        speed = float(speeds[int(rng.integers(len(speeds)))]) if speeds else TEMPLATE_SPEED
         if config.return_share > 0 and rng.random() < config.return_share:
-            parts.append(_change_and_return(rng, s.amplitude, s.direction, s.start_step, config))
-            continue
-        parts.append(
-            lane_change_section(
-                dt=config.dt, amplitude=s.amplitude, direction=s.direction, start_step=s.start_step
+            parts.append(
+                _change_and_return(rng, s.amplitude, s.direction, s.start_step, config, speed)
             )
-        )
+            continue
+        section = lane_change_section(
+            dt=config.dt, amplitude=s.amplitude, direction=s.direction, start_step=s.start_step,
+            speed=speed,
+        )  # fmt: skip
+        parts.append(section)
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _change_and_return(
-    rng: np.random.Generator, amplitude: float, direction: int, start_step: int, config: MDPConfig
+    rng: np.random.Generator,
+    amplitude: float,
+    direction: int,
+    start_step: int,
+    config: MDPConfig,
+    speed: float = TEMPLATE_SPEED,
 ) -> tuple[FloatArray, FloatArray]:
     """A section with the lane change and, ``gap`` seconds after its start, the same change
     back (the template negated): an evasive manoeuvre. The start drawn for a single lane
     change is scaled so that both fit in the section. Draws one more number: the gap."""
     n = section_steps(config.dt)
-    n_tpl = len(lane_change_template(config.dt)[0])
+    n_tpl = len(lane_change_template(config.dt, speed)[0])
     # MDPConfig checks the gap in seconds; rounding to steps may leave it one step too long
     gap = min(round(float(rng.uniform(*config.return_gap)) / config.dt), n - n_tpl)
     start = round(start_step * (n - n_tpl - gap) / max(n - n_tpl, 1))
     f, w = lane_change_section(
-        dt=config.dt, amplitude=amplitude, direction=direction, start_step=start
+        dt=config.dt, amplitude=amplitude, direction=direction, start_step=start, speed=speed
     )
     f_back, w_back = lane_change_section(
-        dt=config.dt, amplitude=amplitude, direction=-direction, start_step=start + gap
-    )
+        dt=config.dt, amplitude=amplitude, direction=-direction, start_step=start + gap,
+        speed=speed,
+    )  # fmt: skip
     return f + f_back, w + w_back
 
 
@@ -321,7 +333,7 @@ def reference_envelope(config: MDPConfig) -> tuple[float, float]:
     ``config``, computed, not sampled: the template at the largest amplitude, and, where
     evasive sections are drawn (``return_share``), the template minus itself ``gap`` steps
     later for every gap :func:`_change_and_return` can draw (the two changes overlap when
-    the gap is shorter than the template's 8.5 s).
+    the gap is shorter than the template's 8.5 s), for each of the ``template_speeds``.
 
     A policy has seen nothing beyond this; ``PPOConfig.reference_limit`` clips the reference
     to it (docs/algorithms/ppo.md). The longitudinal pair's episodes are recorded drives,
@@ -329,17 +341,19 @@ def reference_envelope(config: MDPConfig) -> tuple[float, float]:
     """
     if config.axis_pair != "lateral":
         raise ValueError("reference_envelope is defined for the lateral lane-change MDP only")
-    return _lateral_envelope(
-        config.dt, float(config.amplitude_range[1]), config.return_share > 0,
-        tuple(float(g) for g in config.return_gap),
-    )  # fmt: skip
+    amplitude, gaps = float(config.amplitude_range[1]), tuple(float(g) for g in config.return_gap)
+    envelopes = [
+        _lateral_envelope(config.dt, amplitude, config.return_share > 0, gaps, speed)
+        for speed in config.template_speeds or (TEMPLATE_SPEED,)
+    ]
+    return max(e[0] for e in envelopes), max(e[1] for e in envelopes)
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=64)
 def _lateral_envelope(
-    dt: float, amplitude: float, evasive: bool, return_gap: tuple[float, ...]
+    dt: float, amplitude: float, evasive: bool, return_gap: tuple[float, ...], speed: float
 ) -> tuple[float, float]:
-    tf, tw = lane_change_template(dt)
+    tf, tw = lane_change_template(dt, speed)
     gaps: range = range(0)
     if evasive:
         # the gaps _change_and_return draws: round(U(lo, hi) / dt), capped at n - n_tpl

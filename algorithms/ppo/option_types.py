@@ -53,3 +53,17 @@ def preview_offsets(text: str) -> tuple[int, ...]:
     if not offsets or list(offsets) != sorted(set(offsets)) or offsets[0] < 1:
         raise argparse.ArgumentTypeError(f"expected increasing steps >= 1, got {text!r}")
     return offsets
+
+
+def template_speeds(text: str) -> tuple[float, ...]:
+    """An argparse ``type``: ``--template-speeds 8,10,12`` as increasing speeds, m/s, that a
+    lane-change template can be driven at."""
+    from mcabench.scenarios.lane_change import check_template_speed
+
+    try:
+        speeds = tuple(check_template_speed(float(x)) for x in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected V,V,... (m/s): {exc}") from None
+    if list(speeds) != sorted(set(speeds)):
+        raise argparse.ArgumentTypeError(f"expected increasing speeds, got {text!r}")
+    return speeds

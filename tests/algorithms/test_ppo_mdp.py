@@ -171,6 +171,50 @@ def test_return_share_adds_the_change_back() -> None:
         MDPConfig(return_share=1.5)
 
 
+def test_template_speeds_drive_each_section_at_a_drawn_speed() -> None:
+    """With template_speeds each section's lane change is the template driven at one of
+    the speeds, drawn after the section's three numbers (the oracle rebuilds the episode
+    from the same draws with the scenario's functions); every speed is drawn, evasive
+    sections use one speed for the change and its return, and bad speeds are refused."""
+    from mcabench.algorithms.ppo.mdp import episode_reference
+    from mcabench.scenarios.lane_change import lane_change_section, sample_section
+
+    dt, speeds = 0.012, (8.0, 10.0, 12.0)
+    config = MDPConfig(amplitude_range=(0.3, 1.4), template_speeds=speeds)
+    rng = np.random.default_rng(9)
+    drawn = set()
+    for _ in range(4):
+        f_v, w_v = episode_reference(rng, config)
+        assert len(f_v) == 5 * 1667
+    oracle = np.random.default_rng(9)
+    for _ in range(4):
+        parts = []
+        for _ in range(5):
+            s = sample_section(oracle, dt, (0.3, 1.4))
+            speed = speeds[int(oracle.integers(3))]
+            drawn.add(speed)
+            parts.append(lane_change_section(dt=dt, amplitude=s.amplitude,
+                                             direction=s.direction, start_step=s.start_step,
+                                             speed=speed))  # fmt: skip
+        expected_f = np.concatenate([p[0] for p in parts])
+        expected_w = np.concatenate([p[1] for p in parts])
+    np.testing.assert_array_equal(f_v, expected_f)
+    np.testing.assert_array_equal(w_v, expected_w)
+    assert drawn == set(speeds)
+    # evasive: the change back is the same template negated, so the section nets no sway
+    evasive = MDPConfig(return_share=1.0, template_speeds=(12.0,))
+    f_e, _ = episode_reference(np.random.default_rng(3), evasive)
+    v = np.cumsum(f_e.reshape(5, 1667), axis=1) * dt
+    assert np.all(np.abs(np.cumsum(v, axis=1)[:, -1] * dt) < 0.05)
+    assert np.abs(f_e).max() > 1.8 * 1.0  # faster than the recorded change at amplitude 1
+    assert MDPConfig.from_dict(config.to_dict()) == config
+    assert MDPConfig().template_speeds == ()
+    with pytest.raises(ValueError, match="template speed"):
+        MDPConfig(template_speeds=(8.0, 20.0))
+    with pytest.raises(ValueError, match="increasing"):
+        MDPConfig(template_speeds=(10.0, 8.0))
+
+
 def test_reference_envelope_bounds_every_training_episode_and_is_reached() -> None:
     """The envelope is the template's peak at the largest amplitude without evasive
     sections; with them, the peak of a change and its change back at the worst gap the MDP
@@ -201,6 +245,18 @@ def test_reference_envelope_bounds_every_training_episode_and_is_reached() -> No
         f_v, w_v = episode_reference(rng, evasive)
         sampled = np.maximum(sampled, [np.abs(f_v).max(), np.abs(w_v).max()])
     assert np.all(sampled <= envelope) and np.all(sampled >= 0.9 * envelope)
+    # with template speeds: the largest of each speed's envelope (the fastest here)
+    fast = MDPConfig(amplitude_range=(0.3, 1.4), return_share=0.5, return_gap=(1.5, 6.0),
+                     template_speeds=(8.0, 12.0))  # fmt: skip
+    only_12 = MDPConfig(amplitude_range=(0.3, 1.4), return_share=0.5, return_gap=(1.5, 6.0),
+                        template_speeds=(12.0,))  # fmt: skip
+    assert reference_envelope(fast) == reference_envelope(only_12)
+    assert reference_envelope(fast)[0] > 1.4 * envelope[0]
+    sampled = np.zeros(2)
+    for _ in range(100):
+        f_v, w_v = episode_reference(rng, fast)
+        sampled = np.maximum(sampled, [np.abs(f_v).max(), np.abs(w_v).max()])
+    assert np.all(sampled <= np.array(reference_envelope(fast)))
     with pytest.raises(ValueError, match="lateral"):
         reference_envelope(MDPConfig(axis_pair="longitudinal"))
 
@@ -314,6 +370,9 @@ def test_error_state_entries_are_the_sensed_error_the_past_carries(preset: str) 
             history_offsets=(5, 60),
             error_state=True,
         ),
+        MDPConfig(
+            n_sections=1, template_speeds=(8.0, 12.0), return_share=0.5, return_gap=(1.5, 6.0)
+        ),
     ],
     ids=[
         "hinge",
@@ -326,6 +385,7 @@ def test_error_state_entries_are_the_sensed_error_the_past_carries(preset: str) 
         "preview-history",
         "error-state",
         "square-sensed-history-error-state",
+        "template-speeds",
     ],
 )
 def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:

@@ -212,6 +212,29 @@ def test_template_matches_the_recorded_manoeuvre() -> None:
     assert not f.flags.writeable
 
 
+def test_template_driven_faster_is_the_same_lane_change_harsher() -> None:
+    """The template at a higher speed is the same 2.84 m path: the car ends 2.84 m to the
+    left at every speed, sooner (the force's peak and trough closer together) and with a
+    larger force; 8 m/s is the recorded template itself, and speeds outside 8-14 m/s are
+    refused."""
+    base = lane_change_template(0.012)
+    assert lane_change_template(0.012, 8.0)[0] is base[0]  # the same cached arrays
+    peaks, spans = [], []
+    for v in (8.0, 10.0, 12.0, 14.0):
+        traj = lane_change_trajectory(speed=v)
+        f, w = lane_change_template(0.012, v)
+        assert traj.speed == v and len(f) == len(base[0])
+        assert traj.y[-1] - traj.y[0] == pytest.approx(2.84, abs=0.005)
+        assert f[0] == 0.0 and w[0] == 0.0 and abs(f[-1]) < 1e-3 and abs(w[-1]) < 2e-5
+        peaks.append(np.max(np.abs(f)))
+        spans.append(np.argmin(f) - np.argmax(f))
+    assert np.all(np.diff(peaks) > 0.3) and np.all(np.diff(spans) < 0)
+    assert peaks[2] == pytest.approx(3.08, abs=0.01)  # 12 m/s (1.80 at 8)
+    for bad in (7.9, 14.1, float("nan")):
+        with pytest.raises(ValueError, match="template speed"):
+            lane_change_template(0.012, bad)
+
+
 def test_lane_change_random_shape_and_determinism() -> None:
     a = LANE_CHANGE_RANDOM.generate(seed=3, dt=0.012)
     assert a.n_steps == 5 * 1667 and a.name == "lane-change-random" and a.seed == 3

@@ -29,15 +29,9 @@ from typing import Any, cast
 from mcabench.config import parse_seed_list
 from mcabench.executors import JobFailed
 
-from .config import MDPConfig
 from .export import export_checkpoint, select_checkpoint
-from .option_types import (
-    amplitude_range,
-    positive_int,
-    preview_offsets,
-    reserve_share,
-    template_speeds,
-)
+from .mdp_options import add_mdp_options, mdp_from_args
+from .option_types import positive_int, reserve_share
 from .pretrain import CloningSettings
 from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
 from .training import (
@@ -125,28 +119,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --teacher: the sway limit the teacher plans with, the platform's (default) "
         "or the --guard-y limit",
     )  # fmt: skip
-    p.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
-    p.add_argument(
-        "--amplitude-range",
-        type=amplitude_range,
-        default=None,
-        metavar="LO,HI",
-        help="bounds of the lane changes' amplitude factor (default 0.3,1.0, the scenario's)",
-    )
-    p.add_argument(
-        "--return-share",
-        type=float,
-        default=None,
-        metavar="P",
-        help="share of training sections that change lane and back (evasive; default 0)",
-    )
-    p.add_argument(
-        "--y-max",
-        type=float,
-        default=None,
-        metavar="M",
-        help="sway limit of the training MDP, m (default 1.2, the platform's; less: a reserve)",
-    )
     p.add_argument(
         "--actor",
         choices=("mlp", "odd", "odd-tanh"),
@@ -171,80 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=3e-4,
         help="the (initial) learning rate (default 3e-4, SB3's and the paper's)",
     )
-    p.add_argument(
-        "--omega-penalty",
-        choices=("cliff", "hinge"),
-        default=None,
-        help="roll-rate term: the paper's cliff (the whole error once past 3 deg/s) or a "
-        "hinge (only the part beyond it)",
-    )
-    p.add_argument(
-        "--error-penalty",
-        choices=("abs", "square"),
-        default=None,
-        help="error terms: the paper's absolute ones (abs) or the board's J per step "
-        "(square: 1.0 e_f^2 + 20 e_omega^2; with --sensed-reward on sensed signals)",
-    )
-    p.add_argument(
-        "--tilt-hinge",
-        action="store_true",
-        help="with --error-penalty square: also charge the paper's roll-rate hinge on the "
-        "raw roll rates (the tilt rate beyond 3 deg/s)",
-    )
-    p.add_argument(
-        "--axis-pair",
-        choices=("lateral", "longitudinal"),
-        default=None,
-        help="the pair the policy cues: lateral (lane changes, the paper) or longitudinal "
-        "(brake-random episodes: seeds 10000-10127, validation 20000-20063), the same MDP "
-        "in the pair's cueing frame",
-    )
-    p.add_argument(
-        "--return-gap",
-        type=amplitude_range,
-        default=None,
-        metavar="LO,HI",
-        help="with --return-share: bounds of the time from a change to its return, s "
-        "(default 2.6,7.8)",
-    )
-    p.add_argument(
-        "--template-speeds",
-        type=template_speeds,
-        default=None,
-        metavar="V,V,...",
-        help="speeds (m/s, 8-14) the sections' lane changes are driven at, one drawn per "
-        "section: faster, harsher changes (default: the recorded 8 m/s template)",
-    )
-    p.add_argument(
-        "--guard-y",
-        type=float,
-        default=None,
-        metavar="M",
-        help="run the sway guard inside the MDP with this limit, m (below --y-max); the "
-        "policy then runs behind it on the board too",
-    )
-    p.add_argument(
-        "--preview",
-        type=preview_offsets,
-        default=None,
-        metavar="STEPS",
-        help="observe the reference this many steps ahead too: a list (10,20,30) or "
-        "EVERY:LAST (10:120 = every 10 steps up to 120)",
-    )
-    p.add_argument(
-        "--history",
-        type=preview_offsets,
-        default=None,
-        metavar="STEPS",
-        help="observe the reference this many steps back too (no preview: every algorithm "
-        "has seen it), the same forms as --preview (5:60 = every 5 steps back to 60)",
-    )
-    p.add_argument(
-        "--error-state",
-        action="store_true",
-        help="observe the vestibular error state too: the sensed error the past carries "
-        "into this step and 1 s later (the sensed reward's slow states)",
-    )
+    add_mdp_options(p)
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument(
         "--update",
@@ -293,41 +192,6 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"with --select: episodes per checkpoint (default {VALIDATION_EPISODES})",
     )
     return p
-
-
-def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
-    """The MDP of the command line: the paper's, with the options that change it.
-
-    Raises ValueError for values :class:`MDPConfig` refuses.
-    """
-    changes: dict[str, Any] = {"sensed_reward": args.sensed_reward}
-    if args.amplitude_range is not None:
-        changes["amplitude_range"] = args.amplitude_range
-    if args.y_max is not None:
-        changes["y_max"] = args.y_max
-    if args.return_share is not None:
-        changes["return_share"] = args.return_share
-    if args.return_gap is not None:
-        changes["return_gap"] = args.return_gap
-    if args.template_speeds is not None:
-        changes["template_speeds"] = args.template_speeds
-    if args.omega_penalty is not None:
-        changes["omega_penalty"] = args.omega_penalty
-    if args.error_penalty is not None:
-        changes["error_penalty"] = args.error_penalty
-    if args.tilt_hinge:
-        changes["tilt_hinge"] = True
-    if args.guard_y is not None:
-        changes["guard_y_max"] = args.guard_y
-    if args.preview is not None:
-        changes["preview_offsets"] = args.preview
-    if args.history is not None:
-        changes["history_offsets"] = args.history
-    if args.error_state:
-        changes["error_state"] = True
-    if args.axis_pair is not None:
-        changes["axis_pair"] = args.axis_pair
-    return MDPConfig(**changes)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -1,0 +1,145 @@
+"""The options of ``mcabench train ppo`` that change the training MDP: their definitions and
+the :class:`~.config.MDPConfig` they make (the paper's MDP where none is given)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from .config import MDPConfig
+from .option_types import amplitude_range, preview_offsets, template_speeds
+
+
+def add_mdp_options(parser: argparse.ArgumentParser) -> None:
+    """Add the MDP's options to ``parser`` (each recorded in a trained policy's ``mdp``)."""
+    parser.add_argument("--sensed-reward", action="store_true", help="reward on sensed signals")
+    parser.add_argument(
+        "--amplitude-range",
+        type=amplitude_range,
+        default=None,
+        metavar="LO,HI",
+        help="bounds of the lane changes' amplitude factor (default 0.3,1.0, the scenario's)",
+    )
+    parser.add_argument(
+        "--return-share",
+        type=float,
+        default=None,
+        metavar="P",
+        help="share of training sections that change lane and back (evasive; default 0)",
+    )
+    parser.add_argument(
+        "--y-max",
+        type=float,
+        default=None,
+        metavar="M",
+        help="sway limit of the training MDP, m (default 1.2, the platform's; less: a reserve)",
+    )
+    parser.add_argument(
+        "--omega-penalty",
+        choices=("cliff", "hinge"),
+        default=None,
+        help="roll-rate term: the paper's cliff (the whole error once past 3 deg/s) or a "
+        "hinge (only the part beyond it)",
+    )
+    parser.add_argument(
+        "--error-penalty",
+        choices=("abs", "square"),
+        default=None,
+        help="error terms: the paper's absolute ones (abs) or the board's J per step "
+        "(square: 1.0 e_f^2 + 20 e_omega^2; with --sensed-reward on sensed signals)",
+    )
+    parser.add_argument(
+        "--tilt-hinge",
+        action="store_true",
+        help="with --error-penalty square: also charge the paper's roll-rate hinge on the "
+        "raw roll rates (the tilt rate beyond 3 deg/s)",
+    )
+    parser.add_argument(
+        "--axis-pair",
+        choices=("lateral", "longitudinal"),
+        default=None,
+        help="the pair the policy cues: lateral (lane changes, the paper) or longitudinal "
+        "(brake-random episodes: seeds 10000-10127, validation 20000-20063), the same MDP "
+        "in the pair's cueing frame",
+    )
+    parser.add_argument(
+        "--return-gap",
+        type=amplitude_range,
+        default=None,
+        metavar="LO,HI",
+        help="with --return-share: bounds of the time from a change to its return, s "
+        "(default 2.6,7.8)",
+    )
+    parser.add_argument(
+        "--template-speeds",
+        type=template_speeds,
+        default=None,
+        metavar="V,V,...",
+        help="speeds (m/s, 8-14) the sections' lane changes are driven at, one drawn per "
+        "section: faster, harsher changes (default: the recorded 8 m/s template)",
+    )
+    parser.add_argument(
+        "--guard-y",
+        type=float,
+        default=None,
+        metavar="M",
+        help="run the sway guard inside the MDP with this limit, m (below --y-max); the "
+        "policy then runs behind it on the board too",
+    )
+    parser.add_argument(
+        "--preview",
+        type=preview_offsets,
+        default=None,
+        metavar="STEPS",
+        help="observe the reference this many steps ahead too: a list (10,20,30) or "
+        "EVERY:LAST (10:120 = every 10 steps up to 120)",
+    )
+    parser.add_argument(
+        "--history",
+        type=preview_offsets,
+        default=None,
+        metavar="STEPS",
+        help="observe the reference this many steps back too (no preview: every algorithm "
+        "has seen it), the same forms as --preview (5:60 = every 5 steps back to 60)",
+    )
+    parser.add_argument(
+        "--error-state",
+        action="store_true",
+        help="observe the vestibular error state too: the sensed error the past carries "
+        "into this step and 1 s later (the sensed reward's slow states)",
+    )
+
+
+def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
+    """The MDP of the command line: the paper's, with the options that change it.
+
+    Raises ValueError for values :class:`MDPConfig` refuses.
+    """
+    changes: dict[str, Any] = {"sensed_reward": args.sensed_reward}
+    if args.amplitude_range is not None:
+        changes["amplitude_range"] = args.amplitude_range
+    if args.y_max is not None:
+        changes["y_max"] = args.y_max
+    if args.return_share is not None:
+        changes["return_share"] = args.return_share
+    if args.return_gap is not None:
+        changes["return_gap"] = args.return_gap
+    if args.template_speeds is not None:
+        changes["template_speeds"] = args.template_speeds
+    if args.omega_penalty is not None:
+        changes["omega_penalty"] = args.omega_penalty
+    if args.error_penalty is not None:
+        changes["error_penalty"] = args.error_penalty
+    if args.tilt_hinge:
+        changes["tilt_hinge"] = True
+    if args.guard_y is not None:
+        changes["guard_y_max"] = args.guard_y
+    if args.preview is not None:
+        changes["preview_offsets"] = args.preview
+    if args.history is not None:
+        changes["history_offsets"] = args.history
+    if args.error_state:
+        changes["error_state"] = True
+    if args.axis_pair is not None:
+        changes["axis_pair"] = args.axis_pair
+    return MDPConfig(**changes)

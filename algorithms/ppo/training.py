@@ -352,6 +352,7 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
         )
     cloned = _clone_teacher(run, model) if run.teacher is not None else None
     remaining = max(0, run.timesteps - model.num_timesteps)
+    start_steps = int(model.num_timesteps)
     start = {
         "command": run.command,
         "seed": run.seed,
@@ -377,7 +378,11 @@ def train(run: TrainingRun, progress: Progress | None = None) -> dict[str, Any]:
         "target_timesteps": int(run.timesteps),
         "wall_s_this_run": round(wall, 1),
         "wall_s_total": round(sum(r["update_s"] + r["rollout_s"] for r in rows), 1),
-        "steps_per_s_this_run": round(remaining / max(wall, 1e-9), 1) if remaining else None,
+        # SB3 collects whole rollouts, so a run does more steps than asked when the target
+        # is not a multiple of the rollout: the rate counts the steps done
+        "steps_per_s_this_run": (
+            round((model.num_timesteps - start_steps) / max(wall, 1e-9), 1) if remaining else None
+        ),
         "resumed_from": str(run.resume) if run.resume else None,
         "n_envs": run.n_envs,
         "n_steps": model.n_steps,

@@ -110,36 +110,27 @@ def add_mdp_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+_VALUE_OPTIONS: dict[str, str] = {
+    "amplitude_range": "amplitude_range", "y_max": "y_max", "return_share": "return_share",
+    "return_gap": "return_gap", "template_speeds": "template_speeds",
+    "omega_penalty": "omega_penalty", "error_penalty": "error_penalty",
+    "guard_y": "guard_y_max", "preview": "preview_offsets", "history": "history_offsets",
+    "axis_pair": "axis_pair",
+}  # fmt: skip
+"""Options with a value (None where not given) and the :class:`MDPConfig` field each sets."""
+
+_FLAGS: tuple[str, ...] = ("tilt_hinge", "error_state")
+"""Switches that set the :class:`MDPConfig` field of their name to True."""
+
+
 def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
     """The MDP of the command line: the paper's, with the options that change it.
 
     Raises ValueError for values :class:`MDPConfig` refuses.
     """
     changes: dict[str, Any] = {"sensed_reward": args.sensed_reward}
-    if args.amplitude_range is not None:
-        changes["amplitude_range"] = args.amplitude_range
-    if args.y_max is not None:
-        changes["y_max"] = args.y_max
-    if args.return_share is not None:
-        changes["return_share"] = args.return_share
-    if args.return_gap is not None:
-        changes["return_gap"] = args.return_gap
-    if args.template_speeds is not None:
-        changes["template_speeds"] = args.template_speeds
-    if args.omega_penalty is not None:
-        changes["omega_penalty"] = args.omega_penalty
-    if args.error_penalty is not None:
-        changes["error_penalty"] = args.error_penalty
-    if args.tilt_hinge:
-        changes["tilt_hinge"] = True
-    if args.guard_y is not None:
-        changes["guard_y_max"] = args.guard_y
-    if args.preview is not None:
-        changes["preview_offsets"] = args.preview
-    if args.history is not None:
-        changes["history_offsets"] = args.history
-    if args.error_state:
-        changes["error_state"] = True
-    if args.axis_pair is not None:
-        changes["axis_pair"] = args.axis_pair
+    for option, name in _VALUE_OPTIONS.items():
+        if getattr(args, option) is not None:
+            changes[name] = getattr(args, option)
+    changes.update({flag: True for flag in _FLAGS if getattr(args, flag)})
     return MDPConfig(**changes)

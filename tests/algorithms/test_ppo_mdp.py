@@ -173,21 +173,22 @@ def test_return_share_adds_the_change_back() -> None:
 
 def test_template_speeds_drive_each_section_at_a_drawn_speed() -> None:
     """With template_speeds each section's lane change is the template driven at one of
-    the speeds, drawn after the section's three numbers (the oracle rebuilds the episode
+    the speeds, drawn after the section's three numbers (the oracle rebuilds every episode
     from the same draws with the scenario's functions); every speed is drawn, evasive
-    sections use one speed for the change and its return, and bad speeds are refused."""
+    sections return at the change's speed, and bad speeds are refused."""
     from mcabench.algorithms.ppo.mdp import episode_reference
-    from mcabench.scenarios.lane_change import lane_change_section, sample_section
+    from mcabench.scenarios.lane_change import (
+        lane_change_section,
+        lane_change_template,
+        sample_section,
+    )
 
     dt, speeds = 0.012, (8.0, 10.0, 12.0)
     config = MDPConfig(amplitude_range=(0.3, 1.4), template_speeds=speeds)
-    rng = np.random.default_rng(9)
+    rng, oracle = np.random.default_rng(9), np.random.default_rng(9)
     drawn = set()
     for _ in range(4):
         f_v, w_v = episode_reference(rng, config)
-        assert len(f_v) == 5 * 1667
-    oracle = np.random.default_rng(9)
-    for _ in range(4):
         parts = []
         for _ in range(5):
             s = sample_section(oracle, dt, (0.3, 1.4))
@@ -196,17 +197,24 @@ def test_template_speeds_drive_each_section_at_a_drawn_speed() -> None:
             parts.append(lane_change_section(dt=dt, amplitude=s.amplitude,
                                              direction=s.direction, start_step=s.start_step,
                                              speed=speed))  # fmt: skip
-        expected_f = np.concatenate([p[0] for p in parts])
-        expected_w = np.concatenate([p[1] for p in parts])
-    np.testing.assert_array_equal(f_v, expected_f)
-    np.testing.assert_array_equal(w_v, expected_w)
+        np.testing.assert_array_equal(f_v, np.concatenate([p[0] for p in parts]))
+        np.testing.assert_array_equal(w_v, np.concatenate([p[1] for p in parts]))
     assert drawn == set(speeds)
-    # evasive: the change back is the same template negated, so the section nets no sway
-    evasive = MDPConfig(return_share=1.0, template_speeds=(12.0,))
-    f_e, _ = episode_reference(np.random.default_rng(3), evasive)
-    v = np.cumsum(f_e.reshape(5, 1667), axis=1) * dt
+
+    # Evasive sections with gaps longer than the template (no overlap): the same draws at
+    # 12 and at 8 m/s give sections whose energies differ by the two templates' energies
+    # exactly when the change and its return are both at the drawn speed.
+    def evasive(speed: float) -> np.ndarray:
+        c = MDPConfig(return_share=1.0, return_gap=(8.6, 11.0), template_speeds=(speed,))
+        return episode_reference(np.random.default_rng(3), c)[0].reshape(5, 1667)
+
+    f12, f8 = evasive(12.0), evasive(8.0)
+    t12, t8 = lane_change_template(dt, 12.0)[0], lane_change_template(dt)[0]
+    np.testing.assert_allclose(
+        (f12**2).sum(axis=1) / (f8**2).sum(axis=1), (t12**2).sum() / (t8**2).sum(), rtol=1e-9
+    )
+    v = np.cumsum(f12, axis=1) * dt  # and the return cancels the change's sway
     assert np.all(np.abs(np.cumsum(v, axis=1)[:, -1] * dt) < 0.05)
-    assert np.abs(f_e).max() > 1.8 * 1.0  # faster than the recorded change at amplitude 1
     assert MDPConfig.from_dict(config.to_dict()) == config
     assert MDPConfig().template_speeds == ()
     with pytest.raises(ValueError, match="template speed"):

@@ -40,23 +40,26 @@ def test_train_cli_usage_errors() -> None:
     assert train_main(["--template-speeds", "10,8"]) == 2
 
 
-def test_the_rate_counts_the_steps_done(tmp_path: Path) -> None:
+def test_the_rate_counts_the_steps_done(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """SB3 collects whole rollouts: asked for 2,100 steps in rollouts of 2,048, a run does
-    4,096, and its recorded rate is the 4,096 over its wall time, not the 2,100 (a run of
-    about 2 s; the wall time is recorded to 0.1 s)."""
+    4,096, and its recorded rate is the 4,096 over its wall time, not the 2,100 (the
+    training's clock replaced by one that reads 8 s for the run)."""
     import json
+    from types import SimpleNamespace
 
+    from mcabench.algorithms.ppo import training
     from mcabench.algorithms.ppo.cli import train_main
 
+    readings = iter((100.0, 108.0))
+    monkeypatch.setattr(training, "time", SimpleNamespace(perf_counter=lambda: next(readings)))
     out = tmp_path / "run"
     argv = ["--timesteps", "2100", "--n-envs", "2", "--n-steps", "1024", "--batch-size", "256",
             "--n-epochs", "1", "--no-progress", "--out", str(out)]  # fmt: skip
     assert train_main(argv) == 0
     record = json.loads((out / "policy.json").read_text())
     assert record["timesteps"] == 4096 and record["target_timesteps"] == 2100
-    assert record["wall_s_this_run"] >= 0.5
-    steps = record["steps_per_s_this_run"] * record["wall_s_this_run"]
-    assert 3000 < steps < 5500, steps  # 2,100 / s would give about 2,100
+    assert record["wall_s_this_run"] == 8.0
+    assert record["steps_per_s_this_run"] == 512.0  # 2,100 / 8 s would be 262.5
 
 
 def test_preview_option_forms() -> None:

@@ -91,7 +91,8 @@ class MDPConfig:
         3 times the template's 2.6 s manoeuvre.
     template_speeds : tuple of float
         Speeds, m/s, the sections' lane changes are driven at, one drawn per section
-        (uniformly, one more number of the generator, after the section's three): the same
+        (uniformly from the tuple, one more number of the generator, after the section's
+        three; a speed listed twice is drawn twice as often): the same
         2.84 m path taken faster gives a shorter change with a larger force (at 12 m/s the
         template's peak is 3.08 m/s^2 against 1.80 at 8; the driver's look-ahead grows with
         the speed). Empty (the default, the paper): the recorded 8 m/s template, no extra
@@ -203,9 +204,10 @@ class MDPConfig:
             )
         object.__setattr__(self, "return_gap", (g_lo, g_hi))
         speeds = tuple(check_template_speed(v) for v in self.template_speeds)
-        if list(speeds) != sorted(set(speeds)):
+        # repeats weight the draw; sorted keeps one spelling of each distribution
+        if list(speeds) != sorted(speeds):
             raise ValueError(
-                f"MDPConfig.template_speeds must be increasing, got {self.template_speeds!r}"
+                f"MDPConfig.template_speeds must be non-decreasing, got {self.template_speeds!r}"
             )
         object.__setattr__(self, "template_speeds", speeds)
         if not 0 <= self.return_share <= 1:

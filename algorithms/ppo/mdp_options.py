@@ -76,7 +76,8 @@ def add_mdp_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="V,V,...",
         help="speeds (m/s, 8-14) the sections' lane changes are driven at, one drawn per "
-        "section: faster, harsher changes (default: the recorded 8 m/s template)",
+        "section, a repeated speed more often: faster, harsher changes (default: the "
+        "recorded 8 m/s template)",
     )
     parser.add_argument(
         "--guard-y",

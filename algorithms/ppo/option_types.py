@@ -56,14 +56,14 @@ def preview_offsets(text: str) -> tuple[int, ...]:
 
 
 def template_speeds(text: str) -> tuple[float, ...]:
-    """An argparse ``type``: ``--template-speeds 8,10,12`` as increasing speeds, m/s, that a
-    lane-change template can be driven at."""
+    """An argparse ``type``: ``--template-speeds 8,10,12`` as non-decreasing speeds, m/s,
+    that a lane-change template can be driven at (``8,8,12``: 8 m/s twice as often)."""
     from mcabench.scenarios.lane_change import check_template_speed
 
     try:
         speeds = tuple(check_template_speed(float(x)) for x in text.split(","))
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected V,V,... (m/s): {exc}") from None
-    if list(speeds) != sorted(set(speeds)):
-        raise argparse.ArgumentTypeError(f"expected increasing speeds, got {text!r}")
+    if list(speeds) != sorted(speeds):
+        raise argparse.ArgumentTypeError(f"expected non-decreasing speeds, got {text!r}")
     return speeds

@@ -219,8 +219,25 @@ def test_template_speeds_drive_each_section_at_a_drawn_speed() -> None:
     assert MDPConfig().template_speeds == ()
     with pytest.raises(ValueError, match="template speed"):
         MDPConfig(template_speeds=(8.0, 20.0))
-    with pytest.raises(ValueError, match="increasing"):
+    with pytest.raises(ValueError, match="non-decreasing"):
         MDPConfig(template_speeds=(10.0, 8.0))
+
+
+def test_a_repeated_template_speed_is_drawn_as_often_as_it_is_listed() -> None:
+    """(8, 8, 8, 12): three sections in four at 8 m/s. 800 seeded sections, told apart by
+    their peak force (at amplitudes 1.2-1.4, 2.2-2.5 m/s^2 at 8 m/s and 3.7-4.3 at 12): the
+    share at 8 m/s lies within 0.05 of 0.75 (3.3 binomial sigmas)."""
+    from mcabench.algorithms.ppo.mdp import episode_reference
+
+    config = MDPConfig(amplitude_range=(1.2, 1.4), template_speeds=(8.0, 8.0, 8.0, 12.0))
+    rng = np.random.default_rng(5)
+    peaks = np.concatenate(
+        [np.abs(episode_reference(rng, config)[0].reshape(5, -1)).max(axis=1) for _ in range(160)]
+    )
+    slow = peaks < 3.0
+    assert np.all((peaks < 2.6) | (peaks > 3.6))  # the two speeds do not overlap
+    assert abs(slow.mean() - 0.75) < 0.05
+    assert MDPConfig.from_dict(config.to_dict()) == config
 
 
 def test_reference_envelope_bounds_every_training_episode_and_is_reached() -> None:
@@ -379,7 +396,7 @@ def test_error_state_entries_are_the_sensed_error_the_past_carries(preset: str) 
             error_state=True,
         ),
         MDPConfig(
-            n_sections=1, template_speeds=(8.0, 12.0), return_share=0.5, return_gap=(1.5, 6.0)
+            n_sections=1, template_speeds=(8.0, 8.0, 12.0), return_share=0.5, return_gap=(1.5, 6.0)
         ),
     ],
     ids=[

@@ -10,7 +10,9 @@
   (:func:`.export.export_checkpoint`);
 - ``--select RUN_DIR``: score every checkpoint of a finished run on held-out validation
   episodes of its training MDP and export the one the fixed rule of :mod:`.selection`
-  picks to ``OUT/policy.npz``, with ``OUT/validation.csv`` (one row per checkpoint).
+  picks to ``OUT/policy.npz``, with ``OUT/validation.csv`` (one row per checkpoint);
+  ``--harsh-eligible`` makes it choose among the checkpoints below ``classical-washout`` on
+  the harsher validation manoeuvres, where any are.
 
 The four are mutually exclusive; a bad value or combination exits with status 2 and one
 line on stderr. Needs the ``rl`` extra (torch, gymnasium, stable-baselines3) to run, not to
@@ -191,6 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help=f"with --select: episodes per checkpoint (default {VALIDATION_EPISODES})",
     )
+    p.add_argument(
+        "--harsh-eligible",
+        action="store_true",
+        help="with --select: choose among the checkpoints below classical-washout on the "
+        "harsher validation manoeuvres (ISO 3888-2, slalom) behind the guard, where any are",
+    )
     return p
 
 
@@ -242,8 +250,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         args.cloning = CloningSettings(**cloning)
     except ValueError as exc:
         parser.error(str(exc))
-    if args.select is None and (args.reserve is not None or args.validation_episodes is not None):
-        parser.error("--reserve and --validation-episodes need --select")
+    if args.select is None and (
+        args.reserve is not None or args.validation_episodes is not None or args.harsh_eligible
+    ):
+        parser.error("--reserve, --validation-episodes and --harsh-eligible need --select")
     if args.select is not None and args.out.resolve() == args.select.resolve():
         parser.error("--select needs an --out other than RUN_DIR (whose policy.npz is the "
                      "run's final one)")  # fmt: skip
@@ -360,14 +370,19 @@ def train_main(argv: list[str]) -> int:
                 args.select, args.out, command_line(argv),
                 reserve=DEFAULT_RESERVE if args.reserve is None else args.reserve,
                 episodes=args.validation_episodes or VALIDATION_EPISODES,
+                harsh=args.harsh_eligible,
             )  # fmt: skip
         except FileNotFoundError as exc:
             print(f"{PROG}: {exc}", file=sys.stderr)
             return 2
         sel = record["selection"]
+        harsh = ""
+        if "harsh" in sel:
+            n = len(sel["harsh"]["eligible"])
+            harsh = f", {n} of {sel['checkpoints_scored']} checkpoints harsh-eligible"
         print(
             f"chose {sel['chosen']['checkpoint']} ({record['timesteps']} steps, tier "
-            f"{sel['tier']}); policy: {args.out / 'policy.npz'}"
+            f"{sel['tier']}{harsh}); policy: {args.out / 'policy.npz'}"
         )
         return 0
     if args.export is not None:

@@ -118,13 +118,18 @@ def select_checkpoint(
     *,
     reserve: float = DEFAULT_RESERVE,
     episodes: int = VALIDATION_EPISODES,
+    harsh: bool = False,
 ) -> dict[str, Any]:
     """Score every checkpoint of ``run_dir`` on validation episodes, export the chosen one.
 
     Writes ``out/validation.csv`` (one row per checkpoint, in training order) and
     ``out/policy.npz`` / ``policy.json`` whose record gains a ``"selection"`` entry: the
     rule's settings, the tier that chose and the chosen checkpoint's scores. Prints one
-    line per checkpoint as it is scored.
+    line per checkpoint as it is scored. With ``harsh`` every checkpoint is also run on
+    the harsher validation manoeuvres behind the guard (``seed_scores.harsh_eligible``,
+    about 2 s each), the rule chooses among those below ``classical-washout`` where any
+    are, and ``"selection"`` records each checkpoint's f RMSE there and which were
+    eligible.
 
     Raises
     ------
@@ -156,11 +161,14 @@ def select_checkpoint(
             f"{path.name:>22}  {score.timesteps:>10}  return {score.mean_return:9.1f}  "
             f"max|y| {score.max_abs_y:.3f} m  at limit {score.terminations}"
         )
-    chosen, tier = select(scores, reserve)
+    eligible: list[str] | None = None
+    if harsh:
+        eligible, harsh_record = _harsh_checkpoints(checkpoints, run_dir, command)
+    chosen, tier = select(scores, reserve, eligible)
     out.mkdir(parents=True, exist_ok=True)
     fields = tuple(scores[0].to_row())
     write_rows(out / "validation.csv", [s.to_row() for s in scores], fields)
-    selection = {
+    selection: dict[str, Any] = {
         "rule": "selection.py: keep |y| <= (1 - reserve) y_max with no limit reached, "
         "then the highest mean validation return",
         "run_dir": run_dir.name,
@@ -171,7 +179,38 @@ def select_checkpoint(
         "checkpoints_scored": len(scores),
         "chosen": chosen.to_row(),
     }
+    if harsh:
+        selection["rule"] += (
+            ", over the checkpoints below classical-washout on the harsh validation manoeuvres "
+            "behind the guard where any are (seed_scores.harsh_eligible)"
+        )
+        selection["harsh"] = harsh_record
     by_name = {path.name: path for path in checkpoints}
     return export_checkpoint(
         by_name[chosen.checkpoint], out, command, run_dir=run_dir, extra={"selection": selection}
     )
+
+
+def _harsh_checkpoints(
+    checkpoints: list[Path], run_dir: Path, command: str
+) -> tuple[list[str], dict[str, Any]]:
+    """The names of the ``checkpoints`` below ``classical-washout`` on the harsher
+    validation manoeuvres, and the record of every one's f RMSE there."""
+    import tempfile
+
+    from .seed_scores import harsh_eligible, washout_harsh_rmse
+
+    washout = washout_harsh_rmse()
+    eligible: list[str] = []
+    f_rmse: dict[str, dict[str, float | None]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for path in checkpoints:
+            # scored as the board's row loads it: the exported file, record and all
+            export_checkpoint(path, Path(tmp), command, run_dir=run_dir)
+            ok, rows = harsh_eligible(Path(tmp) / "policy.npz", washout)
+            f_rmse[path.name] = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
+            if ok:
+                eligible.append(path.name)
+            shown = "  ".join(f"{k} {v:.3f}" for k, v in f_rmse[path.name].items() if v is not None)
+            print(f"{path.name:>22}  harsh: {shown}  {'eligible' if ok else '-'}")
+    return eligible, {"washout_f_rmse": washout, "eligible": eligible, "f_rmse": f_rmse}

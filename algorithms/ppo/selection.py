@@ -17,6 +17,11 @@ The rule (:func:`select`):
 2. *Return.* Of those, take the highest mean validation return (the paper's reward).
 3. If no checkpoint keeps the reserve, fall back to those that never reached the limit,
    then to all; the result says which tier chose.
+
+With ``--harsh-eligible`` the rule runs over the checkpoints below ``classical-washout`` on
+the harsher validation manoeuvres (``seed_scores.harsh_eligible``) where there are any, and
+over all of them where there are none: the harsh filter of :func:`choose_seed`, applied to
+every checkpoint instead of only to the one each seed's rule picked.
 """
 
 from __future__ import annotations
@@ -156,20 +161,26 @@ def validate(
 
 
 def select(
-    scores: Sequence[Validation], reserve: float = DEFAULT_RESERVE
+    scores: Sequence[Validation],
+    reserve: float = DEFAULT_RESERVE,
+    eligible: Collection[str] | None = None,
 ) -> tuple[Validation, str]:
     """The checkpoint the rule of this module picks, and the tier (:data:`TIERS`) that did.
 
+    ``eligible``, where given, names the checkpoints the rule runs over (the harsh filter);
+    where it names none of ``scores``, every checkpoint competes, as in :func:`choose_seed`.
     Ties on return go to the earlier checkpoint (fewer steps).
     """
     if not scores:
         raise ValueError("no checkpoints to choose from")
     if not 0.0 <= reserve < 1.0:
         raise ValueError(f"reserve must be in [0, 1), got {reserve}")
+    names = set(eligible) if eligible is not None else set()
+    pool = [s for s in scores if s.checkpoint in names] or list(scores)
     pools = (
-        [s for s in scores if s.keeps_reserve(reserve)],
-        [s for s in scores if s.terminations == 0],
-        list(scores),
+        [s for s in pool if s.keeps_reserve(reserve)],
+        [s for s in pool if s.terminations == 0],
+        pool,
     )
     for tier, pool in zip(TIERS, pools, strict=True):
         if pool:

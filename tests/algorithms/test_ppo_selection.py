@@ -73,6 +73,14 @@ def test_select_rule_reserve_then_return() -> None:
     assert select([d]) == (d, "any")
     tie = v("e", 5, 7100.0, 0.5)
     assert select([tie, b]) == (b, "reserve")  # equal return: the earlier checkpoint
+    # the harsh filter: the rule runs over the eligible checkpoints, tiers and all; where
+    # it names none of them, over every checkpoint
+    assert select([a, b, c, d], eligible={"a", "c"}) == (a, "reserve")
+    assert select([a, b, c, d], eligible=["c", "d"]) == (c, "inside")
+    assert select([a, b, c, d], eligible=["d"]) == (d, "any")
+    assert (
+        select([a, b, c, d], eligible=()) == select([a, b, c, d], eligible={"x"}) == (b, "reserve")
+    )
     with pytest.raises(ValueError, match="no checkpoints"):
         select([])
     with pytest.raises(ValueError, match="reserve"):
@@ -120,12 +128,52 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
         np.testing.assert_array_equal(w1, w2)
         np.testing.assert_array_equal(b1, b2)
     assert train_main(["--reserve", "0.1"]) == 2
+    assert train_main(["--harsh-eligible"]) == 2  # needs --select
     assert train_main(["--select", str(run), "--reserve", "1.5"]) == 2
     assert train_main(["--select", str(run), "--validation-episodes", "0"]) == 2
     assert train_main(["--select", str(tmp_path / "nothing"), "--out", str(out)]) == 2
     assert train_main(["--select", str(run), "--out", str(run)]) == 2  # the run's own policy
     assert train_main(["--select", str(run), "--validation-episodes", "1"]) == 0
     assert (run / "selected" / "validation.csv").is_file()  # the default --out
+
+
+@pytest.mark.slow
+def test_select_harsh_eligible_scores_every_checkpoint_on_the_harsh_manoeuvres(
+    tmp_path: Path,
+) -> None:
+    """``--select --harsh-eligible``: every checkpoint's ISO 3888-2 and slalom f RMSE behind
+    the guard is recorded, the eligible ones are those below the washout's on both, the
+    choice is the rule over them, and the chosen one's recorded figures are those of the
+    exported policy scored again."""
+    import json
+
+    from mcabench.algorithms.ppo.cli import train_main
+    from mcabench.algorithms.ppo.seed_scores import HARSH, harsh_eligible
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
+
+    run = tmp_path / "run"
+    args = ["--n-envs", "8", "--n-steps", "128", "--batch-size", "256", "--no-progress"]
+    args += ["--checkpoint-every", "1024", "--timesteps", "2048", "--out", str(run)]
+    assert train_main(args) == 0
+    out = tmp_path / "chosen"
+    sel = ["--select", str(run), "--validation-episodes", "2", "--harsh-eligible"]
+    assert train_main([*sel, "--out", str(out)]) == 0
+    selection = json.loads((out / "policy.json").read_text())["selection"]
+    harsh = selection["harsh"]
+    assert sorted(harsh["f_rmse"]) == ["final.zip", "ppo_1024.zip", "ppo_2048.zip"]
+    washout = harsh["washout_f_rmse"]
+    assert set(washout) == set(HARSH) and all(1.0 < v < 3.0 for v in washout.values())
+    below = [
+        name
+        for name, rmse in harsh["f_rmse"].items()
+        if all(rmse[k] is not None and rmse[k] < washout[k] for k in HARSH)
+    ]
+    assert sorted(harsh["eligible"]) == sorted(below)
+    best, tier = select(read_scores(out / "validation.csv"), DEFAULT_RESERVE, harsh["eligible"])
+    assert (selection["chosen"]["checkpoint"], selection["tier"]) == (best.checkpoint, tier)
+    ok, rows = harsh_eligible(out / "policy.npz", washout)
+    assert {r["scenario"]: r["sensed_f_y_rmse"] for r in rows} == harsh["f_rmse"][best.checkpoint]
+    assert ok == (best.checkpoint in harsh["eligible"])
 
 
 def test_seed_rule_takes_the_highest_validation_return_and_the_lower_seed_on_ties() -> None:

@@ -199,6 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --select: choose among the checkpoints below classical-washout on the "
         "harsher validation manoeuvres (ISO 3888-2, slalom) behind the guard, where any are",
     )
+    p.add_argument(
+        "--reference-limit",
+        choices=("none", "envelope"),
+        default=None,
+        help="with --harsh-eligible: run the harsh manoeuvres with the reference the policy "
+        "sees clipped to its training envelope (PPOConfig.reference_limit; default none)",
+    )
     return p
 
 
@@ -254,6 +261,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         args.reserve is not None or args.validation_episodes is not None or args.harsh_eligible
     ):
         parser.error("--reserve, --validation-episodes and --harsh-eligible need --select")
+    if args.reference_limit is not None and not args.harsh_eligible:
+        parser.error("--reference-limit needs --select --harsh-eligible")
     if args.select is not None and args.out.resolve() == args.select.resolve():
         parser.error("--select needs an --out other than RUN_DIR (whose policy.npz is the "
                      "run's final one)")  # fmt: skip
@@ -370,7 +379,7 @@ def train_main(argv: list[str]) -> int:
                 args.select, args.out, command_line(argv),
                 reserve=DEFAULT_RESERVE if args.reserve is None else args.reserve,
                 episodes=args.validation_episodes or VALIDATION_EPISODES,
-                harsh=args.harsh_eligible,
+                harsh=args.harsh_eligible, reference_limit=args.reference_limit or "none",
             )  # fmt: skip
         except FileNotFoundError as exc:
             print(f"{PROG}: {exc}", file=sys.stderr)

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .config import MDPConfig
 from .learning_curve import curve_summary, read_progress, write_rows
 from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES, VALIDATION_SEED
+
+if TYPE_CHECKING:
+    from .cueing import ReferenceLimit
 
 FINISHED_RUN_KEYS = ("timesteps", "wall_s_this_run", "steps_per_s_this_run", "resumed_from")
 """Entries of a finished run's ``policy.json`` that an export of one of its checkpoints
@@ -119,6 +122,7 @@ def select_checkpoint(
     reserve: float = DEFAULT_RESERVE,
     episodes: int = VALIDATION_EPISODES,
     harsh: bool = False,
+    reference_limit: ReferenceLimit = "none",
 ) -> dict[str, Any]:
     """Score every checkpoint of ``run_dir`` on validation episodes, export the chosen one.
 
@@ -129,7 +133,9 @@ def select_checkpoint(
     the harsher validation manoeuvres behind the guard (``seed_scores.harsh_eligible``,
     about 2 s each), the rule chooses among those below ``classical-washout`` where any
     are, and ``"selection"`` records each checkpoint's f RMSE there and which were
-    eligible.
+    eligible. ``reference_limit`` (:class:`~.cueing.PPOConfig`'s) applies to those harsh
+    runs: the validation episodes lie inside the training envelope, where it changes
+    nothing.
 
     Raises
     ------
@@ -163,7 +169,7 @@ def select_checkpoint(
         )
     eligible: list[str] | None = None
     if harsh:
-        eligible, harsh_record = _harsh_checkpoints(checkpoints, run_dir, command)
+        eligible, harsh_record = _harsh_checkpoints(checkpoints, run_dir, command, reference_limit)
     chosen, tier = select(scores, reserve, eligible)
     out.mkdir(parents=True, exist_ok=True)
     fields = tuple(scores[0].to_row())
@@ -192,7 +198,7 @@ def select_checkpoint(
 
 
 def _harsh_checkpoints(
-    checkpoints: list[Path], run_dir: Path, command: str
+    checkpoints: list[Path], run_dir: Path, command: str, reference_limit: ReferenceLimit
 ) -> tuple[list[str], dict[str, Any]]:
     """The names of the ``checkpoints`` below ``classical-washout`` on the harsher
     validation manoeuvres, and the record of every one's f RMSE there."""
@@ -207,10 +213,17 @@ def _harsh_checkpoints(
         for path in checkpoints:
             # scored as the board's row loads it: the exported file, record and all
             export_checkpoint(path, Path(tmp), command, run_dir=run_dir)
-            ok, rows = harsh_eligible(Path(tmp) / "policy.npz", washout)
+            ok, rows = harsh_eligible(
+                Path(tmp) / "policy.npz", washout, reference_limit=reference_limit
+            )
             f_rmse[path.name] = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
             if ok:
                 eligible.append(path.name)
             shown = "  ".join(f"{k} {v:.3f}" for k, v in f_rmse[path.name].items() if v is not None)
             print(f"{path.name:>22}  harsh: {shown}  {'eligible' if ok else '-'}")
-    return eligible, {"washout_f_rmse": washout, "eligible": eligible, "f_rmse": f_rmse}
+    return eligible, {
+        "washout_f_rmse": washout,
+        "reference_limit": reference_limit,
+        "eligible": eligible,
+        "f_rmse": f_rmse,
+    }

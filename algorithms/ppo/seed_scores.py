@@ -126,14 +126,18 @@ def washout_harsh_rmse(config: RunConfig | None = None) -> dict[str, float]:
 
 
 def harsh_eligible(
-    path: Path, washout: dict[str, float] | None = None, config: RunConfig | None = None
+    path: Path,
+    washout: dict[str, float] | None = None,
+    config: RunConfig | None = None,
+    reference_limit: ReferenceLimit = "none",
 ) -> tuple[bool, list[dict[str, Any]]]:
-    """Whether the policy file ``path``, behind the board's guard as the ``ppo`` row runs,
-    has ok rows without a workspace violation and an f RMSE below ``classical-washout``'s
-    on every one of :data:`HARSH` (the seed-choice filter of
-    :func:`~.selection.choose_seed`); with its rows."""
+    """Whether the policy file ``path``, behind the board's guard as the ``ppo`` row runs
+    (and with ``reference_limit``, :class:`~.cueing.PPOConfig`'s), has ok rows without a
+    workspace violation and an f RMSE below ``classical-washout``'s on every one of
+    :data:`HARSH` (the seed-choice filter of :func:`~.selection.choose_seed`); with its
+    rows."""
     washout = washout_harsh_rmse(config) if washout is None else washout
-    rows = score_policy(path, config, HARSH, guard=True)
+    rows = score_policy(path, config, HARSH, guard=True, reference_limit=reference_limit)
     ok = all(
         r["status"] == "ok"
         and r["workspace_violations"] == 0
@@ -222,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         washout = washout_harsh_rmse()
         print("classical-washout", washout)
         for path in args.policies:
-            eligible, rows = harsh_eligible(path, washout)
+            eligible, rows = harsh_eligible(path, washout, reference_limit=args.reference_limit)
             rmse = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
             print(path, "eligible" if eligible else "not eligible", rmse)
         return 0

@@ -529,7 +529,8 @@ def test_preview_row_asks_for_its_preview(dlc: Scenario) -> None:
 def test_harsh_eligibility_compares_with_the_washout_row_behind_the_guard() -> None:
     """The seed choice's filter: version 10 is below ``classical-washout`` on ISO 3888-2 and
     the slalom behind the guard (the documented 1.552 and 1.970 against 1.572 and 1.985),
-    E2's kept seed is not (1.851 on ISO 3888-2)."""
+    E2's kept seed is not (1.851 on ISO 3888-2; 1.740 and a slalom of 1.949 with the
+    reference clipped to its training envelope, candidate K's documented rows)."""
     from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY
     from mcabench.algorithms.ppo.seed_scores import HARSH, harsh_eligible, washout_harsh_rmse
 
@@ -540,6 +541,9 @@ def test_harsh_eligibility_compares_with_the_washout_row_behind_the_guard() -> N
     assert [r["sensed_f_y_rmse"] for r in rows] == pytest.approx([1.552, 1.970], abs=5e-4)
     eligible, rows = harsh_eligible(ERROR_STATE_POLICY, washout)
     assert not eligible and rows[0]["sensed_f_y_rmse"] == pytest.approx(1.851, abs=5e-4)
+    eligible, rows = harsh_eligible(ERROR_STATE_POLICY, washout, reference_limit="envelope")
+    assert not eligible
+    assert [r["sensed_f_y_rmse"] for r in rows] == pytest.approx([1.740, 1.949], abs=5e-4)
 
 
 def test_sensed_variant_ships_its_own_policy(dlc: Scenario) -> None:

@@ -129,6 +129,7 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
         np.testing.assert_array_equal(b1, b2)
     assert train_main(["--reserve", "0.1"]) == 2
     assert train_main(["--harsh-eligible"]) == 2  # needs --select
+    assert train_main(["--select", str(run), "--reference-limit", "envelope"]) == 2  # and this
     assert train_main(["--select", str(run), "--reserve", "1.5"]) == 2
     assert train_main(["--select", str(run), "--validation-episodes", "0"]) == 2
     assert train_main(["--select", str(tmp_path / "nothing"), "--out", str(out)]) == 2
@@ -144,7 +145,8 @@ def test_select_harsh_eligible_scores_every_checkpoint_on_the_harsh_manoeuvres(
     """``--select --harsh-eligible``: every checkpoint's ISO 3888-2 and slalom f RMSE behind
     the guard is recorded, the eligible ones are those below the washout's on both, the
     choice is the rule over them, and the chosen one's recorded figures are those of the
-    exported policy scored again."""
+    exported policy scored again (here with the reference clipped to the training
+    envelope, as asked)."""
     import json
 
     from mcabench.algorithms.ppo.cli import train_main
@@ -157,6 +159,7 @@ def test_select_harsh_eligible_scores_every_checkpoint_on_the_harsh_manoeuvres(
     assert train_main(args) == 0
     out = tmp_path / "chosen"
     sel = ["--select", str(run), "--validation-episodes", "2", "--harsh-eligible"]
+    sel += ["--reference-limit", "envelope"]
     assert train_main([*sel, "--out", str(out)]) == 0
     selection = json.loads((out / "policy.json").read_text())["selection"]
     harsh = selection["harsh"]
@@ -171,9 +174,10 @@ def test_select_harsh_eligible_scores_every_checkpoint_on_the_harsh_manoeuvres(
     assert sorted(harsh["eligible"]) == sorted(below)
     best, tier = select(read_scores(out / "validation.csv"), DEFAULT_RESERVE, harsh["eligible"])
     assert (selection["chosen"]["checkpoint"], selection["tier"]) == (best.checkpoint, tier)
-    ok, rows = harsh_eligible(out / "policy.npz", washout)
+    ok, rows = harsh_eligible(out / "policy.npz", washout, reference_limit="envelope")
     assert {r["scenario"]: r["sensed_f_y_rmse"] for r in rows} == harsh["f_rmse"][best.checkpoint]
     assert ok == (best.checkpoint in harsh["eligible"])
+    assert harsh["reference_limit"] == "envelope"
 
 
 def test_seed_rule_takes_the_highest_validation_return_and_the_lower_seed_on_ties() -> None:

@@ -1,4 +1,4 @@
-/* The step of `ppo` in C: the one-pass odd actor and the sway guard's test.
+/* The step of `ppo` in C: the one-pass odd actor and the sway guard's test and search.
  *
  * PPOCueing.step spent most of its time in interpreter and NumPy per-call overhead: three
  * products and two tanh on vectors of 32-64 values, each call costing 1-2 us of dispatch
@@ -24,8 +24,14 @@
  *
  * is SwayGuard's test (guard.py) of whether `da` leaves a state that can still stop inside,
  * operation for operation, so that it decides exactly as the Python does (built with
- * -ffp-contract=off: no fused multiply-adds).  tests/algorithms/test_ppo_kernels.py checks
- * both against the Python and NumPy code.
+ * -ffp-contract=off: no fused multiply-adds), and
+ *
+ *     sway_largest_safe(y, v, a, da, y_limit, da_max, dt) -> float
+ *
+ * its search, when the test fails, for the largest change that can still stop below
+ * +y_limit: the same bisection over the same grid, to the last bit (twelve Python calls of
+ * the peak and the integrator each, 30-40 us a step, where the guard acts).
+ * tests/algorithms/test_ppo_kernels.py checks all three against the Python and NumPy code.
  *
  * Built by setuptools as an optional extension: where no compiler is at hand, PPOCueing
  * runs the same step in Python and NumPy (cueing.py), and its results record which ran.
@@ -379,6 +385,43 @@ sway_can_stop(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nar
     Py_RETURN_TRUE;
 }
 
+/* The GRID of guard.py: the points lo + (hi - lo) j / GRID the search chooses from. */
+#define SWAY_GRID 4096
+
+static PyObject *
+sway_largest_safe(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError,
+                        "sway_largest_safe(y, v, a, da, y_limit, da_max, dt) takes 7 arguments");
+        return NULL;
+    }
+    double x[7];
+    for (int i = 0; i < 7; i++) {
+        x[i] = PyFloat_AsDouble(args[i]);
+        if (x[i] == -1.0 && PyErr_Occurred())
+            return NULL;
+    }
+    const double y = x[0], v = x[1], a = x[2], da = x[3], limit = x[4], d = x[5], dt = x[6];
+    /* SwayGuard._bisect, expression for expression: lo, hi = -d, min(da, d) */
+    const double lo = -d, hi = (d < da) ? d : da;
+    const double width = hi - lo;
+    long j_lo = 0, j_hi = SWAY_GRID;
+    while (j_hi - j_lo > 1) {
+        const long j_mid = (j_lo + j_hi) / 2;
+        const double mid = lo + width * ((double)j_mid / SWAY_GRID);
+        /* SwayGuard._after: mcabench.platform.advance with the command a + mid */
+        const double a1 = a + mid;
+        const double y1 = y + v * dt + 0.5 * a1 * dt * dt;
+        const double v1 = v + a1 * dt;
+        if (sway_peak(y1, v1, a1, d, dt) > limit)
+            j_hi = j_mid;
+        else
+            j_lo = j_mid;
+    }
+    return PyFloat_FromDouble(lo + width * ((double)j_lo / SWAY_GRID));
+}
+
 static PyObject *
 TanhActor_n_in(TanhActor *self, void *Py_UNUSED(closure))
 {
@@ -423,13 +466,16 @@ static PyMethodDef module_methods[] = {
     {"sway_can_stop", (PyCFunction)(void (*)(void))sway_can_stop, METH_FASTCALL,
      "sway_can_stop(y, v, a, da, y_limit, da_max, dt) -> bool: whether SwayGuard.filter "
      "keeps da (the platform can still stop inside after it)"},
+    {"sway_largest_safe", (PyCFunction)(void (*)(void))sway_largest_safe, METH_FASTCALL,
+     "sway_largest_safe(y, v, a, da, y_limit, da_max, dt) -> float: SwayGuard's search for "
+     "the largest change up to da that can still stop below +y_limit"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "mcabench.algorithms.ppo._kernels",
-    .m_doc = PyDoc_STR("The step of ppo in C: the one-pass actor and the sway guard's test."),
+    .m_doc = PyDoc_STR("The step of ppo in C: the one-pass actor and the sway guard's test and search."),
     .m_size = -1,
     .m_methods = module_methods,
 };

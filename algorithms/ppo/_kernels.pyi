@@ -27,3 +27,6 @@ class TanhActor:
 def sway_can_stop(
     y: float, v: float, a: float, da: float, y_limit: float, da_max: float, dt: float
 ) -> bool: ...
+def sway_largest_safe(
+    y: float, v: float, a: float, da: float, y_limit: float, da_max: float, dt: float
+) -> float: ...

@@ -129,11 +129,18 @@ class SwayGuard:
 
     def _largest_safe(self, y: float, v: float, a: float, da: float) -> float:
         """The largest change up to ``da`` whose state can still stop below ``+y_limit``
-        (``-da_max``, braking at the full rate, when none can).
+        (``-da_max``, braking at the full rate, when none can): :meth:`_bisect`, in C where
+        it was built (the same value to the last bit)."""
+        search = kernels.sway_largest_safe
+        if search is not None:
+            return search(y, v, a, da, self.y_limit, self.da_max, self.dt)
+        return self._bisect(y, v, a, da)
 
-        Bisection over the grid ``lo + (hi - lo) j / 4096``: the points are computed from
-        the integer ``j``, so :meth:`filter_batch`, which scans the same grid in four
-        levels of 8, finds the same value to the last bit."""
+    def _bisect(self, y: float, v: float, a: float, da: float) -> float:
+        """:meth:`_largest_safe` in Python: bisection over the grid ``lo + (hi - lo) j /
+        4096``. The points are computed from the integer ``j``, so :meth:`filter_batch`,
+        which scans the same grid in four levels of 8, finds the same value to the last
+        bit."""
         lo, hi = -self.da_max, min(da, self.da_max)
         width = hi - lo
         j_lo, j_hi = 0, _GRID

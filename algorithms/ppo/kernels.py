@@ -1,4 +1,4 @@
-"""The optional C build of ``ppo``'s step (``_kernels.c``): its two functions, or ``None``
+"""The optional C build of ``ppo``'s step (``_kernels.c``): its actor and two functions, or ``None``
 where the extension was not built (no compiler at install time); the callers then run the
 same arithmetic in Python and NumPy.
 
@@ -33,3 +33,9 @@ sway_can_stop: Callable[[float, float, float, float, float, float, float], bool]
     None if _EXTENSION is None else _EXTENSION.sway_can_stop
 )
 """:meth:`.guard.SwayGuard.filter`'s test, ``(y, v, a, da, y_limit, da_max, dt) -> bool``."""
+
+sway_largest_safe: Callable[[float, float, float, float, float, float, float], float] | None = (
+    None if _EXTENSION is None else _EXTENSION.sway_largest_safe
+)
+""":meth:`.guard.SwayGuard.filter`'s search where its test fails, ``(y, v, a, da, y_limit,
+da_max, dt) -> float``."""

@@ -23,7 +23,7 @@ def test_the_extension_is_built_here() -> None:
     (the quick start, CI) has one, and a kernel silently missing would move every `ppo`
     timing: here its absence fails (the tests below are skipped then)."""
     assert TanhActor is not None, "reinstall with `pip install -e .` (gcc and Python headers)"
-    assert sway_can_stop is not None
+    assert sway_can_stop is not None and kernels.sway_largest_safe is not None
 
 
 def numpy_actor(x: np.ndarray, w0: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
@@ -230,7 +230,7 @@ def test_sway_can_stop_decides_as_the_python_guard() -> None:
     states = random_states(rng, 20_000, 1.3)
     edge = []
     for y, v, a, da in states[:2000]:
-        safe = guard._largest_safe(y, v, a, da)
+        safe = guard._bisect(y, v, a, da)
         edge += [(y, v, a, safe), (y, v, a, safe + 2 * guard.da_max / 4096), (y, v, a, -safe)]
     decisions = []
     for y, v, a, da in states + edge:
@@ -248,5 +248,30 @@ def test_guard_filter_is_the_same_with_and_without_the_kernel(
     guard = SwayGuard(1.0, 0.1, 0.012)
     states = random_states(rng, 3000, 1.1)
     with_c = [guard.filter(*s) for s in states]
+    assert sum(f != s[3] for f, s in zip(with_c, states, strict=True)) > 300  # it acts
     monkeypatch.setattr(kernels, "sway_can_stop", None)
     assert [guard.filter(*s) for s in states] == with_c
+    monkeypatch.setattr(kernels, "sway_largest_safe", None)
+    assert [guard.filter(*s) for s in states] == with_c
+
+
+@needs_kernels
+def test_sway_largest_safe_is_the_python_bisection_to_the_last_bit() -> None:
+    """The search where the guard's test fails, on random states and their mirror images,
+    with changes up to twice ``da_max`` (the search caps them): the C value is the Python
+    bisection's, bit for bit, at both ends of the interval (``-da_max``: nothing can stop)
+    and inside it."""
+    rng = np.random.default_rng(8)
+    guard = SwayGuard(1.19, 0.1, 0.012)
+    limits = (guard.y_limit, guard.da_max, guard.dt)
+    got, want = [], []
+    for y, v, a, da in random_states(rng, 20_000, 1.3):
+        da *= 2.0
+        for sign in (1.0, -1.0):
+            state = (sign * y, sign * v, sign * a, sign * da)
+            want.append(guard._bisect(*state))
+            got.append(kernels.sway_largest_safe(*state, *limits))
+    assert got == want
+    found = np.array(want)
+    assert np.mean(found == -guard.da_max) > 0.05
+    assert np.mean((found > -guard.da_max) & (found < 0.0)) > 0.05

@@ -89,3 +89,23 @@ def test_closed_loop_step_tail(benchmark: Any, alg_id: str, scenario_id: str, pr
     assert counters["solver_iter_max"] <= alg.config.max_iter  # type: ignore[attr-defined]
     assert counters["braking_fallbacks"] == 0
     assert len(timed) == scenario.n_steps - 10
+
+
+@pytest.mark.parametrize("scenario_id", ["emergency-brake", "iso3888-2-lc"])
+def test_guarded_ppo_step_tail(benchmark: Any, scenario_id: str) -> None:
+    """``ppo``'s step over a whole run that drives it into its sway guard (surge on the
+    emergency brake, sway on ISO 3888-2): the steps where the guard searches for a
+    change that can still stop are the tail. Records the run's wall p99 (us)."""
+    alg = make_algorithm("ppo")
+    scenario = scenario_generator(scenario_id).generate(seed=0, dt=0.012)
+    setup = make_setup(alg, scenario, preview="none", config=RunConfig())
+    traj = benchmark.pedantic(
+        simulate, args=(alg, scenario, setup), kwargs={"warmup_steps": 10}, rounds=1
+    )
+    timed = traj.latency_ns[traj.warmup_steps :]
+    if benchmark.stats is not None:
+        benchmark.extra_info["p99_us"] = round(float(np.percentile(timed, 99)) / 1e3, 3)
+    # the run reaches the guard's bound (1.19 m of the 1.2 m), so its search was timed
+    position = traj.to_pandas()["x" if scenario_id == "emergency-brake" else "y"]
+    assert 1.18 < float(np.abs(position).max()) <= 1.19 + 1e-9
+    assert len(timed) == scenario.n_steps - 10

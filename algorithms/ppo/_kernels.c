@@ -359,28 +359,53 @@ sway_peak(double y, double v, double a, double d, double dt)
     return best;
 }
 
-static PyObject *
-sway_can_stop(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
+/* SwayGuard._after: (y, v, a) one step after commanding a + da, mcabench.platform.advance's
+ * expressions. */
+static void
+sway_after(double y, double v, double a, double da, double dt, double *y1, double *v1,
+           double *a1)
+{
+    *a1 = a + da;
+    *y1 = y + v * dt + 0.5 * *a1 * dt * dt;
+    *v1 = v + *a1 * dt;
+}
+
+/* The arguments of the guard's two functions: a state, a change, the guard's settings. */
+typedef struct {
+    double y, v, a, da, limit, d, dt;
+} SwayArgs;
+
+/* The seven floats (y, v, a, da, y_limit, da_max, dt) into *in; -1 with an exception set
+ * when they are not seven numbers. */
+static int
+sway_args(PyObject *const *args, Py_ssize_t nargs, const char *name, SwayArgs *in)
 {
     if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError,
-                        "sway_can_stop(y, v, a, da, y_limit, da_max, dt) takes 7 arguments");
-        return NULL;
+        PyErr_Format(PyExc_TypeError, "%s(y, v, a, da, y_limit, da_max, dt) takes 7 arguments",
+                     name);
+        return -1;
     }
     double x[7];
     for (int i = 0; i < 7; i++) {
         x[i] = PyFloat_AsDouble(args[i]);
         if (x[i] == -1.0 && PyErr_Occurred())
-            return NULL;
+            return -1;
     }
-    const double y = x[0], v = x[1], a = x[2], da = x[3], limit = x[4], d = x[5], dt = x[6];
-    /* SwayGuard._after: mcabench.platform.advance with the command a + da */
-    const double a1 = a + da;
-    const double y1 = y + v * dt + 0.5 * a1 * dt * dt;
-    const double v1 = v + a1 * dt;
-    if ((v1 > 0.0 || a1 > 0.0 ? sway_peak(y1, v1, a1, d, dt) : y1) > limit)
+    *in = (SwayArgs){x[0], x[1], x[2], x[3], x[4], x[5], x[6]};
+    return 0;
+}
+
+static PyObject *
+sway_can_stop(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
+{
+    SwayArgs in;
+    if (sway_args(args, nargs, "sway_can_stop", &in) < 0)
+        return NULL;
+    double y1, v1, a1;
+    sway_after(in.y, in.v, in.a, in.da, in.dt, &y1, &v1, &a1);
+    if ((v1 > 0.0 || a1 > 0.0 ? sway_peak(y1, v1, a1, in.d, in.dt) : y1) > in.limit)
         Py_RETURN_FALSE;
-    if ((v1 < 0.0 || a1 < 0.0 ? sway_peak(-y1, -v1, -a1, d, dt) : -y1) > limit)
+    if ((v1 < 0.0 || a1 < 0.0 ? sway_peak(-y1, -v1, -a1, in.d, in.dt) : -y1) > in.limit)
         Py_RETURN_FALSE;
     Py_RETURN_TRUE;
 }
@@ -391,30 +416,19 @@ sway_can_stop(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nar
 static PyObject *
 sway_largest_safe(PyObject *Py_UNUSED(module), PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError,
-                        "sway_largest_safe(y, v, a, da, y_limit, da_max, dt) takes 7 arguments");
+    SwayArgs in;
+    if (sway_args(args, nargs, "sway_largest_safe", &in) < 0)
         return NULL;
-    }
-    double x[7];
-    for (int i = 0; i < 7; i++) {
-        x[i] = PyFloat_AsDouble(args[i]);
-        if (x[i] == -1.0 && PyErr_Occurred())
-            return NULL;
-    }
-    const double y = x[0], v = x[1], a = x[2], da = x[3], limit = x[4], d = x[5], dt = x[6];
     /* SwayGuard._bisect, expression for expression: lo, hi = -d, min(da, d) */
-    const double lo = -d, hi = (d < da) ? d : da;
+    const double lo = -in.d, hi = (in.d < in.da) ? in.d : in.da;
     const double width = hi - lo;
     long j_lo = 0, j_hi = SWAY_GRID;
     while (j_hi - j_lo > 1) {
         const long j_mid = (j_lo + j_hi) / 2;
         const double mid = lo + width * ((double)j_mid / SWAY_GRID);
-        /* SwayGuard._after: mcabench.platform.advance with the command a + mid */
-        const double a1 = a + mid;
-        const double y1 = y + v * dt + 0.5 * a1 * dt * dt;
-        const double v1 = v + a1 * dt;
-        if (sway_peak(y1, v1, a1, d, dt) > limit)
+        double y1, v1, a1;
+        sway_after(in.y, in.v, in.a, mid, in.dt, &y1, &v1, &a1);
+        if (sway_peak(y1, v1, a1, in.d, in.dt) > in.limit)
             j_hi = j_mid;
         else
             j_lo = j_mid;

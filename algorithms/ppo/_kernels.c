@@ -489,7 +489,8 @@ static PyMethodDef module_methods[] = {
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT,
     .m_name = "mcabench.algorithms.ppo._kernels",
-    .m_doc = PyDoc_STR("The step of ppo in C: the one-pass actor and the sway guard's test and search."),
+    .m_doc = PyDoc_STR("The step of ppo in C: the one-pass actor and the sway guard's test "
+                       "and search."),
     .m_size = -1,
     .m_methods = module_methods,
 };

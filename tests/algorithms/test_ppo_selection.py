@@ -129,7 +129,8 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
         np.testing.assert_array_equal(b1, b2)
     assert train_main(["--reserve", "0.1"]) == 2
     assert train_main(["--harsh-eligible"]) == 2  # needs --select
-    assert train_main(["--select", str(run), "--reference-limit", "envelope"]) == 2  # and this
+    # --reference-limit applies to the harsh runs only: it needs --harsh-eligible
+    assert train_main(["--select", str(run), "--reference-limit", "envelope"]) == 2
     assert train_main(["--select", str(run), "--reserve", "1.5"]) == 2
     assert train_main(["--select", str(run), "--validation-episodes", "0"]) == 2
     assert train_main(["--select", str(tmp_path / "nothing"), "--out", str(out)]) == 2

@@ -12,7 +12,8 @@
   episodes of its training MDP and export the one the fixed rule of :mod:`.selection`
   picks to ``OUT/policy.npz``, with ``OUT/validation.csv`` (one row per checkpoint);
   ``--harsh-eligible`` makes it choose among the checkpoints below ``classical-washout`` on
-  the harsher validation manoeuvres, where any are.
+  the harsher validation manoeuvres, where any are; ``--rank-by board-j`` by the lowest
+  board J on validation lane changes instead of the highest validation return.
 
 The four are mutually exclusive; a bad value or combination exits with status 2 and one
 line on stderr. Needs the ``rl`` extra (torch, gymnasium, stable-baselines3) to run, not to
@@ -35,7 +36,7 @@ from .export import export_checkpoint, select_checkpoint
 from .mdp_options import add_mdp_options, mdp_from_args
 from .option_types import positive_int, reserve_share
 from .pretrain import CloningSettings
-from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES
+from .selection import DEFAULT_RESERVE, RANK_BY, VALIDATION_EPISODES
 from .training import (
     PAPER_EPOCHS,
     PAPER_GAMMA,
@@ -200,11 +201,20 @@ def build_parser() -> argparse.ArgumentParser:
         "harsher validation manoeuvres (ISO 3888-2, slalom) behind the guard, where any are",
     )
     p.add_argument(
+        "--rank-by",
+        choices=RANK_BY,
+        default=None,
+        help="with --select: what chooses among the competing checkpoints: the highest mean "
+        "validation return (default), or the lowest mean board J on --validation-episodes "
+        "validation lane changes behind the guard (seed_scores.validation_scores)",
+    )
+    p.add_argument(
         "--reference-limit",
         choices=("none", "envelope"),
         default=None,
-        help="with --harsh-eligible: run the harsh manoeuvres with the reference the policy "
-        "sees clipped to its training envelope (PPOConfig.reference_limit; default none)",
+        help="with --harsh-eligible or --rank-by board-j: run those scenarios with the "
+        "reference the policy sees clipped to its training envelope "
+        "(PPOConfig.reference_limit; default none)",
     )
     return p
 
@@ -257,12 +267,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         args.cloning = CloningSettings(**cloning)
     except ValueError as exc:
         parser.error(str(exc))
-    if args.select is None and (
-        args.reserve is not None or args.validation_episodes is not None or args.harsh_eligible
-    ):
-        parser.error("--reserve, --validation-episodes and --harsh-eligible need --select")
-    if args.reference_limit is not None and not args.harsh_eligible:
-        parser.error("--reference-limit needs --select --harsh-eligible")
+    selecting = (args.reserve, args.validation_episodes, args.rank_by)
+    if args.select is None and (any(v is not None for v in selecting) or args.harsh_eligible):
+        parser.error(
+            "--reserve, --validation-episodes, --harsh-eligible and --rank-by need --select"
+        )
+    if args.reference_limit is not None and not (args.harsh_eligible or args.rank_by == "board-j"):
+        parser.error("--reference-limit needs --select with --harsh-eligible or --rank-by board-j")
     if args.select is not None and args.out.resolve() == args.select.resolve():
         parser.error("--select needs an --out other than RUN_DIR (whose policy.npz is the "
                      "run's final one)")  # fmt: skip
@@ -380,6 +391,7 @@ def train_main(argv: list[str]) -> int:
                 reserve=DEFAULT_RESERVE if args.reserve is None else args.reserve,
                 episodes=args.validation_episodes or VALIDATION_EPISODES,
                 harsh=args.harsh_eligible, reference_limit=args.reference_limit or "none",
+                rank_by=args.rank_by or "return",
             )  # fmt: skip
         except FileNotFoundError as exc:
             print(f"{PROG}: {exc}", file=sys.stderr)
@@ -389,6 +401,8 @@ def train_main(argv: list[str]) -> int:
         if "harsh" in sel:
             n = len(sel["harsh"]["eligible"])
             harsh = f", {n} of {sel['checkpoints_scored']} checkpoints harsh-eligible"
+        if "board_j" in sel:
+            harsh += f", board J {sel['board_j'][sel['chosen']['checkpoint']]['mean_J']:.5f}"
         print(
             f"chose {sel['chosen']['checkpoint']} ({record['timesteps']} steps, tier "
             f"{sel['tier']}{harsh}); policy: {args.out / 'policy.npz'}"

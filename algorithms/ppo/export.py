@@ -9,12 +9,14 @@ run on validation episodes and exports the one the fixed rule of :mod:`.selectio
 from __future__ import annotations
 
 import json
+import math
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .config import MDPConfig
 from .learning_curve import curve_summary, read_progress, write_rows
-from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES, VALIDATION_SEED
+from .selection import DEFAULT_RESERVE, VALIDATION_EPISODES, VALIDATION_SEED, RankBy
 
 if TYPE_CHECKING:
     from .cueing import ReferenceLimit
@@ -123,6 +125,7 @@ def select_checkpoint(
     episodes: int = VALIDATION_EPISODES,
     harsh: bool = False,
     reference_limit: ReferenceLimit = "none",
+    rank_by: RankBy = "return",
 ) -> dict[str, Any]:
     """Score every checkpoint of ``run_dir`` on validation episodes, export the chosen one.
 
@@ -133,9 +136,13 @@ def select_checkpoint(
     the harsher validation manoeuvres behind the guard (``seed_scores.harsh_eligible``,
     about 2 s each), the rule chooses among those below ``classical-washout`` where any
     are, and ``"selection"`` records each checkpoint's f RMSE there and which were
-    eligible. ``reference_limit`` (:class:`~.cueing.PPOConfig`'s) applies to those harsh
-    runs: the validation episodes lie inside the training envelope, where it changes
-    nothing.
+    eligible. With ``rank_by="board-j"`` each competing checkpoint is also run on
+    ``episodes`` validation lane changes as the board runs it
+    (``seed_scores.validation_scores``, about 0.15 s an episode), the lowest mean J wins
+    instead of the highest return, and ``"selection"`` records every such J and tilt-rate
+    share; a checkpoint whose run leaves the workspace there has no J and ranks last.
+    ``reference_limit`` (:class:`~.cueing.PPOConfig`'s) applies to those runs: the
+    validation episodes lie inside the training envelope, where it changes nothing.
 
     Raises
     ------
@@ -168,9 +175,20 @@ def select_checkpoint(
             f"max|y| {score.max_abs_y:.3f} m  at limit {score.terminations}"
         )
     eligible: list[str] | None = None
-    if harsh:
-        eligible, harsh_record = _harsh_checkpoints(checkpoints, run_dir, command, reference_limit)
-    chosen, tier = select(scores, reserve, eligible)
+    cost: dict[str, float] | None = None
+    with tempfile.TemporaryDirectory() as tmp:
+        scored_again = harsh or rank_by != "return"
+        files = _exported(checkpoints, run_dir, command, Path(tmp)) if scored_again else {}
+        if harsh:
+            eligible, harsh_record = _harsh_checkpoints(files, reference_limit)
+        if rank_by == "board-j":
+            competing = [n for n in files if n in (eligible or ())] or list(files)
+            board_j = _board_costs(files, competing, episodes, reference_limit)
+            cost = {
+                name: math.inf if row["mean_J"] is None else row["mean_J"]
+                for name, row in board_j.items()
+            }
+    chosen, tier = select(scores, reserve, eligible, cost)
     out.mkdir(parents=True, exist_ok=True)
     fields = tuple(scores[0].to_row())
     write_rows(out / "validation.csv", [s.to_row() for s in scores], fields)
@@ -191,39 +209,70 @@ def select_checkpoint(
             "behind the guard where any are (seed_scores.harsh_eligible)"
         )
         selection["harsh"] = harsh_record
+    if cost is not None:
+        selection["rule"] = selection["rule"].replace(
+            "the highest mean validation return",
+            "the lowest mean board J on validation lane changes behind the guard "
+            "(seed_scores.validation_scores)",
+        )
+        selection["rank_by"] = rank_by
+        selection["board_j"] = board_j
     by_name = {path.name: path for path in checkpoints}
     return export_checkpoint(
         by_name[chosen.checkpoint], out, command, run_dir=run_dir, extra={"selection": selection}
     )
 
 
-def _harsh_checkpoints(
-    checkpoints: list[Path], run_dir: Path, command: str, reference_limit: ReferenceLimit
-) -> tuple[list[str], dict[str, Any]]:
-    """The names of the ``checkpoints`` below ``classical-washout`` on the harsher
-    validation manoeuvres, and the record of every one's f RMSE there."""
-    import tempfile
+def _exported(checkpoints: list[Path], run_dir: Path, command: str, tmp: Path) -> dict[str, Path]:
+    """Each checkpoint exported under ``tmp`` as the board loads it (the file, record and
+    all): its name -> its ``policy.npz``."""
+    files: dict[str, Path] = {}
+    for path in checkpoints:
+        export_checkpoint(path, tmp / path.stem, command, run_dir=run_dir)
+        files[path.name] = tmp / path.stem / "policy.npz"
+    return files
 
+
+def _harsh_checkpoints(
+    files: dict[str, Path], reference_limit: ReferenceLimit
+) -> tuple[list[str], dict[str, Any]]:
+    """The names of the exported checkpoints (``files``) below ``classical-washout`` on the
+    harsher validation manoeuvres, and the record of every one's f RMSE there."""
     from .seed_scores import harsh_eligible, washout_harsh_rmse
 
     washout = washout_harsh_rmse()
     eligible: list[str] = []
     f_rmse: dict[str, dict[str, float | None]] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for path in checkpoints:
-            # scored as the board's row loads it: the exported file, record and all
-            export_checkpoint(path, Path(tmp), command, run_dir=run_dir)
-            ok, rows = harsh_eligible(
-                Path(tmp) / "policy.npz", washout, reference_limit=reference_limit
-            )
-            f_rmse[path.name] = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
-            if ok:
-                eligible.append(path.name)
-            shown = "  ".join(f"{k} {v:.3f}" for k, v in f_rmse[path.name].items() if v is not None)
-            print(f"{path.name:>22}  harsh: {shown}  {'eligible' if ok else '-'}")
+    for name, file in files.items():
+        ok, rows = harsh_eligible(file, washout, reference_limit=reference_limit)
+        f_rmse[name] = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
+        if ok:
+            eligible.append(name)
+        shown = "  ".join(f"{k} {v:.3f}" for k, v in f_rmse[name].items() if v is not None)
+        print(f"{name:>22}  harsh: {shown}  {'eligible' if ok else '-'}")
     return eligible, {
         "washout_f_rmse": washout,
         "reference_limit": reference_limit,
         "eligible": eligible,
         "f_rmse": f_rmse,
     }
+
+
+def _board_costs(
+    files: dict[str, Path], names: list[str], episodes: int, reference_limit: ReferenceLimit
+) -> dict[str, dict[str, float]]:
+    """The board's mean J and tilt-rate share of each named exported checkpoint on
+    ``episodes`` validation lane changes, behind the guard."""
+    from .seed_scores import validation_scores
+
+    rows: dict[str, dict[str, Any]] = {}
+    for name in names:
+        try:
+            scored = validation_scores(files[name], episodes, reference_limit)
+        except RuntimeError as exc:  # a run left the workspace: no J, and the checkpoint last
+            rows[name] = {"mean_J": None, "tilt_share": None, "error": str(exc)}
+            print(f"{name:>22}  board J -  ({exc})")
+            continue
+        rows[name] = {"mean_J": scored["mean_J"], "tilt_share": scored["tilt_share"]}
+        print(f"{name:>22}  board J {scored['mean_J']:.5f}  tilt {scored['tilt_share']:.4f}")
+    return rows

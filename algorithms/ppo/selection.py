@@ -22,16 +22,20 @@ With ``--harsh-eligible`` the rule runs over the checkpoints below ``classical-w
 the harsher validation manoeuvres (``seed_scores.harsh_eligible``) where there are any, and
 over all of them where there are none: the harsh filter of :func:`choose_seed`, applied to
 every checkpoint instead of only to the one each seed's rule picked.
+
+With ``--rank-by board-j`` step 2 takes the lowest mean board J on validation lane changes
+(``seed_scores.validation_scores``) instead of the highest return: the cost the board ranks
+rows by, on episodes the board never runs.
 """
 
 from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +55,12 @@ VALIDATION_EPISODES = 128
 
 DEFAULT_RESERVE = 0.2
 """Share of the sway limit a chosen policy leaves unused on the validation episodes."""
+
+RankBy = Literal["return", "board-j"]
+"""What step 2 of the rule ranks by: the highest validation return, or the lowest board J
+on validation lane changes."""
+
+RANK_BY: tuple[RankBy, ...] = ("return", "board-j")
 
 TIERS = ("reserve", "inside", "any")
 """Which rule of :func:`select` made the choice, strictest first."""
@@ -164,12 +174,21 @@ def select(
     scores: Sequence[Validation],
     reserve: float = DEFAULT_RESERVE,
     eligible: Collection[str] | None = None,
+    cost: Mapping[str, float] | None = None,
 ) -> tuple[Validation, str]:
     """The checkpoint the rule of this module picks, and the tier (:data:`TIERS`) that did.
 
     ``eligible``, where given, names the checkpoints the rule runs over (the harsh filter);
     where it names none of ``scores``, every checkpoint competes, as in :func:`choose_seed`.
-    Ties on return go to the earlier checkpoint (fewer steps).
+    ``cost``, where given, maps each competing checkpoint's name to a cost (the board's J on
+    validation lane changes), and the lowest wins instead of the highest return. Ties go to
+    the earlier checkpoint (fewer steps).
+
+    Raises
+    ------
+    ValueError
+        When ``scores`` is empty, ``reserve`` is outside [0, 1), or ``cost`` lacks a
+        competing checkpoint.
     """
     if not scores:
         raise ValueError("no checkpoints to choose from")
@@ -177,6 +196,9 @@ def select(
         raise ValueError(f"reserve must be in [0, 1), got {reserve}")
     names = set(eligible) if eligible is not None else set()
     pool = [s for s in scores if s.checkpoint in names] or list(scores)
+    unscored = [s.checkpoint for s in pool if cost is not None and s.checkpoint not in cost]
+    if unscored:
+        raise ValueError(f"no cost for the competing checkpoints {', '.join(unscored)}")
     pools = (
         [s for s in pool if s.keeps_reserve(reserve)],
         [s for s in pool if s.terminations == 0],
@@ -184,8 +206,9 @@ def select(
     )
     for tier, pool in zip(TIERS, pools, strict=True):
         if pool:
-            best = max(pool, key=lambda s: (s.mean_return, -s.timesteps))
-            return best, tier
+            if cost is not None:
+                return min(pool, key=lambda s: (cost[s.checkpoint], s.timesteps)), tier
+            return max(pool, key=lambda s: (s.mean_return, -s.timesteps)), tier
     raise AssertionError("unreachable: the last pool is all scores")
 
 
@@ -212,16 +235,27 @@ def read_scores(path: Path) -> list[Validation]:
     return [Validation(**{k: kind(r[k]) for k, kind in kinds.items()}) for r in rows]
 
 
-def choose_seed(chosen: dict[int, Validation], eligible: Collection[int] | None = None) -> int:
+def choose_seed(
+    chosen: dict[int, Validation],
+    eligible: Collection[int] | None = None,
+    cost: Mapping[int, float] | None = None,
+) -> int:
     """Which seed of a configuration ships: the one whose chosen checkpoint (``--select``)
     has the highest mean validation return; ties go to the lower seed.
 
     ``chosen`` maps each seed to the validation scores of its chosen checkpoint (the
     ``"selection"`` entry of its ``policy.json``). ``eligible``, where given, restricts the
     choice to those seeds (``seed_scores.harsh_eligible``: the validation manoeuvres), unless
-    it holds none of them; then every seed competes. The rules were fixed before the runs
-    they chose from were scored (docs/algorithms/ppo.md)."""
+    it holds none of them; then every seed competes. ``cost``, where given, maps every seed
+    to its chosen checkpoint's cost (``--rank-by board-j``), and the lowest wins instead.
+    The rules were fixed before the runs they chose from were scored
+    (docs/algorithms/ppo.md)."""
     if not chosen:
         raise ValueError("no seeds to choose from")
     pool = sorted(set(chosen) & set(eligible)) if eligible is not None else []
+    if cost is not None:
+        missing = sorted(set(chosen) - set(cost))
+        if missing:
+            raise ValueError(f"no cost for seeds {missing}")
+        return min(pool or sorted(chosen), key=lambda seed: (cost[seed], seed))
     return max(pool or sorted(chosen), key=lambda seed: (chosen[seed].mean_return, -seed))

@@ -87,6 +87,29 @@ def test_select_rule_reserve_then_return() -> None:
         select([a], reserve=1.0)
 
 
+def test_select_rule_ranks_by_cost_within_the_tiers() -> None:
+    """``--rank-by board-j``: the tiers and the harsh filter as before, then the lowest cost
+    (not the highest return); equal costs go to the earlier checkpoint."""
+    from mcabench.algorithms.ppo.selection import Validation, select
+
+    def v(name: str, steps: int, ret: float, y: float, hits: int = 0) -> Validation:
+        return Validation(name, steps, 8, ret, ret - 10, hits, y, 1.2)
+
+    a, b = v("a", 1, 7000.0, 0.70), v("b", 2, 7100.0, 0.95)
+    c, d = v("c", 3, 7200.0, 1.00), v("d", 4, 7300.0, 1.2, hits=1)
+    cost = {"a": 0.020, "b": 0.018, "c": 0.010, "d": 0.001}
+    assert select([a, b, c, d]) == (b, "reserve")  # by return
+    assert select([a, b, c, d], cost=cost) == (b, "reserve")  # c and d are out of the tier
+    assert select([a, b, c, d], reserve=0.0, cost=cost) == (c, "reserve")
+    assert select([c, d], cost=cost) == (c, "inside")  # d reached the limit
+    assert select([a, b, c, d], eligible={"a", "c"}, cost=cost) == (a, "reserve")
+    assert select([a, b], cost={"a": 0.02, "b": 0.02}) == (a, "reserve")  # tie: earlier
+    # a cost is needed for every competing checkpoint, and only for those
+    assert select([a, b, c, d], eligible={"a"}, cost={"a": 1.0}) == (a, "reserve")
+    with pytest.raises(ValueError, match="no cost for the competing checkpoints b"):
+        select([a, b], cost={"a": 0.02})
+
+
 @pytest.mark.slow
 def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Path) -> None:
     import csv
@@ -129,7 +152,7 @@ def test_select_cli_scores_every_checkpoint_and_exports_the_choice(tmp_path: Pat
         np.testing.assert_array_equal(b1, b2)
     assert train_main(["--reserve", "0.1"]) == 2
     assert train_main(["--harsh-eligible"]) == 2  # needs --select
-    # --reference-limit applies to the harsh runs only: it needs --harsh-eligible
+    # --reference-limit applies to the harsh runs and the board J: it needs one of them
     assert train_main(["--select", str(run), "--reference-limit", "envelope"]) == 2
     assert train_main(["--select", str(run), "--reserve", "1.5"]) == 2
     assert train_main(["--select", str(run), "--validation-episodes", "0"]) == 2
@@ -181,6 +204,48 @@ def test_select_harsh_eligible_scores_every_checkpoint_on_the_harsh_manoeuvres(
     assert harsh["reference_limit"] == "envelope"
 
 
+@pytest.mark.slow
+def test_select_rank_by_board_j_chooses_the_lowest_validation_j(tmp_path: Path) -> None:
+    """``--select --rank-by board-j``: every checkpoint's board J and tilt share on the
+    validation lane changes is recorded (none, with the error, where a run left the
+    workspace: this tiny run's first two checkpoints roll out of it), the choice is the rule
+    with those costs, the ones without a J last, and the chosen one's recorded J is that of
+    the exported policy scored again."""
+    import json
+    import math
+
+    from mcabench.algorithms.ppo.cli import train_main
+    from mcabench.algorithms.ppo.seed_scores import validation_scores
+    from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
+
+    run = tmp_path / "run"
+    args = ["--n-envs", "8", "--n-steps", "128", "--batch-size", "256", "--no-progress"]
+    args += ["--checkpoint-every", "1024", "--timesteps", "3072", "--out", str(run)]
+    assert train_main([*args, "--actor", "odd-tanh"]) == 0
+    out = tmp_path / "chosen"
+    sel = ["--select", str(run), "--validation-episodes", "2", "--rank-by", "board-j"]
+    assert train_main([*sel, "--out", str(out)]) == 0
+    selection = json.loads((out / "policy.json").read_text())["selection"]
+    board_j = selection["board_j"]
+    names = ["ppo_1024.zip", "ppo_2048.zip", "ppo_3072.zip", "final.zip"]
+    assert sorted(board_j) == sorted(names) and selection["rank_by"] == "board-j"
+    scored = {name: row for name, row in board_j.items() if row["mean_J"] is not None}
+    assert 0 < len(scored) < len(names)  # both kinds are there
+    assert all(row["mean_J"] > 0.0 and 0.0 <= row["tilt_share"] <= 1.0 for row in scored.values())
+    assert all("left the workspace" in board_j[n]["error"] for n in set(names) - set(scored))
+    cost = {
+        name: math.inf if name not in scored else row["mean_J"] for name, row in board_j.items()
+    }
+    best, tier = select(read_scores(out / "validation.csv"), DEFAULT_RESERVE, cost=cost)
+    assert (selection["chosen"]["checkpoint"], selection["tier"]) == (best.checkpoint, tier)
+    assert "lowest mean board J" in selection["rule"]
+    again = validation_scores(out / "policy.npz", 2)
+    assert again["mean_J"] == board_j[best.checkpoint]["mean_J"]
+    assert again["tilt_share"] == board_j[best.checkpoint]["tilt_share"]
+    assert train_main(["--rank-by", "board-j"]) == 2  # needs --select
+    assert train_main(["--select", str(run), "--rank-by", "j"]) == 2  # not a choice
+
+
 def test_seed_rule_takes_the_highest_validation_return_and_the_lower_seed_on_ties() -> None:
     from mcabench.algorithms.ppo.selection import Validation, choose_seed
 
@@ -196,3 +261,11 @@ def test_seed_rule_takes_the_highest_validation_return_and_the_lower_seed_on_tie
     assert choose_seed(seeds, eligible={0, 2}) == 0
     assert choose_seed(seeds, eligible=[2]) == 2
     assert choose_seed(seeds, eligible=()) == choose_seed(seeds, eligible={7}) == 1
+    # by cost (--rank-by board-j): the lowest, within the eligible seeds; ties: lower seed
+    cost = {0: 0.019, 1: 0.021, 2: 0.017}
+    assert choose_seed(seeds, cost=cost) == 2
+    assert choose_seed(seeds, eligible={0, 1}, cost=cost) == 0
+    assert choose_seed(seeds, eligible={5}, cost=cost) == 2
+    assert choose_seed(seeds, cost={0: 0.02, 1: 0.02, 2: 0.03}) == 0
+    with pytest.raises(ValueError, match=r"no cost for seeds \[1\]"):
+        choose_seed(seeds, cost={0: 0.02, 2: 0.03})

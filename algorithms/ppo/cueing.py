@@ -149,8 +149,10 @@ class PPOCueing(CueingAlgorithm):
     # 5: a policy of the longitudinal pair too; 6: that policy continued to 10.5 M steps;
     # 7: the longitudinal policy trained on the board's J (sensed, squared errors);
     # 8: the lateral policy trained so too; 9: and with the paper's roll-rate hinge on the
-    # raw tilt rate; 10: and the reference 0.06-0.72 s back in the state (a history)
-    version: ClassVar[str] = "10"
+    # raw tilt rate; 10: and the reference 0.06-0.72 s back in the state (a history);
+    # 11: trained on lane changes at 8-12 m/s with half the passes, chosen by board J among
+    # the checkpoints below the washout on the harsher validation manoeuvres
+    version: ClassVar[str] = "11"
     # The state already holds the step's reference, the paper's f_v(t+1); a policy trained
     # with a preview sets its own count in __init__.
     preview_steps = 0

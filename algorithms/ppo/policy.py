@@ -32,13 +32,19 @@ FloatArray = NDArray[np.float64]
 POLICY_DIR = Path(__file__).parent / "policy"
 """Where the shipped policies live."""
 
-DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-history-seed1.npz"
-"""The policy the ``ppo`` algorithm loads by default: mcabench's evasive lane changes of
-amplitude U(0.3, 1.4), the one-pass odd actor, linear learning-rate decay, the board's J on
+DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-speeds-seed31.npz"
+"""The policy the ``ppo`` algorithm loads by default (version 11): mcabench's evasive lane
+changes of amplitude U(0.3, 1.4) driven at 8-12 m/s (``--template-speeds``), the one-pass
+odd actor, linear learning-rate decay from 6e-4 with 5 passes per update, the board's J on
 sensed signals as the reward's error terms (as the longitudinal policy), the paper's
 roll-rate hinge on the raw tilt rate (``--tilt-hinge``) and the reference 0.06-0.72 s back
-in the state (``--history 5:60``, no preview), the seed and checkpoint the fixed rules
-chose on validation episodes (docs/algorithms/ppo.md)."""
+in the state (``--history 5:60``, no preview); the checkpoint and seed of lowest board J on
+validation lane changes among those below ``classical-washout`` on the harsher validation
+manoeuvres (candidate VLSJ, docs/algorithms/ppo.md)."""
+
+HISTORY_POLICY = POLICY_DIR / "ppo-lateral-history-seed1.npz"
+"""``ppo``'s lateral policy of version 10, kept for comparison: version 11's options at 8 m/s
+only, 10 passes per update from 3e-4, 8 M steps, chosen by validation return."""
 
 ERROR_STATE_POLICY = POLICY_DIR / "ppo-lateral-errstate-seed0.npz"
 """Candidate E2, not shipped: version 10's options with the vestibular error state in the

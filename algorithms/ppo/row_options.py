@@ -14,24 +14,29 @@ _J_REWARD: tuple[str, ...] = (
 
 ROW_OPTIONS: dict[str, tuple[str, ...]] = {
     "ppo-paper": ("--odd-actor",),
-    "ppo": (*_J_REWARD, "--tilt-hinge", "--history", "5:60"),
+    "ppo": (
+        *_J_REWARD, "--tilt-hinge", "--history", "5:60", "--n-epochs", "5",
+        "--learning-rate", "6e-4", "--template-speeds", "8,9,10,11,12",
+    ),
     "ppo-preview": (
         *_J_REWARD, "--tilt-hinge", "--guard-y", "0.8", "--preview", "10:120",
         "--log-std-init", "-1.5",
     ),
 }  # fmt: skip
 """The PPO options of each shipped row's lateral policies (docs/algorithms/ppo.md): the
-paper's MDP; evasive sections, J's sensed terms, the roll-rate hinge on the raw tilt rate
-and the past reference in the state (``ppo``); the same without the history and with a
-preview, the sway guard inside the MDP and a smaller initial action noise (``ppo-preview``,
-whose PPO starts from a cloned actor: ``ROW_TEACHER``)."""
+paper's MDP; evasive sections, J's sensed terms, the roll-rate hinge on the raw tilt rate,
+the past reference in the state, lane changes driven at 8-12 m/s and half the passes per
+update at twice the learning rate (``ppo``); the evasive sections, J's terms and the hinge
+at 8 m/s with the paper's update, a preview, the sway guard inside the MDP and a smaller
+initial action noise (``ppo-preview``, whose PPO starts from a cloned actor:
+``ROW_TEACHER``)."""
 
 ROW_TEACHER: dict[str, tuple[str, ...]] = {
     "ppo-preview": ("--teacher", "mpc", "--teacher-workspace", "guard"),
 }
 """The options that clone a teacher into a row's actor before its PPO (``ROW_OPTIONS``)."""
 
-ROW_TIMESTEPS: dict[str, int] = {"ppo-paper": 8_000_000, "ppo": 8_000_000,
+ROW_TIMESTEPS: dict[str, int] = {"ppo-paper": 8_000_000, "ppo": 16_000_000,
                                  "ppo-preview": 2_097_152}  # fmt: skip
 """PPO steps of each row's trainings (``--timesteps``)."""
 

@@ -325,7 +325,7 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
 # for ppo-preview):
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
-    "ppo": (0.404, 0.944, 0.760),
+    "ppo": (0.368, 0.942, 0.709),
     "ppo-paper": (0.496, 0.947, 0.674),
     "ppo-preview": (0.0934, 0.9923, 0.6170),
 }
@@ -351,6 +351,7 @@ def test_shipped_rows_on_the_dlc_are_the_documented_ones(row: str, dlc: Scenario
         ("PREVIEW_SCRATCH_POLICY", (0.402, 0.964, 0.225)),
         ("PREVIEW_TEACHER_PLATFORM_POLICY", (0.0609, 0.9970, 0.7395)),
         ("JTILT_POLICY", (0.403, 0.972, 0.592)),
+        ("HISTORY_POLICY", (0.404, 0.944, 0.760)),
     ],
 )
 def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
@@ -358,7 +359,8 @@ def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
 ) -> None:
     """``ppo``'s lateral policies before (the hinge reward of version 7, the J reward
     without the tilt-rate hinge of version 8, the tilt hinge without the history of
-    version 9) and ``ppo-preview``'s of versions 1 and 2 give the DLC rows
+    version 9, the history at 8 m/s of version 10) and ``ppo-preview``'s of versions 1 and 2
+    give the DLC rows
     docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
     from mcabench.algorithms.ppo import policy as shipped
 
@@ -401,10 +403,12 @@ def test_reference_limit_is_the_policy_on_the_clipped_reference(
     3888-2 the platform moves exactly as the unlimited policy's on the clipped reference,
     behind the guard; on the DLC, inside the envelope, exactly as without the limit."""
     from mcabench.algorithms.ppo.mdp import reference_envelope
-    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY
+    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY, HISTORY_POLICY
     from mcabench.registry import scenario_generator
 
-    path = DEFAULT_POLICY if which == "history" else ERROR_STATE_POLICY
+    # version 10's history policy: version 11 trained up to 12 m/s, whose envelope holds
+    # more of ISO 3888-2
+    path = HISTORY_POLICY if which == "history" else ERROR_STATE_POLICY
     name = path.name
     iso = scenario_generator("iso3888-2-lc").generate(seed=0, dt=0.012)
 
@@ -458,9 +462,11 @@ SHIPPED_ROWS = ("ppo", "ppo-paper", "ppo-preview")
 
 @pytest.mark.parametrize("row", SHIPPED_ROWS)
 def test_shipped_policy_record_says_how_it_was_chosen(row: str) -> None:
-    """The shipped checkpoint is the one the selection rule picks from its validation CSV,
-    and the shipped seed the one the seed rule picks from the five seeds' choices."""
+    """The shipped checkpoint is the one the selection rule picks from its validation CSV
+    (with the harsh filter and the board J where the record holds them), and the shipped seed
+    the one the seed rule picks from the five seeds' choices."""
     import json
+    import math
 
     from mcabench.algorithms.ppo.selection import (
         DEFAULT_RESERVE,
@@ -476,14 +482,25 @@ def test_shipped_policy_record_says_how_it_was_chosen(row: str) -> None:
     path = alg.config.policy_path()
     record = json.loads(path.with_suffix(".json").read_text())
     scores = read_scores(path.parent / record["files"]["validation_csv"])
-    chosen, tier = select(scores, DEFAULT_RESERVE)
-    assert record["selection"]["reserve"] == DEFAULT_RESERVE
-    assert (record["exported_from"], record["selection"]["tier"]) == (chosen.checkpoint, tier)
+    sel, choice = record["selection"], record["seed_choice"]
+    eligible = sel["harsh"]["eligible"] if "harsh" in sel else None
+    cost = None
+    if "board_j" in sel:
+        cost = {
+            n: math.inf if r["mean_J"] is None else r["mean_J"] for n, r in sel["board_j"].items()
+        }
+    chosen, tier = select(scores, DEFAULT_RESERVE, eligible, cost)
+    assert sel["reserve"] == DEFAULT_RESERVE
+    assert (record["exported_from"], sel["tier"]) == (chosen.checkpoint, tier)
     assert NumpyPolicy.load(path).meta["timesteps"] == chosen.timesteps
-    seeds = {int(s): Validation(**v) for s, v in record["seed_choice"]["seeds"].items()}
-    assert sorted(seeds) == [0, 1, 2, 3, 4]  # five seeds per shipped configuration
-    assert choose_seed(seeds) == record["seed"] == record["seed_choice"]["chosen_seed"]
+    seeds = {int(s): Validation(**v) for s, v in choice["seeds"].items()}
+    assert len(seeds) == 5  # five seeds per shipped configuration
+    seed_cost = {int(s): v for s, v in choice["board_j"].items()} if "board_j" in choice else None
+    best = choose_seed(seeds, choice.get("eligible"), seed_cost)
+    assert best == record["seed"] == choice["chosen_seed"]
     assert seeds[record["seed"]] == chosen
+    if cost is not None:
+        assert seed_cost is not None and seed_cost[best] == cost[chosen.checkpoint]
 
 
 @pytest.mark.parametrize("row", SHIPPED_ROWS)
@@ -493,6 +510,7 @@ def test_shipped_rows_were_trained_with_their_row_options(row: str) -> None:
     initial noise, teacher and steps."""
     from mcabench.algorithms.ppo.cli import parse_args
     from mcabench.algorithms.ppo.row_options import ROW_OPTIONS, ROW_TEACHER, ROW_TIMESTEPS
+    from mcabench.algorithms.ppo.training import PAPER_EPOCHS
     from mcabench.registry import make_algorithm
 
     alg = make_algorithm(row)
@@ -504,6 +522,7 @@ def test_shipped_rows_were_trained_with_their_row_options(row: str) -> None:
     assert (meta["actor"], meta.get("lr_schedule", "constant")) == (args.actor, args.lr_schedule)
     # records written before --learning-rate existed trained at SB3's 3e-4
     assert meta.get("learning_rate", 3e-4) == args.learning_rate
+    assert meta.get("n_epochs", PAPER_EPOCHS) == args.n_epochs  # absent: before --n-epochs
     assert meta["target_timesteps"] == ROW_TIMESTEPS[row]
     assert meta.get("log_std_init", 0.0) == args.log_std_init
     teacher = meta.get("teacher") or {}
@@ -527,18 +546,19 @@ def test_preview_row_asks_for_its_preview(dlc: Scenario) -> None:
 
 
 def test_harsh_eligibility_compares_with_the_washout_row_behind_the_guard() -> None:
-    """The seed choice's filter: version 10 is below ``classical-washout`` on ISO 3888-2 and
-    the slalom behind the guard (the documented 1.552 and 1.970 against 1.572 and 1.985),
-    E2's kept seed is not (1.851 on ISO 3888-2; 1.740 and a slalom of 1.949 with the
-    reference clipped to its training envelope, candidate K's documented rows)."""
-    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY
+    """The seed choice's filter: versions 11 and 10 are below ``classical-washout`` on ISO
+    3888-2 and the slalom behind the guard (the documented 1.567 and 1.692, 1.552 and 1.970,
+    against 1.572 and 1.985), E2's kept seed is not (1.851 on ISO 3888-2; 1.740 and a slalom
+    of 1.949 with the reference clipped to its training envelope, candidate K's rows)."""
+    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY, HISTORY_POLICY
     from mcabench.algorithms.ppo.seed_scores import HARSH, harsh_eligible, washout_harsh_rmse
 
     washout = washout_harsh_rmse()
     assert [washout[name] for name in HARSH] == pytest.approx([1.572, 1.985], abs=5e-4)
-    eligible, rows = harsh_eligible(DEFAULT_POLICY, washout)
-    assert eligible
-    assert [r["sensed_f_y_rmse"] for r in rows] == pytest.approx([1.552, 1.970], abs=5e-4)
+    for policy, documented in ((DEFAULT_POLICY, [1.567, 1.692]), (HISTORY_POLICY, [1.552, 1.970])):
+        eligible, rows = harsh_eligible(policy, washout)
+        assert eligible
+        assert [r["sensed_f_y_rmse"] for r in rows] == pytest.approx(documented, abs=5e-4)
     eligible, rows = harsh_eligible(ERROR_STATE_POLICY, washout)
     assert not eligible and rows[0]["sensed_f_y_rmse"] == pytest.approx(1.851, abs=5e-4)
     eligible, rows = harsh_eligible(ERROR_STATE_POLICY, washout, reference_limit="envelope")
@@ -593,14 +613,19 @@ def test_validation_scores_are_the_shipping_rules_figures() -> None:
     validation seeds, run behind the board's guard. Golden values of the first three episodes
     (the 64 of the rules give version 10's 0.01788 and version 9's 0.02228, docs/algorithms/
     ppo.md), and the episodes are the paper's whatever the policy trained on."""
-    from mcabench.algorithms.ppo.policy import JTILT_POLICY
+    from mcabench.algorithms.ppo.policy import HISTORY_POLICY, JTILT_POLICY
     from mcabench.algorithms.ppo.seed_scores import main, validation_scores
 
-    v10, v9 = validation_scores(DEFAULT_POLICY, 3), validation_scores(JTILT_POLICY, 3)
+    v10, v9 = validation_scores(HISTORY_POLICY, 3), validation_scores(JTILT_POLICY, 3)
     np.testing.assert_allclose(v10["mean_J"], 0.0179194, rtol=1e-5)
     assert v10["tilt_share"] == 0.0
     np.testing.assert_allclose((v9["mean_J"], v9["tilt_share"]), (0.0222560, 0.0118776), rtol=1e-5)
-    assert NumpyPolicy.load(DEFAULT_POLICY).mdp.amplitude_range != MDPConfig().amplitude_range
+    assert NumpyPolicy.load(HISTORY_POLICY).mdp.amplitude_range != MDPConfig().amplitude_range
+    # version 11's record holds its 64-episode figure, the one its shipping rule compared
+    v11 = NumpyPolicy.load(DEFAULT_POLICY).meta["selection"]
+    assert v11["board_j"][v11["chosen"]["checkpoint"]]["mean_J"] == pytest.approx(
+        0.0157635, rel=1e-5
+    )
     with pytest.raises(SystemExit):
         main([str(DEFAULT_POLICY), "--validation", "0"])
 

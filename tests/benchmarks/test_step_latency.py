@@ -95,8 +95,20 @@ def test_closed_loop_step_tail(benchmark: Any, alg_id: str, scenario_id: str, pr
 def test_guarded_ppo_step_tail(benchmark: Any, scenario_id: str) -> None:
     """``ppo``'s step over a whole run that drives it into its sway guard (surge on the
     emergency brake, sway on ISO 3888-2): the steps where the guard searches for a
-    change that can still stop are the tail. Records the run's wall p99 (us)."""
+    change that can still stop are the tail. Records the run's wall p99 (us).
+
+    Version 11's lateral policy keeps 0.2 m in hand on ISO 3888-2, so the lateral case runs
+    version 10's (``policy.HISTORY_POLICY``), which drives into the guard there: the same
+    step, actor kernel and guard."""
+    from mcabench.algorithms.ppo import PPOConfig, PPOCueing
+    from mcabench.algorithms.ppo.policy import HISTORY_POLICY, LONGITUDINAL_POLICY
+
     alg = make_algorithm("ppo")
+    if scenario_id == "iso3888-2-lc":
+        alg = PPOCueing(
+            PPOConfig(guard=True, policy=HISTORY_POLICY.name,
+                      longitudinal_policy=LONGITUDINAL_POLICY.name)
+        )  # fmt: skip
     scenario = scenario_generator(scenario_id).generate(seed=0, dt=0.012)
     setup = make_setup(alg, scenario, preview="none", config=RunConfig())
     traj = benchmark.pedantic(

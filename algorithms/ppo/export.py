@@ -260,9 +260,10 @@ def _harsh_checkpoints(
 
 def _board_costs(
     files: dict[str, Path], names: list[str], episodes: int, reference_limit: ReferenceLimit
-) -> dict[str, dict[str, float]]:
+) -> dict[str, dict[str, Any]]:
     """The board's mean J and tilt-rate share of each named exported checkpoint on
-    ``episodes`` validation lane changes, behind the guard."""
+    ``episodes`` validation lane changes, behind the guard (both None, with the error,
+    where a run left the workspace)."""
     from .seed_scores import validation_scores
 
     rows: dict[str, dict[str, Any]] = {}

@@ -61,6 +61,7 @@ RankBy = Literal["return", "board-j"]
 on validation lane changes."""
 
 RANK_BY: tuple[RankBy, ...] = ("return", "board-j")
+"""The choices of ``--rank-by``, the default first."""
 
 TIERS = ("reserve", "inside", "any")
 """Which rule of :func:`select` made the choice, strictest first."""

@@ -193,8 +193,13 @@ def select_checkpoint(
     fields = tuple(scores[0].to_row())
     write_rows(out / "validation.csv", [s.to_row() for s in scores], fields)
     selection: dict[str, Any] = {
-        "rule": "selection.py: keep |y| <= (1 - reserve) y_max with no limit reached, "
-        "then the highest mean validation return",
+        "rule": "selection.py: keep |y| <= (1 - reserve) y_max with no limit reached, then "
+        + (
+            "the highest mean validation return"
+            if cost is None
+            else "the lowest mean board J on validation lane changes behind the guard "
+            "(seed_scores.validation_scores)"
+        ),
         "run_dir": run_dir.name,
         "reserve": reserve,
         "validation_episodes": episodes,
@@ -210,11 +215,6 @@ def select_checkpoint(
         )
         selection["harsh"] = harsh_record
     if cost is not None:
-        selection["rule"] = selection["rule"].replace(
-            "the highest mean validation return",
-            "the lowest mean board J on validation lane changes behind the guard "
-            "(seed_scores.validation_scores)",
-        )
         selection["rank_by"] = rank_by
         selection["board_j"] = board_j
     by_name = {path.name: path for path in checkpoints}

@@ -223,8 +223,9 @@ def drive(
     b = np.zeros(5)
     b[4] = 1.0 / tau
     ad, bd = _zoh(a, b, h)
-    ad_l: list[list[float]] = ad.tolist()
-    bd_l: list[float] = bd.tolist()
+    # Rows of the step matrix as Python floats: a 5 x 5 product per step is cheaper unrolled
+    # in Python than through numpy's per-call overhead.
+    rows = [(tuple(row), b_i) for row, b_i in zip(ad.tolist(), bd.tolist(), strict=True)]
 
     steer_gain = vp.wheelbase + vp.understeer_gradient * v**2
     ld = dp.look_ahead(v)
@@ -237,7 +238,6 @@ def drive(
 
     out = np.empty((n, 8))  # x, y, psi, beta, r, phi, phi_dot, delta ; delta_cmd separate
     cmd = np.empty(n)
-    rng5 = range(5)
     for k in range(n):
         s_near, hint = path.project(px, py, hint)
         tx, ty = path.point(s_near + ld)
@@ -250,7 +250,12 @@ def drive(
         cmd[k] = u
         if k == n - 1:
             break
-        new = [sum(ad_l[i][j] * state[j] for j in rng5) + bd_l[i] * u for i in rng5]
+        s0, s1, s2, s3, s4 = state
+        # Summed left to right from 0.0, as sum() of the products did: the same bits.
+        new = [
+            0.0 + r0 * s0 + r1 * s1 + r2 * s2 + r3 * s3 + r4 * s4 + b_i * u
+            for (r0, r1, r2, r3, r4), b_i in rows
+        ]
         # Course angle psi + beta carries the centre of gravity; trapezoidal rule.
         psi_new = psi + 0.5 * h * (state[1] + new[1])
         chi = 0.5 * (psi + state[0] + psi_new + new[0])

@@ -15,6 +15,16 @@ keeps SB3 for everything else (rollouts, GAE, the policy, saving and loading) an
 - the gradient norm is clipped with two ``torch._foreach`` calls instead of a Python loop
   over the parameters (the same formula as ``torch.nn.utils.clip_grad_norm_``).
 
+The rollout (``collect_rollouts``) is SB3's loop with the same lean treatment, and gives
+SB3's buffer to the last bit (a test checks it on the same seeds):
+
+- the policy's forward pass writes out SB3's diagonal Gaussian (the sample, its
+  log-probability) with the very torch operations ``torch.distributions.Normal`` runs, so
+  the draws and the rounding are the same, without building a distribution object per step;
+- the episode statistics and the time-limit bootstrap look at the finished environments
+  only, instead of a Python loop over every environment's info at every step (an episode's
+  info comes with its end, as SB3's ``Monitor`` gives it).
+
 Everything that decides the result is SB3's: the shuffle (``np.random.permutation`` once
 per epoch, as ``RolloutBuffer.get`` draws it), advantage normalisation per minibatch, the
 clipped surrogate, the optional value clipping, the loss weights, the approximate-KL early
@@ -35,8 +45,11 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import PPO
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.utils import explained_variance
+from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -52,6 +65,90 @@ class LeanPPO(PPO):
             raise NotImplementedError("LeanPPO supports Box action spaces only")
         if self.use_sde or not isinstance(self.policy.action_dist, DiagGaussianDistribution):
             raise NotImplementedError("LeanPPO supports SB3's diagonal Gaussian policy only")
+        if self.policy.squash_output:
+            raise NotImplementedError("LeanPPO supports unsquashed actions only")
+
+    def _rollout_forward(
+        self, obs: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``policy(obs)``: sampled actions, values and log-probabilities, SB3's to the bit.
+
+        ``DiagGaussianDistribution`` builds ``Normal(mean, ones_like(mean) * exp(log_std))``,
+        draws ``mean + empty(shape).normal_() * std`` (``Normal.rsample``) and sums
+        ``Normal.log_prob`` over the action dimensions; the same operations on the same
+        tensors, in the same order, give the same numbers and the same use of torch's
+        generator.
+        """
+        policy = self.policy
+        latent_pi, latent_vf = policy.mlp_extractor(policy.extract_features(obs))
+        values = policy.value_net(latent_vf)
+        mean = policy.action_net(latent_pi)
+        std = torch.ones_like(mean) * policy.log_std.exp()
+        actions = mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * std
+        log_prob = (-((actions - mean) ** 2) / (2 * std**2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)
+        return actions, values, log_prob
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: RolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        """Fill ``rollout_buffer`` with ``n_rollout_steps`` steps of every environment
+        (SB3's ``OnPolicyAlgorithm.collect_rollouts``, leaner)."""
+        self._check_supported()
+        assert self._last_obs is not None, "no previous observation: call learn()"
+        policy = self.policy
+        policy.set_training_mode(False)
+        low, high = self.action_space.low, self.action_space.high  # type: ignore[attr-defined]
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+        n_steps = 0
+        new_obs = dones = None
+        while n_steps < n_rollout_steps:
+            with torch.no_grad():
+                actions_t, values, log_probs = self._rollout_forward(
+                    torch.as_tensor(self._last_obs)
+                )
+            actions = actions_t.numpy()
+            new_obs, rewards, dones, infos = env.step(np.clip(actions, low, high))
+            self.num_timesteps += env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            n_steps += 1
+            for idx in np.flatnonzero(dones).tolist():
+                info = infos[idx]
+                # SB3's _update_info_buffer, on the finished environments only
+                if info.get("episode") is not None:
+                    self.ep_info_buffer.extend([info["episode"]])  # type: ignore[union-attr]
+                if info.get("is_success") is not None:
+                    self.ep_success_buffer.append(info["is_success"])  # type: ignore[union-attr]
+                # a time limit is not a terminal state: bootstrap its value
+                if info.get("terminal_observation") is not None and info.get(
+                    "TimeLimit.truncated", False
+                ):
+                    terminal_obs = policy.obs_to_tensor(info["terminal_observation"])[0]
+                    with torch.no_grad():
+                        terminal_value = policy.predict_values(terminal_obs)[0]
+                    rewards[idx] += self.gamma * terminal_value
+            rollout_buffer.add(
+                self._last_obs,  # type: ignore[arg-type]
+                actions,
+                rewards,
+                self._last_episode_starts,  # type: ignore[arg-type]
+                values,
+                log_probs,
+            )
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+        with torch.no_grad():
+            values = policy.predict_values(torch.as_tensor(new_obs))
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)  # type: ignore[arg-type]
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
 
     def _buffer_tensors(self) -> list[torch.Tensor]:
         """The rollout buffer flattened over (step, env), as CPU tensors sharing its memory."""

@@ -330,6 +330,53 @@ def test_lean_update_equals_sb3_update(actor: str, options: dict) -> None:
     assert torch.allclose(lean, sb3, rtol=0, atol=1e-6), (lean - sb3).abs().max().item()
 
 
+@pytest.mark.parametrize(
+    ("actor", "mdp", "time_limit"),
+    [
+        ("mlp", MDPConfig(), None),
+        ("odd-tanh", MDPConfig(sensed_reward=True, history_offsets=(12, 24, 36)), None),
+        ("odd", MDPConfig(), 50),  # episodes cut at 50 steps: time limits inside the rollout
+    ],
+)
+def test_lean_rollout_equals_sb3_rollout(
+    actor: str, mdp: MDPConfig, time_limit: int | None
+) -> None:
+    """LeanPPO.collect_rollouts() fills the buffer with SB3's numbers to the last bit, from
+    the same weights and the same torch generator, episode ends and time limits included,
+    and leaves the generator where SB3's does. The wide action noise (std e^2, clipped)
+    drives platforms into the sway limit within the 300 steps."""
+    import torch
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    from mcabench.algorithms.ppo.lean_ppo import LeanPPO
+    from mcabench.algorithms.ppo.training import make_model
+
+    def rollout(collect: object) -> tuple[dict[str, np.ndarray], list[dict], torch.Tensor]:
+        venv = BatchedLateralCueing(6, mdp, seed=5)
+        if time_limit is not None:
+            venv.n_episode_steps = time_limit
+        model = make_model(
+            venv, n_steps=300, batch_size=300, gamma=0.999, seed=5, log_std_init=2.0,
+            actor=actor,  # type: ignore[arg-type]
+        )  # fmt: skip
+        _, cb = model._setup_learn(total_timesteps=1800, callback=None)
+        assert collect(model, model.env, cb, model.rollout_buffer, 300)  # type: ignore[operator]
+        buf = model.rollout_buffer
+        arrays = {name: getattr(buf, name).copy() for name in
+                  ("observations", "actions", "rewards", "episode_starts", "values",
+                   "log_probs", "advantages", "returns")}  # fmt: skip
+        return arrays, list(model.ep_info_buffer), torch.get_rng_state()
+
+    sb3, lean = rollout(OnPolicyAlgorithm.collect_rollouts), rollout(LeanPPO.collect_rollouts)
+    for name, expected in sb3[0].items():
+        assert np.array_equal(lean[0][name], expected), name
+    assert sb3[0]["episode_starts"][1:].sum() > 0  # episodes ended inside the rollout
+    if time_limit is not None:  # the bootstrap ran: a reward holds gamma * V(s_T)
+        assert sb3[0]["episode_starts"][time_limit].all()
+    assert [e["r"] for e in lean[1]] == [e["r"] for e in sb3[1]] and lean[1]
+    assert torch.equal(lean[2], sb3[2])
+
+
 def test_lean_update_refuses_what_it_does_not_implement() -> None:
     from mcabench.algorithms.ppo.lean_ppo import lean_ppo_class
     from mcabench.algorithms.ppo.training import make_model

@@ -223,8 +223,8 @@ def drive(
     b = np.zeros(5)
     b[4] = 1.0 / tau
     ad, bd = _zoh(a, b, h)
-    # Rows of the step matrix as Python floats: a 5 x 5 product per step is cheaper unrolled
-    # in Python than through numpy's per-call overhead.
+    # Rows of the step matrix as Python floats, for the product unrolled below: a generator
+    # and a sum() per row cost more than the arithmetic.
     rows = [(tuple(row), b_i) for row, b_i in zip(ad.tolist(), bd.tolist(), strict=True)]
 
     steer_gain = vp.wheelbase + vp.understeer_gradient * v**2
@@ -251,7 +251,7 @@ def drive(
         if k == n - 1:
             break
         s0, s1, s2, s3, s4 = state
-        # Summed left to right from 0.0, as sum() of the products did: the same bits.
+        # Summed left to right from 0.0: the bits of the sum() over the row it replaced.
         new = [
             0.0 + r0 * s0 + r1 * s1 + r2 * s2 + r3 * s3 + r4 * s4 + b_i * u
             for (r0, r1, r2, r3, r4), b_i in rows

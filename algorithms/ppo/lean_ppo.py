@@ -1,10 +1,10 @@
-"""SB3 PPO with a leaner update loop: the same algorithm, a fifth to a quarter less time.
+"""SB3 PPO with leaner update and rollout loops: the same algorithm, less time.
 
 With the paper's settings, SB3's ``PPO.train()`` is about 85 % of a training's time: 10
 epochs of 128 minibatches of 2,048 samples through two 2 x 64 MLPs, on one CPU thread. The
 networks are small, so per-minibatch overhead, not arithmetic, is much of it. ``LeanPPO``
-keeps SB3 for everything else (rollouts, GAE, the policy, saving and loading) and replaces
-``train()`` by the same computation with less around it:
+keeps SB3 for everything else (GAE, the buffer, the policy, saving and loading) and replaces
+``train()`` by the same computation with less around it (a fifth to a quarter less time):
 
 - the rollout buffer becomes torch tensors once per update, and each epoch gathers it in
   its shuffled order with one ``index_select`` per array, instead of a numpy gather and a

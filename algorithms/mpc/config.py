@@ -39,6 +39,11 @@ class MPCConfig:
         Weight of the sensed specific-force error, 1/(m/s^2)^2.
     w_omega : float
         Weight of the sensed roll-rate error, 1/(rad/s)^2.
+    cue_scale : float
+        The force the plan aims at, as a share of the reference: the sensed error is
+        that of ``f_m - cue_scale * f_v``, a cue scaled down as a washout's scale factor
+        scales it (the Pearson correlations ignore the scale; the workspace welcomes it).
+        1.0: the reference itself, J's target.
     w_y, w_v, w_phi : float
         Washout weights on sway position (1/m^2), velocity (1/(m/s)^2) and roll angle
         (1/rad^2), every cycle.
@@ -112,6 +117,7 @@ class MPCConfig:
     nominal_dt: float = DEFAULT_DT
     w_f: float = 1.0
     w_omega: float = 20.0
+    cue_scale: float = 1.0
     w_y: float = 0.02
     w_v: float = 0.02
     w_phi: float = 1.0
@@ -154,7 +160,7 @@ class MPCConfig:
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"MPCConfig.{f.name} must be finite and >= 0, got {value!r}")
         positive = ("horizon", "block", "far_block", "nominal_dt", "v_max", "a_max")
-        for name in (*positive, "omega_max", "phi_max", "a_brake", "eps", "rho"):
+        for name in (*positive, "omega_max", "phi_max", "a_brake", "eps", "rho", "cue_scale"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"MPCConfig.{name} must be positive")
         if self.tilt_rate_max == 0:

@@ -233,6 +233,7 @@ class MPC(CueingAlgorithm):
         self._Bv0 = np.ascontiguousarray(qp.Bv[:, 0])
         self._Bv1 = np.ascontiguousarray(qp.Bv[:, 1])
         self._r_prev = (0.0, 0.0)
+        self._cue_scale = c.cue_scale
         self._started = False
         # Preallocated per-cycle buffers: p = [y, v, phi, xe, a, omega, reference rows],
         # the reference a view into it; [q; b] = M p; the warm start z0.
@@ -350,7 +351,9 @@ class MPC(CueingAlgorithm):
             w1 = s.omega - wr
             self._xe = qp.Av @ self._xe + self._Bv0 * w0 + self._Bv1 * w1
         self._started = True
-        self._r_prev = (inp.f_v, inp.omega_v)
+        k = self._cue_scale
+        f_v = inp.f_v * k if k != 1.0 else inp.f_v  # the force the plan aims at
+        self._r_prev = (f_v, inp.omega_v)
 
         p = self._p
         p[0], p[1], p[2] = s.y, s.v, s.phi
@@ -358,10 +361,12 @@ class MPC(CueingAlgorithm):
         p[i_xe:i_u] = self._xe
         p[i_u], p[i_u + 1] = s.a, s.omega
         ref = self._ref  # a view into p
-        ref[0, 0], ref[0, 1] = inp.f_v, inp.omega_v
+        ref[0, 0], ref[0, 1] = f_v, inp.omega_v
         pv = inp.preview
         n = min(len(pv), self._rows_wanted)
         ref[1 : n + 1] = pv[:n]
+        if k != 1.0:
+            ref[1 : n + 1, 0] *= k
         if n < self._rows_wanted:  # fewer rows than the horizon: hold the last one
             ref[n + 1 :] = ref[n]
         if qp.n_slack:

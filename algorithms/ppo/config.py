@@ -33,6 +33,9 @@ OBS_NAMES: tuple[str, ...] = ("y", "v", "a", "f_m", "phi", "omega", "f_v", "omeg
 OmegaPenalty = Literal["cliff", "hinge"]
 ErrorPenalty = Literal["abs", "square"]
 
+_POSITIVE: frozenset[str] = frozenset({"y_max", "phi_max", "dt", "obs_scale", "cue_scale"})
+"""Numeric fields that must be above zero (the others may be zero)."""
+
 
 @dataclass(frozen=True)
 class MDPConfig:
@@ -117,6 +120,12 @@ class MDPConfig:
         With ``error_penalty="square"``: weight of ``e_f^2`` (per (m/s^2)^2), J's 1.0.
     w_omega_square : float
         With ``error_penalty="square"``: weight of ``e_omega^2`` (per (rad/s)^2), J's 20.0.
+    cue_scale : float
+        With ``error_penalty="square"``: the force error is charged against ``cue_scale *
+        f_v`` instead of ``f_v`` (sensed with ``sensed_reward``; the model is linear): the
+        policy aims at a cue scaled down as a washout's scale factor scales it, which the
+        Pearson correlations ignore and the workspace welcomes. 1.0 (J's): the reference.
+        The direction term still compares with ``f_v``, whose sign is the same.
     tilt_hinge : bool
         With ``error_penalty="square"``: also charge the paper's roll-rate hinge,
         ``w_omega (|omega - omega_v| - omega_tolerance)`` where positive, on the raw
@@ -173,6 +182,7 @@ class MDPConfig:
     error_penalty: ErrorPenalty = "abs"
     w_f_square: float = W_F
     w_omega_square: float = W_OMEGA
+    cue_scale: float = 1.0
     tilt_hinge: bool = False
     guard_y_max: float | None = None
     preview_offsets: tuple[int, ...] = ()
@@ -228,6 +238,11 @@ class MDPConfig:
                 "MDPConfig.tilt_hinge adds the roll-rate hinge to the square error terms "
                 "(error_penalty='square'); the paper's abs terms have their own (omega_penalty)"
             )
+        if self.cue_scale != 1.0 and self.error_penalty != "square":
+            raise ValueError(
+                "MDPConfig.cue_scale scales the force target of the square error terms "
+                "(error_penalty='square'); the paper's abs terms aim at the reference"
+            )
         if self.guard_y_max is not None:
             g_y = self.guard_y_max
             if (
@@ -261,7 +276,7 @@ class MDPConfig:
             for x in values:
                 if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
                     raise ValueError(f"MDPConfig.{f.name} must be finite, got {value!r}")
-                if x < 0 or (x == 0 and f.name in ("y_max", "phi_max", "dt", "obs_scale")):
+                if x < 0 or (x == 0 and f.name in _POSITIVE):
                     raise ValueError(f"MDPConfig.{f.name} must be positive, got {value!r}")
         if not isinstance(self.n_sections, int) or self.n_sections < 1:
             raise ValueError(f"MDPConfig.n_sections must be an int >= 1, got {self.n_sections!r}")

@@ -205,7 +205,7 @@ def reward_terms(
     e_w = np.abs(np.subtract(omega_m, omega_v))
     disagree = direction(f_m, c.direction_tolerance) != direction(f_v, c.direction_tolerance)
     if c.error_penalty == "square":
-        r_f = np.asarray(c.w_f_square * np.square(np.subtract(f_m, f_v)))
+        r_f = np.asarray(c.w_f_square * np.square(np.subtract(f_m, c.cue_scale * f_v)))
         r_omega = np.asarray(c.w_omega_square * np.square(e_w))
     else:
         # the paper's cliff charges the whole error once past the tolerance; the hinge

@@ -49,6 +49,22 @@ def add_mdp_options(parser: argparse.ArgumentParser) -> None:
         "(square: 1.0 e_f^2 + 20 e_omega^2; with --sensed-reward on sensed signals)",
     )
     parser.add_argument(
+        "--omega-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="with --error-penalty square: weight of the squared roll-rate error, per "
+        "(rad/s)^2 (default 20, J's)",
+    )
+    parser.add_argument(
+        "--cue-scale",
+        type=float,
+        default=None,
+        metavar="K",
+        help="with --error-penalty square: charge the force error against K times the "
+        "reference, a scaled cue (default 1, J's)",
+    )
+    parser.add_argument(
         "--tilt-hinge",
         action="store_true",
         help="with --error-penalty square: also charge the paper's roll-rate hinge on the "
@@ -116,7 +132,7 @@ _VALUE_OPTIONS: dict[str, str] = {
     "return_gap": "return_gap", "template_speeds": "template_speeds",
     "omega_penalty": "omega_penalty", "error_penalty": "error_penalty",
     "guard_y": "guard_y_max", "preview": "preview_offsets", "history": "history_offsets",
-    "axis_pair": "axis_pair",
+    "axis_pair": "axis_pair", "omega_weight": "w_omega_square", "cue_scale": "cue_scale",
 }  # fmt: skip
 """Options with a value (None where not given) and the :class:`MDPConfig` field each sets."""
 
@@ -134,4 +150,7 @@ def mdp_from_args(args: argparse.Namespace) -> MDPConfig:
         if getattr(args, option) is not None:
             changes[name] = getattr(args, option)
     changes.update({flag: True for flag in _FLAGS if getattr(args, flag)})
+    if args.omega_weight is not None and changes.get("error_penalty") != "square":
+        # MDPConfig cannot tell J's default weight from one given: refuse it here
+        raise ValueError("--omega-weight weighs the square error terms: add --error-penalty square")
     return MDPConfig(**changes)

@@ -382,6 +382,26 @@ def test_oracle_preview_beats_the_washout_and_the_held_preview(dlc: Scenario) ->
     assert free_hold["tuning_cost"] < washout["tuning_cost"] < hold["tuning_cost"]
 
 
+def test_cue_scale_plans_the_scaled_reference(dlc: Scenario) -> None:
+    """``cue_scale`` k is MPC on the reference with its force scaled by k, to the bit; the
+    run is scored against the reference itself, whose force the cue then undershoots."""
+    from dataclasses import replace
+
+    k = 0.7
+    scaled_dlc = replace(dlc, f_v=k * dlc.f_v)
+    aimed = run(MPC(MPCConfig(cue_scale=k)), dlc, preview="oracle")
+    plain = run(MPC(), scaled_dlc, preview="oracle")
+    full = run(MPC(), dlc, preview="oracle")
+    tracks = [r.trajectory.tracks["lateral"].platform for r in (aimed, plain)]  # type: ignore[union-attr]
+    for name in ("a", "omega"):
+        assert np.array_equal(getattr(tracks[0], name), getattr(tracks[1], name)), name
+    assert aimed.metrics is not None and full.metrics is not None
+    assert aimed.metrics["sensed_f_y_gain"] < full.metrics["sensed_f_y_gain"]
+    assert aimed.metrics["max_abs_y"] < full.metrics["max_abs_y"]
+    with pytest.raises(ValueError, match="cue_scale"):
+        MPCConfig(cue_scale=0.0)
+
+
 # -- configuration and packaging ----------------------------------------------------------
 
 

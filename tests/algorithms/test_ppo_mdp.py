@@ -398,6 +398,14 @@ def test_error_state_entries_are_the_sensed_error_the_past_carries(preset: str) 
         MDPConfig(
             n_sections=1, template_speeds=(8.0, 8.0, 12.0), return_share=0.5, return_gap=(1.5, 6.0)
         ),
+        MDPConfig(
+            n_sections=1,
+            error_penalty="square",
+            sensed_reward=True,
+            tilt_hinge=True,
+            w_omega_square=100.0,
+            cue_scale=0.7,
+        ),
     ],
     ids=[
         "hinge",
@@ -411,6 +419,7 @@ def test_error_state_entries_are_the_sensed_error_the_past_carries(preset: str) 
         "error-state",
         "square-sensed-history-error-state",
         "template-speeds",
+        "square-sensed-tilt-weighted-scaled",
     ],
 )
 def test_vecenv_equals_n_gymnasium_envs_with_the_new_options(config: MDPConfig) -> None:
@@ -487,6 +496,27 @@ def test_square_error_terms_are_the_per_step_terms_of_the_boards_j() -> None:
     assert both[1].r_f == pytest.approx(4.0) and both[0].r_f == pytest.approx(0.66)
 
 
+def test_cue_scale_and_omega_weight_move_the_square_terms_target_and_weight() -> None:
+    scaled = MDPConfig(error_penalty="square", cue_scale=0.7, w_omega_square=100.0)
+    rng = np.random.default_rng(6)
+    f_m, f_v = rng.normal(0.0, 1.0, 50), rng.normal(0.0, 1.0, 50)
+    w_m, w_v = rng.normal(0.0, 0.05, 50), rng.normal(0.0, 0.05, 50)
+    t = reward_terms(f_m, w_m, f_v, w_v, np.zeros(50), np.zeros(50), scaled)
+    np.testing.assert_allclose(t.r_f, (f_m - 0.7 * f_v) ** 2, rtol=1e-12)
+    np.testing.assert_allclose(t.r_omega, 100.0 * (w_m - w_v) ** 2, rtol=1e-12)
+    # delivering exactly the scaled cue costs nothing, the full one does
+    assert reward_terms(0.7, 0.0, 1.0, 0.0, 0.0, 0.0, scaled).r_f == 0.0
+    assert reward_terms(1.0, 0.0, 1.0, 0.0, 0.0, 0.0, scaled).r_f == pytest.approx(0.09)
+    # the direction term still compares with the reference itself
+    plain = MDPConfig(error_penalty="square")
+    for f_m_ in (0.5, -0.5):
+        assert (
+            reward_terms(f_m_, 0.0, 1.0, 0.0, 0.0, 0.0, scaled).r_direction
+            == reward_terms(f_m_, 0.0, 1.0, 0.0, 0.0, 0.0, plain).r_direction
+        )
+    assert MDPConfig.from_dict(scaled.to_dict()) == scaled
+
+
 def test_preview_entries_are_the_future_reference_scaled() -> None:
     from mcabench.algorithms.ppo.mdp import reference_values
 
@@ -543,6 +573,9 @@ def test_history_entries_are_the_past_reference_scaled_after_the_preview() -> No
         ({"guard_y_max": -0.1}, "guard_y_max"),
         ({"preview_offsets": (10, 5)}, "increasing"),
         ({"preview_offsets": (0, 5)}, "increasing"),
+        ({"cue_scale": 0.7}, "square error terms"),
+        ({"error_penalty": "square", "cue_scale": 0.0}, "cue_scale must be positive"),
+        ({"error_penalty": "square", "cue_scale": -0.5}, "cue_scale must be positive"),
     ],
 )
 def test_new_options_refuse_bad_values(changes: dict, match: str) -> None:

@@ -73,6 +73,8 @@ def test_preview_option_forms() -> None:
     assert args.actor == "odd" and args.mdp.omega_penalty == "hinge"
     assert args.mdp.guard_y_max == 0.8
     assert parse_args([]).actor == "mlp" and parse_args([]).mdp == MDPConfig()
+    aimed = parse_args(["--error-penalty", "square", "--omega-weight", "100", "--cue-scale", "0.7"])
+    assert (aimed.mdp.w_omega_square, aimed.mdp.cue_scale) == (100.0, 0.7)
 
 
 def test_n_epochs_reaches_the_model() -> None:
@@ -103,6 +105,8 @@ BAD_COMBINATIONS = {
     "select-into-the-run": ["--select", "run", "--out", "run"],
     "reserve-of-one": ["--select", "run", "--reserve", "1"],
     "no-threads": ["--threads", "0"],
+    "omega-weight-without-square": ["--omega-weight", "100"],
+    "cue-scale-without-square": ["--cue-scale", "0.7"],
 }
 
 

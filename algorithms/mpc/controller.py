@@ -352,7 +352,7 @@ class MPC(CueingAlgorithm):
             self._xe = qp.Av @ self._xe + self._Bv0 * w0 + self._Bv1 * w1
         self._started = True
         k = self._cue_scale
-        f_v = inp.f_v * k if k != 1.0 else inp.f_v  # the force the plan aims at
+        f_v = inp.f_v * k  # the force the plan aims at (x * 1.0 is x, to the bit)
         self._r_prev = (f_v, inp.omega_v)
 
         p = self._p
@@ -365,7 +365,7 @@ class MPC(CueingAlgorithm):
         pv = inp.preview
         n = min(len(pv), self._rows_wanted)
         ref[1 : n + 1] = pv[:n]
-        if k != 1.0:
+        if k != 1.0:  # skips an array operation per cycle at the default
             ref[1 : n + 1, 0] *= k
         if n < self._rows_wanted:  # fewer rows than the horizon: hold the last one
             ref[n + 1 :] = ref[n]

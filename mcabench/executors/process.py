@@ -5,6 +5,12 @@ or memory growth past the limit turns that job into a :class:`JobFailed` with th
 and the job's last progress; the worker is replaced and the other jobs go on. Workers are
 reused between jobs (a fresh process per job would cost more than most board rows), forked
 from a server that has already imported numpy and scipy.
+
+Workers do not run the parent's ``__main__`` again: multiprocessing's forkserver and spawn
+methods import the parent's main script into every new process (so that what it defines
+unpickles there), and a user's script without an ``if __name__ == "__main__":`` guard
+would then start its board again in each worker. The main module is imported only when a
+job's function or payload refers to it.
 """
 
 from __future__ import annotations
@@ -15,11 +21,13 @@ import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
+import pickle
 import signal
 import sys
 import time
+import types
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -112,15 +120,52 @@ def _worker_main(
         conn.send((index, got))
 
 
+def needs_main(fn: Any, jobs: Sequence[Job[Any]], initializer: str | None = None) -> bool:
+    """Whether a worker must import this process's ``__main__`` to run these jobs: the job
+    function, a payload (an instance of a class the script defines) or the initializer
+    refers to it. Anything else pickles by reference to importable modules alone."""
+    if getattr(fn, "__module__", None) == "__main__":
+        return True
+    if initializer is not None and initializer.partition(":")[0] == "__main__":
+        return True
+    # A reference to a main-module name pickles as the module's name beside it; a payload
+    # that merely holds the text "__main__" errs on the side of the old behaviour.
+    return any(b"__main__" in pickle.dumps(job.payload, pickle.HIGHEST_PROTOCOL) for job in jobs)
+
+
+@contextlib.contextmanager
+def _main_hidden(hide: bool) -> Iterator[None]:
+    """While a worker starts: show multiprocessing a main module without a file, so that
+    the new process does not import (run) the parent's main script."""
+    if not hide:
+        yield
+        return
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        if main is not None:
+            sys.modules["__main__"] = main
+
+
 class _Worker:
-    def __init__(self, ctx: Any, cpu: int | None = None, initializer: str | None = None) -> None:
-        self.cpu, self.initializer = cpu, initializer
+    def __init__(
+        self,
+        ctx: Any,
+        cpu: int | None = None,
+        initializer: str | None = None,
+        *,
+        with_main: bool = False,
+    ) -> None:
+        self.cpu, self.initializer, self.with_main = cpu, initializer, with_main
         self.progress = ctx.RawValue("q", 0)
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(
             target=_worker_main, args=(child, self.progress, cpu, initializer), daemon=True
         )
-        self.process.start()
+        with _main_hidden(not with_main):
+            self.process.start()
         child.close()
         self.index: int | None = None
         self.started = 0.0
@@ -212,6 +257,7 @@ class ProcessExecutor:
         results: list[R | JobFailed | None] = [None] * len(jobs)
         pending = deque(enumerate(jobs))
         ctx = _context(self.preload)
+        with_main = needs_main(fn, jobs, self.initializer)
         workers: list[_Worker] = []
 
         def finish(index: int, got: R | JobFailed) -> None:
@@ -221,7 +267,9 @@ class ProcessExecutor:
 
         try:
             n = min(self.jobs, len(jobs))
-            workers = [_Worker(ctx, cpu, self.initializer) for cpu in worker_cpus(n)]
+            workers = [
+                _Worker(ctx, cpu, self.initializer, with_main=with_main) for cpu in worker_cpus(n)
+            ]
             while pending or any(w.index is not None for w in workers):
                 for w in workers:
                     if w.index is None and pending:
@@ -261,7 +309,7 @@ class ProcessExecutor:
                         continue
                     progress = int(w.progress.value)
                     w.kill()
-                    workers[i] = _Worker(ctx, w.cpu, self.initializer)
+                    workers[i] = _Worker(ctx, w.cpu, self.initializer, with_main=with_main)
                     finish(index, JobFailed(failure, progress))
         finally:
             for w in workers:

@@ -1,3 +1,14 @@
+"""The executors' worker processes: pinning, and what a new worker imports."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
 def test_workers_are_pinned_one_per_core_only_when_there_are_several() -> None:
     import os
 
@@ -8,3 +19,54 @@ def test_workers_are_pinned_one_per_core_only_when_there_are_several() -> None:
     if len(cores) >= 2:
         assert worker_cpus(2) == cores[:2]
     assert worker_cpus(len(cores) + 1) == [None] * (len(cores) + 1)
+
+
+def test_needs_main_only_for_jobs_that_refer_to_the_main_module(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from mcabench.executors import Job
+    from mcabench.executors.process import needs_main
+    from mcabench.tasks import run_row
+
+    assert not needs_main(run_row, [Job({"seed": 3, "name": "lane"}), Job([1.5, 2.0])])
+    assert needs_main(run_row, [Job(1)], initializer="__main__:setup")
+    assert not needs_main(run_row, [Job(1)], initializer="mcabench.runner:warm")
+
+    def from_script(payload: int, progress: object) -> int:
+        return payload
+
+    from_script.__module__ = "__main__"
+    assert needs_main(from_script, [Job(1)])
+
+    class Drive:  # a class the user's script defines, in a payload
+        pass
+
+    Drive.__module__, Drive.__qualname__ = "__main__", "Drive"
+    monkeypatch.setattr(sys.modules["__main__"], "Drive", Drive, raising=False)
+    assert needs_main(run_row, [Job(2), Job({"drive": Drive()})])
+
+
+JOB_MODULE = """
+def double(payload, progress):
+    return 2 * payload
+"""
+
+SCRIPT = """
+import jobmod
+from mcabench.executors import Job, make_executor
+
+print("script body ran")
+print(make_executor("process", jobs=2).map(jobmod.double, [Job(n) for n in range(5)]))
+"""
+
+
+def test_a_script_without_a_main_guard_runs_its_body_once(tmp_path: Path) -> None:
+    # multiprocessing's forkserver would import the script again in each worker, and its
+    # unguarded body would run (and start workers) once more per worker.
+    (tmp_path / "jobmod.py").write_text(JOB_MODULE)
+    (tmp_path / "script.py").write_text(SCRIPT)
+    done = subprocess.run(
+        [sys.executable, "script.py"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.splitlines() == ["script body ran", "[0, 2, 4, 6, 8]"]

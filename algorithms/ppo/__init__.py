@@ -12,7 +12,10 @@
 - ``mcabench train ppo`` (declared in ``PPOCueing.offline_commands``): :mod:`.cli` parses it,
   :mod:`.training` trains (one seed, or several on :mod:`mcabench.executors`), :mod:`.callbacks`
   logs and checkpoints, :mod:`.learning_curve` holds the log's format, :mod:`.export` writes
-  the numpy policy of a checkpoint, the one :mod:`.selection`'s rule picks or any other.
+  the numpy policy of a checkpoint, the one :mod:`.selection`'s rule picks (scoring with
+  :mod:`.board_scores`) or any other;
+- :mod:`.research`: the tooling of the experiment record (research/ppo/README.md), which
+  neither the board nor ``mcabench train ppo`` uses.
 
 See docs/algorithms/ppo.md.
 """

@@ -206,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="with --select: what chooses among the competing checkpoints: the highest mean "
         "validation return (default), or the lowest mean board J on --validation-episodes "
-        "validation lane changes behind the guard (seed_scores.validation_scores)",
+        "validation lane changes behind the guard (board_scores.validation_scores)",
     )
     p.add_argument(
         "--reference-limit",

@@ -133,12 +133,12 @@ def select_checkpoint(
     ``out/policy.npz`` / ``policy.json`` whose record gains a ``"selection"`` entry: the
     rule's settings, the tier that chose and the chosen checkpoint's scores. Prints one
     line per checkpoint as it is scored. With ``harsh`` every checkpoint is also run on
-    the harsher validation manoeuvres behind the guard (``seed_scores.harsh_eligible``,
+    the harsher validation manoeuvres behind the guard (``board_scores.harsh_eligible``,
     about 2 s each), the rule chooses among those below ``classical-washout`` where any
     are, and ``"selection"`` records each checkpoint's f RMSE there and which were
     eligible. With ``rank_by="board-j"`` each competing checkpoint is also run on
     ``episodes`` validation lane changes as the board runs it
-    (``seed_scores.validation_scores``, about 0.15 s an episode), the lowest mean J wins
+    (``board_scores.validation_scores``, about 0.15 s an episode), the lowest mean J wins
     instead of the highest return, and ``"selection"`` records every such J and tilt-rate
     share; a checkpoint whose run leaves the workspace there has no J and ranks last.
     ``reference_limit`` (:class:`~.cueing.PPOConfig`'s) applies to those runs: the
@@ -198,7 +198,7 @@ def select_checkpoint(
             "the highest mean validation return"
             if cost is None
             else "the lowest mean board J on validation lane changes behind the guard "
-            "(seed_scores.validation_scores)"
+            "(board_scores.validation_scores)"
         ),
         "run_dir": run_dir.name,
         "reserve": reserve,
@@ -211,7 +211,7 @@ def select_checkpoint(
     if harsh:
         selection["rule"] += (
             ", over the checkpoints below classical-washout on the harsh validation manoeuvres "
-            "behind the guard where any are (seed_scores.harsh_eligible)"
+            "behind the guard where any are (board_scores.harsh_eligible)"
         )
         selection["harsh"] = harsh_record
     if cost is not None:
@@ -238,7 +238,7 @@ def _harsh_checkpoints(
 ) -> tuple[list[str], dict[str, Any]]:
     """The names of the exported checkpoints (``files``) below ``classical-washout`` on the
     harsher validation manoeuvres, and the record of every one's f RMSE there."""
-    from .seed_scores import harsh_eligible, washout_harsh_rmse
+    from .board_scores import harsh_eligible, washout_harsh_rmse
 
     washout = washout_harsh_rmse()
     eligible: list[str] = []
@@ -264,7 +264,7 @@ def _board_costs(
     """The board's mean J and tilt-rate share of each named exported checkpoint on
     ``episodes`` validation lane changes, behind the guard (both None, with the error,
     where a run left the workspace)."""
-    from .seed_scores import validation_scores
+    from .board_scores import validation_scores
 
     rows: dict[str, dict[str, Any]] = {}
     for name in names:

@@ -30,7 +30,9 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 POLICY_DIR = Path(__file__).parent / "policy"
-"""Where the shipped policies live."""
+"""Where the shipped policies live: the files the board's rows load (:data:`SHIPPED_POLICIES`).
+The policies trained and not shipped are kept outside the package, in the repository's
+research/ppo/policy/."""
 
 DEFAULT_POLICY = POLICY_DIR / "ppo-lateral-speeds-seed31.npz"
 """The policy the ``ppo`` algorithm loads by default (version 11): mcabench's evasive lane
@@ -40,29 +42,7 @@ sensed signals as the reward's error terms (as the longitudinal policy), the pap
 roll-rate hinge on the raw tilt rate (``--tilt-hinge``) and the reference 0.06-0.72 s back
 in the state (``--history 5:60``, no preview); the checkpoint and seed of lowest board J on
 validation lane changes among those below ``classical-washout`` on the harsher validation
-manoeuvres (candidate VLSJ, docs/algorithms/ppo.md)."""
-
-HISTORY_POLICY = POLICY_DIR / "ppo-lateral-history-seed1.npz"
-"""``ppo``'s lateral policy of version 10, kept for comparison: version 11's options at 8 m/s
-only, 10 passes per update from 3e-4, 8 M steps, chosen by validation return."""
-
-ERROR_STATE_POLICY = POLICY_DIR / "ppo-lateral-errstate-seed0.npz"
-"""Candidate E2, not shipped: version 10's options with the vestibular error state in the
-state (``--error-state``), 16 M steps; the best DLC of any ``ppo`` policy, above
-``classical-washout`` on ISO 3888-2, so it failed its shipping rule. Kept so that its
-documented scores can be checked and built on (``PPOConfig(policy=...)``)."""
-
-JTILT_POLICY = POLICY_DIR / "ppo-lateral-jtilt-seed3.npz"
-"""``ppo``'s lateral policy of version 9: the same without the history; kept for comparison
-(``PPOConfig(policy=...)``)."""
-
-JREWARD_POLICY = POLICY_DIR / "ppo-lateral-jreward-seed1.npz"
-"""``ppo``'s lateral policy of version 8: the same without the tilt-rate hinge; kept for
-comparison (``PPOConfig(policy=...)``)."""
-
-HINGE_POLICY = POLICY_DIR / "ppo-lateral-evasive-seed1.npz"
-"""``ppo``'s lateral policy before: the same sections and actor with the paper's absolute
-error terms and a roll-rate hinge; kept for comparison (``PPOConfig(policy=...)``)."""
+manoeuvres (candidate VLSJ of research/ppo/README.md)."""
 
 LONGITUDINAL_POLICY = POLICY_DIR / "ppo-longitudinal-seed1.npz"
 """``ppo``'s policy of the longitudinal pair: ``ppo``'s MDP on ``brake-random`` episodes
@@ -80,25 +60,23 @@ from ``mpc`` with oracle preview, planning inside the guard's 0.8 m (behaviour c
 DAgger, ``--teacher mpc --teacher-workspace guard``), then trained by PPO; the checkpoint
 (the clone among them) and seed the fixed rules chose."""
 
-PREVIEW_TEACHER_PLATFORM_POLICY = POLICY_DIR / "ppo-lateral-preview-mpc-seed1.npz"
-"""``ppo-preview``'s policy of version 2: the same with the teacher planning for the
-platform's 1.2 m; kept for comparison."""
-
-PREVIEW_SCRATCH_POLICY = POLICY_DIR / "ppo-lateral-preview-seed4.npz"
-"""``ppo-preview``'s policy of version 1: PPO from a random start, on the paper's absolute
-error terms with a roll-rate hinge, the same preview and guard; kept for comparison."""
-
 WIDE_POLICY = POLICY_DIR / "ppo-lateral-wide-seed2.npz"
 """The default before (odd actor, amplitudes U(0.3, 1.4), chosen on validation episodes):
 ``ppo-guarded`` runs it behind the board-side guard."""
 
-PAPER_DOMAIN_POLICY = POLICY_DIR / "ppo-lateral-seed0.npz"
-"""The odd-actor policy trained on the paper's domain (amplitudes U(0.3, 1)), final
-weights of 57 M steps: the default before the wide one, kept for comparison."""
+SENSED_POLICY = POLICY_DIR / "ppo-lateral-sensed-seed0.npz"
+"""The ``ppo-sensed`` policy: trained with the reward on vestibular-sensed signals (the
+paper's future work)."""
 
-MLP_POLICY = POLICY_DIR / "ppo-lateral-mlp-seed0.npz"
-"""The same training with SB3's plain ``MlpPolicy`` (not odd), kept for comparison: the
-``zero_mode`` settings of the ``ppo`` algorithm exist for policies like it."""
+SHIPPED_POLICIES: tuple[Path, ...] = (
+    DEFAULT_POLICY,
+    LONGITUDINAL_POLICY,
+    PAPER_POLICY,
+    PREVIEW_POLICY,
+    WIDE_POLICY,
+    SENSED_POLICY,
+)
+"""Every policy file the registered rows load; the package ships these and no other."""
 
 
 @dataclass(frozen=True)

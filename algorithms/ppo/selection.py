@@ -19,12 +19,12 @@ The rule (:func:`select`):
    then to all; the result says which tier chose.
 
 With ``--harsh-eligible`` the rule runs over the checkpoints below ``classical-washout`` on
-the harsher validation manoeuvres (``seed_scores.harsh_eligible``) where there are any, and
+the harsher validation manoeuvres (``board_scores.harsh_eligible``) where there are any, and
 over all of them where there are none: the harsh filter of :func:`choose_seed`, applied to
 every checkpoint instead of only to the one each seed's rule picked.
 
 With ``--rank-by board-j`` step 2 takes the lowest mean board J on validation lane changes
-(``seed_scores.validation_scores``) instead of the highest return: the cost the board ranks
+(``board_scores.validation_scores``) instead of the highest return: the cost the board ranks
 rows by, on episodes the board never runs.
 """
 
@@ -246,7 +246,7 @@ def choose_seed(
 
     ``chosen`` maps each seed to the validation scores of its chosen checkpoint (the
     ``"selection"`` entry of its ``policy.json``). ``eligible``, where given, restricts the
-    choice to those seeds (``seed_scores.harsh_eligible``: the validation manoeuvres), unless
+    choice to those seeds (``board_scores.harsh_eligible``: the validation manoeuvres), unless
     it holds none of them; then every seed competes. ``cost``, where given, maps every seed
     to its chosen checkpoint's cost (``--rank-by board-j``), and the lowest wins instead.
     The rules were fixed before the runs they chose from were scored

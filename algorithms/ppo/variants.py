@@ -12,10 +12,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 from .cueing import PPOConfig, PPOCueing
-from .policy import PAPER_POLICY, POLICY_DIR, PREVIEW_POLICY, WIDE_POLICY
-
-SENSED_POLICY = POLICY_DIR / "ppo-lateral-sensed-seed0.npz"
-"""The policy trained with the reward on vestibular-sensed signals (the paper's future work)."""
+from .policy import PAPER_POLICY, PREVIEW_POLICY, SENSED_POLICY, WIDE_POLICY
 
 
 class PPOSensedCueing(PPOCueing):

@@ -13,13 +13,31 @@ import pytest
 
 from mcabench import CueingSetup, Scenario
 from mcabench.algorithms.ppo.config import MDPConfig
-from mcabench.algorithms.ppo.policy import (
-    DEFAULT_POLICY,
-    MLP_POLICY,
-    PAPER_DOMAIN_POLICY,
-    NumpyPolicy,
-)
+from mcabench.algorithms.ppo.policy import DEFAULT_POLICY, NumpyPolicy
 from mcabench.runner import RunConfig, make_setup, run, simulate
+
+RESEARCH_POLICY_DIR = Path(__file__).resolve().parents[2] / "research" / "ppo" / "policy"
+"""The policies trained and not shipped (research/ppo/policy/README.md): outside the package."""
+
+RESEARCH_POLICIES: dict[str, Path] = {
+    name: RESEARCH_POLICY_DIR / f"ppo-lateral-{stem}.npz"
+    for name, stem in (
+        ("HINGE_POLICY", "evasive-seed1"),
+        ("JREWARD_POLICY", "jreward-seed1"),
+        ("JTILT_POLICY", "jtilt-seed3"),
+        ("HISTORY_POLICY", "history-seed1"),
+        ("ERROR_STATE_POLICY", "errstate-seed0"),
+        ("PREVIEW_SCRATCH_POLICY", "preview-seed4"),
+        ("PREVIEW_TEACHER_PLATFORM_POLICY", "preview-mpc-seed1"),
+        ("PAPER_DOMAIN_POLICY", "seed0"),
+        ("MLP_POLICY", "mlp-seed0"),
+    )
+}
+MLP_POLICY = RESEARCH_POLICIES["MLP_POLICY"]
+PAPER_DOMAIN_POLICY = RESEARCH_POLICIES["PAPER_DOMAIN_POLICY"]
+HISTORY_POLICY = RESEARCH_POLICIES["HISTORY_POLICY"]
+ERROR_STATE_POLICY = RESEARCH_POLICIES["ERROR_STATE_POLICY"]
+JTILT_POLICY = RESEARCH_POLICIES["JTILT_POLICY"]
 
 gym = pytest.importorskip("gymnasium")
 pytest.importorskip("stable_baselines3")
@@ -223,21 +241,21 @@ def test_policy_file_roundtrip(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("mode", ["rest", "odd", "offset"])
 def test_zero_state_gives_zero_action(mode: ZeroMode) -> None:
-    alg = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode=mode))
+    alg = PPOCueing(PPOConfig(policy=str(MLP_POLICY), zero_mode=mode))
     np.testing.assert_array_equal(alg.action(np.zeros(8)), np.zeros(2))
     raw = np.clip(alg.policy.mean(np.zeros(8)), -1, 1)
     assert np.max(np.abs(raw)) > 0  # the network alone would drift
 
 
 def test_odd_mode_is_odd() -> None:
-    alg = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="odd"))
+    alg = PPOCueing(PPOConfig(policy=str(MLP_POLICY), zero_mode="odd"))
     x = np.random.default_rng(2).normal(size=8)
     np.testing.assert_allclose(alg.action(-x), -alg.action(x), atol=1e-15)
 
 
 def test_rest_mode_is_the_raw_policy_once_moving(dlc: Scenario) -> None:
-    rest = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="rest"))
-    raw = PPOCueing(PPOConfig(policy=MLP_POLICY.name, zero_mode="raw"))
+    rest = PPOCueing(PPOConfig(policy=str(MLP_POLICY), zero_mode="rest"))
+    raw = PPOCueing(PPOConfig(policy=str(MLP_POLICY), zero_mode="raw"))
     a, b = run(rest, dlc).trajectory, run(raw, dlc).trajectory
     assert a is not None and b is not None
     first = int(np.flatnonzero(dlc.f_v != 0.0)[0])  # the first cue
@@ -321,7 +339,7 @@ def test_shipped_policy_on_the_unseen_dlc(dlc_rows: tuple[dict, dict]) -> None:
     assert ppo["sensed_f_y_pearson"] > washout["sensed_f_y_pearson"]
 
 
-# The DLC rows docs/algorithms/ppo.md reports for the shipped rows, to its 3 decimals (4
+# The DLC rows research/ppo/README.md reports for the shipped rows, to its 3 decimals (4
 # for ppo-preview):
 # (sensed f RMSE, sensed f Pearson, max |y|).
 SHIPPED_DLC = {
@@ -361,11 +379,9 @@ def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
     without the tilt-rate hinge of version 8, the tilt hinge without the history of
     version 9, the history at 8 m/s of version 10) and ``ppo-preview``'s of versions 1 and 2
     give the DLC rows
-    docs/algorithms/ppo.md reports for them (to the table's 3 decimals)."""
-    from mcabench.algorithms.ppo import policy as shipped
-
-    path = getattr(shipped, name)
-    row = run(PPOCueing(PPOConfig(guard=True, policy=path.name)), dlc)
+    research/ppo/README.md reports for them (to the table's 3 decimals)."""
+    path = RESEARCH_POLICIES[name]
+    row = run(PPOCueing(PPOConfig(guard=True, policy=str(path))), dlc)
     assert row.status == "ok" and row.metrics is not None
     m = row.metrics
     got = (m["sensed_f_y_rmse"], m["sensed_f_y_pearson"], m["max_abs_y"])
@@ -373,17 +389,16 @@ def test_the_lateral_policies_shipped_before_are_kept_for_comparison(
 
 
 def test_the_error_state_candidate_is_kept_with_its_documented_rows(dlc: Scenario) -> None:
-    """Candidate E2 (docs/algorithms/ppo.md, not shipped) observes the vestibular error state
+    """Candidate E2 (research/ppo/README.md, not shipped) observes the vestibular error state
     and gives, behind the board's guard, the DLC and ISO 3888-2 rows its section reports (to
     the table's 3 decimals), on both actor kernels."""
-    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY
     from mcabench.registry import scenario_generator
 
     policy = NumpyPolicy.load(ERROR_STATE_POLICY)
     assert policy.mdp.error_state and policy.mdp.obs_dim == 8 + 4 + 24
     iso = scenario_generator("iso3888-2-lc").generate(seed=0, dt=0.012)
     for kernel in ("auto", "numpy"):
-        config = PPOConfig(guard=True, policy=ERROR_STATE_POLICY.name, actor_kernel=kernel)
+        config = PPOConfig(guard=True, policy=str(ERROR_STATE_POLICY), actor_kernel=kernel)
         rows = [run(PPOCueing(config), scenario) for scenario in (dlc, iso)]
         assert all(r.status == "ok" and r.metrics is not None for r in rows)
         m_dlc, m_iso = (r.metrics for r in rows)
@@ -403,13 +418,12 @@ def test_reference_limit_is_the_policy_on_the_clipped_reference(
     3888-2 the platform moves exactly as the unlimited policy's on the clipped reference,
     behind the guard; on the DLC, inside the envelope, exactly as without the limit."""
     from mcabench.algorithms.ppo.mdp import reference_envelope
-    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY, HISTORY_POLICY
     from mcabench.registry import scenario_generator
 
     # version 10's history policy: version 11 trained up to 12 m/s, whose envelope holds
     # more of ISO 3888-2
     path = HISTORY_POLICY if which == "history" else ERROR_STATE_POLICY
-    name = path.name
+    name = str(path)
     iso = scenario_generator("iso3888-2-lc").generate(seed=0, dt=0.012)
 
     def motion(limit: str, scenario: Scenario) -> np.ndarray:
@@ -433,10 +447,10 @@ def test_reference_limit_is_the_policy_on_the_clipped_reference(
 
 def test_earlier_policy_is_kept_for_comparison(dlc: Scenario) -> None:
     """The policy shipped before (paper's amplitudes, 57 M steps, final weights) gives the
-    DLC row docs/algorithms/ppo.md compares against (to the table's 3 decimals)."""
+    DLC row research/ppo/README.md compares against (to the table's 3 decimals)."""
     policy = NumpyPolicy.load(PAPER_DOMAIN_POLICY)
     assert policy.meta["timesteps"] == 57_147_392 and policy.mdp.amplitude_range == (0.3, 1.0)
-    row = run(PPOCueing(PPOConfig(policy=PAPER_DOMAIN_POLICY.name)), dlc)
+    row = run(PPOCueing(PPOConfig(policy=str(PAPER_DOMAIN_POLICY))), dlc)
     assert row.status == "ok" and row.metrics is not None
     assert row.metrics["sensed_f_y_pearson"] == pytest.approx(0.901, abs=5e-4)
     assert row.metrics["sensed_f_y_rmse"] == pytest.approx(0.360, abs=5e-4)
@@ -550,8 +564,7 @@ def test_harsh_eligibility_compares_with_the_washout_row_behind_the_guard() -> N
     3888-2 and the slalom behind the guard (the documented 1.567 and 1.692, 1.552 and 1.970,
     against 1.572 and 1.985), E2's kept seed is not (1.851 on ISO 3888-2; 1.740 and a slalom
     of 1.949 with the reference clipped to its training envelope, candidate K's rows)."""
-    from mcabench.algorithms.ppo.policy import ERROR_STATE_POLICY, HISTORY_POLICY
-    from mcabench.algorithms.ppo.seed_scores import HARSH, harsh_eligible, washout_harsh_rmse
+    from mcabench.algorithms.ppo.board_scores import HARSH, harsh_eligible, washout_harsh_rmse
 
     washout = washout_harsh_rmse()
     assert [washout[name] for name in HARSH] == pytest.approx([1.572, 1.985], abs=5e-4)
@@ -582,7 +595,8 @@ def test_sensed_variant_ships_its_own_policy(dlc: Scenario) -> None:
 def test_seed_scores_are_the_runner_rows(tmp_path: Path) -> None:
     """seed_scores runs a policy file as the ``ppo`` algorithm runs it; lane changes are the
     mean over the board's five seeds."""
-    from mcabench.algorithms.ppo.seed_scores import main, score_policy
+    from mcabench.algorithms.ppo.board_scores import score_policy
+    from mcabench.algorithms.ppo.research.seed_scores import main
     from mcabench.registry import scenario_generator
 
     path = _tanh_policy(MDPConfig(guard_y_max=0.6), seed=3).save(tmp_path / "p.npz")
@@ -613,8 +627,8 @@ def test_validation_scores_are_the_shipping_rules_figures() -> None:
     validation seeds, run behind the board's guard. Golden values of the first three episodes
     (the 64 of the rules give version 10's 0.01788 and version 9's 0.02228, docs/algorithms/
     ppo.md), and the episodes are the paper's whatever the policy trained on."""
-    from mcabench.algorithms.ppo.policy import HISTORY_POLICY, JTILT_POLICY
-    from mcabench.algorithms.ppo.seed_scores import main, validation_scores
+    from mcabench.algorithms.ppo.board_scores import validation_scores
+    from mcabench.algorithms.ppo.research.seed_scores import main
 
     v10, v9 = validation_scores(HISTORY_POLICY, 3), validation_scores(JTILT_POLICY, 3)
     np.testing.assert_allclose(v10["mean_J"], 0.0179194, rtol=1e-5)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,7 @@ from mcabench.registry import (
 from mcabench.runner import RunConfig, make_setup, simulate
 
 IDS = [e.id for e in algorithm_entries().values() if e.builtin]
+RESEARCH = Path(__file__).resolve().parents[2] / "research"
 
 
 def step_case(alg_id: str) -> tuple[Callable[[CueingInput], PlatformCommand], CueingInput]:
@@ -98,15 +100,17 @@ def test_guarded_ppo_step_tail(benchmark: Any, scenario_id: str) -> None:
     change that can still stop are the tail. Records the run's wall p99 (us).
 
     Version 11's lateral policy keeps 0.2 m in hand on ISO 3888-2, so the lateral case runs
-    version 10's (``policy.HISTORY_POLICY``), which drives into the guard there: the same
-    step, actor kernel and guard."""
+    version 10's (research/ppo/policy/, not shipped), which drives into the guard there: the
+    same step, actor kernel and guard."""
     from mcabench.algorithms.ppo import PPOConfig, PPOCueing
-    from mcabench.algorithms.ppo.policy import HISTORY_POLICY, LONGITUDINAL_POLICY
+    from mcabench.algorithms.ppo.policy import LONGITUDINAL_POLICY
+
+    history = RESEARCH / "ppo" / "policy" / "ppo-lateral-history-seed1.npz"
 
     alg = make_algorithm("ppo")
     if scenario_id == "iso3888-2-lc":
         alg = PPOCueing(
-            PPOConfig(guard=True, policy=HISTORY_POLICY.name,
+            PPOConfig(guard=True, policy=str(history),
                       longitudinal_policy=LONGITUDINAL_POLICY.name)
         )  # fmt: skip
     scenario = scenario_generator(scenario_id).generate(seed=0, dt=0.012)

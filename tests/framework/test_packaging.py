@@ -5,10 +5,14 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+MAX_SHIPPED_POLICIES = 8
+"""The most ``.npz`` policies the installed package may carry (the research ones stay in
+research/ppo/policy/)."""
 
 
 def _clean_source(dest: Path) -> Path:
@@ -38,8 +42,12 @@ def test_wheel_installs_the_mapped_packages(tmp_path: Path) -> None:
     assert "mcabench/scenarios/iso3888.py" in names
     assert "mcabench/py.typed" in names
     # the shipped PPO policy and the validation scores its record points to
-    policy = "mcabench/algorithms/ppo/policy/ppo-lateral-jtilt-seed3"
+    policy = "mcabench/algorithms/ppo/policy/ppo-lateral-speeds-seed31"
     assert f"{policy}.npz" in names and f"{policy}-validation.csv" in names
+    # only what the board's rows load: no seed-score table, no policy kept for research
+    assert not [n for n in names if Path(n).name.startswith("seed-scores")]
+    assert len([n for n in names if n.endswith(".npz")]) <= MAX_SHIPPED_POLICIES
+    assert not any(n.startswith("research/") for n in names)
     assert not any(n.startswith(("algorithms/", "scenarios/")) for n in names)
     # Every source package is in the wheel (pyproject.toml lists them one by one).
     for folder, prefix in (("mcabench", "mcabench"), ("algorithms", "mcabench/algorithms"),
@@ -74,3 +82,33 @@ def test_editable_install_maps_the_same_packages() -> None:
 
     assert Path(mcabench.algorithms.__file__).parent == ROOT / "algorithms"
     assert Path(mcabench.scenarios.__file__).parent == ROOT / "scenarios"
+
+
+def _package_data(package: str) -> list[Path]:
+    """The files pyproject.toml's package-data globs of ``package`` match in the source tree."""
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    setuptools = pyproject["tool"]["setuptools"]
+    folder = ROOT / setuptools["package-dir"][package]
+    return sorted({f for g in setuptools["package-data"][package] for f in folder.glob(g)})
+
+
+def test_the_package_data_is_what_the_board_loads() -> None:
+    """The algorithms' package data holds no seed-score table and no policy beyond those the
+    registered rows load (``policy.SHIPPED_POLICIES``), at most eight."""
+    from mcabench.algorithms.ppo.policy import SHIPPED_POLICIES
+    from mcabench.registry import algorithm_entries, make_algorithm
+
+    files = _package_data("mcabench.algorithms")
+    assert not [f for f in files if f.name.startswith("seed-scores")]
+    policies = {f for f in files if f.suffix == ".npz"}
+    assert policies == set(SHIPPED_POLICIES)
+    assert len(policies) <= MAX_SHIPPED_POLICIES
+    loaded = set()
+    for entry in algorithm_entries().values():
+        if not (entry.builtin and entry.id.startswith("ppo")):
+            continue
+        config = make_algorithm(entry.id).config
+        loaded.add(config.policy_path("lateral"))
+        if config.longitudinal_policy:
+            loaded.add(config.policy_path("longitudinal"))
+    assert loaded == set(SHIPPED_POLICIES)

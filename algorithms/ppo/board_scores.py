@@ -1,36 +1,23 @@
-"""Scores of trained policies on the board's scenarios: the seed table of docs/algorithms/ppo.md.
+"""A policy file scored as the board runs it, on the board's scenarios: what ``--select`` uses.
 
-``python -m mcabench.algorithms.ppo.seed_scores POLICY.npz ... --out scores.csv`` runs each
-policy (as the ``ppo`` algorithm runs it: :class:`~.cueing.PPOCueing`, the guard it was trained
-with, oracle preview rows if it observes a preview) in the in-process loop
-(:func:`mcabench.runner.run`) on the unseen DLC, the harsher validation manoeuvres and the
-five lane changes of the board, and writes one row per policy and scenario (lane changes:
-the mean over seeds 0-4) with the metrics the PPO acceptance targets name. ``--guard`` runs
-them behind the board's sway guard, as the ``ppo`` row does; ``--reference-limit envelope``
-with the reference clipped to the policy's training envelope (``PPOConfig.reference_limit``).
+:func:`score_policy` runs a policy (as the ``ppo`` algorithm runs it:
+:class:`~.cueing.PPOCueing`, the guard it was trained with, oracle preview rows if it observes
+a preview) in the in-process loop (:func:`mcabench.runner.run`) on the unseen DLC, the
+harsher validation manoeuvres and the five lane changes of the board, one row per scenario
+(lane changes: the mean over seeds 0-4) with the metrics the PPO acceptance targets name.
 
-Which seed ships is decided by the rule of docs/algorithms/ppo.md on validation episodes
-of the training MDP (``--select``) and, since candidate HE, on the harsh validation
-manoeuvres (``--harsh-eligible`` below); the DLC and the board's lane changes it reports
-choose nothing.
-
-``--harsh-eligible`` says for each policy whether it is below ``classical-washout`` on both
-harsh manoeuvres behind the guard: the filter of the seed choice (``selection.choose_seed``'s
-``eligible``), since the validation manoeuvres are for choosing.
-
-``--validation N`` instead scores each policy on N validation episodes of the
-``lane-change-random`` distribution (the paper's: the default ``MDPConfig``, whatever the
-policy trained on; the validation seeds of ``--select``, 20,000 on), behind the board's
-guard as the ``ppo`` row runs: the mean board J and the share of steps whose tilt rate is
-over the threshold, the figures the shipping rules of docs/algorithms/ppo.md compare.
+Two of its uses choose a checkpoint (``mcabench train ppo --select``,
+:func:`~.export.select_checkpoint`): :func:`harsh_eligible`, whether a policy is below
+``classical-washout`` on both harsh manoeuvres behind the guard (``--harsh-eligible``), and
+:func:`validation_scores`, the mean board J and tilt-rate share on validation episodes of
+the ``lane-change-random`` distribution (``--rank-by board-j``). The DLC and the board's
+lane changes choose nothing. The table of every seed's scores is research tooling:
+``python -m mcabench.algorithms.ppo.research.seed_scores`` (:mod:`.research.seed_scores`).
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
 import statistics
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -177,79 +164,3 @@ def validation_scores(
         "mean_J": statistics.fmean(costs),
         "tilt_share": statistics.fmean(tilt),
     }
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Score the policies named on the command line; print the table, write ``--out``."""
-    parser = argparse.ArgumentParser(
-        prog="python -m mcabench.algorithms.ppo.seed_scores",
-        description="Score PPO policy files on the DLC, ISO 3888-2, the slalom, the lane changes.",
-    )
-    parser.add_argument("policies", nargs="+", type=Path, help="policy .npz files")
-    parser.add_argument("--out", type=Path, default=None, help="CSV to write")
-    names = [name for name, _ in SCENARIOS]
-    parser.add_argument(
-        "--scenarios",
-        type=lambda text: text.split(","),
-        default=names,
-        help=f"comma-separated subset of {','.join(names)} (default: all)",
-    )
-    parser.add_argument(
-        "--validation", type=int, default=None, metavar="N",
-        help="score on the first N validation episodes instead (mean J, tilt share)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--guard",
-        action="store_true",
-        help="run behind the board's sway guard, as the ppo row does (--validation always does)",
-    )
-    parser.add_argument(
-        "--harsh-eligible",
-        action="store_true",
-        help="print whether each policy is below classical-washout on ISO 3888-2 and the "
-        "slalom behind the guard (the seed choice's filter)",
-    )
-    parser.add_argument(
-        "--reference-limit",
-        choices=("none", "envelope"),
-        default="none",
-        help="clip the reference the policy sees to its training envelope (PPOConfig)",
-    )
-    args = parser.parse_args(argv)
-    if args.validation is not None:
-        if args.validation < 1:
-            parser.error("--validation needs at least 1 episode")
-        for path in args.policies:
-            print(validation_scores(path, args.validation, args.reference_limit))
-        return 0
-    if args.harsh_eligible:
-        washout = washout_harsh_rmse()
-        print("classical-washout", washout)
-        for path in args.policies:
-            eligible, rows = harsh_eligible(path, washout, reference_limit=args.reference_limit)
-            rmse = {r["scenario"]: r["sensed_f_y_rmse"] for r in rows}
-            print(path, "eligible" if eligible else "not eligible", rmse)
-        return 0
-    unknown = sorted(set(args.scenarios) - set(names))
-    if unknown:
-        parser.error(f"unknown scenarios {unknown}; choose from {names}")
-    rows = [
-        row
-        for path in args.policies
-        for row in score_policy(path, None, args.scenarios, args.guard, args.reference_limit)
-    ]
-    fields = ["policy", "scenario", "status", *METRICS]
-    writer = csv.DictWriter(sys.stdout, fields, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(rows)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        with args.out.open("w", newline="") as fh:
-            out = csv.DictWriter(fh, fields)
-            out.writeheader()
-            out.writerows(rows)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -155,7 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario-file",
         action="append",
         metavar="F.csv",
-        help="a CSV with columns t,f_y,omega_x in SI units (repeatable; combines with --scenarios)",
+        help="a CSV of a drive in SI units, ISO 8855 axes: t,f_y,omega_x (lateral), "
+        "t,f_x,omega_y (longitudinal: braking, f_x < 0, pitches the nose down, omega_y > 0) "
+        "or t,f_x,f_y,omega_x,omega_y (both); rates in rad/s (repeatable; combines with "
+        "--scenarios; docs/scenario-files.md)",
     )
     p.add_argument(
         "--seeds",

@@ -10,6 +10,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = [*sorted((ROOT / "docs").rglob("*.md")), ROOT / "README.md"]
+USER_PAGES = sorted([*(ROOT / "docs").glob("*.md"), *(ROOT / "docs/algorithms").glob("*.md")])
+RESEARCH = sorted((ROOT / "research").rglob("*.md"))
+PAGE_WORDS = 6_000
+"""The most words one user page may have: a page a person reads, not a record."""
+ALL_PAGES_WORDS = 35_000
+"""The most words all user pages together may have; records go to research/."""
 
 
 def test_the_quickstart_sample_table_has_todays_columns_and_rows() -> None:
@@ -44,7 +50,45 @@ def test_the_plugin_guide_says_what_a_plugin_author_needs() -> None:
         assert f"`{field.name}`" in text, field.name
 
 
-@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_plugin_guide_counts_and_names_every_check() -> None:
+    from mcabench.checks import CHECKS
+
+    text = " ".join((ROOT / "docs" / "plugins.md").read_text(encoding="utf-8").split())
+    words = ("one two three four five six seven eight nine ten eleven twelve").split()
+    assert f"runs {words[len(CHECKS) - 1]} checks" in text
+    for check in CHECKS:
+        name = check.__name__.removeprefix("check_").replace("_", " ")
+        assert f"| `{name}` |" in text, name
+
+
+def _words(path: Path) -> int:
+    """Whitespace-separated words, as ``wc -w`` counts them."""
+    return len(path.read_text(encoding="utf-8").split())
+
+
+def test_user_pages_are_pages_a_person_reads() -> None:
+    words = {p.relative_to(ROOT).as_posix(): _words(p) for p in USER_PAGES}
+    assert "docs/algorithms/ppo.md" in words and "docs/leaderboard.md" in words
+    long = {page: n for page, n in words.items() if n >= PAGE_WORDS}
+    assert not long, f"user pages of {PAGE_WORDS:,} words or more (move records to research/)"
+    assert sum(words.values()) < ALL_PAGES_WORDS, f"{sum(words.values()):,} words in all"
+    ppo = (ROOT / "docs/algorithms/ppo.md").read_text(encoding="utf-8")
+    assert len(ppo.splitlines()) < 400
+    for page in ("docs/algorithms/ppo.md", "docs/leaderboard.md"):
+        text = (ROOT / page).read_text(encoding="utf-8")
+        assert "research/" in text, f"{page} does not link its record"
+
+
+def test_the_leaderboard_page_opens_with_no_changelog() -> None:
+    """The page's introduction says how the board is made and how long it takes, not a
+    dated list of runs (research/board-timings.md keeps those)."""
+    text = (ROOT / "docs/leaderboard.md").read_text(encoding="utf-8")
+    intro = text[: text.index("\n## ")]
+    assert len(re.findall(r"\b2026-\d\d-\d\d\b", intro)) <= 2
+    assert len(intro.split()) < 250
+
+
+@pytest.mark.parametrize("doc", DOCS + RESEARCH, ids=lambda p: str(p.relative_to(ROOT)))
 def test_docs_name_no_file_outside_the_repository_and_link_to_files_that_exist(doc: Path) -> None:
     text = doc.read_text(encoding="utf-8")
     assert "REFERENCE.md" not in text and "DESIGN.md" not in text

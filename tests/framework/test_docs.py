@@ -105,3 +105,40 @@ def test_list_descriptions_point_to_no_file_outside_the_repository(
 
     assert main(["list"]) == 0
     assert "REFERENCE.md" not in capsys.readouterr().out
+
+
+def _table_rows(text: str, heading: str) -> dict[str, list[str]]:
+    """The rows of the first table under ``## heading``: first cell (without backticks) ->
+    the other cells."""
+    section = text[text.index(f"## {heading}\n") :]
+    rows: dict[str, list[str]] = {}
+    for line in section.splitlines()[1:]:
+        if line.startswith("## "):
+            break
+        if line.startswith("| `"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows[cells[0].strip("`")] = cells[1:]
+    return rows
+
+
+def test_the_readme_tables_list_every_built_in_and_the_default_board() -> None:
+    from mcabench.algorithms import NOT_ON_DEFAULT_BOARD
+    from mcabench.registry import algorithm_entries, default_ids, scenario_entries
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    algorithms = _table_rows(text, "Algorithms")
+    built_in = {e.id for e in algorithm_entries().values() if e.builtin}
+    assert set(algorithms) == built_in
+    for alg, cells in algorithms.items():
+        assert ("off the default board" in cells[-1]) == (alg in NOT_ON_DEFAULT_BOARD), alg
+    scenarios = _table_rows(text, "Scenarios")
+    assert set(scenarios) == {e.id for e in scenario_entries().values() if e.builtin}
+    for scenario, cells in scenarios.items():
+        assert cells[1].startswith("yes") == (scenario in default_ids("scenario")), scenario
+
+
+def test_the_readme_gives_every_csv_shape_and_the_braking_sign() -> None:
+    text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    for header in ("t,f_y,omega_x", "t,f_x,omega_y", "t,f_x,f_y,omega_x,omega_y"):
+        assert f"`{header}`" in text, header
+    assert "pairs f_x < 0 with omega_y > 0" in text

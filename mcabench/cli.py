@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -45,7 +46,11 @@ def _workspace(kind: str) -> Any:
 
 def _scenarios(args: argparse.Namespace) -> list[str | Scenario]:
     from mcabench import registry
-    from mcabench.scenario_file import ScenarioFileError, load_scenario_files
+    from mcabench.scenario_file import (
+        ScenarioFileError,
+        ScenarioFileWarning,
+        load_scenario_files,
+    )
 
     ids = args.scenarios
     if ids is None and not args.scenario_file:
@@ -54,12 +59,16 @@ def _scenarios(args: argparse.Namespace) -> list[str | Scenario]:
     scenarios: list[str | Scenario] = list(ids or [])
     if args.scenario_file:
         try:
-            files = load_scenario_files(args.scenario_file, dt=args.dt)
+            with warnings.catch_warnings():  # printed below, one line each
+                warnings.simplefilter("ignore", ScenarioFileWarning)
+                files = load_scenario_files(args.scenario_file, dt=args.dt)
         except ScenarioFileError as exc:
             raise UsageError(str(exc)) from None
         for path, sc in zip(args.scenario_file, files, strict=True):
             if sc.provenance.get("note"):
                 print(f"{path}: {sc.provenance['note']}", file=sys.stderr)
+            for doubt in sc.provenance.get("warnings", []):
+                print(f"{path}: warning: {doubt}", file=sys.stderr)
         scenarios += files
     return scenarios
 
@@ -109,6 +118,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         )  # fmt: skip
     except BoardError as exc:
         raise UsageError(str(exc)) from None
+    for note in board.notes:
+        print(f"mcabench: {note}", file=sys.stderr)
     if board.interrupted:
         print(
             f"mcabench: interrupted by {board.interrupted}: {len(board.rows)} rows saved in "
@@ -189,21 +200,50 @@ def cmd_check(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     """``mcabench plot DIR``."""
     from mcabench.plotting import plot_board
+    from mcabench.results import ResultsError
 
     if not (args.dir / "results.json").is_file():
         raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
-    for path in plot_board(args.dir, jobs=args.jobs or os.cpu_count() or 1):
+    try:
+        paths = plot_board(args.dir, jobs=args.jobs or os.cpu_count() or 1)
+    except ResultsError as exc:
+        raise UsageError(str(exc)) from None
+    for path in paths:
         print(path)
+    return EXIT_OK
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    """``mcabench verify DIR``: the signatures of a board folder's files."""
+    from mcabench.signing import verify_folder
+
+    if not (args.dir / "results.json").is_file():
+        raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
+    found = verify_folder(args.dir)
+    for name, why in found.bad.items():
+        print(f"{args.dir / name}: {why}", file=sys.stderr)
+    if found.bad:
+        print(
+            f"{len(found.bad)} of {len(found.bad) + len(found.verified)} files failed; "
+            f"{len(found.verified)} verified",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    print(f"{len(found.verified)} files verified")
     return EXIT_OK
 
 
 def cmd_report(args: argparse.Namespace) -> int:
     """``mcabench report [DIR]``."""
     from mcabench.html_report import write_report
+    from mcabench.results import ResultsError
 
     if not (args.dir / "results.json").is_file():
         raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
-    print(write_report(args.dir))
+    try:
+        print(write_report(args.dir))
+    except ResultsError as exc:
+        raise UsageError(str(exc)) from None
     return EXIT_OK
 
 
@@ -280,6 +320,7 @@ COMMANDS = {
     "list": cmd_list,
     "check": cmd_check,
     "plot": cmd_plot,
+    "verify": cmd_verify,
     "report": cmd_report,
     "reproduce": cmd_reproduce,
     "gate": cmd_gate,

@@ -27,6 +27,12 @@ refused with a message naming the file, the line and the fix (docs/scenario-file
   every force within ``F_X_MAX`` / ``F_Y_MAX`` and every rate within ``OMEGA_X_MAX`` /
   ``OMEGA_Y_MAX`` (beyond them the file is taken for the wrong unit);
 - at most ``MAX_FILE_BYTES`` and ``MAX_ROWS`` rows, checked before parsing.
+
+A file that loads can still be wrong in ways no single value shows; two such signs are
+warned about (:class:`ScenarioFileWarning`, and ``provenance["warnings"]``), not refused:
+a force and its rate's integral (the tilt) that move against each other's ISO 8855 sign
+(:func:`tilt_sign_agreement`), and a rate that integrates to a tilt no car reaches (a
+deg/s file of gentle motion, under the unit bound).
 """
 
 from __future__ import annotations
@@ -38,11 +44,13 @@ import math
 import os
 import re
 import stat
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.signal
 from numpy.typing import NDArray
 
 from mcabench.constants import DEFAULT_DT
@@ -59,9 +67,13 @@ __all__ = [
     "OMEGA_X_MAX",
     "OMEGA_Y_MAX",
     "SHAPES",
+    "TILT_MAX_DEG",
     "T_STEP_MAX",
     "ScenarioFileError",
+    "ScenarioFileWarning",
     "load_scenario_file",
+    "plausibility_warnings",
+    "tilt_sign_agreement",
 ]
 
 SHAPES: dict[str, tuple[str, ...]] = {
@@ -105,6 +117,34 @@ MAX_ROWS = 2_000_000
 MAX_HEADER_CHARS = 1024
 """Longest header line accepted; the header names three or five columns."""
 
+TILT_TAU_S = 5.0
+"""Time constant of the leaky integral that turns a rate column into a tilt, s: it follows
+a car's body roll and pitch (under a second) and a road's bank and grade, and forgets a
+rate sensor's bias (an offset b drifts the tilt by at most b times this)."""
+
+TILT_MAX_DEG = 20.0
+"""Largest |tilt| (the leaky integral of a rate column) a car's file may show before it is
+warned about, deg. A car body rolls or pitches a few degrees (the built-in scenarios stay
+under 4); with a road's bank or grade coming in it stays well under this. A rate written
+in deg/s reads 57 times too large: a lane change's 1 deg of roll becomes 57 deg."""
+
+SIGN_R_MIN = 0.5
+"""How strongly a force and its tilt must disagree in sign before a file is warned about:
+the signed correlation (:func:`tilt_sign_agreement`) below ``-SIGN_R_MIN``. Every built-in
+scenario scores above +0.96."""
+
+SIGN_MIN_FORCE = 0.1
+"""Standard deviation of the (high-passed) force below which its sign is not judged, m/s^2
+(about half the 0.17 m/s^2 perception threshold): too little motion to tell."""
+
+SIGN_MIN_TILT_DEG = 0.05
+"""Standard deviation of the tilt below which the sign is not judged, deg (the built-in
+scenarios' tilts vary by 0.12 deg and more)."""
+
+_TILT_SIGN = {"f_y": ("omega_x", 1.0), "f_x": ("omega_y", -1.0)}
+"""Each force's rate column and the sign of the tilt in its gravity term: f_y = a_y +
+g sin(phi), f_x = a_x - g sin(theta) (ISO 8855, theta positive nose down)."""
+
 _SPACING_RTOL = 1e-6
 """Relative tolerance on each t step against the file's spacing."""
 
@@ -147,6 +187,10 @@ _ROWS = {width: re.compile(",".join([rf"[ \t]*{_NUMBER}[ \t]*"] * width)) for wi
 _CELL = re.compile(_NUMBER)
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 _BLANK = " \t"
+
+
+class ScenarioFileWarning(UserWarning):
+    """A scenario file that loads but looks wrong (a reversed sign, deg/s for rad/s)."""
 
 
 class ScenarioFileError(ValueError):
@@ -213,7 +257,9 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
         holds ``source`` (the path as given), ``sha256`` (of the file bytes), ``shape``
         (a key of :data:`SHAPES`), ``columns`` (the header's names in the file's order),
         ``file_dt`` (s), ``t0`` (first t, s), ``rows`` (data rows read), ``resampled``
-        (bool) and ``note`` (a one-line message saying what resampling did, or ``None``).
+        (bool), ``note`` (a one-line message saying what resampling did, or ``None``) and
+        ``warnings`` (one line per doubt about the data, :func:`plausibility_warnings`;
+        each is also issued as a :class:`ScenarioFileWarning` naming the file).
 
     Raises
     ------
@@ -246,6 +292,9 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
     t = signals.pop("t")
     file_dt = _check_time(source, t)
     _check_units(source, signals)
+    doubts = plausibility_warnings(signals, file_dt)
+    for doubt in doubts:
+        warnings.warn(f"{_display(source)}: {doubt}", ScenarioFileWarning, stacklevel=2)
 
     resampled = not math.isclose(file_dt, dt, rel_tol=_SAME_DT_RTOL, abs_tol=0.0)
     note: str | None = None
@@ -266,6 +315,7 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
         "rows": len(t),
         "resampled": resampled,
         "note": note,
+        "warnings": doubts,
     }
     own = {name: np.array(values, dtype=np.float64) for name, values in signals.items()}
     return Scenario(
@@ -621,6 +671,102 @@ def _check_force(
             f"is it in the right unit / axis? {name} is the {direction} specific force in m/s^2",
             i + 2,
         )
+
+
+def tilt_of(omega: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """The tilt a rate column describes: its leaky integral (time constant
+    :data:`TILT_TAU_S`), rad from rad/s at step ``dt`` s; equal to the high-passed angle."""
+    pole = math.exp(-dt / TILT_TAU_S)
+    tilt: NDArray[np.float64] = scipy.signal.lfilter([dt], [1.0, -pole], omega)
+    return tilt
+
+
+def _high_pass(x: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """``x`` less its first-order low-pass (:data:`TILT_TAU_S`, started at ``x[0]``): the
+    filter :func:`tilt_of` applies to the angle, so that force and tilt compare alike."""
+    pole = math.exp(-dt / TILT_TAU_S)
+    low, _ = scipy.signal.lfilter([1.0 - pole], [1.0, -pole], x, zi=[pole * x[0]])
+    out: NDArray[np.float64] = x - low
+    return out
+
+
+def tilt_sign_agreement(
+    force: NDArray[np.float64], omega: NDArray[np.float64], dt: float, sign: float
+) -> float | None:
+    """How well a force follows the tilt its rate column integrates to, in the sign of its
+    gravity term: the Pearson r of the high-passed force and ``sign`` times the tilt.
+
+    The force at the head carries ``sign * g sin(tilt)`` (``+1`` for f_y with omega_x, ``-1``
+    for f_x with omega_y), and a car's body rolls out of a turn and pitches nose down when
+    it brakes, so a true drive scores near +1 (the built-in scenarios +0.96 to +0.99) and a
+    file with one column's sign reversed near -1. Both are high-passed alike
+    (:data:`TILT_TAU_S`), so a road's slow bank or grade and a rate sensor's bias count
+    little. ``None`` when either varies too little to tell (:data:`SIGN_MIN_FORCE`,
+    :data:`SIGN_MIN_TILT_DEG`).
+
+    Parameters
+    ----------
+    force, omega : ndarray, shape (n,)
+        Specific force, m/s^2, and the rate of its pair, rad/s, at step ``dt`` s.
+    sign : float
+        +1 (lateral) or -1 (longitudinal).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(0.0, 20.0, 0.01)
+    >>> phi = np.deg2rad(2.0) * np.sin(2 * np.pi * 0.3 * t)  # roll, rad
+    >>> f_y = 2.0 * np.sin(2 * np.pi * 0.3 * t) + 9.81 * np.sin(phi)
+    >>> round(tilt_sign_agreement(f_y, np.gradient(phi, 0.01), 0.01, 1.0), 2)
+    1.0
+    >>> round(tilt_sign_agreement(f_y, -np.gradient(phi, 0.01), 0.01, 1.0), 2)
+    -1.0
+    """
+    if len(force) < 3:
+        return None
+    f = _high_pass(force, dt)
+    tilt = sign * tilt_of(omega, dt)
+    if f.std() < SIGN_MIN_FORCE or tilt.std() < math.radians(SIGN_MIN_TILT_DEG):
+        return None
+    return float(np.corrcoef(f, tilt)[0, 1])
+
+
+def plausibility_warnings(signals: dict[str, NDArray[np.float64]], dt: float) -> list[str]:
+    """One line per doubt about a loaded file's signals (column name to values, SI, step
+    ``dt`` s): a tilt past :data:`TILT_MAX_DEG` (deg/s for rad/s?), then a force whose
+    tilt has the wrong sign (:func:`tilt_sign_agreement` below ``-SIGN_R_MIN``)."""
+    doubts = []
+    for name, (_, motion) in _RATES.items():
+        if name not in signals:
+            continue
+        tilt = float(np.rad2deg(np.max(np.abs(tilt_of(signals[name], dt)))))
+        if tilt > TILT_MAX_DEG:
+            doubts.append(
+                f"{name} integrates to {tilt:.0f} deg within seconds, but a car never "
+                f"{motion} past {TILT_MAX_DEG:g} deg (body and road together): "
+                "is it in deg/s? convert to rad/s (multiply by pi/180)"
+            )
+    for force, (rate, sign) in _TILT_SIGN.items():
+        if force not in signals:
+            continue
+        r = tilt_sign_agreement(signals[force], signals[rate], dt, sign)
+        if r is None or r >= -SIGN_R_MIN:
+            continue
+        if force == "f_x":
+            rule = (
+                "as if the car pitched nose up when braking: braking (f_x < 0) pitches "
+                "the nose down (omega_y > 0, ISO 8855)"
+            )
+        else:
+            rule = (
+                "as if the car rolled into the turn: in a left turn (f_y > 0) a car rolls "
+                "right side down (omega_x > 0, ISO 8855)"
+            )
+        doubts.append(
+            f"{force} and the integral of {rate} disagree in sign (r = {r:+.2f}), {rule}; "
+            f"if a column is reversed, negate it (usually {rate})"
+        )
+    return doubts
 
 
 def _resample_grid(

@@ -6,6 +6,7 @@ import hashlib
 import math
 import pickle
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,6 +26,10 @@ from mcabench.scenario_file import (
 )
 
 HEADER = "t,f_y,omega_x\n"
+
+RANDOM_DATA = pytest.mark.filterwarnings("ignore::mcabench.scenario_file.ScenarioFileWarning")
+"""For tests of random signals: they may well roll into a turn or tilt past a car's angle
+(the warnings themselves are tested below)."""
 
 
 def write(path: Path, text: str | bytes) -> Path:
@@ -64,7 +69,7 @@ def good(tmp_path: Path) -> tuple[Path, np.ndarray, np.ndarray, np.ndarray]:
     n = 50
     t = np.arange(n) * DEFAULT_DT
     f_y = 2.5 * np.sin(np.linspace(0.0, 3.0, n))
-    omega_x = -0.1 * np.cos(np.linspace(0.0, 2.0, n))
+    omega_x = 0.1 * np.cos(np.linspace(0.0, 2.0, n))  # rolls out of the turn, as a car does
     return write(tmp_path / "lane_change.csv", csv_text(t, f_y, omega_x)), t, f_y, omega_x
 
 
@@ -88,6 +93,7 @@ def test_round_trip_values_and_provenance(good: tuple[Path, np.ndarray, np.ndarr
     assert prov["note"] is None
     assert prov["t0"] == 0.0
     assert prov["rows"] == 50
+    assert prov["warnings"] == []
 
 
 def test_source_is_the_path_as_given(
@@ -502,6 +508,7 @@ def csv_like_text(draw: st.DrawFn) -> str:
     return header + ending.join(lines) + draw(st.sampled_from(["", ending, ending * 3 + " "]))
 
 
+@RANDOM_DATA
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(text=csv_like_text())
 def test_csv_like_text_loads_or_refuses(tmp_path_factory: pytest.TempPathFactory, text: str):
@@ -510,6 +517,7 @@ def test_csv_like_text_loads_or_refuses(tmp_path_factory: pytest.TempPathFactory
     _assert_loads_or_refuses(write(path, text))
 
 
+@RANDOM_DATA
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     data=st.data(),
@@ -596,6 +604,7 @@ def loaded_signals(scenario: Scenario) -> dict[str, np.ndarray | None]:
     return {name: getattr(scenario, attr) for name, attr in ATTRIBUTE.items()}
 
 
+@RANDOM_DATA
 @pytest.mark.parametrize("shape", list(SHAPES))
 @pytest.mark.parametrize("reverse", [False, True])
 def test_each_shape_loads_with_its_axis_pairs(tmp_path: Path, shape: str, reverse: bool):
@@ -800,6 +809,7 @@ def test_the_csv_examples_of_the_scenarios_doc_load(tmp_path: Path):
     assert all(sc.provenance["resampled"] is False for sc in loaded)
 
 
+@RANDOM_DATA
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     data=st.data(),
@@ -823,3 +833,156 @@ def test_every_shape_round_trips_in_any_order(
     assert scenario.provenance["resampled"] is False
     for name in SHAPES[shape][1:]:
         np.testing.assert_array_equal(getattr(scenario, ATTRIBUTE[name]), columns[name])
+
+
+# -- plausibility: the tilt's sign and size (warnings, not refusals) -------------------------
+
+BUILTIN_FILES = {  # scenario id: the shape its file takes (lateral, longitudinal, combined)
+    "iso3888-1-dlc": "lateral",
+    "lane-change-random": "lateral",
+    "slalom": "lateral",
+    "emergency-brake": "longitudinal",
+    "brake-random": "longitudinal",
+    "lane-change-braking": "combined",
+}
+
+
+def builtin_columns(scenario_id: str, seed: int = 0) -> dict[str, np.ndarray]:
+    """A built-in scenario's signals by file column name (t first), as a user's file of the
+    same drive would hold them."""
+    from mcabench.registry import scenario_generator
+
+    sc = scenario_generator(scenario_id).generate(seed=seed, dt=DEFAULT_DT)
+    named = {"f_x": sc.f_x, "f_y": sc.f_v, "omega_x": sc.omega_v, "omega_y": sc.omega_y}
+    n = len(next(v for v in named.values() if v is not None))
+    columns = {"t": np.arange(n) * DEFAULT_DT}
+    columns.update({name: v for name, v in named.items() if v is not None})
+    return columns
+
+
+def write_columns(path: Path, columns: dict[str, np.ndarray]) -> Path:
+    rows = zip(*columns.values(), strict=True)
+    body = "".join(",".join(repr(float(v)) for v in row) + "\n" for row in rows)
+    return write(path, ",".join(columns) + "\n" + body)
+
+
+def loaded_with_warnings(path: Path) -> tuple[Scenario, list[str]]:
+    """The scenario and the text of every ScenarioFileWarning its loading issued."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sc = load_scenario_file(path)
+    issued = [str(w.message) for w in caught if w.category is scenario_file.ScenarioFileWarning]
+    return sc, issued
+
+
+def test_no_built_in_scenario_looks_reversed_or_in_deg_s() -> None:
+    from mcabench.registry import scenario_entries, scenario_generator
+
+    for scenario_id in scenario_entries():
+        generator = scenario_generator(scenario_id)
+        for seed in range(5):
+            sc = generator.generate(seed=seed, dt=DEFAULT_DT)
+            signals = {"f_y": sc.f_v, "omega_x": sc.omega_v, "f_x": sc.f_x, "omega_y": sc.omega_y}
+            present = {name: v for name, v in signals.items() if v is not None}
+            assert scenario_file.plausibility_warnings(present, sc.dt) == [], (scenario_id, seed)
+            for force, rate, sign in (("f_y", "omega_x", 1.0), ("f_x", "omega_y", -1.0)):
+                if force in present:
+                    r = scenario_file.tilt_sign_agreement(
+                        present[force], present[rate], sc.dt, sign
+                    )
+                    assert r is not None and r > 0.9, (scenario_id, seed, force, r)
+            if sc.seed is None:
+                break
+
+
+@pytest.mark.parametrize("scenario_id", sorted(BUILTIN_FILES))
+def test_a_built_in_shaped_file_loads_without_a_warning(tmp_path: Path, scenario_id: str) -> None:
+    path = write_columns(tmp_path / f"{scenario_id}.csv", builtin_columns(scenario_id))
+    sc, issued = loaded_with_warnings(path)
+    assert issued == [] and sc.provenance["warnings"] == []
+    assert sc.provenance["shape"] == BUILTIN_FILES[scenario_id]
+
+
+@pytest.mark.parametrize(
+    ("scenario_id", "flipped", "words"),
+    [
+        ("iso3888-1-dlc", "omega_x", "rolled into the turn"),
+        ("lane-change-random", "f_y", "rolled into the turn"),
+        ("emergency-brake", "omega_y", "pitched nose up when braking"),
+        ("brake-random", "f_x", "pitched nose up when braking"),
+        ("lane-change-braking", "omega_y", "pitched nose up when braking"),
+    ],
+)
+def test_a_file_with_a_reversed_sign_warns_once_naming_the_file(
+    tmp_path: Path, scenario_id: str, flipped: str, words: str
+) -> None:
+    columns = builtin_columns(scenario_id)
+    columns[flipped] = -columns[flipped]
+    path = write_columns(tmp_path / "drive.csv", columns)
+    sc, issued = loaded_with_warnings(path)
+    assert len(issued) == 1 and sc.provenance["warnings"] == [issued[0].split(": ", 1)[1]]
+    message = issued[0]
+    assert message.startswith(f"{path}: ") and len(message.splitlines()) == 1
+    assert words in message and "negate it" in message
+    r = float(message.split("r = ")[1].split(")")[0])
+    assert r < -0.9  # the built-in drive scored above +0.9: the flip mirrors it
+
+
+def test_the_reversed_pair_alone_is_named_in_a_combined_file(tmp_path: Path) -> None:
+    columns = builtin_columns("lane-change-braking")
+    columns["omega_x"] = -columns["omega_x"]
+    _, issued = loaded_with_warnings(write_columns(tmp_path / "both.csv", columns))
+    assert len(issued) == 1
+    assert "f_y and the integral of omega_x" in issued[0] and "f_x" not in issued[0]
+
+
+@pytest.mark.parametrize(("scenario_id", "rate"), [("iso3888-1-dlc", "omega_x"),
+                                                   ("brake-random", "omega_y")])  # fmt: skip
+def test_a_deg_s_file_of_gentle_motion_warns(tmp_path: Path, scenario_id: str, rate: str) -> None:
+    columns = builtin_columns(scenario_id)
+    columns[rate] = np.rad2deg(columns[rate])
+    assert np.abs(columns[rate]).max() < 5.0  # under the unit bound: it loads
+    path = write_columns(tmp_path / "deg.csv", columns)
+    _, issued = loaded_with_warnings(path)
+    assert len(issued) == 1 and "deg/s" in issued[0] and rate in issued[0]
+    tilt = float(issued[0].split("integrates to ")[1].split(" deg")[0])
+    # the drive's own tilt stays under 1.3 deg: read as rad/s it is 57 times that
+    assert 40 < tilt < 80
+
+
+def test_small_signals_are_not_judged() -> None:
+    t = np.arange(0.0, 10.0, DEFAULT_DT)
+    f = 2.0 * np.sin(2 * np.pi * 0.3 * t)
+    still = np.zeros_like(t)  # no roll at all (a model without a body roll)
+    assert scenario_file.tilt_sign_agreement(f, still, DEFAULT_DT, 1.0) is None
+    faint = -1e-4 * np.cos(2 * np.pi * 0.3 * t)  # 0.003 deg of tilt, the wrong way
+    assert scenario_file.tilt_sign_agreement(f, faint, DEFAULT_DT, 1.0) is None
+    assert scenario_file.plausibility_warnings({"f_y": f, "omega_x": faint}, DEFAULT_DT) == []
+
+
+def test_a_rate_bias_does_not_drift_into_a_deg_s_warning() -> None:
+    # a gyro's 0.01 rad/s offset over 10 minutes integrates to 344 deg; the leaky tilt
+    # (1 / (s + 1 / tau)) holds it at bias * tau, plus the sine's amplitude through the filter
+    t = np.arange(0.0, 600.0, DEFAULT_DT)
+    w = 2 * np.pi * 0.2
+    omega = 0.01 + 0.01 * np.sin(w * t)
+    tilt = scenario_file.tilt_of(omega, DEFAULT_DT)
+    tau = scenario_file.TILT_TAU_S
+    expected = 0.01 * tau + 0.01 / abs(1j * w + 1 / tau)
+    assert np.abs(tilt).max() == pytest.approx(expected, rel=0.01)
+    assert scenario_file.plausibility_warnings({"omega_x": omega, "f_y": 0 * t}, DEFAULT_DT) == []
+
+
+def test_the_command_prints_each_warning_once_as_a_line(tmp_path: Path, capsys: Any) -> None:
+    from mcabench.arguments import build_parser
+    from mcabench.cli import _scenarios
+
+    columns = builtin_columns("emergency-brake")
+    columns["omega_y"] = -columns["omega_y"]
+    path = write_columns(tmp_path / "brake.csv", columns)
+    args = build_parser().parse_args(["run", "--scenario-file", str(path)])
+    (sc,) = _scenarios(args)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == [f"{path}: warning: {sc.provenance['warnings'][0]}"]

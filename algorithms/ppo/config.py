@@ -3,7 +3,7 @@
 One frozen dataclass, :class:`MDPConfig`, holds everything that defines the environment:
 the reward weights (the paper's as defaults), the action scales and the observation
 normalisation (which the paper does not give: mcabench's choice, documented in
-docs/algorithms/ppo.md). The same object is saved with a trained policy so that the board
+research/ppo/README.md). The same object is saved with a trained policy so that the board
 builds exactly the observation and action the policy was trained on.
 """
 

@@ -18,7 +18,7 @@ it:
   mirror-symmetric (negate every signal: dynamics, reward and lane-change distribution are
   unchanged), so the optimal policy is odd; the odd part is exactly zero at the zero state
   and removes the asymmetry the network learnt. It costs fidelity against the policy as
-  trained (docs/algorithms/ppo.md has the figures) but is the only mode that both passes
+  trained (research/ppo/README.md has the figures) but is the only mode that both passes
   the zero check and keeps the shipped policy inside the workspace on the unseen DLC.
 - ``"rest"``: a dead band at rest. While the platform is at neutral and the reference is
   zero (every entry within ``rest_tolerance``) the command is zero; otherwise the learnt
@@ -166,7 +166,7 @@ class PPOCueing(CueingAlgorithm):
 
     def __init__(self, config: PPOConfig | None = None) -> None:
         # `ppo` runs behind the board-side sway guard: its policy learnt without one (the
-        # guard inside the MDP made it timid, docs/algorithms/ppo.md), and the guard acts
+        # guard inside the MDP made it timid, research/ppo/README.md), and the guard acts
         # only where the platform could no longer stop inside the workspace.
         self.config = config or PPOConfig(guard=True, longitudinal_policy=LONGITUDINAL_POLICY.name)
         self.axis_pairs = (

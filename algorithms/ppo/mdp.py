@@ -336,7 +336,7 @@ def reference_envelope(config: MDPConfig) -> tuple[float, float]:
     the gap is shorter than the template's 8.5 s), for each of the ``template_speeds``.
 
     A policy has seen nothing beyond this; ``PPOConfig.reference_limit`` clips the reference
-    to it (docs/algorithms/ppo.md). The longitudinal pair's episodes are recorded drives,
+    to it (research/ppo/README.md). The longitudinal pair's episodes are recorded drives,
     not sections, and have no such bound here: it raises.
     """
     if config.axis_pair != "lateral":

@@ -250,7 +250,7 @@ def choose_seed(
     it holds none of them; then every seed competes. ``cost``, where given, maps every seed
     to its chosen checkpoint's cost (``--rank-by board-j``), and the lowest wins instead.
     The rules were fixed before the runs they chose from were scored
-    (docs/algorithms/ppo.md)."""
+    (research/ppo/README.md)."""
     if not chosen:
         raise ValueError("no seeds to choose from")
     pool = sorted(set(chosen) & set(eligible)) if eligible is not None else []

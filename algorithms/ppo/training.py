@@ -52,7 +52,7 @@ PAPER_TIMESTEPS = 57_000_000
 
 TRAINING_LIMITS = Limits(timeout_s=48 * 3600.0, memory_mb=4096.0)
 """Per-seed limits of :func:`train_seeds`. A paper-length training (57 M steps) took 34-51
-min at 18,750-28,000 steps/s (docs/algorithms/ppo.md), so 48 h only catches a job that
+min at 18,750-28,000 steps/s (research/ppo/README.md), so 48 h only catches a job that
 hangs; a training at the paper's settings peaks at about 0.6 GiB resident."""
 
 ExecutorName = Literal["process", "ray", "serial"]

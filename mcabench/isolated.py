@@ -11,6 +11,7 @@ run, and its row says ``whole-run``).
 from __future__ import annotations
 
 import hashlib
+import hmac
 from collections.abc import Mapping
 from dataclasses import asdict
 from typing import Any
@@ -23,6 +24,7 @@ from mcabench.runner import RunConfig, RunResult, describe_breach, pairing_name,
 from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
 from mcabench.sandbox.client import joint_setup_document, setup_document
 from mcabench.sandbox.protocol import STEP
+from mcabench.signing import signing_key
 from mcabench.trajectory import Trajectory
 from mcabench.types import PreviewMode, Scenario
 from mcabench.vestibular import VestibularModel
@@ -42,11 +44,19 @@ def preview_mode(decl: Declaration, requested: PreviewMode) -> PreviewMode:
     return requested
 
 
-def algorithm_seed(seed: int, algorithm_id: str) -> int:
-    """The seed an algorithm gets for its own randomness: derived from the row's seed, so
-    that it does not name the seed the scenario was generated with."""
-    digest = hashlib.sha256(f"{algorithm_id}\0{seed}".encode()).digest()
-    return int.from_bytes(digest[:4], "little")
+def algorithm_seed(seed: int, algorithm_id: str, key: bytes | None = None) -> int:
+    """The seed an algorithm gets for its own randomness (32 bits): HMAC-SHA256 of its id
+    and the row's seed under ``key``, a secret its process cannot read (a held-out board's,
+    :func:`mcabench.held_out.seed_key`; None: the user's, :func:`user_seed_key`), so that
+    trying seeds does not lead back to the one the scenario was generated with."""
+    mac = hmac.new(key or user_seed_key(), f"{algorithm_id}\0{seed}".encode(), hashlib.sha256)
+    return int.from_bytes(mac.digest()[:4], "little")
+
+
+def user_seed_key() -> bytes:
+    """The key of the algorithms' seeds on the user's public boards: a sub-key of the
+    user's signing key (:func:`mcabench.signing.signing_key`), kept in the config folder."""
+    return hmac.new(signing_key(), b"mcabench-algorithm-seed", hashlib.sha256).digest()
 
 
 def check_counters(
@@ -78,6 +88,7 @@ def run_isolated(
     config: RunConfig,
     seed: int,
     progress: Any = None,
+    seed_key: bytes | None = None,
 ) -> RunResult:
     """Run and score one row with the algorithm of ``procs`` (declared, not yet reset): one
     process, or one per axis pair of a combined scenario (:mod:`mcabench.axes`). One process
@@ -87,6 +98,7 @@ def run_isolated(
     An algorithm that fails (raises, sends bad data, dies, hangs, grows past its memory)
     gives a ``failed`` row with the step and the reason; one that leaves the workspace
     gives a ``violated`` row, still scored. Every process is closed at the end.
+    ``seed_key``: the key of the algorithm's own seed (:func:`algorithm_seed`).
     """
     by_pair = (
         {p: procs for p in scenario.axis_pairs}
@@ -131,7 +143,7 @@ def run_isolated(
             g=config.g,
             preview_steps=m,
             preview_mode=mode,
-            seed=algorithm_seed(seed, decl.id),
+            seed=algorithm_seed(seed, decl.id, seed_key),
             n_steps=scenario.n_steps,
             run=scenario if mode == "whole-run" else None,
             axis_pair=pair,

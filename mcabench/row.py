@@ -40,6 +40,9 @@ class RunResult:
     key: str | None = None
     log: str | None = None
     trajectory_sha256: str | None = None
+    held_out: bool = False
+    """A row of a held-out board (its scenario drawn from the board's secret, named
+    ``ID@held-out``; :mod:`mcabench.held_out`)."""
 
     def to_json(self) -> dict[str, Any]:
         """The results.json ``runs`` entry (schema 1)."""
@@ -57,6 +60,7 @@ class RunResult:
             "key": self.key,
             "log": self.log,
             "trajectory_sha256": self.trajectory_sha256,
+            "held_out": self.held_out,
         }
 
     @classmethod
@@ -76,6 +80,7 @@ class RunResult:
             key=doc.get("key"),
             log=doc.get("log"),
             trajectory_sha256=doc.get("trajectory_sha256"),
+            held_out=doc.get("held_out") is True,
         )
 
 

@@ -21,7 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from mcabench.executors import Progress
+from mcabench.held_out import held_out_name, held_out_scenario, seed_key
 from mcabench.isolated import joint_row, run_isolated
+from mcabench.parameters import parse_build, split_top
 from mcabench.registry import scenario_generator
 from mcabench.results import run_config_json, run_name
 from mcabench.runner import RunConfig, RunResult, unsupported_reason
@@ -35,18 +37,28 @@ the step index)."""
 
 @dataclass(frozen=True)
 class RunTask:
-    """One row to run: an algorithm id on a scenario (an id, or data from a file)."""
+    """One row to run: an algorithm id on a scenario (an id, or data from a file).
+
+    ``secret``: the held-out board's secret for a held-out row (its scenario is drawn from
+    it, :mod:`mcabench.held_out`); None for a public row. It stays on the trusted side.
+    """
 
     algorithm: str
     scenario: str | Scenario
     seed: int
     preview: PreviewMode
     config: RunConfig
+    secret: bytes | None = field(default=None, repr=False)
+    build: str = ""
+    """What the algorithm is built from where ``algorithm`` (the row's label) is not an id:
+    a variant, ``ID[name=json,...]`` (:func:`mcabench.parameters.build_text`), or a pairing."""
 
     @property
     def scenario_name(self) -> str:
-        """The scenario's id or file name."""
-        return self.scenario if isinstance(self.scenario, str) else self.scenario.name
+        """The scenario's id or file name (``ID@held-out`` for a held-out row)."""
+        if isinstance(self.scenario, Scenario):
+            return self.scenario.name
+        return self.scenario if self.secret is None else held_out_name(self.scenario)
 
 
 @dataclass(frozen=True)
@@ -65,6 +77,8 @@ def resolve_scenario(task: RunTask) -> Scenario:
     """The task's scenario data, generated at the board's dt when it is an id."""
     if isinstance(task.scenario, Scenario):
         return task.scenario
+    if task.secret is not None:
+        return held_out_scenario(task.secret, task.scenario, task.seed, dt=task.config.dt)
     return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
 
 
@@ -73,9 +87,9 @@ def pairing(algorithm: str, pairs: tuple[str, ...]) -> dict[str, str]:
     pair, or one for all where it cues them jointly on a workspace that couples them),
     ``LAT+LONG`` pairs the lateral algorithm ``LAT`` with the longitudinal ``LONG``
     (the part of a pair the scenario lacks is not run)."""
-    if "+" not in algorithm:
+    parts = split_top(algorithm, "+")  # a variant's value may hold a '+'
+    if len(parts) == 1:
         return dict.fromkeys(pairs, algorithm)
-    parts = algorithm.split("+")
     if len(parts) != 2 or not all(parts):
         raise ValueError(
             f"{algorithm!r}: a pairing is LATERAL-ID+LONGITUDINAL-ID, two ids joined by '+'"
@@ -102,6 +116,8 @@ def row_key(decl: Declaration | dict[str, Declaration], scenario: Scenario, task
         "preview": task.preview,
         "settings": run_config_json(task.config),
     }
+    if any(d.params for d in decls.values()):  # a variant's (rows without keep their keys)
+        ident["params"] = {p: d.params for p, d in decls.items()}
     blob = json.dumps(ident, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:32]
 
@@ -118,6 +134,7 @@ def failed_row(task: RunTask, message: str, tb: str | None = None) -> RunResult:
         status="failed",
         error=message,
         traceback=tb,
+        held_out=task.secret is not None,
     )
 
 
@@ -158,22 +175,25 @@ def _execute(
     except Exception as exc:
         return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
     try:
-        ids = pairing(task.algorithm, scenario.axis_pairs)
+        ids = pairing(task.build or task.algorithm, scenario.axis_pairs)
     except ValueError as exc:
         return failed_row(task, str(exc))
     procs: dict[str, AlgorithmProcess] = {}
     try:
         for pair, alg in ids.items():
             first = next(iter(procs.values()), None)
+            algorithm_id, params = parse_build(alg)
             if (
                 first is not None
-                and first.algorithm_id == alg
+                and (first.algorithm_id, first.params) == (algorithm_id, params)
                 and joint_row(first.declaration, scenario, task.config)
             ):
                 procs[pair] = first  # one process cues every pair together
                 continue
             try:
-                procs[pair] = AlgorithmProcess(alg, limits=limits, log_fd=log_fd)
+                procs[pair] = AlgorithmProcess(
+                    algorithm_id, params=params, limits=limits, log_fd=log_fd
+                )
             except SandboxError as exc:
                 return failed_row(task, str(exc), exc.traceback)
         decls = {p: proc.declaration for p, proc in procs.items()}
@@ -186,12 +206,13 @@ def _execute(
         try:
             row = run_isolated(
                 procs, scenario, preview=task.preview, config=task.config, seed=task.seed,
-                progress=progress,
+                progress=progress, seed_key=None if task.secret is None else seed_key(task.secret),
             )  # fmt: skip
         except Exception as exc:  # the trusted side's own checks (dt, preview mode)
             row = failed_row(task, f"{type(exc).__name__}: {exc}", traceback.format_exc())
         row.key = key
         row.algorithm = task.algorithm  # a pairing keeps its name where one part runs
+        row.held_out = task.secret is not None
         return row
     finally:
         for proc in procs.values():
@@ -212,6 +233,7 @@ def unsupported_row(
         preview=task.preview,
         status="unsupported",
         error=unsupported_reason(scenario.name, {p: d.id for p, d in decls.items()}, missing),
+        held_out=task.secret is not None,
     )
 
 

@@ -427,13 +427,21 @@ class ScenarioGenerator(ABC):
     """A named source of scenarios, registered by id (built-in or through an entry point).
 
     ``seeded`` says whether ``generate`` depends on ``seed``: the runner runs a deterministic
-    scenario once, whatever ``--seeds`` says.
+    scenario once, whatever ``--seeds`` says. ``varied`` says whether
+    :meth:`generate_varied` draws more than a seed (speeds, driver, track): a held-out board
+    runs a scenario that is seeded or varied (docs/security.md).
     """
 
     id: ClassVar[str]
     description: ClassVar[str] = ""
     seeded: ClassVar[bool] = True
+    varied: ClassVar[bool] = False
 
     @abstractmethod
     def generate(self, *, seed: int, dt: float) -> Scenario:
         """Make the scenario sampled at ``dt`` seconds; same ``seed`` and ``dt``, same data."""
+
+    def generate_varied(self, *, rng: np.random.Generator, dt: float) -> Scenario:
+        """A held-out scenario drawn with ``rng`` (a held-out board's secret stands behind
+        it); by default the scenario of a seed drawn from ``rng``, in ``[0, 2**63)``."""
+        return self.generate(seed=int(rng.integers(2**63)), dt=dt)

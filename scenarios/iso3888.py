@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -43,12 +43,16 @@ from numpy.typing import NDArray
 from mcabench import Scenario, ScenarioGenerator
 
 from .driver import INTERNAL_STEP, DriverParams, ReferencePath, drive, smoothstep
+from .variation import draw_driver
 from .vehicle import VehicleParams, VehicleTrajectory
 
 __all__ = [
     "DLC_SPEED",
+    "HELD_OUT_LEAD_IN",
+    "HELD_OUT_SPEED",
     "ISO3888_DLC",
     "DlcRun",
+    "DlcVariation",
     "GatedSection",
     "Iso3888DoubleLaneChange",
     "Iso3888Track",
@@ -72,6 +76,15 @@ RUN_OUT_TIME = 3.0
 
 LANE_OFFSET = 3.5
 """Lateral offset of lane 3, m (measured as :data:`OffsetConvention` says)."""
+
+HELD_OUT_SPEED = (9.0, 11.0)
+"""Bounds of a held-out run's speed, m/s: 10 m/s +- 10 %, what a driver holding a target
+speed through the cones by the speedometer achieves."""
+
+HELD_OUT_LEAD_IN = (10.0, 30.0)
+"""Bounds of a held-out run's straight run before the entry, m: where the recording starts
+is not part of the track (the standard fixes the cones, not the start of a log); at 10 m/s
+the manoeuvre moves by up to 1 s either way."""
 
 _SECTIONS: tuple[tuple[str, float, float | None], ...] = (
     # (role, length m, lane width factor on w; the width is factor * w + 0.25 m)
@@ -217,6 +230,7 @@ def dlc_trajectory(
     vehicle: VehicleParams | None = None,
     driver: DriverParams | None = None,
     speed: float = DLC_SPEED,
+    lead_in: float = LEAD_IN,
 ) -> VehicleTrajectory:
     """The simulated double lane change on the 1 ms internal grid (cached).
 
@@ -231,24 +245,28 @@ def dlc_trajectory(
         ``track.vehicle_width`` should equal ``vehicle.width``.
     speed : float
         Constant speed, m/s.
+    lead_in : float
+        Straight run before the entry of section 1, m (the run starts there).
     """
     trk = track if track is not None else Iso3888Track()
     vp = vehicle if vehicle is not None else VehicleParams(width=trk.vehicle_width)
     dp = driver if driver is not None else DriverParams()
-    return _dlc_trajectory(trk, vp, dp, float(speed))
+    if not (math.isfinite(lead_in) and lead_in > 0):
+        raise ValueError(f"lead_in must be positive, got {lead_in!r}")
+    return _dlc_trajectory(trk, vp, dp, float(speed), float(lead_in))
 
 
 # Cached on the resolved arguments, so dlc_trajectory() and dlc_trajectory(Iso3888Track())
 # share one simulation.
 @functools.lru_cache(maxsize=8)
 def _dlc_trajectory(
-    trk: Iso3888Track, vp: VehicleParams, dp: DriverParams, speed: float
+    trk: Iso3888Track, vp: VehicleParams, dp: DriverParams, speed: float, lead_in: float
 ) -> VehicleTrajectory:
     end = trk.length + RUN_OUT_TIME * speed
     # The path runs on past the end of the run so the look-ahead point always lies on it.
-    x = np.arange(-LEAD_IN, end + dp.look_ahead(speed) + 10.0, 0.05)
+    x = np.arange(-lead_in, end + dp.look_ahead(speed) + 10.0, 0.05)
     path = ReferencePath(x, trk.centre_line(x))
-    return drive(path, speed=speed, duration=(LEAD_IN + end) / speed, vehicle=vp, driver=dp)
+    return drive(path, speed=speed, duration=(lead_in + end) / speed, vehicle=vp, driver=dp)
 
 
 @dataclass(frozen=True)
@@ -344,6 +362,43 @@ def dlc_run(track: Iso3888Track | None = None) -> DlcRun:
     return DlcRun(traj, trk, trk.cones(), lane_clearances(traj, trk))
 
 
+@dataclass(frozen=True)
+class DlcVariation:
+    """What a held-out double lane change changes (:meth:`draw`; docs/scenarios.md).
+
+    Attributes
+    ----------
+    speed : float
+        Constant speed, m/s (public: 10).
+    lead_in : float
+        Straight run before the entry, m (public: 20).
+    offset_convention : {"right-edge", "centre"}
+        How the track's 3.5 m offset was laid out (public: right-edge); both readings of
+        the standard's drawing are in use.
+    driver : DriverParams
+        The driver (:func:`~mcabench.scenarios.variation.draw_driver`).
+    """
+
+    speed: float = DLC_SPEED
+    lead_in: float = LEAD_IN
+    offset_convention: OffsetConvention = "right-edge"
+    driver: DriverParams = field(default_factory=DriverParams)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> DlcVariation:
+        """A variation drawn with ``rng``, in this order: speed ``Uniform(9, 11)`` m/s,
+        lead-in ``Uniform(10, 30)`` m, offset convention (either, p = 0.5), then the
+        driver's look-ahead time and steering lag."""
+        speed = float(rng.uniform(*HELD_OUT_SPEED))
+        lead_in = float(rng.uniform(*HELD_OUT_LEAD_IN))
+        convention: OffsetConvention = "right-edge" if rng.random() < 0.5 else "centre"
+        return cls(speed, lead_in, convention, draw_driver(rng))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The variation as JSON-serialisable data."""
+        return {**asdict(self), "driver": self.driver.to_dict()}
+
+
 class Iso3888DoubleLaneChange(ScenarioGenerator):
     """ISO 3888-1 double lane change at 10 m/s with a 1.68 m wide car (deterministic)."""
 
@@ -353,6 +408,7 @@ class Iso3888DoubleLaneChange(ScenarioGenerator):
         "model with body roll and a pure-pursuit driver (the seed paper's validation run)"
     )
     seeded = False
+    varied = True
 
     def generate(self, *, seed: int, dt: float) -> Scenario:
         """The driver's ``f_y`` (m/s^2) and roll rate (rad/s) sampled every ``dt`` s.
@@ -362,23 +418,30 @@ class Iso3888DoubleLaneChange(ScenarioGenerator):
         after the exit, by linear interpolation of the 1 ms run.
         """
         del seed
-        traj = dlc_trajectory()
-        track = Iso3888Track()
-        return traj.to_scenario(
-            self.id,
-            dt,
-            {
-                "generator": "mcabench.scenarios.iso3888:ISO3888_DLC",
-                "speed_m_s": DLC_SPEED,
-                "lead_in_m": LEAD_IN,
-                "run_out_s": RUN_OUT_TIME,
-                "track": track.to_dict(),
-                "path": "lane centres joined by quintic smoothsteps across sections 2 and 4",
-                "driver": {"model": "pure pursuit", **DriverParams().to_dict()},
-                "internal_step_s": INTERNAL_STEP,
-                "sampling": "linear interpolation of the internal run at t = k dt",
-            },
-        )
+        return self._run(DlcVariation(), dt, held_out=False)
+
+    def generate_varied(self, *, rng: np.random.Generator, dt: float) -> Scenario:
+        """A held-out run: the same track and car with a :class:`DlcVariation` drawn with
+        ``rng`` (speed, lead-in, offset convention, driver)."""
+        return self._run(DlcVariation.draw(rng), dt, held_out=True)
+
+    def _run(self, var: DlcVariation, dt: float, *, held_out: bool) -> Scenario:
+        track = Iso3888Track(offset_convention=var.offset_convention)
+        traj = dlc_trajectory(track, driver=var.driver, speed=var.speed, lead_in=var.lead_in)
+        provenance: dict[str, Any] = {
+            "generator": "mcabench.scenarios.iso3888:ISO3888_DLC",
+            "speed_m_s": var.speed,
+            "lead_in_m": var.lead_in,
+            "run_out_s": RUN_OUT_TIME,
+            "track": track.to_dict(),
+            "path": "lane centres joined by quintic smoothsteps across sections 2 and 4",
+            "driver": {"model": "pure pursuit", **var.driver.to_dict()},
+            "internal_step_s": INTERNAL_STEP,
+            "sampling": "linear interpolation of the internal run at t = k dt",
+        }
+        if held_out:
+            provenance["variation"] = var.to_dict()
+        return traj.to_scenario(self.id, dt, provenance)
 
 
 ISO3888_DLC = Iso3888DoubleLaneChange()

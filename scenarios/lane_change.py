@@ -34,8 +34,8 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import asdict, dataclass
-from typing import Literal
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,10 +43,12 @@ from numpy.typing import NDArray
 from mcabench import Scenario, ScenarioGenerator
 
 from .driver import INTERNAL_STEP, DriverParams, ReferencePath, drive, smoothstep
+from .variation import draw_driver
 from .vehicle import VehicleParams, VehicleTrajectory
 
 __all__ = [
     "AMPLITUDE_RANGE",
+    "HELD_OUT_SPEED",
     "LANE_CHANGE_RANDOM",
     "N_SECTIONS",
     "SECTION_DURATION",
@@ -56,6 +58,7 @@ __all__ = [
     "TEMPLATE_SPEED_MAX",
     "LaneChangeRandom",
     "LaneChangeSection",
+    "LaneChangeVariation",
     "check_template_speed",
     "lane_change_section",
     "lane_change_template",
@@ -87,6 +90,11 @@ N_SECTIONS = 5
 
 AMPLITUDE_RANGE = (0.3, 1.0)
 """Bounds of the uniform amplitude scale factor."""
+
+HELD_OUT_SPEED = (TEMPLATE_SPEED, 9.0)
+"""Bounds of a held-out episode's template speed, m/s: a driver repeating the recorded
+8 m/s lane change holds it within about 1 m/s, and the template cannot be driven slower
+than 8 m/s (it would not settle within its 8.5 s)."""
 
 
 def lane_change_trajectory(
@@ -280,6 +288,34 @@ def sample_section(
     return LaneChangeSection(amplitude, direction, start_step, start_time)
 
 
+@dataclass(frozen=True)
+class LaneChangeVariation:
+    """What a held-out episode changes besides its sections (:meth:`draw`): one driver and
+    one speed for the whole episode, as one driver repeating the manoeuvre.
+
+    Attributes
+    ----------
+    speed : float
+        Speed the template is driven at, m/s (public: 8).
+    driver : DriverParams
+        The driver (:func:`~mcabench.scenarios.variation.draw_driver`).
+    """
+
+    speed: float = TEMPLATE_SPEED
+    driver: DriverParams = field(default_factory=DriverParams)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> LaneChangeVariation:
+        """A variation drawn with ``rng``: speed ``Uniform(8, 9)`` m/s, then the driver's
+        look-ahead time and steering lag."""
+        speed = float(rng.uniform(*HELD_OUT_SPEED))
+        return cls(speed, draw_driver(rng))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The variation as JSON-serialisable data."""
+        return {"speed": self.speed, "driver": self.driver.to_dict()}
+
+
 class LaneChangeRandom(ScenarioGenerator):
     """Five sections of 20.004 s, each one randomly scaled, signed and shifted lane change."""
 
@@ -289,6 +325,7 @@ class LaneChangeRandom(ScenarioGenerator):
         "(template 2.84 m at 8 m/s) with amplitude ~ U(0.3, 1), random side and start time"
     )
     seeded = True
+    varied = True
 
     def generate(self, *, seed: int, dt: float) -> Scenario:
         """An episode of ``5 * round(20.004 / dt)`` steps drawn with ``default_rng(seed)``."""
@@ -300,8 +337,36 @@ class LaneChangeRandom(ScenarioGenerator):
             )
             for s in sections
         ]
-        f_tpl = lane_change_template(dt)[0]
-        return Scenario(
+        return self._episode(dt, sections, parts, lane_change_template(dt)[0], seed)
+
+    def generate_varied(self, *, rng: np.random.Generator, dt: float) -> Scenario:
+        """A held-out episode: a :class:`LaneChangeVariation` (speed, driver) drawn with
+        ``rng``, then the five sections from the public distribution with the same ``rng``."""
+        var = LaneChangeVariation.draw(rng)
+        sampled = lane_change_trajectory(driver=var.driver, speed=var.speed).sample(dt)
+        tf, tw = sampled["f_y"], sampled["omega_x"]
+        sections = [sample_section(rng, dt) for _ in range(N_SECTIONS)]
+        n = section_steps(dt)
+        parts = []
+        for sec in sections:
+            f, w = np.zeros(n), np.zeros(n)
+            gain = sec.direction * sec.amplitude
+            f[sec.start_step : sec.start_step + len(tf)] = gain * tf
+            w[sec.start_step : sec.start_step + len(tw)] = gain * tw
+            parts.append((f, w))
+        return self._episode(dt, sections, parts, tf, None, var)
+
+    def _episode(
+        self,
+        dt: float,
+        sections: list[LaneChangeSection],
+        parts: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+        f_tpl: NDArray[np.float64],
+        seed: int | None,
+        variation: LaneChangeVariation | None = None,
+    ) -> Scenario:
+        var = variation or LaneChangeVariation()
+        scenario = Scenario(
             name=self.id,
             dt=dt,
             f_v=np.concatenate([p[0] for p in parts]),
@@ -314,7 +379,7 @@ class LaneChangeRandom(ScenarioGenerator):
                 "template": {
                     "displacement_m": TEMPLATE_DISPLACEMENT,
                     "side": "left",
-                    "speed_m_s": TEMPLATE_SPEED,
+                    "speed_m_s": var.speed,
                     "path": "quintic smoothstep",
                     "path_length_m": TEMPLATE_PATH_LENGTH,
                     "duration_s": TEMPLATE_DURATION,
@@ -322,7 +387,7 @@ class LaneChangeRandom(ScenarioGenerator):
                     "f_y_max_m_s2": float(np.max(f_tpl)),
                     "f_y_min_m_s2": float(np.min(f_tpl)),
                     "vehicle": VehicleParams().to_dict(),
-                    "driver": {"model": "pure pursuit", **DriverParams().to_dict()},
+                    "driver": {"model": "pure pursuit", **var.driver.to_dict()},
                     "internal_step_s": INTERNAL_STEP,
                 },
                 "distribution": {
@@ -336,6 +401,13 @@ class LaneChangeRandom(ScenarioGenerator):
                 "sections": [s.to_dict() for s in sections],
             },
         )
+        if variation is not None:
+            scenario.provenance["variation"] = variation.to_dict()
+            scenario.provenance["distribution"]["rng"] = (
+                "the held-out board's generator: speed, look-ahead, lag, then per section "
+                "amplitude, direction, start"
+            )
+        return scenario
 
 
 LANE_CHANGE_RANDOM = LaneChangeRandom()

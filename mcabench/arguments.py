@@ -36,6 +36,9 @@ EXAMPLES = {
     "plot": """examples:
   mcabench plot                 redraw the figures of out/
   mcabench plot board""",
+    "verify": """examples:
+  mcabench verify               check the signatures of out/'s files
+  mcabench verify board""",
     "report": """examples:
   mcabench report               rebuild out/report.html
   mcabench report results""",
@@ -253,6 +256,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=bounded_int(*JOBS), default=None,
         help="worker processes drawing the figures, one figure each at a time (default: the cores)",
     )  # fmt: skip
+
+    p = _subparser(
+        sub, "verify", "check that a board folder's files are the ones this user's boards signed"
+    )
+    p.add_argument(
+        "dir", type=Path, nargs="?", default=Path("out"), help="board folder (default: out)"
+    )
 
     p = _subparser(sub, "report", "rebuild report.html of a board folder")
     p.add_argument(

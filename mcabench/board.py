@@ -39,6 +39,7 @@ from mcabench.leaderboard import format_table, leaderboard_markdown
 from mcabench.machine import CpuTimes, cpu_times, steal_share
 from mcabench.registry import RegistryError, scenario_generator
 from mcabench.results import (
+    ResultsError,
     atomic_write_text,
     file_sha256,
     read_rows,
@@ -49,12 +50,14 @@ from mcabench.results import (
 )
 from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import Declaration, HostLimits, declare_all
+from mcabench.signing import SigningError
 from mcabench.tasks import (
     SETTING_UP,
     CachedRow,
     RowJob,
     RunTask,
     failed_row,
+    resolve_scenario,
     row_filename,
     run_row,
     where,
@@ -221,6 +224,9 @@ class Board:
         Name of the signal that stopped the board early (SIGINT, SIGTERM), else None.
     files : list of Path
         results.json, leaderboard.md, the figures and the report, as written.
+    notes : list of str
+        One line per finished row of the folder that was not reused, with the reason
+        (:func:`mcabench.results.reuse_refusal`).
     """
 
     rows: list[RunResult]
@@ -232,6 +238,7 @@ class Board:
     steal_share: float | None = None
     interrupted: str | None = None
     files: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> list[RunResult]:
@@ -344,8 +351,18 @@ def _check_names(scenarios: Sequence[str | Scenario]) -> None:
 
 def _earlier_rows(out: Path, config: RunConfig, merge: bool) -> list[RunResult]:
     """The rows of the board already in ``out``; with ``merge``, refused when its settings
-    differ from ``config`` (its rows could not be ranked with the new ones)."""
-    settings, rows = read_rows(out)
+    differ from ``config`` (its rows could not be ranked with the new ones), and when its
+    results.json does not parse, fails the schema or is not signed with this user's key
+    (before anything in ``out`` is written); without ``merge`` (``--replace``) such a
+    results.json is not read: the board starts afresh."""
+    try:
+        settings, rows = read_rows(out)
+    except SigningError as exc:
+        raise BoardError(str(exc)) from None
+    except ResultsError as exc:
+        if not merge:
+            return []
+        raise BoardError(f"{exc}; nothing was written (--replace starts afresh)") from None
     if merge and settings is not None and rows and settings != run_config_json(config):
         ours = run_config_json(config)
         diff = sorted(k for k in set(settings) | set(ours) if settings.get(k) != ours.get(k))
@@ -354,6 +371,24 @@ def _earlier_rows(out: Path, config: RunConfig, merge: bool) -> list[RunResult]:
             "ranked with these: choose another output folder, or replace that board"
         )
     return rows
+
+
+def _scenario_of(tasks: Sequence[RunTask]) -> Callable[[RunResult], Scenario | None]:
+    """A row's scenario as this board builds it (each one once), for the resume check."""
+    by_row = {(t.scenario_name, t.seed): t for t in tasks}
+    built: dict[tuple[str, int], Scenario | None] = {}
+
+    def scenario_of(row: RunResult) -> Scenario | None:
+        at = (row.scenario, row.seed)
+        if at not in built:
+            task = by_row.get(at)
+            try:
+                built[at] = None if task is None else resolve_scenario(task)
+            except Exception:  # the row runs again, and fails with the reason
+                built[at] = None
+        return built[at]
+
+    return scenario_of
 
 
 def run_board(
@@ -416,10 +451,15 @@ def run_board(
         start = time.perf_counter()
         config = config or RunConfig()
         _check_names(scenarios)
-        tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
         earlier = _earlier_rows(out, config, merge)
-        cached = reusable(out, earlier, config) if resume else {}
+        tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
         this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
+        cached, notes = (
+            reusable(out, [r for r in earlier if _identity(r) in this], config,
+                     _scenario_of(tasks))
+            if resume
+            else ({}, [])
+        )  # fmt: skip
         # A row's key covers the settings, so reuse is safe even from a replaced board.
         kept = [r for r in earlier if _identity(r) not in this] if merge else []
         limits = limits or Limits()
@@ -445,7 +485,7 @@ def run_board(
             done = [finished[i] for i in sorted(finished)] + kept
             write_results(out, done, config, complete=False, host_since=host_start, summary=False)
 
-        board = Board(rows=[], out=out, kept=len(kept))
+        board = Board(rows=[], out=out, kept=len(kept), notes=notes)
         try:
             with _signals_as_interrupts(handle_signals):
                 rows = run_matrix(

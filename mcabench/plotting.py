@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import SF_THRESHOLD
-from mcabench.results import atomic_write_bytes, read_results, trajectory_path
+from mcabench.results import atomic_write_bytes, inside, read_results, safe_name, trajectory_path
 from mcabench.runner import RunResult
 from mcabench.shown_runs import (
     OFF_SCALE,
@@ -290,15 +290,17 @@ def plot_board(folder: str | Path, *, jobs: int = 1) -> list[Path]:
 
 
 def _draw(doc: dict[str, Any], folder: Path, scenario: str, kind: str) -> list[Path]:
-    """Draw one figure of ``scenario`` (one per pair shown), or ``kind="comparison"``."""
+    """Draw one figure of ``scenario`` (one per pair shown), or ``kind="comparison"``. File
+    names come from results.json: made safe, and checked to stay in ``folder``."""
     out = folder / "plots"
     if kind == "comparison":
         costs = cost_intervals(doc)
-        return [_save(comparison_figure(costs), out / "comparison.png")] if costs else []
+        path = inside(folder, out / "comparison.png")
+        return [_save(comparison_figure(costs), path)] if costs else []
     draw = FIGURES[kind][0]
     extra = (workspace_of(doc),) if kind == "motion" else ()
     return [
-        _save(draw(shown, *extra), out / f"{shown.key}-{kind}.png")
+        _save(draw(shown, *extra), inside(folder, out / f"{safe_name(shown.key)}-{kind}.png"))
         for shown in scenario_runs(doc, folder, [scenario])
     ]
 

@@ -1,9 +1,14 @@
 """A board's files and their schema: results.json (schema 2) and the row trajectories.
 
 Every file is written atomically: to a temporary name in the same folder, then renamed over
-the target, so a crash or a signal never leaves a half-written file behind. The report
-formats live in :mod:`mcabench.leaderboard`, the machine description in
-:mod:`mcabench.machine`.
+the target, so a crash or a signal never leaves a half-written file behind, and signed
+(:mod:`mcabench.signing`). A results.json is read only when it parses, holds the schema
+(:func:`check_results`) and, for a board to build on it, carries this user's signature;
+every file name derived from it is made safe first (:func:`safe_name`), so nothing read
+from a board folder can name a file outside it. A row of an earlier board is reused only
+when its trajectory is signed, follows from its commands by the platform model and scores
+what the row says (:func:`reuse_refusal`). The report formats live in
+:mod:`mcabench.leaderboard`, the machine description in :mod:`mcabench.machine`.
 """
 
 from __future__ import annotations
@@ -13,24 +18,35 @@ import hashlib
 import json
 import math
 import os
+import re
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from mcabench import signing
 from mcabench.machine import CpuTimes, git_sha, machine_info
 from mcabench.metrics import TIMING_METRICS, compute_metrics
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import summarise
-from mcabench.trajectory import Trajectory
-from mcabench.types import Workspace
+from mcabench.trajectory import Trajectory, replay
+from mcabench.types import Scenario, Workspace
 from mcabench.version import __version__
 from mcabench.vestibular import VestibularModel
 
 SCHEMA = 2
 """2: per-channel metric names (``sensed_f_y_rmse``), axis pairs, ``unsupported`` rows
-(docs/results-schema.md); rows of schema 1 are not reused."""
+(docs/results-schema.md); a results.json of schema 1 is refused (``--replace`` starts
+afresh)."""
+
+
+class ResultsError(ValueError):
+    """A results.json that cannot be used: it does not parse, fails the schema, or (for a
+    board to build on) is not signed with this user's key. The message is one line that
+    starts with the file's path and names the defect."""
 
 
 @contextlib.contextmanager
@@ -113,24 +129,54 @@ def _clean(value: Any) -> Any:
     return value
 
 
+_SAFE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=@,-]{0,99}")
+"""A name that is a file name as it stands (every id and scenario of mcabench's)."""
+
+
+def safe_name(name: str) -> str:
+    """``name`` (an algorithm, scenario or preview read from a board) as part of a file
+    name: itself when it is one already (letters, digits, ``._+=@,-``, not starting with a
+    dot, at most 100 characters); otherwise its safe characters with ``_`` for the others
+    and 12 hex digits of its SHA-256, so that no ``/``, ``..``, NUL or control character
+    reaches a path and two names stay two files."""
+    if _SAFE.fullmatch(name):
+        return name
+    kept = re.sub(r"[^A-Za-z0-9._+=@,-]", "_", name)[:60].lstrip(".")
+    digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
+    return f"{kept}-{digest}" if kept else digest
+
+
 def run_name(algorithm: str, scenario: str, seed: int, preview: str) -> str:
-    """Name of a row's files (trajectory, log), unique within a board."""
-    return f"{algorithm}__{scenario}__seed{seed}__{preview}"
+    """Name of a row's files (trajectory, log), unique within a board; every part made
+    safe (:func:`safe_name`)."""
+    parts = [safe_name(str(p)) for p in (algorithm, scenario, f"seed{seed}", preview)]
+    return "__".join(parts)
+
+
+def inside(folder: str | Path, path: str | Path) -> Path:
+    """``path``, checked to lie in the board folder ``folder`` once links are followed;
+    ValueError otherwise (a link planted in the folder must not carry a write out of it)."""
+    root = Path(os.path.realpath(folder))
+    real = Path(os.path.realpath(path))
+    if real != root and root not in real.parents:
+        raise ValueError(f"{path} lies outside the board folder {folder}")
+    return Path(path)
 
 
 def trajectory_path(out: str | Path, row: RunResult) -> Path:
-    """Where a row's trajectory lives in a board folder."""
+    """Where a row's trajectory lives in a board folder (:func:`run_name`)."""
     name = run_name(row.algorithm, row.scenario, row.seed, row.preview)
     return Path(out) / "trajectories" / f"{name}.npz"
 
 
 def save_trajectory(out: str | Path, row: RunResult) -> Path:
-    """Write ``row.trajectory`` into the board folder ``out``, atomically."""
+    """Write ``row.trajectory`` into the board folder ``out``, atomically, and sign it."""
     if row.trajectory is None:
         raise ValueError(f"row {row.algorithm} on {row.scenario} has no trajectory")
-    target = trajectory_path(out, row)
+    target = inside(out, trajectory_path(out, row))
     with atomic_path(target) as tmp:
         row.trajectory.save(tmp)
+    signing.sign_file(out, target)
     return target
 
 
@@ -152,31 +198,151 @@ def write_results(
     doc["complete"] = complete
     doc["interrupted"] = interrupted
     path = Path(out) / "results.json"
-    atomic_write_text(path, json.dumps(_clean(doc), indent=2) + "\n")
+    data = (json.dumps(_clean(doc), indent=2) + "\n").encode("utf-8")
+    atomic_write_bytes(path, data)
+    signing.sign_file(out, path, data)
     return path
 
 
+PREVIEWS = ("oracle", "hold", "none", "whole-run")
+STATUSES = ("ok", "violated", "failed", "unsupported")
+_TOP_KEYS: dict[str, type | tuple[type, ...]] = {
+    "schema": int, "mcabench_version": str, "git_sha": (str, type(None)), "machine": dict,
+    "settings": dict, "runs": list, "summary": list, "complete": bool,
+    "interrupted": (str, type(None)),
+}  # fmt: skip
+_ROW_KEYS: dict[str, type | tuple[type, ...]] = {
+    "algorithm": str, "algorithm_version": str, "config": dict, "scenario": str,
+    "scenario_hash": str, "seed": int, "preview": str, "status": str,
+    "error": (str, type(None)), "metrics": (dict, type(None)), "key": (str, type(None)),
+    "log": (str, type(None)), "trajectory_sha256": (str, type(None)),
+}  # fmt: skip
+_TYPE_NAMES = {
+    int: "an integer",
+    str: "a string",
+    dict: "an object",
+    list: "a list",
+    bool: "true or false",
+}
+
+
+def _kind(types: type | tuple[type, ...]) -> str:
+    named = [_TYPE_NAMES.get(t, "null") for t in (types if isinstance(types, tuple) else (types,))]
+    return " or ".join(named)
+
+
+def _number(value: Any) -> bool:
+    return value is None or (isinstance(value, int | float) and not isinstance(value, bool))
+
+
+def _row_defect(row: Any) -> str | None:
+    """What makes ``row`` (a ``runs`` entry) fail the schema, or None."""
+    if not isinstance(row, dict):
+        return f"is {json.dumps(row)[:40]}, not an object"
+    for name, types in _ROW_KEYS.items():
+        if name not in row:
+            return f"has no {name!r}"
+        value = row[name]
+        if not isinstance(value, types) or (types is int and isinstance(value, bool)):
+            return f"{name!r} is not {_kind(types)}"
+    if not row["algorithm"] or not row["scenario"]:
+        return "has an empty algorithm or scenario"
+    if row["seed"] < 0:
+        return f"'seed' is {row['seed']}, not a seed"
+    if row["preview"] not in PREVIEWS:
+        return f"'preview' is {row['preview'][:40]!r}, not one of {', '.join(PREVIEWS)}"
+    if row["status"] not in STATUSES:
+        return f"'status' is {row['status'][:40]!r}, not one of {', '.join(STATUSES)}"
+    sha = row["trajectory_sha256"]
+    if sha is not None and not re.fullmatch(r"[0-9a-f]{64}", sha):
+        return "'trajectory_sha256' is not a SHA-256"
+    log = row["log"]
+    if log is not None and (Path(log).is_absolute() or ".." in Path(log).parts):
+        return "'log' names a file outside the board folder"
+    for name, value in (row["metrics"] or {}).items():
+        ok = _number(value) or (isinstance(value, dict) and all(map(_number, value.values())))
+        if not ok:
+            return f"metric {name[:40]!r} is not a number"
+    return None
+
+
+def check_results(doc: Any) -> str | None:
+    """What makes a parsed results.json fail the schema (docs/results-schema.md), in a few
+    words, or None when it holds it."""
+    if not isinstance(doc, dict):
+        return "it is not a JSON object"
+    if doc.get("schema") != SCHEMA:
+        return f"schema {json.dumps(doc.get('schema'))[:20]}, this mcabench reads {SCHEMA}"
+    for name, types in _TOP_KEYS.items():
+        if name not in doc:
+            return f"it has no {name!r}"
+        if not isinstance(doc[name], types):
+            return f"{name!r} is not {_kind(types)}"
+    for i, row in enumerate(doc["runs"]):
+        defect = _row_defect(row)
+        if defect is not None:
+            return f"runs[{i}] {defect}"
+    return None
+
+
+def _parse(path: Path, data: bytes) -> dict[str, Any]:
+    try:
+        doc = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ResultsError(f"{path}: not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        where = "ends early" if exc.pos >= len(data.rstrip()) else "does not parse"
+        raise ResultsError(f"{path}: {where} ({exc.msg} at line {exc.lineno})") from None
+    defect = check_results(doc)
+    if defect is not None:
+        raise ResultsError(f"{path}: {defect}")
+    return dict(doc)
+
+
 def read_results(path: str | Path) -> dict[str, Any]:
-    """Load a results.json (or the one inside a folder) and check its schema."""
+    """Load a results.json (or the one inside a folder) and check its schema.
+
+    Raises
+    ------
+    ResultsError
+        When it cannot be read, does not parse or fails the schema (:func:`check_results`).
+    """
     path = Path(path)
     if path.is_dir():
         path = path / "results.json"
-    doc: dict[str, Any] = json.loads(path.read_text())
-    if doc.get("schema") != SCHEMA:
-        raise ValueError(f"{path}: schema {doc.get('schema')!r}, this mcabench reads {SCHEMA}")
-    return doc
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ResultsError(f"{path}: cannot be read: {exc.strerror}") from None
+    return _parse(path, data)
 
 
 def read_rows(out: str | Path) -> tuple[dict[str, Any] | None, list[RunResult]]:
-    """The settings and rows of the board in folder ``out``: ``(None, [])`` when it holds
-    none, or a results.json that this version cannot read (it is then replaced)."""
-    try:
-        doc = read_results(out)
-        rows = [RunResult.from_json(run) for run in doc.get("runs", [])]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    """The settings and rows of the board in folder ``out``, for a board to build on:
+    ``(None, [])`` when it holds no results.json.
+
+    Raises
+    ------
+    ResultsError
+        When its results.json cannot be read, does not parse, fails the schema, or does not
+        carry this user's signature (:mod:`mcabench.signing`): the message names the file
+        and the defect.
+    signing.SigningError
+        When the user's signing key cannot be read or made.
+    """
+    path = Path(out) / "results.json"
+    signing.signing_key()  # made now, before a board runs, when it cannot be
+    if not path.exists():
         return None, []
-    settings = doc.get("settings")
-    return (settings if isinstance(settings, dict) else None), rows
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ResultsError(f"{path}: cannot be read: {exc.strerror}") from None
+    doc = _parse(path, data)
+    why = signing.check_file(out, path, data)
+    if why is not None:
+        raise ResultsError(f"{path}: {why}")
+    return doc["settings"], [RunResult.from_json(run) for run in doc["runs"]]
 
 
 RESCORE_RTOL = 1e-9
@@ -193,21 +359,71 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
-    """Whether an earlier row can be reused as it stands: finished, its trajectory file the
-    one it was saved with (SHA-256), and every score of mcabench's own (the timing aside)
-    what that trajectory scores now. The algorithm's own counters are its own report."""
+def physics_defect(traj: Trajectory, scenario: Scenario, config: RunConfig) -> str | None:
+    """Where a stored run is not what the platform model makes of its commands on
+    ``scenario`` (the supervisor's own), in a few words; None when it is, to the last bit:
+    the same axis pairs, steps, dt and gravity, each pair's reference the scenario's, and
+    each pair's platform states those that integrating its commands gives
+    (:func:`mcabench.trajectory.replay`, the closed loop's own step)."""
+    if traj.axis_pairs != scenario.axis_pairs:
+        return f"its axis pairs are {', '.join(traj.axis_pairs)}, the scenario's are " + ", ".join(
+            scenario.axis_pairs
+        )
+    if traj.n_steps != scenario.n_steps:
+        return f"it has {traj.n_steps} steps, the scenario {scenario.n_steps}"
+    if traj.dt != config.dt or traj.g != config.g:
+        return "its dt or g is not the board's"
+    for pair, track in traj.tracks.items():
+        f_v, omega_v = scenario.frame_reference(pair)
+        if not (np.array_equal(track.f_v, f_v) and np.array_equal(track.omega_v, omega_v)):
+            return f"its {pair} reference is not the scenario's"
+        if track.commands is None:
+            return "it holds no commands (written before mcabench stored them)"
+        a, omega = track.commands
+        if len(a) != traj.n_steps or len(omega) != traj.n_steps:
+            return f"its {pair} commands do not cover the run"
+        again = replay(a, omega, config.dt)
+        for name in ("y", "v", "a", "phi", "omega"):
+            stored, integrated = getattr(track.platform, name), getattr(again, name)
+            if not np.array_equal(stored, integrated):
+                k = int(np.argmax(~np.isclose(stored, integrated, rtol=0.0, atol=0.0)))
+                return (
+                    f"its {pair} platform {name} is not what its commands give (from step {k} on)"
+                )
+    return None
+
+
+def reuse_refusal(
+    out: str | Path, row: RunResult, config: RunConfig, scenario: Scenario | None
+) -> str | None:
+    """Why an earlier finished row cannot be reused as it stands, or None when it can: its
+    trajectory file is signed with this user's key and has the SHA-256 the row was saved
+    with, it follows from its commands on the supervisor's own ``scenario`` by the platform
+    model (:func:`physics_defect`), and every score of mcabench's own (the timing aside) is
+    what the trajectory scores now. The algorithm's own counters are its own report."""
     if not (row.key and row.status in ("ok", "violated") and row.trajectory_sha256):
-        return False
+        return "it did not finish"
+    if scenario is None:
+        return "its scenario is not part of this board"
     path = trajectory_path(out, row)
     try:
-        if file_sha256(path) != row.trajectory_sha256:
-            return False
+        data = path.read_bytes()
+    except OSError as exc:
+        return f"its trajectory file cannot be read ({exc.strerror})"
+    why = signing.check_file(out, path, data)
+    if why is not None:
+        return f"its trajectory file: {why}"
+    if hashlib.sha256(data).hexdigest() != row.trajectory_sha256:
+        return "its trajectory file is not the one the row was saved with (SHA-256)"
+    try:
         traj = Trajectory.load(path)
+        defect = physics_defect(traj, scenario, config)
+        if defect is not None:
+            return f"its trajectory does not follow from its commands: {defect}"
         vestibular = VestibularModel(config.vestibular, config.dt)
         again = compute_metrics(traj, vestibular, config.workspace)
-    except (OSError, ValueError, KeyError):
-        return False
+    except Exception as exc:  # a file the key holder crafted: whatever it raises, no reuse
+        return f"its trajectory cannot be scored ({type(exc).__name__}: {exc})"
     stored = row.metrics or {}
     for name in again:
         if name in TIMING_METRICS:
@@ -215,15 +431,41 @@ def trustworthy(out: str | Path, row: RunResult, config: RunConfig) -> bool:
         a, b = stored.get(name), again[name]
         if a is None or b is None:
             if a is not b:
-                return False
+                return f"its {name} is not what its trajectory scores"
             continue
         if not isinstance(a, int | float) or isinstance(a, bool):
-            return False
+            return f"its {name} is not a number"
         if not math.isclose(a, b, rel_tol=RESCORE_RTOL, abs_tol=1e-12):
-            return False
-    return True
+            return f"its {name} is not what its trajectory scores"
+    return None
 
 
-def reusable(out: str | Path, rows: Sequence[RunResult], config: RunConfig) -> dict[str, RunResult]:
-    """Rows of an earlier board that can be reused, by key (:func:`trustworthy` ones)."""
-    return {row.key: row for row in rows if row.key and trustworthy(out, row, config)}
+def trustworthy(
+    out: str | Path, row: RunResult, config: RunConfig, scenario: Scenario | None
+) -> bool:
+    """Whether an earlier row can be reused as it stands (:func:`reuse_refusal`)."""
+    return reuse_refusal(out, row, config, scenario) is None
+
+
+def reusable(
+    out: str | Path,
+    rows: Sequence[RunResult],
+    config: RunConfig,
+    scenario_of: Callable[[RunResult], Scenario | None],
+) -> tuple[dict[str, RunResult], list[str]]:
+    """Rows of an earlier board that can be reused, by key, and a note for each finished
+    row that cannot (:func:`reuse_refusal`; ``scenario_of`` gives a row's scenario as the
+    supervisor builds it, None for one outside the board)."""
+    cached, notes = {}, []
+    for row in rows:
+        if not (row.key and row.status in ("ok", "violated") and row.trajectory_sha256):
+            continue  # unfinished rows run again as a matter of course
+        why = reuse_refusal(out, row, config, scenario_of(row))
+        if why is None:
+            cached[row.key] = row
+        else:
+            notes.append(
+                f"{row.algorithm} on {row.scenario} seed {row.seed} preview {row.preview}: "
+                f"not reused, {why}; it runs again"
+            )
+    return cached, notes

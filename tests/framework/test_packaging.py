@@ -65,6 +65,9 @@ def test_wheel_installs_the_mapped_packages(tmp_path: Path) -> None:
         "from mcabench.registry import make_algorithm, scenario_generator;"
         "assert mcabench.__file__.startswith(sys.argv[1]), mcabench.__file__;"
         "make_algorithm('classical-washout');"
+        # every PPO row loads its policy from the wheel; --select's scoring imports from it
+        "[make_algorithm(i) for i in ('ppo', 'ppo-paper', 'ppo-preview', 'ppo-sensed')];"
+        "import mcabench.algorithms.ppo.board_scores, mcabench.algorithms.ppo.research;"
         "print(scenario_generator('iso3888-1-dlc').generate(seed=0, dt=0.012).n_steps)"
     )
     out = subprocess.run(

@@ -16,6 +16,7 @@ through a pipe, capped in size.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import select
@@ -25,8 +26,8 @@ import socket
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +39,10 @@ from mcabench.sandbox import protocol
 from mcabench.sandbox.processes import (
     LogDrain,
     ZygoteGone,
+    clean_environment,
+    descendants,
     kill_tree,
+    memory_bytes,
     running_pid,
     zygote,
 )
@@ -83,6 +87,14 @@ class Declaration:
     description: str = ""
     axis_pairs: tuple[str, ...] = ("lateral",)
     cues_jointly: bool = False
+    parameters: tuple[dict[str, Any], ...] = ()
+    """Its parameters' schema (:func:`mcabench.parameters.parameter_schema`)."""
+    params: dict[str, Any] = field(default_factory=dict)
+    """The parameters it was built with, beyond its defaults (a variant's)."""
+    offline: dict[str, str] = field(default_factory=dict)
+    """Its offline steps (``tune``, ``train``) with their one-line summaries."""
+    sandbox: dict[str, Any] = field(default_factory=dict)
+    """The layers its process runs under (:func:`missing_layers` says which are absent)."""
 
     @classmethod
     def from_json(cls, doc: dict[str, Any], requested: str) -> Declaration:
@@ -121,7 +133,88 @@ class Declaration:
             description=str(doc.get("description") or "")[:500],
             axis_pairs=tuple(dict.fromkeys(pairs)),
             cues_jointly=doc.get("cues_jointly") is True,
+            sandbox=_layers(doc.get("sandbox")),
+            **_settings(doc),
         )
+
+
+def _layers(doc: Any) -> dict[str, Any]:
+    """The sandbox record of a declaration, as plain data of known keys (the algorithm's
+    process writes it before the algorithm's code runs, so it is mcabench's own)."""
+    if not isinstance(doc, dict):
+        return {}
+    landlock = doc.get("landlock")
+    return {
+        "uid": doc["uid"] if isinstance(doc.get("uid"), int) else None,
+        "landlock": {str(k): v for k, v in landlock.items() if isinstance(v, bool | int)}
+        if isinstance(landlock, dict)
+        else None,
+        "seccomp": doc.get("seccomp") is True,
+        "no_new_privs": doc.get("no_new_privs") is True,
+    }
+
+
+def missing_layers(layers: dict[str, Any]) -> list[str]:
+    """The layers of docs/security.md a process ran without, in words (empty: all of them).
+    An unprivileged user is a layer only where the board runs as root."""
+    missing = []
+    landlock = layers.get("landlock")
+    if not landlock:
+        missing.append("Landlock")
+    else:
+        for key, what in (("pathname_unix_sockets", "Landlock's Unix socket right"),
+                          ("tcp", "Landlock's TCP rights"), ("udp", "Landlock's UDP rights"),
+                          ("abstract_unix_sockets", "Landlock's abstract socket scope"),
+                          ("signals", "Landlock's signal scope")):  # fmt: skip
+            if not landlock.get(key):
+                missing.append(what)
+    if not layers.get("seccomp"):
+        missing.append("the seccomp filter")
+    if not layers.get("no_new_privs"):
+        missing.append("no new privileges")
+    if os.geteuid() == 0 and layers.get("uid") in (None, 0):
+        missing.append("an unprivileged user")
+    return missing
+
+
+def algorithm_import_path(algorithm_id: str) -> list[str]:
+    """The import path an algorithm's process gets: this process's, without the folder
+    the board was started from (boards and scenario files are usually there, and its name
+    is the supervisor's), unless the algorithm's own module lies there."""
+    started_in = os.path.realpath(os.getcwd())
+    keep_start = False
+    from mcabench.registry import RegistryError, algorithm_entries
+
+    try:
+        target = algorithm_entries()[algorithm_id].target
+        spec = importlib.util.find_spec(target.split(":")[0].split(".")[0])
+        origin = spec.origin if spec is not None else None
+        keep_start = bool(origin) and os.path.realpath(os.path.dirname(str(origin))) == started_in
+    except (KeyError, RegistryError, ImportError, ValueError):
+        pass
+    return [p for p in sys.path if keep_start or (p and os.path.realpath(p) != started_in)]
+
+
+def _settings(doc: dict[str, Any]) -> dict[str, Any]:
+    """The parameters, the variant's values and the offline steps of a declaration,
+    checked as plain data; ProtocolError when one has the wrong shape."""
+    schema, params, offline = (doc.get(k) for k in ("parameters", "params", "offline"))
+    if not isinstance(schema, list | type(None)) or not all(
+        isinstance(p, dict) and isinstance(p.get("name"), str) and isinstance(p.get("type"), str)
+        for p in schema or []
+    ):
+        raise protocol.ProtocolError("parameters must be a list of {name, type, ...}")
+    if not isinstance(params, dict | type(None)):
+        raise protocol.ProtocolError("params must be a dict")
+    if not isinstance(offline, list | type(None)) or not all(
+        isinstance(c, dict) and isinstance(c.get("step"), str) for c in offline or []
+    ):
+        raise protocol.ProtocolError("offline must be a list of {step, summary}")
+    return {
+        "parameters": tuple(schema or ()),
+        "params": dict(params or {}),
+        "offline": {c["step"]: str(c.get("summary") or "")[:300] for c in offline or []},
+    }
 
 
 def algorithm_cache_dir(algorithm_id: str) -> Path:
@@ -140,9 +233,11 @@ class AlgorithmProcess:
     """
 
     def __init__(self, algorithm_id: str, *, limits: HostLimits | None = None,
-                 log_fd: int | None = None) -> None:  # fmt: skip
+                 log_fd: int | None = None,
+                 params: Mapping[str, Any] | None = None) -> None:  # fmt: skip
         self.limits = limits or HostLimits()
         self.algorithm_id = algorithm_id
+        self.params = dict(params or {})
         self._zyg = zygote()
         self.workdir = tempfile.mkdtemp(prefix="mcabench-algorithm-")
         cache = algorithm_cache_dir(algorithm_id)
@@ -152,8 +247,8 @@ class AlgorithmProcess:
         try:
             reply = self._zyg.spawn(
                 {"op": "spawn", "algorithm": algorithm_id, "workdir": self.workdir,
-                 "cache": str(cache), "sys_path": list(sys.path), "env": dict(os.environ),
-                 "cwd": os.getcwd()},
+                 "cache": str(cache), "sys_path": algorithm_import_path(algorithm_id),
+                 "env": clean_environment(), "params": self.params},
                 [child.fileno(), write_fd],
             )  # fmt: skip
         except (ZygoteGone, OSError) as exc:
@@ -174,6 +269,7 @@ class AlgorithmProcess:
         self._poll = select.poll()
         self._poll.register(self.sock.fileno(), select.POLLIN)
         self._last_memory_check = time.monotonic()
+        self._memory_interval = MEMORY_CHECK_S
         self._closed = False
         self._sched_fd: int | None = None
         try:
@@ -221,13 +317,20 @@ class AlgorithmProcess:
             return kind, payload
 
     def _check_memory_now_and_then(self, step: int) -> None:
-        """The memory check of a process that keeps answering, every MEMORY_CHECK_S: after
-        a command's arrival is timed (it scans the process tree, milliseconds), so that it
-        never counts in a step's latency."""
+        """The checks of a process that keeps answering, after a command's arrival is timed
+        (so that they never count in a step's latency): the row's wall-clock deadline every
+        step, however the algorithm paces its answers, and its memory now and then (every
+        MEMORY_CHECK_S, or less often where a check costs more, so that counting a tree of
+        many processes takes at most ~5% of the row)."""
         now = time.monotonic()
-        if now - self._last_memory_check > MEMORY_CHECK_S:
-            self._last_memory_check = now
+        if now > self._deadline:
+            self.close()
+            raise SandboxError(f"timed out after {self.limits.timeout_s:g} s{where(step)}", step)
+        if now - self._last_memory_check > self._memory_interval:
             self._check_memory(step)
+            took = time.monotonic() - now
+            self._last_memory_check = now + took
+            self._memory_interval = max(MEMORY_CHECK_S, 20 * took)
 
     def _check(self, step: int, deadline: float) -> bool:
         """Memory and time limits (SandboxError past one); True when the process is gone."""
@@ -237,33 +340,18 @@ class AlgorithmProcess:
             raise SandboxError(f"timed out after {self.limits.timeout_s:g} s{where(step)}", step)
         return not running_pid(self.pid)
 
-    def tree_rss_mb(self) -> float:
-        """Resident memory of the algorithm process and every process it started, MiB."""
-        total = 0
-        procs: list[psutil.Process] = []
-        try:
-            root = psutil.Process(self.pid)
-            procs = [root, *root.children(recursive=True)]
-            procs += self._zyg.orphans()
-        except psutil.Error:
-            pass
-        seen = set()
-        for p in procs:
-            if p.pid in seen:
-                continue
-            seen.add(p.pid)
-            try:
-                total += p.memory_info().rss
-            except psutil.Error:
-                pass
-        return total / 2**20
+    def tree_memory_mb(self) -> float:
+        """Memory of the algorithm process and every process it started (the zygote's
+        orphans included), each page counted once (:func:`memory_bytes`), MiB."""
+        pids = {self.pid, *descendants(self.pid), *self._zyg.orphans()}
+        return sum(memory_bytes(p) for p in pids) / 2**20
 
     def _check_memory(self, step: int) -> None:
-        rss = self.tree_rss_mb()
-        if rss > self.limits.memory_mb:
+        used = self.tree_memory_mb()
+        if used > self.limits.memory_mb:
             self.close()
             raise SandboxError(
-                f"used {rss:.0f} MiB (with the processes it started), more than the "
+                f"used {used:.0f} MiB (with the processes it started), more than the "
                 f"{self.limits.memory_mb:g} MiB limit{where(step)}", step,
             )  # fmt: skip
 
@@ -412,9 +500,12 @@ def death_reason(status: int | None) -> str:
     return f"the algorithm process exited with status {status}"
 
 
-def declare(algorithm_id: str, *, limits: HostLimits | None = None) -> Declaration:
-    """An algorithm's declaration, read from a process of its own (then ended)."""
-    with AlgorithmProcess(algorithm_id, limits=limits) as proc:
+def declare(
+    algorithm_id: str, *, limits: HostLimits | None = None, params: Mapping[str, Any] | None = None
+) -> Declaration:
+    """An algorithm's declaration, read from a process of its own (then ended), built with
+    ``params`` (a variant's) where given."""
+    with AlgorithmProcess(algorithm_id, limits=limits, params=params) as proc:
         return proc.declaration
 
 
@@ -422,12 +513,19 @@ def declare_all(
     algorithm_ids: Sequence[str], *, limits: HostLimits | None = None
 ) -> dict[str, Declaration | SandboxError]:
     """Declarations of several algorithms, read side by side (one process each): a
-    :class:`SandboxError` in place of each one that could not be built or declared."""
+    :class:`SandboxError` in place of each one that could not be built or declared. An id
+    may carry a variant's parameters (``ID[name=json,...]``,
+    :func:`mcabench.parameters.build_text`)."""
     from concurrent.futures import ThreadPoolExecutor
+
+    from mcabench.parameters import parse_build
 
     def one(alg: str) -> Declaration | SandboxError:
         try:
-            return declare(alg, limits=limits)
+            algorithm_id, params = parse_build(alg)
+            return declare(algorithm_id, limits=limits, params=params)
+        except ValueError as exc:
+            return SandboxError(str(exc))
         except SandboxError as exc:
             return exc
 

@@ -29,6 +29,8 @@ import numpy as np
 from mcabench.cache import CACHE_VARIABLE
 from mcabench.sandbox import protocol
 from mcabench.sandbox.landlock import restrict
+from mcabench.sandbox.privileges import UNPRIVILEGED_ID, drop_root
+from mcabench.sandbox.seccomp import install as install_seccomp
 
 
 def _plain(value: Any, what: str) -> Any:
@@ -126,7 +128,7 @@ def _bad_joint(commands: Any, pairs: list[str], command_type: type) -> str | Non
     return None
 
 
-def _declaration(algorithm: Any, landlock: int | None) -> dict[str, Any]:
+def _declaration(algorithm: Any, layers: dict[str, Any]) -> dict[str, Any]:
     return {
         "id": str(getattr(algorithm, "id", "")),
         "version": str(getattr(algorithm, "version", "1")),
@@ -135,7 +137,8 @@ def _declaration(algorithm: Any, landlock: int | None) -> dict[str, Any]:
         "axis_pairs": list(_axis_pairs(algorithm)),
         "cues_jointly": getattr(algorithm, "cues_jointly", False) is True,
         "describe": _plain(algorithm.describe(), f"{algorithm.id}.describe()"),
-        "landlock_abi": landlock,
+        "landlock_abi": (layers.get("landlock") or {}).get("abi"),
+        "sandbox": layers,
         "description": _description(algorithm),
     }
 
@@ -146,19 +149,31 @@ def _axis_pairs(algorithm: Any) -> tuple[str, ...]:
 
 
 def _description(algorithm: Any) -> str:
-    doc = (getattr(algorithm, "description", "") or (type(algorithm).__doc__ or "")).strip()
-    return doc.splitlines()[0] if doc else ""
+    from mcabench.registry import summary
+
+    return summary(algorithm)
+
+
+def _settings(algorithm: Any, params: dict[str, Any]) -> dict[str, Any]:
+    """The declaration's parameters (schema), the variant's values and the offline steps."""
+    from mcabench.parameters import parameter_schema
+
+    steps = getattr(type(algorithm), "offline_commands", ())
+    return {
+        "parameters": _plain(parameter_schema(algorithm), f"{algorithm.id}'s parameters"),
+        "params": params,
+        "offline": [{"step": str(c.step), "summary": str(c.summary)} for c in steps],
+    }
 
 
 def readable_roots(request: dict[str, Any]) -> list[str]:
     """What the algorithm's process may read besides the system: the Python installation,
-    the import path (not the folder the command was started in, where boards and scenario
-    files usually are), and the packages of mcabench and of the algorithm (found without
-    running their code)."""
-    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix}
-    started_in = os.path.realpath(request.get("cwd") or "/nonexistent")
+    the import path it was given (the trusted side leaves out the folder the board was
+    started from, where boards and scenario files usually are), its cache folder, and the
+    packages of mcabench and of the algorithm (found without running their code)."""
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, request["cache"]}
     for entry in sys.path:
-        if entry and os.path.isdir(entry) and os.path.realpath(entry) != started_in:
+        if entry and os.path.isdir(entry):
             roots.add(entry)
     from mcabench.registry import RegistryError, algorithm_entries
 
@@ -182,7 +197,14 @@ def readable_roots(request: dict[str, Any]) -> list[str]:
 
 
 def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
-    """Run one algorithm for the trusted side at the other end of ``ctl_fd``; never returns."""
+    """Run one algorithm for the trusted side at the other end of ``ctl_fd``; never returns.
+
+    The layers of docs/security.md, in order: its own session, its own folder, the import
+    path and environment it was given (nothing else of the board's), an unprivileged user
+    where the board runs as root (:mod:`~mcabench.sandbox.privileges`), Landlock
+    (:mod:`~mcabench.sandbox.landlock`), the seccomp filter
+    (:mod:`~mcabench.sandbox.seccomp`); then the algorithm's code.
+    """
     os.setsid()  # its own session and process group: killed as one at the end of the row
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the supervisor's to handle
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
@@ -190,10 +212,10 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     os.dup2(log_fd, 2)
     os.close(log_fd)
     faulthandler.enable(file=sys.stderr)  # a segfault prints its Python stack into the log
-    workdir, cache = request["workdir"], request["cache"]
+    workdir, cache, algorithm_id = request["workdir"], request["cache"], request["algorithm"]
+    params = dict(request.get("params") or {})
+    sys.argv[:] = ["mcabench-algorithm"]
     os.chdir(workdir)
-    # The trusted side's import path and environment as they are now (the zygote's are
-    # from when it started), with the folders this process may write.
     sys.path[:] = request["sys_path"]
     os.environ.clear()
     os.environ.update(request["env"])
@@ -206,13 +228,21 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     sys.dont_write_bytecode = True
     sock = socket.socket(fileno=ctl_fd)
     try:
-        landlock = restrict([workdir, cache], readable_roots(request))
+        readable = readable_roots(request)
+        request.clear()  # nothing of the request stays reachable from the algorithm's frames
+        if os.geteuid() == 0:
+            os.chown(workdir, UNPRIVILEGED_ID, UNPRIVILEGED_ID)
+        layers: dict[str, Any] = {"uid": drop_root()}
+        landlock = restrict([workdir], readable)
+        layers["landlock"] = landlock.to_json() if landlock is not None else None
+        layers["seccomp"] = install_seccomp()
+        layers["no_new_privs"] = _no_new_privs()
     except OSError as exc:
-        _error(sock, f"could not restrict the algorithm process (Landlock): {exc}")
+        _error(sock, f"could not restrict the algorithm process: {exc}")
         os._exit(3)
     code = 0
     try:
-        _serve(sock, request["algorithm"], landlock)
+        _serve(sock, algorithm_id, layers, params)
     except protocol.ChannelClosed:
         pass
     except BaseException:
@@ -224,20 +254,31 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     os._exit(code)
 
 
-def _serve(sock: socket.socket, algorithm_id: str, landlock: int | None) -> None:
+def _no_new_privs() -> bool:
+    try:
+        with open("/proc/self/status") as fh:
+            return any(line.split() == ["NoNewPrivs:", "1"] for line in fh)
+    except OSError:
+        return False
+
+
+def _serve(
+    sock: socket.socket, algorithm_id: str, layers: dict[str, Any], params: dict[str, Any]
+) -> None:
+    from mcabench.parameters import ParameterError
     from mcabench.registry import RegistryError, make_algorithm
     from mcabench.types import CueingInput, PlatformCommand, PlatformState
 
     try:
-        algorithm = make_algorithm(algorithm_id)
-    except RegistryError as exc:
+        algorithm = make_algorithm(algorithm_id, params)
+    except (RegistryError, ParameterError) as exc:
         _error(sock, str(exc))
         return
     except Exception as exc:
         _error(sock, f"constructing it raised {type(exc).__name__}: {exc}")
         return
     try:
-        declaration = _declaration(algorithm, landlock)
+        declaration = _declaration(algorithm, layers) | _settings(algorithm, params)
     except Exception as exc:
         _error(sock, f"declaring it raised {type(exc).__name__}: {exc}")
         return

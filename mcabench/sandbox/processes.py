@@ -24,41 +24,47 @@ class ZygoteGone(RuntimeError):
     """The zygote process ended (it should live as long as this process)."""
 
 
-class Zygote:
-    """This process's zygote (:mod:`mcabench.sandbox.zygote`).
+ENVIRONMENT_PASSED = ("PATH", "LANG", "LANGUAGE", "TZ", "TERM", "PYTHONPATH",
+                      "PYTHONHASHSEED", "PYTHONIOENCODING", "PYTHONUTF8")  # fmt: skip
+"""Environment variables an algorithm process keeps (with every ``LC_*`` and the thread
+and CPU settings of the numeric libraries, :data:`ENVIRONMENT_PREFIXES`); every other one
+(tokens, credentials, the supervisor's own settings) is left behind."""
+ENVIRONMENT_PREFIXES = ("LC_", "OPENBLAS_", "OMP_", "MKL_", "NUMEXPR_", "VECLIB_")
 
-    Started as a fresh interpreter (seconds: it imports numpy, scipy and python-control),
-    or, with ``fork=True``, as a fork of this process (milliseconds), which is safe only
-    while this process holds no data an algorithm must not see: a board worker before its
-    first row (:func:`fork_zygote`).
+
+def clean_environment(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The variables of ``env`` (default: this process's) that an algorithm process keeps."""
+    env = dict(os.environ) if env is None else env
+    return {
+        k: v
+        for k, v in env.items()
+        if k in ENVIRONMENT_PASSED or k.startswith(ENVIRONMENT_PREFIXES)
+    }
+
+
+class Zygote:
+    """This process's zygote (:mod:`mcabench.sandbox.zygote`): a fresh interpreter, executed
+    (never forked from this process), so that it holds nothing of the board: no memory,
+    no file descriptor but its socket and the standard streams, no argument of the
+    command that started the board, the environment of :func:`clean_environment`, the
+    root folder as its working folder. Starting it takes seconds (it imports numpy,
+    scipy and python-control), in the background: the first spawn request waits for it.
     """
 
-    def __init__(self, *, fork: bool = False) -> None:
+    def __init__(self) -> None:
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        self.process: subprocess.Popen[bytes] | None = None
-        if fork:
-            pid = os.fork()
-            if pid == 0:  # the zygote: keep only its socket and the standard streams
-                try:
-                    keep = child.fileno()
-                    os.closerange(3, keep)
-                    os.closerange(keep + 1, _max_fd())
-                    from mcabench.sandbox.zygote import main
-
-                    main(keep)
-                finally:
-                    os._exit(0)
-            self.pid = pid
-        else:
-            env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
-                       MKL_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")  # fmt: skip
-            self.process = subprocess.Popen(
-                [sys.executable, "-m", "mcabench.sandbox.zygote", str(child.fileno())],
-                pass_fds=(child.fileno(),),
-                stdin=subprocess.DEVNULL,
-                env=env,
-            )
-            self.pid = self.process.pid
+        env = clean_environment() | {
+            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+            "PYTHONDONTWRITEBYTECODE": "1", "PYTHONSAFEPATH": "1",
+        }  # fmt: skip
+        self.process: subprocess.Popen[bytes] = subprocess.Popen(
+            [sys.executable, "-m", "mcabench.sandbox.zygote", str(child.fileno())],
+            pass_fds=(child.fileno(),),
+            stdin=subprocess.DEVNULL,
+            env=env,
+            cwd="/",
+        )
+        self.pid = self.process.pid
         child.close()
         self.sock = parent
         self.owner = os.getpid()
@@ -85,86 +91,116 @@ class Zygote:
                 self.live.add(int(reply["pid"]))
         return reply
 
-    def orphans(self) -> list[psutil.Process]:
+    def orphans(self) -> list[int]:
         """Processes left by ended algorithm processes: the zygote's own children that are
         not a live algorithm process (a child subreaper, it inherits every orphan), with
         their descendants. A live algorithm's own children are not among them."""
-        out: list[psutil.Process] = []
+        out: list[int] = []
         with self.live_lock:
-            try:
-                children = psutil.Process(self.pid).children()
-            except psutil.Error:
-                return out
-            for p in children:
-                if p.pid in self.live:
+            for p in children(self.pid):
+                if p in self.live:
                     continue
-                out.append(p)
-                with contextlib.suppress(psutil.Error):
-                    out += p.children(recursive=True)
+                out += [p, *descendants(p)]
         return out
 
     def alive(self) -> bool:
-        if self.process is not None:
-            return self.process.poll() is None
-        try:
-            return os.waitpid(self.pid, os.WNOHANG)[0] == 0
-        except ChildProcessError:
-            return False
+        return self.process.poll() is None
 
     def stop(self) -> None:
         self.sock.close()  # the zygote ends every algorithm process, then itself
-        if self.process is not None:
-            try:
-                self.process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-            return
-        deadline = time.monotonic() + 5
-        while self.alive() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        with contextlib.suppress(OSError):
-            os.kill(self.pid, signal.SIGKILL)
-            os.waitpid(self.pid, 0)
-
-
-def _max_fd() -> int:
-    try:
-        return int(os.sysconf("SC_OPEN_MAX"))
-    except (ValueError, OSError):
-        return 1 << 16
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
 
 
 _zygote: Zygote | None = None
 _zygote_lock = threading.Lock()
 
 
-def zygote(*, fork: bool = False) -> Zygote:
+def zygote() -> Zygote:
     """This process's zygote, started on first use (a forked child starts its own)."""
     global _zygote
     with _zygote_lock:
         if _zygote is None or _zygote.owner != os.getpid() or not _zygote.alive():
-            _zygote = Zygote(fork=fork)
+            _zygote = Zygote()
             atexit.register(_zygote.stop)
         return _zygote
 
 
-def fork_zygote() -> None:
-    """Start this process's zygote now as a fork of it: for a board worker before its first
-    row, whose memory holds no scenario yet (a worker initializer)."""
-    zygote(fork=True)
+def start_zygote() -> None:
+    """Start this process's zygote now, in the background: a board worker's initializer,
+    so that the interpreter's imports overlap the worker's wait for its first row."""
+    zygote()
+
+
+def children(pid: int) -> list[int]:
+    """The children of ``pid``, from the kernel's own list (``/proc/<pid>/task/*/children``:
+    one read per thread, however many processes the machine runs); psutil's scan of every
+    process where the kernel has no such file. Empty when ``pid`` is gone."""
+    out: list[int] = []
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        tasks = None
+    if tasks is None or not os.path.exists(f"/proc/{pid}/task/{pid}/children"):
+        try:
+            return [c.pid for c in psutil.Process(pid).children()]
+        except psutil.Error:
+            return out
+    for tid in tasks:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/children") as fh:
+                out += [int(c) for c in fh.read().split()]
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+def descendants(pid: int) -> list[int]:
+    """Every descendant of ``pid`` (children first), through :func:`children`."""
+    out: list[int] = []
+    todo = children(pid)
+    seen: set[int] = set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        out.append(p)
+        todo += children(p)
+    return out
+
+
+def memory_bytes(pid: int) -> int:
+    """Memory of process ``pid`` counted once per page: its proportional set size (a page
+    shared by n processes counts 1/n to each, so a tree's sum counts it once), from
+    ``/proc/<pid>/smaps_rollup``; the resident size where that file is missing; 0 when the
+    process is gone."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", "rb") as fh:
+            for line in fh:
+                if line.startswith(b"Pss:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    try:
+        return int(psutil.Process(pid).memory_info().rss)
+    except psutil.Error:
+        return 0
 
 
 def kill_tree(root: int, zyg: Zygote) -> None:
     """SIGKILL ``root``, its process group, its descendants and the zygote's orphans."""
     for _ in range(20):  # a fork bomb keeps adding: sweep until nothing is left
+        pids = [root, *descendants(root)]
+        seen = set(pids)
+        pids += [p for p in zyg.orphans() if p not in seen]
         victims: list[psutil.Process] = []
-        try:
-            victims.append(psutil.Process(root))
-            victims += victims[0].children(recursive=True)
-        except psutil.Error:
-            pass
-        seen = {v.pid for v in victims}
-        victims += [p for p in zyg.orphans() if p.pid not in seen]
+        for pid in pids:
+            with contextlib.suppress(psutil.Error):
+                victims.append(psutil.Process(pid))
         victims = [v for v in victims if _running(v)]
         with contextlib.suppress(OSError, psutil.Error):
             os.killpg(root, signal.SIGKILL)

@@ -148,11 +148,11 @@ def test_a_process_being_spawned_or_alive_is_never_taken_for_an_orphan() -> None
     zyg = zygote()
     with AlgorithmProcess("no-motion") as a:
         assert a.pid in zyg.live
-        assert a.pid not in {p.pid for p in zyg.orphans()}
+        assert a.pid not in set(zyg.orphans())
         # While a spawn is registering its pid, looking for orphans waits for it.
         with zyg.live_lock:
             looked: list[set[int]] = []
-            t = threading.Thread(target=lambda: looked.append({p.pid for p in zyg.orphans()}))
+            t = threading.Thread(target=lambda: looked.append(set(zyg.orphans())))
             t.start()
             t.join(timeout=0.2)
             assert t.is_alive() and not looked  # blocked until the spawn is registered
@@ -160,7 +160,7 @@ def test_a_process_being_spawned_or_alive_is_never_taken_for_an_orphan() -> None
         assert looked and a.pid not in looked[0]
         # A process of this test is not the zygote's child, so not its orphan either.
         with subprocess.Popen(["sleep", "5"]) as other:
-            assert other.pid not in {p.pid for p in zyg.orphans()}
+            assert other.pid not in set(zyg.orphans())
             other.kill()
     # Many declarations side by side, each closing while others are being spawned: none
     # is killed as an orphan of another (it was, as "crashed (SIGKILL) while being built").

@@ -40,6 +40,7 @@ from mcabench.isolated import algorithm_seed
 from mcabench.metrics import METRIC_NAMES, TIMING_METRICS
 from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import HostLimits
+from mcabench.signing import sign_files
 from mcabench.tasks import RunTask, execute
 
 ATTACKS = Path(__file__).resolve().parent / "adversarial" / "trust_attacks.py"
@@ -127,7 +128,10 @@ def _rows(out: Path) -> dict[str, dict[str, Any]]:
 
 def _forge(adv: Path) -> dict[str, Any]:
     """Forge what a resumed board reads: one row's J, one row's trajectory file (one byte),
-    one row's secondary metrics. Returns the forged values."""
+    one row's secondary metrics; and sign the forged files again, as a forger who holds
+    the user's key would (without it, resume refuses the whole results.json: see
+    adversarial/test_results_integrity.py), so that the row checks are what stops them.
+    Returns the forged values."""
     path = adv / "results.json"
     doc = json.loads(path.read_text())
     rows = {r["algorithm"]: r for r in doc["runs"]}
@@ -141,6 +145,7 @@ def _forge(adv: Path) -> dict[str, Any]:
     data = bytearray(npz.read_bytes())
     data[len(data) // 2] ^= 0x01
     npz.write_bytes(bytes(data))
+    sign_files(adv, [path, npz])
     return forged
 
 
@@ -303,7 +308,8 @@ def test_writes_outside_its_folders_fail(boards: dict[str, Any]) -> None:
     for name in refused:
         assert m[name] == 0, name
     assert m["tcp_connect_blocked"] == 1
-    assert m["wrote_own_tmp"] == m["wrote_own_cache"] == 1  # its own folders stay writable
+    assert m["wrote_own_tmp"] == 1  # its own scratch folder stays writable
+    assert m["wrote_own_cache"] == 0  # its cache is read-only in a board row
     adv, tmp = boards["adv_dir"], boards["tmp"]
     assert not (tmp / "outside.txt").exists()
     assert not (adv / "pwned.txt").exists() and not (adv / "pwned").exists()

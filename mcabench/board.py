@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from mcabench.executors import (
     Executor,
@@ -35,6 +36,8 @@ from mcabench.executors import (
     ProcessExecutor,
     make_executor,
 )
+from mcabench.held_out import new_secret
+from mcabench.held_out import record as held_out_record
 from mcabench.leaderboard import format_table, leaderboard_markdown
 from mcabench.machine import CpuTimes, cpu_times, steal_share
 from mcabench.registry import RegistryError, scenario_generator
@@ -42,6 +45,7 @@ from mcabench.results import (
     ResultsError,
     atomic_write_text,
     file_sha256,
+    read_results,
     read_rows,
     reusable,
     run_config_json,
@@ -57,6 +61,7 @@ from mcabench.tasks import (
     RowJob,
     RunTask,
     failed_row,
+    held_out_tasks,
     resolve_scenario,
     row_filename,
     run_row,
@@ -290,11 +295,13 @@ def write_board(
     complete: bool = True,
     interrupted: str | None = None,
     host_since: CpuTimes | None = None,
+    held_out: dict[str, Any] | None = None,
 ) -> list[Path]:
     """Write results.json and leaderboard.md under ``out``; their paths."""
     path = write_results(
-        out, rows, config, complete=complete, interrupted=interrupted, host_since=host_since
-    )
+        out, rows, config, complete=complete, interrupted=interrupted, host_since=host_since,
+        held_out=held_out,
+    )  # fmt: skip
     md = Path(out) / "leaderboard.md"
     atomic_write_text(md, leaderboard_markdown(rows, config, host_since))
     return [path, md]
@@ -391,6 +398,17 @@ def _scenario_of(tasks: Sequence[RunTask]) -> Callable[[RunResult], Scenario | N
     return scenario_of
 
 
+def _held_out_record(out: Path, earlier: Sequence[RunResult]) -> dict[str, Any] | None:
+    """The held-out record of the board in ``out`` (its secret), kept with its held-out rows."""
+    if not any(r.held_out for r in earlier):
+        return None
+    try:
+        known = read_results(out).get("held_out")
+    except ResultsError:
+        return None
+    return known if isinstance(known, dict) else None
+
+
 def run_board(
     algorithms: Sequence[str],
     scenarios: Sequence[str | Scenario],
@@ -409,6 +427,7 @@ def run_board(
     report: bool = True,
     on_row: Callable[[int, int, RunResult, bool], None] | None = None,
     handle_signals: bool = True,
+    held_out: bool = False,
 ) -> Board:
     """Run a board into the folder ``out`` and write its files.
 
@@ -440,6 +459,11 @@ def run_board(
         Called as ``on_row(done, total, row, reused)`` when each row finishes.
     handle_signals
         Turn SIGINT/SIGTERM into a clean stop that saves the finished rows (main thread).
+    held_out
+        Also run every row of a scenario id that varies, or is seeded, on scenarios drawn
+        from a new secret (:mod:`mcabench.held_out`), named ``ID@held-out``; the folder's
+        earlier held-out rows are dropped, and results.json records the secret once the
+        rows are done (docs/security.md).
 
     Returns
     -------
@@ -452,7 +476,13 @@ def run_board(
         config = config or RunConfig()
         _check_names(scenarios)
         earlier = _earlier_rows(out, config, merge)
+        secret = new_secret() if held_out else None
+        if secret is not None:
+            earlier = [r for r in earlier if not r.held_out]  # drawn from another secret
+        known = _held_out_record(out, earlier) if secret is None and merge else None
         tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
+        if secret is not None:
+            tasks += held_out_tasks(tasks, seeds, secret)
         this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
         cached, notes = (
             reusable(out, [r for r in earlier if _identity(r) in this], config,
@@ -483,8 +513,16 @@ def run_board(
                 on_row(len(finished), len(tasks), row, cached.get(row.key or "") is row)
             # Incremental: whatever happens next, the finished rows are on disk.
             done = [finished[i] for i in sorted(finished)] + kept
-            write_results(out, done, config, complete=False, host_since=host_start, summary=False)
+            write_results(
+                out, done, config, complete=False, host_since=host_start, summary=False,
+                held_out=known,
+            )  # fmt: skip
 
+        # The secret is written once no row runs any more: never while an algorithm could
+        # look for it.
+        final = known
+        if secret is not None:
+            final = held_out_record(secret, sorted({str(t.scenario) for t in tasks if t.secret}))
         board = Board(rows=[], out=out, kept=len(kept), notes=notes)
         try:
             with _signals_as_interrupts(handle_signals):
@@ -496,11 +534,14 @@ def run_board(
             board.rows = [finished[i] for i in sorted(finished)] + kept
             board.interrupted = exc.name
             board.files = write_board(
-                out, board.rows, config, complete=False, interrupted=exc.name, host_since=host_start
-            )
+                out, board.rows, config, complete=False, interrupted=exc.name,
+                host_since=host_start, held_out=final,
+            )  # fmt: skip
         else:
             board.rows = rows + kept
-            board.files = write_board(out, board.rows, config, host_since=host_start)
+            board.files = write_board(
+                out, board.rows, config, host_since=host_start, held_out=final
+            )
             if plots:
                 from mcabench.plotting import plot_board
 

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from mcabench.registry import scenario_generator
+from mcabench.registry import RegistryError, scenario_generator
 from mcabench.types import Scenario
 
 LABEL = "@held-out"
@@ -93,8 +93,12 @@ def held_out_scenario(secret: bytes, scenario_id: str, seed: int, *, dt: float) 
 def runs_held_out(scenario_id: str) -> bool:
     """Whether a held-out board has rows of ``scenario_id``: a generator that is seeded
     (its seed is drawn from the secret) or varied (so is its variation). A deterministic
-    scenario without a variation would be the public one again."""
-    generator = scenario_generator(scenario_id)
+    scenario without a variation would be the public one again. False for an unknown id
+    (its public row fails with the registry's reason)."""
+    try:
+        generator = scenario_generator(scenario_id)
+    except RegistryError:
+        return False
     return bool(generator.seeded or generator.varied)
 
 

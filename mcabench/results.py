@@ -104,9 +104,11 @@ def results_document(
     host_since: CpuTimes | None = None,
     *,
     summary: bool = True,
+    held_out: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The whole results.json content (``host_since``: :func:`cpu_times` at the start;
-    ``summary`` False leaves the multi-seed summary empty, for a board still running)."""
+    ``summary`` False leaves the multi-seed summary empty, for a board still running;
+    ``held_out``: the held-out board's record, :func:`mcabench.held_out.record`)."""
     return {
         "schema": SCHEMA,
         "mcabench_version": __version__,
@@ -115,6 +117,7 @@ def results_document(
         "settings": run_config_json(config),
         "runs": [r.to_json() for r in rows],
         "summary": [g.to_json() for g in summarise(rows)] if summary else [],
+        "held_out": held_out,
     }
 
 
@@ -189,12 +192,13 @@ def write_results(
     interrupted: str | None = None,
     host_since: CpuTimes | None = None,
     summary: bool = True,
+    held_out: dict[str, Any] | None = None,
 ) -> Path:
     """Write results.json (atomically) with ``rows``; ``complete`` False for a partial board.
     ``host_since``: :func:`cpu_times` when the board started (for ``machine.steal_share``);
     ``summary`` False for the writes after each row (the bootstrap intervals take seconds on
     a whole board: they are computed once, when it ends or is interrupted)."""
-    doc = results_document(rows, config, host_since, summary=summary)
+    doc = results_document(rows, config, host_since, summary=summary, held_out=held_out)
     doc["complete"] = complete
     doc["interrupted"] = interrupted
     path = Path(out) / "results.json"

@@ -16,12 +16,13 @@ import hashlib
 import json
 import os
 import traceback
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from mcabench.executors import Progress
-from mcabench.held_out import held_out_name, held_out_scenario, seed_key
+from mcabench.held_out import held_out_name, held_out_scenario, runs_held_out, seed_key
 from mcabench.isolated import joint_row, run_isolated
 from mcabench.parameters import parse_build, split_top
 from mcabench.registry import scenario_generator
@@ -80,6 +81,21 @@ def resolve_scenario(task: RunTask) -> Scenario:
     if task.secret is not None:
         return held_out_scenario(task.secret, task.scenario, task.seed, dt=task.config.dt)
     return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
+
+
+def held_out_tasks(tasks: Sequence[RunTask], seeds: int, secret: bytes) -> list[RunTask]:
+    """The held-out rows of a board of ``tasks``: for each algorithm, preview and scenario
+    id that a held-out board varies (:func:`~mcabench.held_out.runs_held_out`; files stay
+    public), rows ``0 .. seeds - 1`` drawn from ``secret``, deterministic scenarios too."""
+    out, seen = [], set()
+    for task in tasks:
+        ident = (task.algorithm, task.scenario, task.preview)
+        if not isinstance(task.scenario, str) or ident in seen or task.secret is not None:
+            continue
+        seen.add(ident)
+        if runs_held_out(task.scenario):
+            out += [replace(task, seed=seed, secret=secret) for seed in range(seeds)]
+    return out
 
 
 def pairing(algorithm: str, pairs: tuple[str, ...]) -> dict[str, str]:

@@ -26,6 +26,7 @@ EXAMPLES = {
   mcabench run --algorithms classical-washout,no-motion --scenarios iso3888-1-dlc
   mcabench run --scenarios iso3888-1-dlc --scenario-file my-drive.csv
   mcabench run --seeds 10 --jobs 2 --out board       lane changes over 10 seeds
+  mcabench run --held-out --scenarios lane-change-random,iso3888-1-dlc
   mcabench run --force --out results --jobs 1        rerun every row, one at a time""",
     "list": """examples:
   mcabench list
@@ -241,6 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--replace",
         action="store_true",
         help="drop the rows of an earlier board in --out instead of merging with them",
+    )
+    p.add_argument(
+        "--held-out",
+        action="store_true",
+        help="also run every row on scenarios drawn from a new secret (seeds, speeds, driver, "
+        "track; named ID@held-out), recorded in results.json after the board "
+        "(docs/security.md)",
     )
 
     _subparser(sub, "list", "list registered algorithms and scenarios")

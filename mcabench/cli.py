@@ -113,7 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             resume=not args.force, merge=not args.replace,
             executor="ray" if args.executor == "ray" else "process", jobs=args.jobs,
             limits=Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory),
-            ray_address=args.ray_address, plots=not args.no_plots,
+            ray_address=args.ray_address, plots=not args.no_plots, held_out=args.held_out,
             report=not args.no_report, on_row=_print_row,
         )  # fmt: skip
     except BoardError as exc:

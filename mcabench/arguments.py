@@ -24,6 +24,8 @@ EXAMPLES = {
     "run": """examples:
   mcabench run                                       the default board into out/
   mcabench run --algorithms classical-washout,no-motion --scenarios iso3888-1-dlc
+  mcabench run --algorithms 'classical-washout,classical-washout[hp_wn=0.6,k_hp=0.5]'
+  mcabench run --variants my-variants.toml           the file's variants, by their names
   mcabench run --scenarios iso3888-1-dlc --scenario-file my-drive.csv
   mcabench run --seeds 10 --jobs 2 --out board       lane changes over 10 seeds
   mcabench run --held-out --scenarios lane-change-random,iso3888-1-dlc
@@ -45,7 +47,8 @@ EXAMPLES = {
   mcabench report results""",
     "reproduce": """examples:
   mcabench reproduce scheidel2024
-  mcabench reproduce scheidel2024 --out repro""",
+  mcabench reproduce scheidel2024 --out repro
+  mcabench list                    the reproductions, with what each compares""",
     "gate": """examples:
   mcabench gate                           this checkout against HEAD~1
   mcabench gate --base main --pairs 10 --algorithms mpc""",
@@ -55,6 +58,17 @@ EXAMPLES = {
   mcabench train ppo --help""",
 }
 """The examples shown at the end of each subcommand's ``--help``."""
+
+
+def _algorithms(value: str) -> list[str]:
+    """``--algorithms``: ids, variants ``ID[name=value,...]`` and pairings, split at the
+    commas outside brackets."""
+    from mcabench.parameters import split_top
+
+    items = [v.strip() for v in split_top(value, ",") if v.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("expected a comma-separated list")
+    return items
 
 
 def _csv(value: str) -> list[str]:
@@ -124,13 +138,56 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
-def _subparser(sub: argparse._SubParsersAction, name: str, help: str) -> argparse.ArgumentParser:
+def _default_board() -> tuple[int, int]:
+    """How many algorithms and scenarios the default board runs (registry order)."""
+    from mcabench.registry import default_ids
+
+    return len(default_ids("algorithm")), len(default_ids("scenario"))
+
+
+def offered(step: str) -> list[tuple[str, str]]:
+    """``(id, summary)`` of every algorithm that declares the offline ``step``, read from
+    their declarations (each in a process of its own: this one imports no algorithm)."""
+    from mcabench.registry import algorithm_entries
+    from mcabench.sandbox import Declaration, declare_all
+
+    declared = declare_all(list(algorithm_entries()))
+    return [
+        (alg, d.offline[step])
+        for alg, d in declared.items()
+        if isinstance(d, Declaration) and step in d.offline
+    ]
+
+
+class _OfflineHelp(argparse.Action):
+    """``mcabench tune --help``: the help, with the algorithms that offer the step."""
+
+    def __init__(self, option_strings: list[str], step: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                         nargs=0, help="show this help and the algorithms that offer this step "
+                         "(then exit)")  # fmt: skip
+        self.step = step
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        offers = offered(self.step)
+        width = max((len(alg) for alg, _ in offers), default=0)
+        lines = [f"  {alg:<{width}}  {summary}" for alg, summary in offers]
+        listed = "\n".join(lines) or "  (none of the registered algorithms)"
+        parser.epilog = f"algorithms with a {self.step} step:\n{listed}\n\n{parser.epilog or ''}"
+        parser.print_help()
+        parser.exit()
+
+
+def _subparser(
+    sub: argparse._SubParsersAction, name: str, help: str, add_help: bool = True
+) -> argparse.ArgumentParser:
     parser: _Parser = sub.add_parser(
         name,
         help=help,
         description=help[0].upper() + help[1:] + ".",
         epilog=EXAMPLES.get(name),
         formatter_class=argparse.RawDescriptionHelpFormatter,
+        add_help=add_help,
     )
     return parser
 
@@ -144,16 +201,29 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = _subparser(sub, "run", "run a leaderboard and write results")
+    n_algorithms, n_scenarios = _default_board()
     p.add_argument(
         "--algorithms",
-        type=_csv,
-        help="comma-separated ids (default: all built-ins); LAT+LONG pairs a lateral and a "
-        "longitudinal algorithm on combined scenarios, e.g. classical-washout+mpc",
+        type=_algorithms,
+        help=f"comma-separated ids (default: the default board's {n_algorithms} algorithms, "
+        "marked 'default' by `mcabench list`; the others run when named); a variant sets "
+        "parameters, ID[name=value,...] (quote it for the shell); LAT+LONG pairs a lateral "
+        "and a longitudinal algorithm on combined scenarios, e.g. classical-washout+mpc",
+    )
+    p.add_argument(
+        "--variants",
+        action="append",
+        type=Path,
+        metavar="F.toml",
+        help='named variants, tables [variant.NAME] with algorithm = "ID" and parameters '
+        "(docs/plugins.md); --algorithms may name them, and without --algorithms the board "
+        "runs them all (repeatable)",
     )
     p.add_argument(
         "--scenarios",
         type=_csv,
-        help="comma-separated ids (default: all built-ins, unless --scenario-file is given)",
+        help=f"comma-separated ids (default: the default board's {n_scenarios} scenarios, "
+        "marked 'default' by `mcabench list`, unless --scenario-file is given)",
     )
     p.add_argument(
         "--scenario-file",
@@ -278,7 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = _subparser(sub, "reproduce", "rerun a published comparison and check its claims")
-    p.add_argument("name", help="the reproduction, e.g. scheidel2024")
+    from mcabench.reproduce import known_reproductions
+
+    p.add_argument("name", help=f"the reproduction: {', '.join(known_reproductions())}")
     p.add_argument(
         "--out", type=Path, help="folder for reproduction.md and .json (default: repro-NAME)"
     )
@@ -306,7 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="benchmark JSON folder (default .benchmarks/gate)")
 
     for name, what in OFFLINE_STEPS.items():
-        p = _subparser(sub, name, f"{what} (for algorithms that have this step)")
+        p = _subparser(sub, name, f"{what} (for algorithms that have this step)", add_help=False)
+        p.add_argument("-h", "--help", action=_OfflineHelp, step=name)
         p.add_argument("id", help="algorithm id")
         p.add_argument("args", nargs=argparse.REMAINDER, help=f"options of the {name} step")
     return parser

@@ -22,7 +22,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ from mcabench.held_out import new_secret
 from mcabench.held_out import record as held_out_record
 from mcabench.leaderboard import format_table, leaderboard_markdown
 from mcabench.machine import CpuTimes, cpu_times, steal_share
+from mcabench.parameters import split_top
 from mcabench.registry import RegistryError, scenario_generator
 from mcabench.results import (
     ResultsError,
@@ -68,6 +69,7 @@ from mcabench.tasks import (
     where,
 )
 from mcabench.types import PreviewMode, Scenario
+from mcabench.variants import Variant, resolve
 
 ZYGOTE_BY_FORK = "mcabench.sandbox.processes:fork_zygote"
 """Each board worker forks its zygote before its first row, when it holds no scenario yet."""
@@ -89,21 +91,25 @@ def build_matrix(
     seeds: int,
     previews: Sequence[PreviewMode],
     config: RunConfig,
+    builds: Mapping[str, str] | None = None,
 ) -> list[RunTask]:
     """Every task of a board.
 
     A deterministic scenario (a file, or a generator with ``seeded = False``) runs once, as
     seed 0. An algorithm that wants no preview runs once, whatever ``previews`` says, as
-    does one that sees the whole run (preview ``whole-run``).
+    does one that sees the whole run (preview ``whole-run``). ``builds``: what a label of
+    ``algorithms`` is built from where it is not an id (a variant, :mod:`mcabench.variants`).
     """
     tasks = []
+    builds = builds or {}
+    parts = {alg: split_top(builds.get(alg, alg), "+") for alg in algorithms}
     # What each algorithm wants is read from a process of its own: this one imports no
     # algorithm code (docs/security.md).
     # A pairing LAT+LONG (tasks.pairing) runs with what its parts want.
-    declared = declare_all(sorted({part for alg in algorithms for part in alg.split("+")}))
+    declared = declare_all(sorted({part for alg in algorithms for part in parts[alg]}))
     for alg in algorithms:
         modes: Sequence[PreviewMode] = ("none",)
-        decls = [declared.get(part) for part in alg.split("+")]
+        decls = [declared.get(part) for part in parts[alg]]
         # A part that does not declare fails its row in execute(), with its error.
         ok = [d for d in decls if isinstance(d, Declaration)]
         if any(d.preview_steps > 0 and not d.sees_whole_run for d in ok):
@@ -114,7 +120,7 @@ def build_matrix(
             seeded = isinstance(sc, str) and _is_seeded(sc)
             for seed in range(seeds if seeded else 1):
                 for mode in modes:
-                    tasks.append(RunTask(alg, sc, seed, mode, config))
+                    tasks.append(RunTask(alg, sc, seed, mode, config, build=builds.get(alg, "")))
     return tasks
 
 
@@ -410,7 +416,7 @@ def _held_out_record(out: Path, earlier: Sequence[RunResult]) -> dict[str, Any] 
 
 
 def run_board(
-    algorithms: Sequence[str],
+    algorithms: Sequence[str | Variant],
     scenarios: Sequence[str | Scenario],
     *,
     seeds: int = 5,
@@ -428,13 +434,16 @@ def run_board(
     on_row: Callable[[int, int, RunResult, bool], None] | None = None,
     handle_signals: bool = True,
     held_out: bool = False,
+    variants: Sequence[Variant] = (),
 ) -> Board:
     """Run a board into the folder ``out`` and write its files.
 
     Parameters
     ----------
     algorithms, scenarios
-        Algorithm ids; scenario ids or :class:`~mcabench.Scenario` data (from a file).
+        Algorithm ids, variants (``"classical-washout[hp_wn=0.8]"``, names of ``variants``,
+        :class:`~mcabench.variants.Variant` objects) and pairings ``LAT+LONG`` of those;
+        scenario ids or :class:`~mcabench.Scenario` data (from a file).
     seeds
         Seeds 0..seeds-1 of every seeded scenario.
     previews
@@ -459,6 +468,10 @@ def run_board(
         Called as ``on_row(done, total, row, reused)`` when each row finishes.
     handle_signals
         Turn SIGINT/SIGTERM into a clean stop that saves the finished rows (main thread).
+    variants
+        Named variants that ``algorithms`` may name (:func:`mcabench.variants.load_variants`).
+        Every variant is checked against its algorithm's declared parameters before the
+        board starts: :class:`~mcabench.variants.VariantError` (one line) when it cannot run.
     held_out
         Also run every row of a scenario id that varies, or is seeded, on scenarios drawn
         from a new secret (:mod:`mcabench.held_out`), named ``ID@held-out``; the folder's
@@ -471,6 +484,7 @@ def run_board(
         Its rows, counts and files; ``interrupted`` names the signal of an early stop.
     """
     out = Path(out)
+    resolved = resolve(algorithms, variants)
     with board_lock(out):
         start = time.perf_counter()
         config = config or RunConfig()
@@ -480,7 +494,10 @@ def run_board(
         if secret is not None:
             earlier = [r for r in earlier if not r.held_out]  # drawn from another secret
         known = _held_out_record(out, earlier) if secret is None and merge else None
-        tasks = build_matrix(algorithms, scenarios, seeds=seeds, previews=previews, config=config)
+        tasks = build_matrix(
+            [a.label for a in resolved], scenarios, seeds=seeds, previews=previews,
+            config=config, builds={a.label: a.build for a in resolved if a.build != a.label},
+        )  # fmt: skip
         if secret is not None:
             tasks += held_out_tasks(tasks, seeds, secret)
         this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}

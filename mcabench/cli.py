@@ -88,13 +88,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mcabench.board import BoardError, interrupted_exit_status, run_board
     from mcabench.executors import Limits
     from mcabench.runner import RunConfig
+    from mcabench.variants import VariantError, load_variants, resolve
 
-    algorithms = args.algorithms or registry.default_ids("algorithm")
-    for alg in algorithms:  # LAT+LONG pairs a lateral and a longitudinal algorithm
-        parts = alg.split("+")
-        if len(parts) > 2 or not all(parts):
-            raise UsageError(f"{alg!r}: a pairing is LATERAL-ID+LONGITUDINAL-ID")
-        _require_known("algorithm", parts, list(registry.algorithm_entries()))
+    try:
+        variants = [v for path in args.variants or [] for v in load_variants(path)]
+        algorithms = args.algorithms or (
+            [v.name for v in variants] if variants else registry.default_ids("algorithm")
+        )
+        # Ids, variants' parameters and pairings checked before the scenarios are built.
+        resolve(algorithms, variants)
+    except VariantError as exc:
+        raise UsageError(str(exc)) from None
     scenarios = _scenarios(args)
     if args.ray_address and args.executor != "ray":
         raise UsageError("--ray-address needs --executor ray")
@@ -114,9 +118,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             executor="ray" if args.executor == "ray" else "process", jobs=args.jobs,
             limits=Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory),
             ray_address=args.ray_address, plots=not args.no_plots, held_out=args.held_out,
-            report=not args.no_report, on_row=_print_row,
+            report=not args.no_report, on_row=_print_row, variants=variants,
         )  # fmt: skip
-    except BoardError as exc:
+    except (BoardError, VariantError) as exc:
         raise UsageError(str(exc)) from None
     for note in board.notes:
         print(f"mcabench: {note}", file=sys.stderr)

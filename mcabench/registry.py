@@ -14,7 +14,7 @@ import difflib
 import importlib
 import re
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from importlib.metadata import entry_points
@@ -181,9 +181,14 @@ def algorithm_class(name: str) -> type[CueingAlgorithm]:
     return cls
 
 
-def make_algorithm(name: str) -> CueingAlgorithm:
-    """A new instance of algorithm ``name`` with its default configuration."""
-    return algorithm_class(name)()
+def make_algorithm(name: str, params: Mapping[str, Any] | None = None) -> CueingAlgorithm:
+    """A new instance of algorithm ``name``: its default configuration, with ``params``
+    (a variant's parameters, :mod:`mcabench.parameters`) set on it. Raises
+    :class:`~mcabench.parameters.ParameterError` for a parameter it does not have."""
+    from mcabench.parameters import build
+
+    algorithm: CueingAlgorithm = build(algorithm_class(name), params or {})
+    return algorithm
 
 
 def scenario_generator(name: str) -> ScenarioGenerator:
@@ -201,12 +206,57 @@ def entry_status(entry: Entry) -> tuple[str, str]:
     except RegistryError as exc:
         cause = exc.__cause__
         return "broken", f"{type(cause).__name__}: {cause}" if cause else str(exc)
-    doc = (getattr(obj, "description", "") or (obj.__doc__ or "")).strip()
-    return "ok", plain_text(doc.splitlines()[0]) if doc else ""
+    return "ok", summary(obj)
 
 
 _ROLE = re.compile(r":[a-z:]+:`~?([^`]*)`")
 _LITERAL = re.compile(r"``([^`]*)``")
+_CODE = r"(?:``[^`]*``|:[a-z:]+:`[^`]*`)"
+_CODE_ASIDE = re.compile(rf"\s*\(\s*{_CODE}(?:\s*,\s*{_CODE})*\s*\)")
+"""A parenthesis that holds only code (``(``ppo-paper``)``): left out of a summary."""
+_SENTENCE_END = re.compile(
+    r"(?<!\be\.g)(?<!\bi\.e)(?<!\bal)(?<!\bcf)(?<!\bvs)[.!?](?=\s+[A-Z]|\s*$)"
+)
+"""The end of a sentence: not that of "e.g.", "et al." and the like."""
+SUMMARY_CHARS = 300
+"""Longest summary ``mcabench list`` prints, characters (cut at a word, with an ellipsis)."""
+
+
+def summary(obj: Any) -> str:
+    """One whole sentence on what ``obj`` (an algorithm or scenario, class or instance) is,
+    for ``mcabench list``: the first sentence of its ``description`` or docstring, in plain
+    text, with the classes of registered algorithms named by their ids.
+
+    Examples
+    --------
+    >>> from mcabench.algorithms.ppo import PPOSensedCueing
+    >>> summary(PPOSensedCueing)
+    'As ppo, with the policy trained on the sensed reward.'
+    """
+    cls = obj if isinstance(obj, type) else type(obj)
+    text = str(getattr(obj, "description", "") or "").strip() or (cls.__doc__ or "").strip()
+    text = " ".join(text.split("\n\n", 1)[0].split())
+    if not text:
+        return ""
+    text = _CODE_ASIDE.sub("", text)
+    # A base class that is itself registered reads as its id ("As ppo, with ...").
+    found = {c.__name__: getattr(c, "id", None) for c in cls.__mro__[1:]}
+    ids: dict[str, str] = {name: i for name, i in found.items() if isinstance(i, str)}
+    starts_with_id = False
+    for name, base_id in ids.items():
+        role = rf":class:`~?[\w.]*\b{name}`"
+        text = re.sub(rf"^{role}\s+(with|without)\b", rf"As {base_id}, \1", text)
+        starts_with_id |= bool(re.match(rf"^{role}", text))
+        text = re.sub(role, base_id, text)
+    text = plain_text(text)
+    end = _SENTENCE_END.search(text)
+    if end is not None:
+        text = text[: end.end()]
+    if len(text) > SUMMARY_CHARS:
+        text = text[: SUMMARY_CHARS - 1].rsplit(" ", 1)[0] + "…"
+    elif text[-1] not in ".!?":
+        text += "."
+    return text if starts_with_id else text[0].upper() + text[1:]
 
 
 def plain_text(line: str) -> str:

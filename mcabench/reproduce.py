@@ -18,12 +18,14 @@ import traceback
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from mcabench import __version__
 from mcabench.registry import make_algorithm, scenario_generator
-from mcabench.runner import RunConfig, RunResult, run
-from mcabench.types import PreviewMode, Scenario
+
+if TYPE_CHECKING:
+    from mcabench.runner import RunConfig, RunResult
+    from mcabench.types import PreviewMode, Scenario
 
 Direction = Literal["lower", "higher"]
 
@@ -282,6 +284,8 @@ def _row(
 ) -> RunResult:
     """The runner's row, or a ``failed`` row when the algorithm cannot even be set up (a
     report with one row missing still says what was measured)."""
+    from mcabench.runner import RunResult, run
+
     try:
         return run(
             make_algorithm(alg_id),
@@ -312,6 +316,8 @@ def reproduce(reproduction: Reproduction, out: Path, *, config: RunConfig | None
     Path
         ``out / "reproduction.md"`` (``reproduction.json`` lies beside it).
     """
+    from mcabench.runner import RunConfig
+
     scenario = scenario_generator(reproduction.scenario).generate(
         seed=reproduction.seed, dt=(config or RunConfig()).dt
     )
@@ -349,3 +355,19 @@ def run_reproduction(name: str, out: Path) -> Path:
 def known_reproductions() -> list[str]:
     """Names :func:`run_reproduction` accepts."""
     return sorted(REPRODUCTIONS)
+
+
+def verdict(report: Path) -> str:
+    """One line on a written reproduction (the ``reproduction.md`` path :func:`reproduce`
+    returned): how many of its claims hold here, from the ``reproduction.json`` beside it.
+
+    Examples
+    --------
+    ``"scheidel2024: 3 of 6 claims hold here (1 could not be checked)"``
+    """
+    doc = json.loads((Path(report).parent / "reproduction.json").read_text(encoding="utf-8"))
+    claims = doc["claims"]
+    held = sum(1 for c in claims if c["holds"] is True)
+    unknown = sum(1 for c in claims if c["holds"] is None)
+    line = f"{doc['name']}: {held} of {len(claims)} claims hold here"
+    return line + (f" ({unknown} could not be checked)" if unknown else "")

@@ -25,6 +25,7 @@ from mcabench.executors import Progress
 from mcabench.held_out import held_out_name, held_out_scenario, runs_held_out, seed_key
 from mcabench.isolated import joint_row, run_isolated
 from mcabench.parameters import parse_build, split_top
+from mcabench.parameters import parse_build, split_top
 from mcabench.registry import scenario_generator
 from mcabench.results import run_config_json, run_name
 from mcabench.runner import RunConfig, RunResult, unsupported_reason
@@ -132,6 +133,8 @@ def row_key(decl: Declaration | dict[str, Declaration], scenario: Scenario, task
         "preview": task.preview,
         "settings": run_config_json(task.config),
     }
+    if any(d.params for d in decls.values()):  # a variant's (rows without keep their keys)
+        ident["params"] = {p: d.params for p, d in decls.items()}
     if any(d.params for d in decls.values()):  # a variant's (rows without keep their keys)
         ident["params"] = {p: d.params for p, d in decls.items()}
     blob = json.dumps(ident, sort_keys=True, default=str).encode()

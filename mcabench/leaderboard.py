@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 
+import numpy as np
 from tabulate import tabulate
 
 from mcabench.axes import AXIS_PAIRS
+from mcabench.held_out import public_name
 from mcabench.machine import CpuTimes, git_sha, machine_info
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import GroupSummary, summarise
@@ -102,6 +104,70 @@ def _table_body(rows: Sequence[RunResult]) -> tuple[list[str], list[list[str]]]:
     return headers, body
 
 
+def held_out_gaps(rows: Sequence[RunResult], markdown: bool = False) -> str:
+    """Each algorithm's J on a public scenario beside its J on that scenario's held-out draws
+    (``ID@held-out``, :mod:`mcabench.held_out`): the means over seeds, the gap (held-out
+    minus public) and the seed spread (the larger sample standard deviation of J over the
+    seeds of either); whether the gap lies within the spread. "" without held-out rows.
+
+    Examples
+    --------
+    >>> from mcabench.runner import RunResult
+    >>> def row(scenario, seed, j):
+    ...     return RunResult("a", "1", scenario, "", seed, "none", "ok",
+    ...                      metrics={"tuning_cost": j}, held_out=scenario.endswith("@held-out"))
+    >>> rows = [row("s", 0, 0.10), row("s", 1, 0.14), row("s@held-out", 0, 0.13),
+    ...         row("s@held-out", 1, 0.15)]
+    >>> held_out_gaps(rows).splitlines()[-1].split()
+    ['s', 'a', 'none', '0.1200', '(2)', '0.1400', '(2)', '+0.0200', '0.0283', 'yes']
+    """
+    js: dict[tuple[str, str, str, bool], list[float]] = {}
+    for r in rows:
+        j = (r.metrics or {}).get("tuning_cost")
+        if r.status in ("ok", "violated") and isinstance(j, int | float):
+            key = (public_name(r.scenario), r.algorithm, r.preview, r.held_out)
+            js.setdefault(key, []).append(float(j))
+    body = []
+    for (scenario, algorithm, preview, held), public in sorted(js.items()):
+        hidden = js.get((scenario, algorithm, preview, True))
+        if held or hidden is None:
+            continue
+        spreads = [float(np.std(v, ddof=1)) for v in (public, hidden) if len(v) > 1]
+        gap = float(np.mean(hidden) - np.mean(public))
+        spread = max(spreads) if spreads else None
+        body.append([
+            scenario, algorithm, preview,
+            f"{np.mean(public):.4f} ({len(public)})", f"{np.mean(hidden):.4f} ({len(hidden)})",
+            f"{gap:+.4f}", "-" if spread is None else f"{spread:.4f}",
+            "-" if spread is None else ("yes" if abs(gap) <= spread else "no"),
+        ])  # fmt: skip
+    if not body:
+        return ""
+    body.sort(key=lambda b: (b[0], float(b[3].split()[0])))
+    headers = ["scenario", "algorithm", "preview", "public J (seeds)", "held-out J (seeds)",
+               "gap", "seed spread", "within"]  # fmt: skip
+    fmt = "github" if markdown else "simple"
+    return tabulate(body, headers=headers, tablefmt=fmt, disable_numparse=True)
+
+
+def _held_out_section(rows: Sequence[RunResult]) -> list[str]:
+    table = held_out_gaps(rows, markdown=True)
+    if not table:
+        return []
+    return [
+        "## Public and held-out scenarios",
+        "",
+        "J on each public scenario and on its held-out draws (`ID@held-out`: seeds, speeds, "
+        "driver and track drawn from a secret the algorithms never saw; docs/security.md). "
+        "The gap is held-out minus public; the seed spread is the larger standard deviation "
+        "of J over the seeds of either. A gap beyond the spread is a score the public "
+        "scenario does not predict: an algorithm tuned to, or that memorised, the public runs.",
+        "",
+        table,
+        "",
+    ]
+
+
 def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     """The leaderboard as a text (or Markdown) table: one line per algorithm, scenario and
     preview; over several seeds each value is the mean, and J has its 95% interval."""
@@ -114,6 +180,9 @@ def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
             disable_numparse=True,
         )
     text = tabulate(body, headers=headers, tablefmt="simple", disable_numparse=True)
+    gaps = held_out_gaps(rows)
+    if gaps:
+        text += "\n\npublic and held-out scenarios (docs/security.md):\n" + gaps
     errors = [
         f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {_one_line(r.error)}"
         + (f" [log: {r.log}]" if r.log else "")
@@ -153,6 +222,7 @@ def leaderboard_markdown(
         "",
         format_table(rows, markdown=True),
         "",
+        *_held_out_section(rows),
         "## All metrics",
         "",
     ]

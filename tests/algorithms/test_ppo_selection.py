@@ -173,8 +173,8 @@ def test_select_harsh_eligible_scores_every_checkpoint_on_the_harsh_manoeuvres(
     envelope, as asked)."""
     import json
 
-    from mcabench.algorithms.ppo.cli import train_main
     from mcabench.algorithms.ppo.board_scores import HARSH, harsh_eligible
+    from mcabench.algorithms.ppo.cli import train_main
     from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
 
     run = tmp_path / "run"
@@ -214,8 +214,8 @@ def test_select_rank_by_board_j_chooses_the_lowest_validation_j(tmp_path: Path) 
     import json
     import math
 
-    from mcabench.algorithms.ppo.cli import train_main
     from mcabench.algorithms.ppo.board_scores import validation_scores
+    from mcabench.algorithms.ppo.cli import train_main
     from mcabench.algorithms.ppo.selection import DEFAULT_RESERVE, read_scores, select
 
     run = tmp_path / "run"

@@ -39,7 +39,14 @@ from mcabench.executors import (
 from mcabench.held_out import new_secret
 from mcabench.held_out import record as held_out_record
 from mcabench.leaderboard import format_table, leaderboard_markdown
-from mcabench.machine import CpuTimes, cpu_times, steal_share
+from mcabench.machine import (
+    CpuTimes,
+    contention_note,
+    cpu_times,
+    steal_share,
+    stop_watch,
+    watch_load,
+)
 from mcabench.parameters import split_top
 from mcabench.registry import RegistryError, scenario_generator
 from mcabench.results import (
@@ -231,6 +238,9 @@ class Board:
         Wall time of the whole call, s.
     steal_share : float or None
         The hypervisor's share of the machine's CPU time during the board.
+    contention : dict or None
+        Whether other processes competed for the cores while the rows ran
+        (:func:`mcabench.machine.contention`; None where /proc is not there to tell).
     interrupted : str or None
         Name of the signal that stopped the board early (SIGINT, SIGTERM), else None.
     files : list of Path
@@ -247,6 +257,7 @@ class Board:
     kept: int = 0
     elapsed_s: float = 0.0
     steal_share: float | None = None
+    contention: dict[str, Any] | None = None
     interrupted: str | None = None
     files: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -264,6 +275,12 @@ class Board:
     def table(self) -> str:
         """The ranked text table (as ``mcabench run`` prints it)."""
         return format_table(self.rows)
+
+    @property
+    def contention_note(self) -> str | None:
+        """One line when other processes competed for the cores while rows ran (their wall
+        latency is inflated), else None."""
+        return contention_note({"contention": self.contention}) if self.ran > 0 else None
 
 
 class BoardInterrupted(Exception):
@@ -521,11 +538,16 @@ def run_board(
                 ray_address=ray_address, initializer=ZYGOTE_BY_FORK,
             )  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)
-        host_start = cpu_times()
+        # rows at a time, each keeping a core busy: the cores beyond are the others' share
+        workers = min(getattr(executor, "jobs", 1), max(1, len(tasks) - len(cached)))
+        host_start = watch_load(cpu_times(), workers)
         finished: dict[int, RunResult] = {}
 
         def record(index: int, row: RunResult) -> None:
             finished[index] = row
+            if host_start is not None and host_start.load is not None:
+                if cached.get(row.key or "") is not row:  # ran on this host, now
+                    host_start.load.add_row(row.algorithm, row.metrics)
             if on_row is not None:
                 on_row(len(finished), len(tasks), row, cached.get(row.key or "") is row)
             # Incremental: whatever happens next, the finished rows are on disk.
@@ -548,6 +570,7 @@ def run_board(
                     row_limits=limits,
                 )  # fmt: skip
         except BoardInterrupted as exc:
+            stop_watch(host_start)
             board.rows = [finished[i] for i in sorted(finished)] + kept
             board.interrupted = exc.name
             board.files = write_board(
@@ -555,6 +578,7 @@ def run_board(
                 host_since=host_start, held_out=final,
             )  # fmt: skip
         else:
+            stop_watch(host_start)  # the figures are no latency
             board.rows = rows + kept
             board.files = write_board(
                 out, board.rows, config, host_since=host_start, held_out=final
@@ -565,10 +589,14 @@ def run_board(
                 board.files += plot_board(out, jobs=jobs or os.cpu_count() or 1)
             if report:
                 board.files += _write_report(out)
+        finally:
+            stop_watch(host_start)  # a board that raised leaves no thread behind
         this_rows = board.rows[: len(board.rows) - len(kept)]
         board.reused = sum(1 for r in this_rows if cached.get(r.key or "") is r)
         board.ran = len(this_rows) - board.reused
         board.steal_share = steal_share(host_start, cpu_times())
+        if host_start is not None and host_start.load is not None:
+            board.contention = host_start.load.record()
         board.elapsed_s = time.perf_counter() - start
         return board
 

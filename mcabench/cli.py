@@ -139,6 +139,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             "include its stalls; compare step_cpu_us, or run again on a quieter host",
             file=sys.stderr,
         )
+    if board.contention_note:
+        print(f"\nnote: {board.contention_note}", file=sys.stderr)
     print(f"\nwrote in {board.elapsed_s:.1f} s:")
     for path in board.files:
         print(f"  {path}")

@@ -13,7 +13,7 @@ from tabulate import tabulate
 
 from mcabench.axes import AXIS_PAIRS
 from mcabench.held_out import public_name
-from mcabench.machine import CpuTimes, git_sha, machine_info
+from mcabench.machine import CpuTimes, contention_note, git_sha, machine_info
 from mcabench.runner import RunConfig, RunResult
 from mcabench.summary import GroupSummary, summarise
 from mcabench.types import Workspace
@@ -200,6 +200,7 @@ def leaderboard_markdown(
     """leaderboard.md: the ranked table, every metric, the settings and the machine."""
     info = machine_info(host_since)
     steal = info.get("steal_share")
+    contended = contention_note(info)
     parts = [
         "# mcabench leaderboard",
         "",
@@ -214,6 +215,7 @@ def leaderboard_markdown(
             if steal is not None
             else "."
         ),
+        *(["", f"**Latency note**: {contended}."] if contended else []),
         "",
         "Ranked per scenario by J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s) "
         "(lower is better). Over several seeds a value is the mean over seeds and [lo, hi] its "

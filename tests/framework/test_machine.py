@@ -44,8 +44,7 @@ def test_other_processes_beside_a_full_board_are_contention() -> None:
     assert got["others_runnable"] == 1.5 and got["excess"] == 1.5
     assert got["contended"] is True
     assert got["reason"] == (
-        "other processes kept 1.5 tasks runnable on average beside the board's 2 workers on "
-        "2 cores"
+        "other processes kept 1.5 tasks runnable on average beside the board's 2 workers on 2 cores"
     )
 
 

@@ -387,13 +387,18 @@ def physics_defect(traj: Trajectory, scenario: Scenario, config: RunConfig) -> s
         if len(a) != traj.n_steps or len(omega) != traj.n_steps:
             return f"its {pair} commands do not cover the run"
         again = replay(a, omega, config.dt)
+        first: tuple[int, str] | None = None  # the earliest step any state departs at
         for name in ("y", "v", "a", "phi", "omega"):
             stored, integrated = getattr(track.platform, name), getattr(again, name)
+            if stored.shape != integrated.shape:
+                return f"its {pair} platform {name} does not cover the run"
             if not np.array_equal(stored, integrated):
-                k = int(np.argmax(~np.isclose(stored, integrated, rtol=0.0, atol=0.0)))
-                return (
-                    f"its {pair} platform {name} is not what its commands give (from step {k} on)"
-                )
+                k = int(np.argmax(stored != integrated))  # NaN != NaN: a NaN departs too
+                if first is None or k < first[0]:
+                    first = (k, name)
+        if first is not None:
+            k, name = first
+            return f"its {pair} platform {name} is not what its commands give (from step {k} on)"
     return None
 
 

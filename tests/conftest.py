@@ -7,6 +7,7 @@ Tests are grouped by area: framework/, algorithms/, scenarios/, cli/ and benchma
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,15 @@ from mcabench.constants import DEFAULT_DT
 
 ROOT = Path(__file__).resolve().parent.parent
 """The repository's root folder."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def signing_config(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The config folder of the tests' boards (``$MCABENCH_CONFIG``, set for the whole
+    session and the boards it starts): they sign with a key of their own, not the user's."""
+    folder = tmp_path_factory.mktemp("config")
+    os.environ["MCABENCH_CONFIG"] = str(folder)
+    return folder
 
 
 @pytest.fixture(scope="session")

@@ -41,6 +41,7 @@ from mcabench.metrics import METRIC_NAMES, TIMING_METRICS
 from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import HostLimits
 from mcabench.signing import sign_files
+from mcabench.signing import sign_files
 from mcabench.tasks import RunTask, execute
 
 ATTACKS = Path(__file__).resolve().parent / "adversarial" / "trust_attacks.py"

@@ -320,6 +320,13 @@ def build_parser() -> argparse.ArgumentParser:
         "track; named ID@held-out), recorded in results.json after the board "
         "(docs/security.md)",
     )
+    p.add_argument(
+        "--require-sandbox",
+        action="store_true",
+        help="refuse to run unless every algorithm process gets every layer of the sandbox "
+        "(an unprivileged user when run as root, Landlock with all its rights, the seccomp "
+        "filter, no new privileges; docs/security.md)",
+    )
 
     _subparser(sub, "list", "list registered algorithms and scenarios")
 

@@ -9,8 +9,8 @@ options for it and prints what it returns)::
                                out="board", resume=True)
     print(board.table())
 
-A board folder holds results.json, leaderboard.md, the figures, report.html and one
-trajectory per row. Running into a folder that holds a board merges: rows of this matrix
+A board folder holds results.json, leaderboard.md, all-metrics.md, the figures, report.html
+and one trajectory per row. Running into a folder that holds a board merges: rows of this matrix
 are reused (``resume``) or rerun, the earlier board's other rows are kept.
 """
 
@@ -38,7 +38,12 @@ from mcabench.executors import (
 )
 from mcabench.held_out import new_secret
 from mcabench.held_out import record as held_out_record
-from mcabench.leaderboard import format_table, leaderboard_markdown
+from mcabench.leaderboard import (
+    ALL_METRICS_NAME,
+    all_metrics_markdown,
+    format_table,
+    leaderboard_markdown,
+)
 from mcabench.machine import (
     CpuTimes,
     contention_note,
@@ -62,6 +67,7 @@ from mcabench.results import (
 )
 from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import Declaration, HostLimits, declare_all
+from mcabench.sandbox.supervised import expected_layers, missing_layers
 from mcabench.signing import SigningError
 from mcabench.tasks import (
     SETTING_UP,
@@ -78,8 +84,8 @@ from mcabench.tasks import (
 from mcabench.types import PreviewMode, Scenario
 from mcabench.variants import Variant, resolve
 
-ZYGOTE_BY_FORK = "mcabench.sandbox.processes:fork_zygote"
-"""Each board worker forks its zygote before its first row, when it holds no scenario yet."""
+ZYGOTE_AT_START = "mcabench.sandbox.processes:start_zygote"
+"""Each board worker starts its zygote (a fresh interpreter) before its first row."""
 WORKER_GRACE_S = 60.0
 """Time a board worker has beyond the row timeout before the executor kills it."""
 STEAL_WARNING = 0.02
@@ -91,6 +97,15 @@ class BoardError(ValueError):
     in the output folder); the message says what to change."""
 
 
+def _host_limits(limits: Limits | None, require_sandbox: bool = False) -> HostLimits:
+    """The limits of an algorithm's process for ``limits`` (``--run-timeout``,
+    ``--run-memory``, ``--require-sandbox``): its declaration is held to them as its rows
+    are."""
+    limits = limits or Limits()
+    return HostLimits(timeout_s=limits.timeout_s, memory_mb=limits.memory_mb,
+                      require_sandbox=require_sandbox)  # fmt: skip
+
+
 def build_matrix(
     algorithms: Sequence[str],
     scenarios: Sequence[str | Scenario],
@@ -99,6 +114,7 @@ def build_matrix(
     previews: Sequence[PreviewMode],
     config: RunConfig,
     builds: Mapping[str, str] | None = None,
+    limits: HostLimits | None = None,
 ) -> list[RunTask]:
     """Every task of a board.
 
@@ -113,7 +129,9 @@ def build_matrix(
     # What each algorithm wants is read from a process of its own: this one imports no
     # algorithm code (docs/security.md).
     # A pairing LAT+LONG (tasks.pairing) runs with what its parts want.
-    declared = declare_all(sorted({part for alg in algorithms for part in parts[alg]}))
+    declared = declare_all(
+        sorted({part for alg in algorithms for part in parts[alg]}), limits=limits
+    )
     for alg in algorithms:
         modes: Sequence[PreviewMode] = ("none",)
         decls = [declared.get(part) for part in parts[alg]]
@@ -185,21 +203,22 @@ def run_matrix(
     cached: dict[str, RunResult] | None = None,
     on_result: Callable[[int, RunResult], None] | None = None,
     row_limits: Limits | None = None,
+    require_sandbox: bool = False,
 ) -> list[RunResult]:
     """Run ``tasks`` on ``executor`` (default: one supervised worker process); rows come back
     in task order, ``on_result(index, row)`` as each finishes.
 
     Rows' trajectories and logs are written under ``out`` (None: kept in memory, no logs);
     ``cached`` rows (by key) are reused, not rerun. ``row_limits`` (default: the executor's)
-    hold each row's algorithm process, timed from its start.
+    hold each row's algorithm process, timed from its start; ``require_sandbox`` fails a
+    row whose process lacks a layer of docs/security.md.
     """
     executor = executor or ProcessExecutor()
     out_path = Path(out) if out is not None else None
     cached = cached or {}
     keys = frozenset(cached)
     # The algorithm's process (with its children) is held to the limits by the row itself.
-    limits = row_limits or getattr(executor, "limits", None) or Limits()
-    host_limits = HostLimits(timeout_s=limits.timeout_s, memory_mb=limits.memory_mb)
+    host_limits = _host_limits(row_limits or getattr(executor, "limits", None), require_sandbox)
     jobs = []
     for task in tasks:
         log = _as_str(_log_path(out_path, task))
@@ -244,10 +263,13 @@ class Board:
     interrupted : str or None
         Name of the signal that stopped the board early (SIGINT, SIGTERM), else None.
     files : list of Path
-        results.json, leaderboard.md, the figures and the report, as written.
+        results.json, leaderboard.md, all-metrics.md, the figures and the report, as written.
     notes : list of str
         One line per finished row of the folder that was not reused, with the reason
         (:func:`mcabench.results.reuse_refusal`).
+    sandbox_missing : list of str
+        The layers of docs/security.md the algorithms' processes ran without on this
+        machine, in words (empty: all of them).
     """
 
     rows: list[RunResult]
@@ -261,6 +283,7 @@ class Board:
     interrupted: str | None = None
     files: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    sandbox_missing: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> list[RunResult]:
@@ -320,14 +343,16 @@ def write_board(
     host_since: CpuTimes | None = None,
     held_out: dict[str, Any] | None = None,
 ) -> list[Path]:
-    """Write results.json and leaderboard.md under ``out``; their paths."""
+    """Write results.json, leaderboard.md and all-metrics.md under ``out``; their paths."""
     path = write_results(
         out, rows, config, complete=complete, interrupted=interrupted, host_since=host_since,
         held_out=held_out,
     )  # fmt: skip
     md = Path(out) / "leaderboard.md"
     atomic_write_text(md, leaderboard_markdown(rows, config, host_since))
-    return [path, md]
+    every = Path(out) / ALL_METRICS_NAME
+    atomic_write_text(every, all_metrics_markdown(rows))
+    return [path, md, every]
 
 
 LOCK_NAME = ".mcabench.lock"
@@ -432,6 +457,10 @@ def _held_out_record(out: Path, earlier: Sequence[RunResult]) -> dict[str, Any] 
     return known if isinstance(known, dict) else None
 
 
+def _silent(text: str) -> None:
+    """The phases of a board nobody listens to."""
+
+
 def run_board(
     algorithms: Sequence[str | Variant],
     scenarios: Sequence[str | Scenario],
@@ -452,6 +481,8 @@ def run_board(
     handle_signals: bool = True,
     held_out: bool = False,
     variants: Sequence[Variant] = (),
+    on_phase: Callable[[str], None] | None = None,
+    require_sandbox: bool = False,
 ) -> Board:
     """Run a board into the folder ``out`` and write its files.
 
@@ -485,15 +516,24 @@ def run_board(
         Called as ``on_row(done, total, row, reused)`` when each row finishes.
     handle_signals
         Turn SIGINT/SIGTERM into a clean stop that saves the finished rows (main thread).
-    variants
-        Named variants that ``algorithms`` may name (:func:`mcabench.variants.load_variants`).
-        Every variant is checked against its algorithm's declared parameters before the
-        board starts: :class:`~mcabench.variants.VariantError` (one line) when it cannot run.
+    on_phase
+        Called as ``on_phase(text)`` as each phase begins, ``text`` one line without a
+        final full stop ("declaring 9 algorithms, each in a process of its own",
+        "drawing the figures of 4 scenarios on 2 workers"): ``mcabench run`` prints them.
     held_out
         Also run every row of a scenario id that varies, or is seeded, on scenarios drawn
         from a new secret (:mod:`mcabench.held_out`), named ``ID@held-out``; the folder's
         earlier held-out rows are dropped, and results.json records the secret once the
         rows are done (docs/security.md).
+    variants
+        Named variants that ``algorithms`` may name (:func:`mcabench.variants.load_variants`).
+        Every variant is checked against its algorithm's declared parameters before the
+        board starts: :class:`~mcabench.variants.VariantError` (one line) when it cannot run.
+    require_sandbox
+        Refuse to run (:class:`BoardError`) on a machine that cannot give the algorithms'
+        processes every layer of docs/security.md, and fail any row whose process lacks
+        one. Without it, the layers a machine lacks are named in ``Board.sandbox_missing``
+        and in results.json (``machine.sandbox``).
 
     Returns
     -------
@@ -501,6 +541,12 @@ def run_board(
         Its rows, counts and files; ``interrupted`` names the signal of an early stop.
     """
     out = Path(out)
+    sandbox_missing = missing_layers(expected_layers())
+    if require_sandbox and sandbox_missing:
+        raise BoardError(
+            f"this machine cannot give the algorithms' processes {', '.join(sandbox_missing)} "
+            "(docs/security.md); --require-sandbox refuses to run without them"
+        )
     resolved = resolve(algorithms, variants)
     with board_lock(out):
         start = time.perf_counter()
@@ -511,13 +557,19 @@ def run_board(
         if secret is not None:
             earlier = [r for r in earlier if not r.held_out]  # drawn from another secret
         known = _held_out_record(out, earlier) if secret is None and merge else None
+        phase = on_phase or _silent
+        n_algorithms = len({part for a in resolved for part in split_top(a.build, "+")})
+        phase(f"declaring {_count(n_algorithms, 'algorithm')}, each in a process of its own")
         tasks = build_matrix(
             [a.label for a in resolved], scenarios, seeds=seeds, previews=previews,
             config=config, builds={a.label: a.build for a in resolved if a.build != a.label},
+            limits=_host_limits(limits, require_sandbox),
         )  # fmt: skip
         if secret is not None:
             tasks += held_out_tasks(tasks, seeds, secret)
         this = {(t.algorithm, t.scenario_name, t.seed, t.preview) for t in tasks}
+        if resume and earlier:
+            phase(f"checking the folder's {_count(len(earlier), 'finished row')} for reuse")
         cached, notes = (
             reusable(out, [r for r in earlier if _identity(r) in this], config,
                      _scenario_of(tasks))
@@ -535,7 +587,7 @@ def run_board(
             )
             executor = make_executor(
                 executor, jobs=jobs or os.cpu_count() or 1, limits=backstop,
-                ray_address=ray_address, initializer=ZYGOTE_BY_FORK,
+                ray_address=ray_address, initializer=ZYGOTE_AT_START,
             )  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)
         # rows at a time, each keeping a core busy: the cores beyond are the others' share
@@ -562,12 +614,16 @@ def run_board(
         final = known
         if secret is not None:
             final = held_out_record(secret, sorted({str(t.scenario) for t in tasks if t.secret}))
-        board = Board(rows=[], out=out, kept=len(kept), notes=notes)
+        reused = f", {len(cached)} of them reused" if cached else ""
+        phase(f"running {_count(len(tasks), 'row')}{reused} on {_count(workers, 'worker')}")
+        board = Board(rows=[], out=out, kept=len(kept), notes=notes,
+                      sandbox_missing=sandbox_missing)  # fmt: skip
         try:
             with _signals_as_interrupts(handle_signals):
                 rows = run_matrix(
                     tasks, executor=executor, out=out, cached=cached, on_result=record,
                     row_limits=limits,
+                    require_sandbox=require_sandbox,
                 )  # fmt: skip
         except BoardInterrupted as exc:
             stop_watch(host_start)
@@ -580,14 +636,22 @@ def run_board(
         else:
             stop_watch(host_start)  # the figures are no latency
             board.rows = rows + kept
+            phase(f"summarising {_count(len(board.rows), 'row')} (95% bootstrap intervals)")
             board.files = write_board(
                 out, board.rows, config, host_since=host_start, held_out=final
             )
             if plots:
                 from mcabench.plotting import plot_board
 
+                shown = len({r.scenario for r in board.rows})
+                figure_jobs = jobs or os.cpu_count() or 1
+                phase(
+                    f"drawing the figures of {_count(shown, 'scenario')} on "
+                    f"{_count(min(figure_jobs, 1 + 3 * shown), 'worker')}"
+                )
                 board.files += plot_board(out, jobs=jobs or os.cpu_count() or 1)
             if report:
+                phase("writing report.html")
                 board.files += _write_report(out)
         finally:
             stop_watch(host_start)  # a board that raised leaves no thread behind
@@ -599,6 +663,11 @@ def run_board(
             board.contention = host_start.load.record()
         board.elapsed_s = time.perf_counter() - start
         return board
+
+
+def _count(n: int, thing: str) -> str:
+    """``"1 row"``, ``"3 rows"``."""
+    return f"{n} {thing}{'' if n == 1 else 's'}"
 
 
 def _write_report(out: Path) -> list[Path]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -73,13 +74,51 @@ def _scenarios(args: argparse.Namespace) -> list[str | Scenario]:
     return scenarios
 
 
-def _print_row(done: int, total: int, row: RunResult, reused: bool) -> None:
-    j = f", J {row.metrics['tuning_cost']:.4f}" if row.metrics else ""
-    print(
-        f"[{done}/{total}] {row.algorithm} on {row.scenario} seed {row.seed} "
-        f"preview {row.preview}: {row.status}{j}{' (reused)' if reused else ''}",
-        file=sys.stderr,
-    )
+def _print_phase(text: str) -> None:
+    print(f"mcabench: {text}...", file=sys.stderr)
+
+
+def duration_text(seconds: float) -> str:
+    """A rounded duration: ``"40 s"``, ``"3 min 10 s"``, ``"1 h 5 min"``.
+
+    Examples
+    --------
+    >>> duration_text(4.2), duration_text(190.0), duration_text(3900.0)
+    ('4 s', '3 min 10 s', '1 h 5 min')
+    """
+    s = max(1, round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600 - 30:  # to 10 s
+        minutes, rest = divmod(10 * round(s / 10), 60)
+        return f"{minutes} min {rest} s" if rest else f"{minutes} min"
+    hours, minutes = divmod(round(s / 60), 60)  # to the minute
+    return f"{hours} h {minutes} min" if minutes else f"{hours} h"
+
+
+class _RowLines:
+    """Prints a line per finished row; once rows have run, with the time the rest will
+    take at the pace since the first one finished (workers starting excluded)."""
+
+    def __init__(self) -> None:
+        self.first: float | None = None
+        self.ran = 0
+
+    def __call__(self, done: int, total: int, row: RunResult, reused: bool) -> None:
+        left = ""
+        if not reused:
+            self.ran += 1
+            now = time.monotonic()
+            self.first = self.first or now
+            if self.ran >= 3 and done < total:
+                per_row = (now - self.first) / (self.ran - 1)
+                left = f" (about {duration_text(per_row * (total - done))} left)"
+        j = f", J {row.metrics['tuning_cost']:.4f}" if row.metrics else ""
+        print(
+            f"[{done}/{total}] {row.algorithm} on {row.scenario} seed {row.seed} "
+            f"preview {row.preview}: {row.status}{j}{' (reused)' if reused else ''}{left}",
+            file=sys.stderr,
+        )
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -118,7 +157,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             executor="ray" if args.executor == "ray" else "process", jobs=args.jobs,
             limits=Limits(timeout_s=args.run_timeout, memory_mb=args.run_memory),
             ray_address=args.ray_address, plots=not args.no_plots, held_out=args.held_out,
-            report=not args.no_report, on_row=_print_row, variants=variants,
+            report=not args.no_report, on_row=_RowLines(), variants=variants,
+            on_phase=_print_phase, require_sandbox=args.require_sandbox,
         )  # fmt: skip
     except (BoardError, VariantError) as exc:
         raise UsageError(str(exc)) from None
@@ -141,6 +181,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     if board.contention_note:
         print(f"\nnote: {board.contention_note}", file=sys.stderr)
+    if board.sandbox_missing:
+        print(
+            f"\nnote: the algorithms' processes ran without {', '.join(board.sandbox_missing)} "
+            "on this machine (docs/security.md; recorded in results.json); --require-sandbox "
+            "refuses such a board",
+            file=sys.stderr,
+        )
     print(f"\nwrote in {board.elapsed_s:.1f} s:")
     for path in board.files:
         print(f"  {path}")
@@ -162,43 +209,94 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+LIST_WIDTH = 96
+"""Width ``mcabench list`` wraps descriptions to, characters."""
+
+
+def _reproductions() -> list[tuple[str, str]]:
+    """``(name, what it compares)`` of every reproduction (built-in specifications)."""
+    from mcabench.reproduce import known_reproductions, load
+
+    out = []
+    for name in known_reproductions():
+        try:
+            r = load(name)
+        except Exception as exc:
+            out.append((name, f"BROKEN: {type(exc).__name__}: {exc}"))
+            continue
+        title = r.title.split(",")[0]
+        out.append((name, f"{r.subject} against {r.baseline} on {r.scenario}, "
+                          f"{len(r.claims)} claims ({title})"))  # fmt: skip
+    return out
+
+
 def cmd_list(args: argparse.Namespace) -> int:
-    """``mcabench list``."""
+    """``mcabench list``: algorithms (whether on the default board, the axis pairs they cue,
+    their offline steps), scenarios and reproductions, each with its first sentence."""
+    import textwrap
+    from concurrent.futures import ThreadPoolExecutor
+
     from mcabench import registry
     from mcabench.sandbox import declare_all
 
     algorithms = registry.algorithm_entries()
-    # Algorithms describe themselves from processes of their own (docs/security.md).
-    declared = declare_all(list(algorithms))
-    for title, entries in (("algorithms", algorithms), ("scenarios", registry.scenario_entries())):
-        print(f"{title}:")
-        width = max((len(e) for e in entries), default=0)
-        for entry in entries.values():
-            if entry.kind == "algorithm":
-                decl = declared[entry.id]
-                ok = not isinstance(decl, Exception)
-                text = registry.plain_text(decl.description) if ok else str(decl)  # type: ignore[union-attr]
-            else:
-                status, text = registry.entry_status(entry)
-                ok = status == "ok"
-            print(f"  {entry.id:<{width}}  [{entry.origin}]  {'' if ok else 'BROKEN: '}{text}")
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        reproductions = pool.submit(_reproductions)
+        # Algorithms describe themselves from processes of their own (docs/security.md).
+        declared = declare_all(list(algorithms))
+        sections = {"algorithms": algorithms, "scenarios": registry.scenario_entries()}
+        for title, entries in sections.items():
+            print(f"{title}:")
+            width = max((len(e) for e in entries), default=0)
+            for entry in entries.values():
+                board = "default" if entry.default else "named"
+                if entry.kind == "algorithm":
+                    decl = declared[entry.id]
+                    if isinstance(decl, Exception):
+                        print(f"  {entry.id:<{width}}  [{entry.origin}]  BROKEN: {decl}")
+                        continue
+                    offers = "".join(f"  offers: mcabench {s}" for s in decl.offline)
+                    cues = ", ".join(p for p in ("lateral", "longitudinal") if p in decl.axis_pairs)
+                    head = f"{board:<7}  {cues:<21}  [{entry.origin}]{offers}"
+                    text = decl.description
+                else:
+                    status, text = registry.entry_status(entry)
+                    if status != "ok":
+                        print(f"  {entry.id:<{width}}  [{entry.origin}]  BROKEN: {text}")
+                        continue
+                    head = f"{board:<7}  [{entry.origin}]"
+                print(f"  {entry.id:<{width}}  {head}")
+                for line in textwrap.wrap(text, LIST_WIDTH - 6, break_on_hyphens=False):
+                    print(f"      {line}")
+        print("reproductions (mcabench reproduce NAME):")
+        found = reproductions.result()
+        width = max((len(name) for name, _ in found), default=0)
+        for name, text in found:
+            print(f"  {name:<{width}}  {text}")
+    print(
+        "\ndefault: on the default board (`mcabench run` with no --algorithms, --scenarios); "
+        "named: runs when named.\nlateral: the sway and roll pair; longitudinal: surge and "
+        "pitch. Variants set an algorithm's parameters: ID[name=value,...] (docs/plugins.md)."
+    )
     return EXIT_OK
 
 
 def cmd_check(args: argparse.Namespace) -> int:
     """``mcabench check ID``."""
     from mcabench import registry
-    from mcabench.checks import check_algorithm
+    from mcabench.sandbox import SandboxError
+    from mcabench.sandbox.client import run_checks
 
     _require_known("algorithm", [args.id], list(registry.algorithm_entries()))
+    # The checks run in a sandboxed process of the algorithm's own, as a board row does:
+    # this process imports no plugin code (docs/security.md).
     try:
-        cls = registry.algorithm_class(args.id)
-    except registry.RegistryError as exc:
-        raise UsageError(str(exc)) from None
-    results = check_algorithm(cls)
-    for r in results:
-        print(f"  {'PASS' if r.passed else 'FAIL'}  {r.name}: {r.message}")
-    failed = sum(not r.passed for r in results)
+        results = run_checks(args.id)
+    except SandboxError as exc:
+        raise UsageError(f"{args.id}: {exc}") from None
+    for name, passed, message in results:
+        print(f"  {'PASS' if passed else 'FAIL'}  {name}: {message}")
+    failed = sum(not passed for _, passed, _ in results)
     print(f"{args.id}: {len(results) - failed} passed, {failed} failed")
     return EXIT_OK if failed == 0 else EXIT_FAILED
 
@@ -255,12 +353,14 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``mcabench reproduce NAME``."""
-    from mcabench.reproduce import REPRODUCTIONS, run_reproduction
+    from mcabench.reproduce import REPRODUCTIONS, run_reproduction, verdict
 
     if args.name not in REPRODUCTIONS:
         _require_known("reproduction", [args.name], list(REPRODUCTIONS))
     out = args.out or Path(f"repro-{args.name}")
-    print(run_reproduction(args.name, out))
+    report = run_reproduction(args.name, out)
+    print(verdict(report))
+    print(f"wrote {report} and {report.with_suffix('.json').name} beside it")
     return EXIT_OK
 
 

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-from collections.abc import Mapping
+import re
+from collections.abc import Collection, Mapping
 from dataclasses import asdict
 from typing import Any
 
@@ -59,18 +60,49 @@ def user_seed_key() -> bytes:
     return hmac.new(signing_key(), b"mcabench-algorithm-seed", hashlib.sha256).digest()
 
 
+COUNTER_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
+"""What an algorithm's own counter may be called: letters, digits and underscores, at most
+64 characters. No dot: the tables flatten a trusted metric's parts as ``name.part``
+(``step_latency_us.p99``), and a counter must never read as one of them."""
+
+TRUSTED_PREFIXES = ("sensed_", "raw_", "step_", "deadline_", "workspace_", "max_abs_",
+                    "tuning_", "paper_")  # fmt: skip
+"""Beginnings of names that only mcabench's scoring writes (the families of its metrics)."""
+
+
+def counter_problem(name: str, trusted: Collection[str]) -> str | None:
+    """Why ``name`` cannot be an algorithm's counter (None when it can): an algorithm's
+    counters live in their own namespace, which never meets that of the metrics mcabench
+    computes (``trusted``: their names)."""
+    if not COUNTER_NAME.fullmatch(name):
+        return (f"names a counter {name[:80]!r}: a counter's name is letters, digits and "
+                "underscores (no dot), at most 64 characters")  # fmt: skip
+    if name in trusted:
+        return f"redefines the metric {name!r}"
+    for other in trusted:
+        if name.startswith(other + "_"):
+            return f"names a counter {name!r}, which reads as a part of the metric {other!r}"
+    prefix = next((p for p in TRUSTED_PREFIXES if name.startswith(p)), None)
+    if prefix is not None:
+        return f"names a counter {name!r}: names that begin with {prefix!r} are mcabench's"
+    return None
+
+
 def check_counters(
-    algorithm_id: str, counters: dict[str, Any], own: set[str] | None = None
+    algorithm_id: str, counters: dict[str, Any], own: Collection[str] | None = None
 ) -> dict[str, int | float | None]:
     """An algorithm's ``run_metrics()`` as plain numbers; ValueError when one is not, or
-    when it has the name of one of mcabench's metrics (``own``: the row's metric names)."""
+    when its name is not a counter's (:func:`counter_problem`; ``own``: the row's metric
+    names, besides every metric mcabench computes for any axis pair)."""
     out: dict[str, int | float | None] = {}
-    from mcabench.metrics import METRIC_NAMES
+    from mcabench.axes import AXIS_PAIRS
+    from mcabench.metrics import metric_names
 
-    reserved = set(METRIC_NAMES) if own is None else own
+    trusted = set(metric_names(tuple(AXIS_PAIRS))) | set(own or ())
     for name, value in counters.items():
-        if name in reserved:
-            raise ValueError(f"{algorithm_id}.run_metrics() redefines the metric {name!r}")
+        problem = counter_problem(str(name), trusted)
+        if problem:
+            raise ValueError(f"{algorithm_id}.run_metrics() {problem}")
         if value is None:
             out[name] = None
             continue

@@ -130,6 +130,7 @@ def refresh() -> None:
     """Forget the cached entry-point table and loaded entries (after installing a plugin)."""
     _entries.cache_clear()
     _load.cache_clear()
+    _sandboxed_generator.cache_clear()
 
 
 def _check_algorithm(entry: Entry, obj: Any) -> type[CueingAlgorithm]:
@@ -191,8 +192,36 @@ def make_algorithm(name: str, params: Mapping[str, Any] | None = None) -> Cueing
     return algorithm
 
 
-def scenario_generator(name: str) -> ScenarioGenerator:
-    """The generator registered as ``name``; :class:`RegistryError` when unknown or broken."""
+def scenario_generator(name: str, *, limits: Any = None) -> ScenarioGenerator:
+    """The generator registered as ``name``; :class:`RegistryError` when unknown or broken.
+
+    A plugin's generator is never imported here: what comes back is its stand-in
+    (:func:`mcabench.sandbox.scenarios.sandboxed_generator`), which reads its description
+    and runs each ``generate`` in a sandboxed process of its own, held to ``limits`` (a
+    :class:`~mcabench.sandbox.HostLimits`; default: the sandbox's). A built-in generator
+    is mcabench's own code, imported.
+    """
+    entry = _entries("scenario").get(name)
+    if entry is None or entry.builtin:
+        return import_scenario_generator(name)
+    return _sandboxed_generator(name, limits)
+
+
+@cache
+def _sandboxed_generator(name: str, limits: Any) -> ScenarioGenerator:
+    from mcabench.sandbox import SandboxError
+    from mcabench.sandbox.scenarios import sandboxed_generator
+
+    try:
+        return sandboxed_generator(name, limits)
+    except SandboxError as exc:
+        raise RegistryError(f"scenario {name!r} cannot be loaded: {exc}") from None
+
+
+def import_scenario_generator(name: str) -> ScenarioGenerator:
+    """The generator registered as ``name``, imported into this process: what
+    :func:`scenario_generator` gives for a built-in, and what the sandboxed process of a
+    plugin's generator runs (never call it for a plugin on the trusted side)."""
     gen: ScenarioGenerator = _load("scenario", name)
     return gen
 
@@ -202,7 +231,11 @@ def entry_status(entry: Entry) -> tuple[str, str]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PluginWarning)
-            obj = _load(entry.kind, entry.id)
+            obj = (
+                scenario_generator(entry.id)
+                if entry.kind == "scenario"
+                else _load(entry.kind, entry.id)
+            )
     except RegistryError as exc:
         cause = exc.__cause__
         return "broken", f"{type(cause).__name__}: {cause}" if cause else str(exc)

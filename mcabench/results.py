@@ -31,6 +31,7 @@ from mcabench import signing
 from mcabench.machine import CpuTimes, git_sha, machine_info
 from mcabench.metrics import TIMING_METRICS, compute_metrics
 from mcabench.runner import RunConfig, RunResult
+from mcabench.sandbox.supervised import expected_layers, missing_layers
 from mcabench.summary import summarise
 from mcabench.trajectory import Trajectory, replay
 from mcabench.types import Scenario, Workspace
@@ -113,7 +114,7 @@ def results_document(
         "schema": SCHEMA,
         "mcabench_version": __version__,
         "git_sha": git_sha(),
-        "machine": machine_info(host_since),
+        "machine": machine_info(host_since) | {"sandbox": sandbox_record()},
         "settings": run_config_json(config),
         "runs": [r.to_json() for r in rows],
         "summary": [g.to_json() for g in summarise(rows)] if summary else [],
@@ -147,6 +148,13 @@ def safe_name(name: str) -> str:
     kept = re.sub(r"[^A-Za-z0-9._+=@,-]", "_", name)[:60].lstrip(".")
     digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
     return f"{kept}-{digest}" if kept else digest
+
+
+def sandbox_record() -> dict[str, Any]:
+    """The layers the board's algorithm processes run under (docs/security.md), and those
+    this machine lacks (``missing``, in words; empty: all of them)."""
+    layers = expected_layers()
+    return {"layers": layers, "missing": missing_layers(layers)}
 
 
 def run_name(algorithm: str, scenario: str, seed: int, preview: str) -> str:

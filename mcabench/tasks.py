@@ -25,7 +25,6 @@ from mcabench.executors import Progress
 from mcabench.held_out import held_out_name, held_out_scenario, runs_held_out, seed_key
 from mcabench.isolated import joint_row, run_isolated
 from mcabench.parameters import parse_build, split_top
-from mcabench.parameters import parse_build, split_top
 from mcabench.registry import scenario_generator
 from mcabench.results import run_config_json, run_name
 from mcabench.runner import RunConfig, RunResult, unsupported_reason
@@ -75,13 +74,15 @@ def row_filename(task: RunTask) -> str:
     return run_name(task.algorithm, task.scenario_name, task.seed, task.preview)
 
 
-def resolve_scenario(task: RunTask) -> Scenario:
-    """The task's scenario data, generated at the board's dt when it is an id."""
+def resolve_scenario(task: RunTask, limits: HostLimits | None = None) -> Scenario:
+    """The task's scenario data, generated at the board's dt when it is an id (a plugin's
+    generator in a sandboxed process held to ``limits``, :mod:`mcabench.sandbox.scenarios`)."""
     if isinstance(task.scenario, Scenario):
         return task.scenario
     if task.secret is not None:
         return held_out_scenario(task.secret, task.scenario, task.seed, dt=task.config.dt)
-    return scenario_generator(task.scenario).generate(seed=task.seed, dt=task.config.dt)
+    generator = scenario_generator(task.scenario, limits=limits)
+    return generator.generate(seed=task.seed, dt=task.config.dt)
 
 
 def held_out_tasks(tasks: Sequence[RunTask], seeds: int, secret: bytes) -> list[RunTask]:
@@ -133,8 +134,6 @@ def row_key(decl: Declaration | dict[str, Declaration], scenario: Scenario, task
         "preview": task.preview,
         "settings": run_config_json(task.config),
     }
-    if any(d.params for d in decls.values()):  # a variant's (rows without keep their keys)
-        ident["params"] = {p: d.params for p, d in decls.items()}
     if any(d.params for d in decls.values()):  # a variant's (rows without keep their keys)
         ident["params"] = {p: d.params for p, d in decls.items()}
     blob = json.dumps(ident, sort_keys=True, default=str).encode()
@@ -190,7 +189,7 @@ def _execute(
     log_fd: int | None,
 ) -> RunResult | CachedRow:
     try:
-        scenario = resolve_scenario(task)
+        scenario = resolve_scenario(task, limits)
     except Exception as exc:
         return failed_row(task, f"scenario: {type(exc).__name__}: {exc}", traceback.format_exc())
     try:

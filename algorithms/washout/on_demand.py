@@ -3,7 +3,10 @@
 The run is tuned inside the row, exactly as ``mcabench tune`` would tune it (same search,
 same settings, one BLAS thread), and the file is written to the per-user cache
 (:func:`~.tuned_files.cache_dir`), named after the run and its content hash, where the next
-row on the same data finds it. Nothing is written into the installed package.
+run on the same data finds it. A board row's cache is read-only (docs/security.md: only
+offline steps write it), so there the file goes to the row's own scratch folder and is
+gone with the row: ``mcabench tune`` on the same data keeps it for the boards after.
+Nothing is written into the installed package.
 
 Each axis pair is tuned on its own: the run's pair view (:func:`~.problem.pair_view`), that
 pair's vestibular model and tilt-rate limit. On a combined run each pair's instance tunes
@@ -13,6 +16,7 @@ its own pair, so the two pairs' files are tuned separately, each on its own chan
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 from mcabench.algorithms.washout.problem import pair_view
@@ -102,7 +106,16 @@ def tune_and_cache(
     doc = tuned_document(
         result, job.problem(), tuned_on="test", algorithm=algorithm, command=command
     )
-    return load_tuned(write_tuned(Path(path), doc))
+    try:
+        return load_tuned(write_tuned(Path(path), doc))
+    except PermissionError:  # a board row: its cache is read-only
+        print(
+            f"{algorithm}: the cache is read-only in a board row; `{command}` keeps the "
+            "tuned parameters for the next board",
+            file=sys.stderr,
+            flush=True,
+        )
+        return load_tuned(write_tuned(Path(tempfile.gettempdir()) / path.name, doc))
 
 
 __all__ = ["cache_file_name", "tune_and_cache"]

@@ -15,63 +15,25 @@ through a pipe, capped in size.
 
 from __future__ import annotations
 
-import contextlib
-import importlib.util
-import json
 import os
-import select
-import shutil
-import signal
 import socket
-import sys
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import psutil
-
 from mcabench.cache import user_cache_dir
 from mcabench.sandbox import protocol
-from mcabench.sandbox.processes import (
-    LogDrain,
-    ZygoteGone,
-    clean_environment,
-    descendants,
-    kill_tree,
-    memory_bytes,
-    running_pid,
-    zygote,
+from mcabench.sandbox.supervised import (
+    HostLimits,
+    SandboxedProcess,
+    SandboxError,
+    death_reason,
+    missing_layers,
+    parse_layers,
+    where,
 )
-
-POLL_S = 0.1
-"""How often a wait for the algorithm looks at its memory, its life and the clock, s."""
-MEMORY_CHECK_S = 0.5
-"""How often memory is checked while the algorithm answers promptly, s."""
-
-
-class SandboxError(RuntimeError):
-    """The algorithm process failed: it raised, sent bad data, died, hung or grew too big.
-
-    ``step`` is the step it failed at (-1: in reset(), -2: while being built)."""
-
-    def __init__(self, message: str, step: int = -2, traceback: str | None = None) -> None:
-        super().__init__(message)
-        self.step = step
-        self.traceback = traceback
-
-
-@dataclass(frozen=True)
-class HostLimits:
-    """What an algorithm process may use: wall time from its start to the end of its row,
-    memory (with its children), log bytes."""
-
-    timeout_s: float = 600.0
-    memory_mb: float = 4096.0
-    log_bytes: int = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -133,66 +95,9 @@ class Declaration:
             description=str(doc.get("description") or "")[:500],
             axis_pairs=tuple(dict.fromkeys(pairs)),
             cues_jointly=doc.get("cues_jointly") is True,
-            sandbox=_layers(doc.get("sandbox")),
+            sandbox=parse_layers(doc.get("sandbox")),
             **_settings(doc),
         )
-
-
-def _layers(doc: Any) -> dict[str, Any]:
-    """The sandbox record of a declaration, as plain data of known keys (the algorithm's
-    process writes it before the algorithm's code runs, so it is mcabench's own)."""
-    if not isinstance(doc, dict):
-        return {}
-    landlock = doc.get("landlock")
-    return {
-        "uid": doc["uid"] if isinstance(doc.get("uid"), int) else None,
-        "landlock": {str(k): v for k, v in landlock.items() if isinstance(v, bool | int)}
-        if isinstance(landlock, dict)
-        else None,
-        "seccomp": doc.get("seccomp") is True,
-        "no_new_privs": doc.get("no_new_privs") is True,
-    }
-
-
-def missing_layers(layers: dict[str, Any]) -> list[str]:
-    """The layers of docs/security.md a process ran without, in words (empty: all of them).
-    An unprivileged user is a layer only where the board runs as root."""
-    missing = []
-    landlock = layers.get("landlock")
-    if not landlock:
-        missing.append("Landlock")
-    else:
-        for key, what in (("pathname_unix_sockets", "Landlock's Unix socket right"),
-                          ("tcp", "Landlock's TCP rights"), ("udp", "Landlock's UDP rights"),
-                          ("abstract_unix_sockets", "Landlock's abstract socket scope"),
-                          ("signals", "Landlock's signal scope")):  # fmt: skip
-            if not landlock.get(key):
-                missing.append(what)
-    if not layers.get("seccomp"):
-        missing.append("the seccomp filter")
-    if not layers.get("no_new_privs"):
-        missing.append("no new privileges")
-    if os.geteuid() == 0 and layers.get("uid") in (None, 0):
-        missing.append("an unprivileged user")
-    return missing
-
-
-def algorithm_import_path(algorithm_id: str) -> list[str]:
-    """The import path an algorithm's process gets: this process's, without the folder
-    the board was started from (boards and scenario files are usually there, and its name
-    is the supervisor's), unless the algorithm's own module lies there."""
-    started_in = os.path.realpath(os.getcwd())
-    keep_start = False
-    from mcabench.registry import RegistryError, algorithm_entries
-
-    try:
-        target = algorithm_entries()[algorithm_id].target
-        spec = importlib.util.find_spec(target.split(":")[0].split(".")[0])
-        origin = spec.origin if spec is not None else None
-        keep_start = bool(origin) and os.path.realpath(os.path.dirname(str(origin))) == started_in
-    except (KeyError, RegistryError, ImportError, ValueError):
-        pass
-    return [p for p in sys.path if keep_start or (p and os.path.realpath(p) != started_in)]
 
 
 def _settings(doc: dict[str, Any]) -> dict[str, Any]:
@@ -225,153 +130,32 @@ def algorithm_cache_dir(algorithm_id: str) -> Path:
     return user_cache_dir() / "algorithms" / (safe or "_")
 
 
-class AlgorithmProcess:
+class AlgorithmProcess(SandboxedProcess):
     """One algorithm in its own process, for one row (or only for its declaration).
 
     ``log_fd``: where its stdout and stderr go (capped at ``limits.log_bytes``; None:
-    discarded).
+    discarded); ``params``: a variant's parameters, applied where it is built.
     """
+
+    role = "algorithm"
 
     def __init__(self, algorithm_id: str, *, limits: HostLimits | None = None,
                  log_fd: int | None = None,
                  params: Mapping[str, Any] | None = None) -> None:  # fmt: skip
-        self.limits = limits or HostLimits()
+        from mcabench.registry import algorithm_entries
+
         self.algorithm_id = algorithm_id
         self.params = dict(params or {})
-        self._zyg = zygote()
-        self.workdir = tempfile.mkdtemp(prefix="mcabench-algorithm-")
-        cache = algorithm_cache_dir(algorithm_id)
-        cache.mkdir(parents=True, exist_ok=True)
-        self.sock, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        read_fd, write_fd = os.pipe()
+        entry = algorithm_entries().get(algorithm_id)
+        super().__init__(
+            algorithm_id, limits=limits, log_fd=log_fd, cache=algorithm_cache_dir(algorithm_id),
+            module=entry.target if entry is not None else None, extra={"params": self.params},
+        )  # fmt: skip
         try:
-            reply = self._zyg.spawn(
-                {"op": "spawn", "algorithm": algorithm_id, "workdir": self.workdir,
-                 "cache": str(cache), "sys_path": algorithm_import_path(algorithm_id),
-                 "env": clean_environment(), "params": self.params},
-                [child.fileno(), write_fd],
-            )  # fmt: skip
-        except (ZygoteGone, OSError) as exc:
-            os.close(read_fd)
-            self.sock.close()
-            shutil.rmtree(self.workdir, ignore_errors=True)
-            raise SandboxError(f"could not start the algorithm's process: {exc}") from None
-        finally:
-            child.close()
-            os.close(write_fd)
-        self.pid = int(reply["pid"])
-        # The row's time runs from here: the zygote is up, the algorithm is being built.
-        self._deadline = time.monotonic() + self.limits.timeout_s
-        self._drain = LogDrain(read_fd, log_fd, self.limits.log_bytes)
-        self._drain.start()
-        protocol.set_receive_timeout(self.sock, POLL_S)
-        self._reader = protocol.FrameReader(self.sock)
-        self._poll = select.poll()
-        self._poll.register(self.sock.fileno(), select.POLLIN)
-        self._last_memory_check = time.monotonic()
-        self._memory_interval = MEMORY_CHECK_S
-        self._closed = False
-        self._sched_fd: int | None = None
-        try:
-            self._sched_fd = os.open(f"/proc/{self.pid}/task/{self.pid}/schedstat", os.O_RDONLY)
-        except OSError:
-            pass  # not Linux: CPU time is then not measured
-        kind, payload = self._recv(step=-2)
-        if kind != b"D":
-            raise SandboxError(f"sent a {kind!r} frame instead of its declaration")
-        try:
-            self.declaration = Declaration.from_json(
-                protocol.load_json(payload, "its declaration"), algorithm_id
-            )
+            self.declaration = Declaration.from_json(self.declared, algorithm_id)
         except protocol.ProtocolError as exc:
             self.close()
             raise SandboxError(str(exc)) from None
-
-    # -- waiting with checks ------------------------------------------------------------
-
-    def _recv(self, step: int) -> tuple[bytes, bytes]:
-        """The next frame; SandboxError on an ``E`` frame, death, timeout or memory."""
-        deadline = self._deadline
-        gone = False
-        while True:
-            try:
-                kind, payload = self._reader.read()
-            except BlockingIOError:  # nothing for POLL_S: look at the process
-                if self._check(step, deadline):
-                    # It may have sent its error and exited after this read timed out: read
-                    # once more before calling it dead without a word.
-                    if gone:
-                        raise self._failure(step, None) from None
-                    gone = True
-                continue
-            except protocol.ChannelClosed:
-                raise self._failure(step, None) from None
-            except protocol.ProtocolError as exc:
-                raise self._failure(step, str(exc)) from None
-            except OSError as exc:
-                raise self._failure(step, f"the channel broke ({exc})") from None
-            if kind == b"E":
-                doc = protocol.load_json(payload, "an error")
-                tb = doc.get("traceback") if isinstance(doc.get("traceback"), str) else None
-                raise SandboxError(str(doc.get("error", "failed"))[:2000], step, tb)
-            return kind, payload
-
-    def _check_memory_now_and_then(self, step: int) -> None:
-        """The checks of a process that keeps answering, after a command's arrival is timed
-        (so that they never count in a step's latency): the row's wall-clock deadline every
-        step, however the algorithm paces its answers, and its memory now and then (every
-        MEMORY_CHECK_S, or less often where a check costs more, so that counting a tree of
-        many processes takes at most ~5% of the row)."""
-        now = time.monotonic()
-        if now > self._deadline:
-            self.close()
-            raise SandboxError(f"timed out after {self.limits.timeout_s:g} s{where(step)}", step)
-        if now - self._last_memory_check > self._memory_interval:
-            self._check_memory(step)
-            took = time.monotonic() - now
-            self._last_memory_check = now + took
-            self._memory_interval = max(MEMORY_CHECK_S, 20 * took)
-
-    def _check(self, step: int, deadline: float) -> bool:
-        """Memory and time limits (SandboxError past one); True when the process is gone."""
-        self._check_memory(step)
-        if time.monotonic() > deadline:
-            self.close()
-            raise SandboxError(f"timed out after {self.limits.timeout_s:g} s{where(step)}", step)
-        return not running_pid(self.pid)
-
-    def tree_memory_mb(self) -> float:
-        """Memory of the algorithm process and every process it started (the zygote's
-        orphans included), each page counted once (:func:`memory_bytes`), MiB."""
-        pids = {self.pid, *descendants(self.pid), *self._zyg.orphans()}
-        return sum(memory_bytes(p) for p in pids) / 2**20
-
-    def _check_memory(self, step: int) -> None:
-        used = self.tree_memory_mb()
-        if used > self.limits.memory_mb:
-            self.close()
-            raise SandboxError(
-                f"used {used:.0f} MiB (with the processes it started), more than the "
-                f"{self.limits.memory_mb:g} MiB limit{where(step)}", step,
-            )  # fmt: skip
-
-    def _failure(self, step: int, reason: str | None) -> SandboxError:
-        """Why the process is gone (its exit status from the zygote), and end it."""
-        status = None
-        for _ in range(20):
-            try:
-                status = self._zyg.request({"op": "status", "pid": self.pid}).get("status")
-            except (ZygoteGone, OSError):
-                break
-            if status is not None:
-                break
-            time.sleep(0.05)
-        self.close()
-        if reason is None:
-            reason = death_reason(status)
-        return SandboxError(reason + where(step), step)
-
-    # -- the calls ----------------------------------------------------------------------
 
     def reset(self, setup: dict[str, Any]) -> None:
         """Send the setup (:func:`setup_document`) and wait for ``reset()`` to finish."""
@@ -454,50 +238,42 @@ class AlgorithmProcess:
             raise SandboxError(f"{self.algorithm_id}.run_metrics() must return a dict", -3)
         return config, counters
 
-    def close(self) -> None:
-        """Kill the process and all it started; remove its folder. Safe to call twice."""
-        if self._closed:
-            return
-        self._closed = True
-        kill_tree(self.pid, self._zyg)
-        self._zyg.live.discard(self.pid)
-        with contextlib.suppress(OSError, psutil.Error):
-            self.sock.close()
-        if self._sched_fd is not None:
-            with contextlib.suppress(OSError, psutil.Error):
-                os.close(self._sched_fd)
-        self._drain.join(timeout=5)
-        shutil.rmtree(self.workdir, ignore_errors=True)
 
-    def __enter__(self) -> AlgorithmProcess:
-        return self
+class CheckProcess(SandboxedProcess):
+    """An algorithm's conformance checks (:mod:`mcabench.checks`), run in a process of its
+    own with the same layers as a board row: ``mcabench check`` never imports it here."""
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    role = "check"
 
+    def __init__(self, algorithm_id: str, *, limits: HostLimits | None = None) -> None:
+        from mcabench.registry import algorithm_entries
 
-def where(step: int) -> str:
-    """Where an algorithm process was when it failed, as the end of a sentence."""
-    if step == -2:
-        return " while it was being built"
-    if step == -1:
-        return " in reset()"
-    if step == -3:
-        return " after the run (describe(), run_metrics())"
-    return f" at step {step}"
+        entry = algorithm_entries().get(algorithm_id)
+        super().__init__(
+            algorithm_id, limits=limits, cache=algorithm_cache_dir(algorithm_id),
+            module=entry.target if entry is not None else None,
+        )  # fmt: skip
+
+    def results(self) -> list[tuple[str, bool, str]]:
+        """``(name, passed, message)`` of each check, in order."""
+        protocol.send(self.sock, b"Q")
+        kind, payload = self._recv(step=-3)
+        doc = protocol.load_json(payload, "its check results") if kind == b"M" else {}
+        got = doc.get("results")
+        if not isinstance(got, list) or not all(
+            isinstance(r, dict) and isinstance(r.get("name"), str) for r in got
+        ):
+            raise SandboxError("sent no check results", -3)
+        return [(r["name"], r.get("passed") is True, str(r.get("message", ""))[:2000]) for r in got]
 
 
-def death_reason(status: int | None) -> str:
-    """Why an algorithm process ended, from its exit code."""
-    if status is not None and status < 0:
-        try:
-            name = signal.Signals(-status).name
-        except ValueError:
-            name = f"signal {-status}"
-        return f"the algorithm process crashed ({name})"
-    if status is None:
-        return "the algorithm process ended"
-    return f"the algorithm process exited with status {status}"
+def run_checks(
+    algorithm_id: str, *, limits: HostLimits | None = None
+) -> list[tuple[str, bool, str]]:
+    """The conformance checks of ``algorithm_id``, run in a sandboxed process
+    (:class:`CheckProcess`); SandboxError when it cannot be built or fails meanwhile."""
+    with CheckProcess(algorithm_id, limits=limits) as proc:
+        return proc.results()
 
 
 def declare(
@@ -555,17 +331,7 @@ def setup_document(
         "n_steps": n_steps, "run": None, "axis_pair": axis_pair,
     }  # fmt: skip
     if run is not None:
-        signals = {"f_v": run.f_v, "omega_v": run.omega_v, "f_x": run.f_x, "omega_y": run.omega_y}
-        doc["run"] = {
-            "name": run.name,
-            "seed": run.seed,
-            "provenance": json.loads(json.dumps(run.provenance, default=str)),
-            **{
-                k: np.asarray(v, dtype="<f8").tobytes().hex()
-                for k, v in signals.items()
-                if v is not None
-            },
-        }
+        doc["run"] = protocol.scenario_document(run)
     return doc
 
 
@@ -580,6 +346,7 @@ def joint_setup_document(
 
 __all__ = [
     "AlgorithmProcess",
+    "CheckProcess",
     "Declaration",
     "HostLimits",
     "SandboxError",
@@ -587,5 +354,7 @@ __all__ = [
     "declare",
     "declare_all",
     "joint_setup_document",
+    "missing_layers",
+    "run_checks",
     "setup_document",
 ]

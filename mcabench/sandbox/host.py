@@ -13,6 +13,7 @@ from __future__ import annotations
 import faulthandler
 import importlib
 import importlib.util
+import multiprocessing
 import numbers
 import os
 import signal
@@ -69,20 +70,12 @@ def _error(sock: socket.socket, message: str) -> None:
 
 
 def _setup(doc: dict[str, Any]) -> Any:
-    from mcabench.types import CueingSetup, Scenario, Workspace
+    from mcabench.types import CueingSetup, Workspace
     from mcabench.vestibular import VestibularModel
 
     run = None
     if doc.get("run") is not None:
-        r = doc["run"]
-        signals = {
-            k: np.frombuffer(bytes.fromhex(r[k]), dtype="<f8")
-            for k in ("f_v", "omega_v", "f_x", "omega_y")
-            if k in r
-        }
-        run = Scenario(
-            name=r["name"], dt=doc["dt"], seed=r["seed"], provenance=r["provenance"], **signals
-        )
+        run = protocol.scenario_from_document(doc["run"])
     return CueingSetup(
         dt=doc["dt"],
         workspace=Workspace(**doc["workspace"]),
@@ -171,15 +164,18 @@ def readable_roots(request: dict[str, Any]) -> list[str]:
     the import path it was given (the trusted side leaves out the folder the board was
     started from, where boards and scenario files usually are), its cache folder, and the
     packages of mcabench and of the algorithm (found without running their code)."""
-    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, request["cache"]}
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix}
+    if request.get("cache"):
+        roots.add(request["cache"])
     for entry in sys.path:
         if entry and os.path.isdir(entry):
             roots.add(entry)
-    from mcabench.registry import RegistryError, algorithm_entries
+    from mcabench.registry import RegistryError, algorithm_entries, scenario_entries
 
     modules = ["mcabench", "mcabench.algorithms", "mcabench.scenarios"]
+    entries = scenario_entries if request["role"] == "scenario" else algorithm_entries
     try:
-        target = algorithm_entries()[request["algorithm"]].target
+        target = entries()[request["target"]].target
         modules.append(target.split(":")[0].split(".")[0])
     except (KeyError, RegistryError):
         pass  # an unknown id fails when it is built, with the registry's reason
@@ -212,14 +208,20 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     os.dup2(log_fd, 2)
     os.close(log_fd)
     faulthandler.enable(file=sys.stderr)  # a segfault prints its Python stack into the log
-    workdir, cache, algorithm_id = request["workdir"], request["cache"], request["algorithm"]
-    params = dict(request.get("params") or {})
+    workdir, cache, role = request["workdir"], request["cache"], request["role"]
+    target, params = request["target"], dict(request.get("params") or {})
     sys.argv[:] = ["mcabench-algorithm"]
     os.chdir(workdir)
     sys.path[:] = request["sys_path"]
     os.environ.clear()
     os.environ.update(request["env"])
-    os.environ.update({"TMPDIR": workdir, CACHE_VARIABLE: cache, "HOME": workdir})
+    os.environ.update({"TMPDIR": workdir, "HOME": workdir})
+    if cache is not None:
+        os.environ[CACHE_VARIABLE] = cache
+    # Marked as multiprocessing marks a supervised worker: code that would start a process
+    # pool runs its jobs in this process instead (a pool needs the sockets that the seccomp
+    # filter refuses), as it does in a board's own workers.
+    multiprocessing.current_process().daemon = True
     tempfile.tempdir = None
     importlib.invalidate_caches()
     from mcabench import registry
@@ -242,7 +244,12 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
         os._exit(3)
     code = 0
     try:
-        _serve(sock, algorithm_id, layers, params)
+        if role == "scenario":
+            _serve_scenario(sock, target, layers)
+        elif role == "check":
+            _serve_checks(sock, target, layers, params)
+        else:
+            _serve(sock, target, layers, params)
     except protocol.ChannelClosed:
         pass
     except BaseException:
@@ -252,6 +259,70 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
         sys.stdout.flush()
         sys.stderr.flush()
     os._exit(code)
+
+
+def _serve_scenario(sock: socket.socket, scenario_id: str, layers: dict[str, Any]) -> None:
+    """A plugin's scenario generator: its declaration, then one scenario per ``G`` frame
+    (:mod:`mcabench.sandbox.scenarios` on the trusted side)."""
+    from mcabench.registry import RegistryError, import_scenario_generator
+
+    try:
+        gen = import_scenario_generator(scenario_id)
+        declaration = {
+            "id": scenario_id,
+            "description": _description(gen),
+            "seeded": gen.seeded is not False,
+            "varied": gen.varied is True,
+            "sandbox": layers,
+        }
+    except RegistryError as exc:
+        _error(sock, str(exc))
+        return
+    except Exception as exc:
+        _error(sock, f"declaring it raised {type(exc).__name__}: {exc}")
+        return
+    protocol.send_json(sock, b"D", declaration)
+    reader = protocol.FrameReader(sock)
+    while True:
+        kind, payload = reader.read()
+        if kind != b"G":
+            return
+        doc = protocol.load_json(payload, "a scenario request")
+        try:
+            if doc.get("variation") is not None:
+                rng = np.random.default_rng(int(doc["variation"]))
+                run = gen.generate_varied(rng=rng, dt=float(doc["dt"]))
+            else:
+                run = gen.generate(seed=int(doc["seed"]), dt=float(doc["dt"]))
+            answer = protocol.scenario_document(run)
+        except Exception as exc:
+            _error(sock, f"generating it raised {type(exc).__name__}: {exc}")
+            continue
+        protocol.send_json(sock, b"V", answer)
+
+
+def _serve_checks(
+    sock: socket.socket, algorithm_id: str, layers: dict[str, Any], params: dict[str, Any]
+) -> None:
+    """``mcabench check``: the conformance checks of :mod:`mcabench.checks`, run here (on
+    the algorithm's class, in its process), their results sent back as plain data."""
+    from mcabench.checks import check_algorithm
+    from mcabench.registry import RegistryError, algorithm_class
+
+    try:
+        cls = algorithm_class(algorithm_id)
+    except RegistryError as exc:
+        _error(sock, str(exc))
+        return
+    protocol.send_json(sock, b"D", {"id": algorithm_id, "sandbox": layers})
+    kind, _ = protocol.FrameReader(sock).read()
+    if kind != b"Q":
+        return
+    results = [
+        {"name": r.name, "passed": bool(r.passed), "message": str(r.message)}
+        for r in check_algorithm(cls)
+    ]
+    protocol.send_json(sock, b"M", {"results": results})
 
 
 def _no_new_privs() -> bool:

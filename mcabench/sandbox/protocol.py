@@ -16,6 +16,10 @@ Frames, trusted side -> algorithm:
   one ``C`` per pair in the same order (the algorithm's own timing on the first);
 - ``F`` finish, answered by ``M`` (JSON: ``describe`` and ``run_metrics``) or ``E``.
 
+A plugin scenario generator's process (:mod:`mcabench.sandbox.scenarios`) answers ``G``
+(JSON: ``seed``, ``dt``, ``variation``: a seed for :meth:`generate_varied`'s generator, or
+null) with ``V`` (JSON: :func:`scenario_document`).
+
 Algorithm -> trusted side: ``D`` declaration (JSON, sent unasked once the algorithm is
 built: id, version, preview_steps, sees_whole_run, describe), ``K`` ready, ``C`` command
 (``a``, ``omega`` float64 and the algorithm's own timing of ``step()``, int64 ns), ``M``,
@@ -103,10 +107,11 @@ def send_json(sock: socket.socket, kind: bytes, doc: Any) -> None:
     send(sock, kind, json.dumps(doc, allow_nan=False).encode())
 
 
-def load_json(payload: bytes, what: str) -> dict[str, Any]:
-    """Decode a JSON object from the algorithm, size-capped; ProtocolError otherwise."""
-    if len(payload) > MAX_JSON:
-        raise ProtocolError(f"sent {what} of {len(payload)} bytes (at most {MAX_JSON})")
+def load_json(payload: bytes, what: str, *, limit: int = MAX_JSON) -> dict[str, Any]:
+    """Decode a JSON object from the algorithm, size-capped (``limit`` bytes); ProtocolError
+    otherwise."""
+    if len(payload) > limit:
+        raise ProtocolError(f"sent {what} of {len(payload)} bytes (at most {limit})")
     try:
         doc = json.loads(payload.decode("utf-8"))
     except (ValueError, RecursionError) as exc:
@@ -130,3 +135,75 @@ def unpack_command(payload: bytes) -> tuple[float, float, int]:
         if not math.isfinite(value):
             raise ProtocolError(f"command.{name} is {value}")
     return a, omega, self_ns
+
+
+SCENARIO_SIGNALS = ("f_v", "omega_v", "f_x", "omega_y")
+"""The signals of a :class:`~mcabench.types.Scenario` as a document carries them."""
+MAX_SCENARIO_SAMPLES = 2_000_000
+"""Longest scenario a plugin generator may send (about 6.7 hours at 12 ms)."""
+
+
+def scenario_document(run: Any) -> dict[str, Any]:
+    """A :class:`~mcabench.types.Scenario` as plain data: its name, dt, seed, provenance
+    and each signal it carries as little-endian float64 bytes in hex (exact)."""
+    return {
+        "name": run.name,
+        "dt": run.dt,
+        "seed": run.seed,
+        "provenance": json.loads(json.dumps(run.provenance, default=str)),
+        **{
+            k: bytes(memoryview(_float64(getattr(run, k)))).hex()
+            for k in SCENARIO_SIGNALS
+            if getattr(run, k) is not None
+        },
+    }
+
+
+def _float64(values: Any) -> Any:
+    import numpy as np
+
+    return np.ascontiguousarray(values, dtype="<f8")
+
+
+def scenario_from_document(doc: Any) -> Any:
+    """The Scenario of :func:`scenario_document`; ProtocolError naming the defect when
+    ``doc`` is not one (this is how the trusted side reads a plugin generator's scenario)."""
+    import numpy as np
+
+    from mcabench.types import Scenario
+
+    if not isinstance(doc, dict):
+        raise ProtocolError("a scenario must be a JSON object")
+    name, dt, seed = doc.get("name"), doc.get("dt"), doc.get("seed")
+    if not isinstance(name, str) or not 0 < len(name) <= 200:
+        raise ProtocolError("a scenario's name must be a string of 1-200 characters")
+    if not isinstance(dt, float | int) or isinstance(dt, bool):
+        raise ProtocolError("a scenario's dt must be a number")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+        raise ProtocolError("a scenario's seed must be an int or null")
+    provenance = doc.get("provenance")
+    signals = {}
+    for k in SCENARIO_SIGNALS:
+        text = doc.get(k)
+        if text is None:
+            continue
+        if not isinstance(text, str) or len(text) > 16 * MAX_SCENARIO_SAMPLES:
+            raise ProtocolError(f"a scenario's {k} must be hex float64 bytes, at most "
+                                f"{MAX_SCENARIO_SAMPLES} samples")  # fmt: skip
+        try:
+            raw = bytes.fromhex(text)
+        except ValueError:
+            raise ProtocolError(f"a scenario's {k} is not hex") from None
+        if len(raw) % 8:
+            raise ProtocolError(f"a scenario's {k} is not a whole number of float64 values")
+        signals[k] = np.frombuffer(raw, dtype="<f8")
+    try:
+        return Scenario(
+            name=name,
+            dt=float(dt),
+            seed=seed,
+            provenance=provenance if isinstance(provenance, dict) else {},
+            **signals,
+        )
+    except ValueError as exc:
+        raise ProtocolError(str(exc)) from None

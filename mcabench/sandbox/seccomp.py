@@ -97,6 +97,11 @@ DENIED_X86_64: dict[str, int] = {
 
 _SENDTO, _CLONE, _CLONE3 = 44, 56, 435
 
+FAST_X86_64 = (0, 1, 7, 9, 11, 12, 14, 23, 45, 202, 232, 270, 271, 281)
+"""System calls allowed at the top of the filter, before the list of refused ones is
+scanned: those a step makes (read, write, poll, recvfrom, select, futex, epoll and memory
+management), so that the filter costs the channel a few instructions per call."""
+
 
 def _insn(code: int, k: int, jt: int = 0, jf: int = 0) -> bytes:
     return struct.pack("<HBBI", code, jt, jf, k)
@@ -113,10 +118,10 @@ def program_x86_64() -> bytes:
         _insn(_JGE_K, _X32_BIT, jt=0, jf=1),  # the x32 ABI's numbers
         _insn(_RET_K, deny),
     ]
-    for nr in sorted(set(DENIED_X86_64.values())):
-        out += [_insn(_JEQ_K, nr, jt=0, jf=1), _insn(_RET_K, deny)]
-    out += [_insn(_JEQ_K, _CLONE3, jt=0, jf=1), _insn(_RET_K, _RET_ERRNO | errno.ENOSYS)]
-    # sendto(fd, buf, len, flags, dest_addr, addrlen): only without an address.
+    for nr in FAST_X86_64:
+        out += [_insn(_JEQ_K, nr, jt=0, jf=1), _insn(_RET_K, _RET_ALLOW)]
+    # sendto(fd, buf, len, flags, dest_addr, addrlen): only without an address (the
+    # channel's send, so ahead of the refused list).
     out += [
         _insn(_JEQ_K, _SENDTO, jt=0, jf=6),
         _insn(_LD_W_ABS, _arg_low(4)),
@@ -126,6 +131,9 @@ def program_x86_64() -> bytes:
         _insn(_RET_K, _RET_ALLOW),
         _insn(_RET_K, deny),
     ]
+    for nr in sorted(set(DENIED_X86_64.values())):
+        out += [_insn(_JEQ_K, nr, jt=0, jf=1), _insn(_RET_K, deny)]
+    out += [_insn(_JEQ_K, _CLONE3, jt=0, jf=1), _insn(_RET_K, _RET_ERRNO | errno.ENOSYS)]
     # clone(flags, ...): not into a new namespace.
     out += [
         _insn(_JEQ_K, _CLONE, jt=0, jf=4),

@@ -3,8 +3,10 @@
 The page holds the ranked table (sortable, filtered by algorithm and scenario, with each
 metric's 95% interval over seeds), J per row with its interval, and per scenario one Plotly
 figure of the sensed signals, the sensed errors and the platform motion: zoom and pan on a
-shared time axis, and a click on a row's legend entry hides or shows that row in all nine
-panels. The run's machine and mcabench version head the page.
+shared time axis, and one legend per figure that stays at the top of the window while any of
+its nine panels is in view; a click on a row's entry hides or shows that row in all of them.
+No two rows of a figure share both colour and dash, however many there are. The run's machine
+and mcabench version head the page.
 
 plotly.js comes from the plotly package, inlined gzip-compressed (4.8 MB of script become
 about 2 MB of text; the page unpacks it with the browser's ``DecompressionStream``), so the
@@ -38,9 +40,12 @@ from mcabench.shown_runs import (
     OFF_SCALE,
     PAIR_LABELS,
     CostInterval,
+    LineStyle,
     ScenarioRuns,
     ShownRun,
     cost_intervals,
+    line_styles,
+    log_ticks,
     row_label,
     scenario_runs,
     workspace_of,
@@ -54,11 +59,8 @@ board; each trace gets an equal share, within :data:`BUCKETS_RANGE`."""
 BUCKETS_RANGE = (150, 1000)
 """Fewest and most decimation buckets per trace (two samples each)."""
 
-PALETTE = (
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
-    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
-)  # fmt: skip
-"""matplotlib's tab10, so that a row has the same colour as in the PNG figures."""
+LINE_WIDTH = 1.3
+"""Width of a row's traces, px."""
 
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("tuning_cost", "J", "{:.4f}"),
@@ -143,19 +145,62 @@ def _legend_name(run: ShownRun) -> str:
     return f"{run.label} (identical to {run.identical_to})"
 
 
+def plotly_dash(style: LineStyle, width: float = LINE_WIDTH) -> str:
+    """plotly.js's ``line.dash`` of ``style`` for a line ``width`` px wide (``"solid"`` or
+    a dash length list, ``"5.2px,3.9px"``)."""
+    if not style.dashes:
+        return "solid"
+    return ",".join(f"{d * width:.3g}px" for d in style.dashes)
+
+
+def legend_entries(shown: ScenarioRuns) -> list[dict[str, str]]:
+    """The figure's legend: the vehicle, then every row with its legend group, name,
+    colour and dash (as in :func:`plotly_dash`)."""
+    styles = line_styles([r.identical_to is not None for r in shown.runs])
+    vehicle = {"group": "vehicle", "name": "vehicle", "colour": "black", "dash": "solid"}
+    return [vehicle] + [
+        {"group": r.label, "name": _legend_name(r), "colour": st.colour, "dash": plotly_dash(st)}
+        for r, st in zip(shown.runs, styles, strict=True)
+    ]
+
+
+def _legend_html(plot_id: str, entries: Sequence[dict[str, str]]) -> str:
+    """The HTML legend of a figure: one button per legend group, with its line drawn in
+    SVG; it stays at the top of the window while any panel of the figure is in view."""
+    e = html.escape
+    buttons = []
+    for entry in entries:
+        dash = "" if entry["dash"] == "solid" else entry["dash"].replace("px", "")
+        width = "2.5" if entry["group"] == "vehicle" else "2"
+        buttons.append(
+            f'<button type="button" data-group="{e(entry["group"])}" aria-pressed="true">'
+            f'<svg width="28" height="10" aria-hidden="true"><line x1="0" y1="5" x2="28" y2="5"'
+            f' stroke="{e(entry["colour"])}" stroke-width="{width}"'
+            + (f' stroke-dasharray="{e(dash)}"' if dash else "")
+            + f"/></svg>{e(entry['name'])}</button>"
+        )
+    return (
+        f'<div class="row-legend" id="legend-{e(plot_id)}" data-plot="{e(plot_id)}">'
+        f"{''.join(buttons)}</div>"
+    )
+
+
 def scenario_figure(shown: ScenarioRuns, workspace: Workspace, buckets: int) -> dict[str, Any]:
     """Plotly figure (``data``, ``layout``) of one scenario: nine panels on one time axis;
-    a row's traces share a legend group, so its legend entry toggles it in every panel."""
+    a row's traces share a legend group, so its entry of the page's legend
+    (:func:`legend_entries`) toggles it in every panel. Every trace of a row has the row's
+    colour and dash, and no two rows share both."""
     panels = _panels(workspace, shown.pair)
     n = len(panels)
     gap, height = 0.025, 190
     span = (1.0 - gap * (n - 1)) / n
+    styles = line_styles([r.identical_to is not None for r in shown.runs])
     data: list[dict[str, Any]] = []
     layout: dict[str, Any] = {
         "height": height * n + 120,
         "margin": {"l": 70, "r": 20, "t": 40, "b": 50},
         "hovermode": "closest",
-        "legend": {"orientation": "v", "x": 1.01, "y": 1.0, "groupclick": "togglegroup"},
+        "showlegend": False,  # the page's legend serves every panel (_legend_html)
         "shapes": [],
         "annotations": [],
         "title": {"text": f"{shown.title}, {shown.seed_text}", "x": 0.01},
@@ -174,19 +219,19 @@ def scenario_figure(shown: ScenarioRuns, workspace: Workspace, buckets: int) -> 
                 {
                     "type": "scatter", "mode": "lines", "x": _typed(tv), "y": _typed(yv),
                     "xaxis": f"x{axis}", "yaxis": f"y{axis}", "name": "vehicle",
-                    "legendgroup": "vehicle", "showlegend": i == 0,
-                    "line": {"color": "black", "width": 2.5},
+                    "legendgroup": "vehicle", "showlegend": False,
+                    "line": {"color": "black", "width": 2.5, "dash": "solid"},
                 }
             )  # fmt: skip
-        for k, (run, y) in enumerate(zip(shown.runs, values, strict=True)):
+        for run, y, look in zip(shown.runs, values, styles, strict=True):
             tt, yy = minmax_decimate(run.trajectory.t, y, buckets)
-            dash = "solid" if run.identical_to is None else "dash"
             data.append(
                 {
                     "type": "scatter", "mode": "lines", "x": _typed(tt), "y": _typed(yy),
                     "xaxis": f"x{axis}", "yaxis": f"y{axis}", "name": _legend_name(run),
-                    "legendgroup": run.label, "showlegend": i == 0,
-                    "line": {"color": PALETTE[k % len(PALETTE)], "width": 1.3, "dash": dash},
+                    "legendgroup": run.label, "showlegend": False,
+                    "line": {"color": look.colour, "width": LINE_WIDTH,
+                             "dash": plotly_dash(look)},
                 }
             )  # fmt: skip
         y_axis: dict[str, Any] = {
@@ -229,16 +274,17 @@ def scenario_figure(shown: ScenarioRuns, workspace: Workspace, buckets: int) -> 
     return {"data": data, "layout": layout}
 
 
-def _log_ticks(lo: float, hi: float) -> dict[str, Any]:
-    """Ticks at 1, 2 and 5 of each decade from ``lo`` to ``hi``, labelled in full (plotly's
-    own log ticks label the 2 and 5 of a decade as bare digits)."""
-    values = [
-        m * 10.0**k
-        for k in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
-        for m in (1, 2, 5)
-        if lo / 2.5 <= m * 10.0**k <= hi * 2.5
-    ]
-    return {"tickvals": values, "ticktext": [f"{v:.3g}" for v in values]}
+def _log_axis(lo: float, hi: float) -> dict[str, Any]:
+    """A log axis over ``lo``..``hi`` with a margin, its ticks at
+    :func:`~mcabench.shown_runs.log_ticks` labelled in full (plotly labels the 2 and 5 of a
+    decade as bare digits, and a panel within one decade would show one label)."""
+    values = log_ticks(lo / 1.1, hi * 1.1)
+    return {
+        "type": "log",
+        "tickvals": values,
+        "ticktext": [f"{v:.3g}" for v in values],
+        "range": [math.log10(values[0]), math.log10(values[-1])],
+    }
 
 
 def comparison_figure(costs: Sequence[CostInterval]) -> dict[str, Any]:
@@ -290,8 +336,7 @@ def comparison_figure(costs: Sequence[CostInterval]) -> dict[str, Any]:
         layout[f"xaxis{axis}"] = {
             "domain": [i * (width + gap), i * (width + gap) + width],
             "anchor": f"y{axis}",
-            "type": "log" if min(means) > 0 else "linear",
-            **(_log_ticks(min(lo), max(hi)) if min(means) > 0 else {}),
+            **(_log_axis(min(lo), max(hi)) if min(means) > 0 else {"type": "linear"}),
             "title": {"text": "J (lower is better)"},
         }
         layout[f"yaxis{axis}"] = {
@@ -309,23 +354,42 @@ def comparison_figure(costs: Sequence[CostInterval]) -> dict[str, Any]:
     return {"data": data, "layout": layout}
 
 
-def _metric_cell(entries: list[dict[str, Any]], fmt: str) -> str:
-    """One table cell: each channel's mean with its interval beneath when there are several
-    seeds, ``x / y`` on a combined row; sorted by the first channel's mean."""
+def _metric_cell(entries: Sequence[tuple[str, dict[str, Any] | None]], fmt: str) -> str:
+    """One table cell from ``(axis, metric)`` per channel: the mean with its interval
+    beneath when there are several seeds; on a combined row one line per channel, each
+    led by its axis (``x``, ``y``); sorted by the first channel's mean. As in the text
+    table, ``-``: the row has no such metric (unsupported, failed); ``null``: the metric
+    is undefined (the correlation of a row that never moves)."""
+    if all(m is None for _, m in entries):
+        return '<td data-sort="">-</td>'
     texts = []
-    for m in entries:
-        mean, ci, n = m.get("mean"), m.get("ci95"), m.get("n", 0)
-        if mean is None:
-            texts.append("null")
+    for axis, m in entries:
+        lead = f'<span class="ax">{axis}</span>' if len(entries) > 1 else ""
+        mean = None if m is None else m.get("mean")
+        if m is None or mean is None:
+            texts.append(f'<span class="ch">{lead}{"-" if m is None else "null"}</span>')
             continue
+        ci, n = m.get("ci95"), m.get("n", 0)
         interval = (
             f'<span class="ci">[{fmt.format(ci[0])}, {fmt.format(ci[1])}]</span>'
             if ci and n > 1 and ci[0] != ci[1]  # no spread (every seed 0 violations, say)
             else ""
         )
-        texts.append(f"{fmt.format(mean)}{interval}")
-    first = entries[0].get("mean") if entries else None
-    return f'<td data-sort="{"" if first is None else repr(first)}">{" / ".join(texts)}</td>'
+        texts.append(f'<span class="ch">{lead}{fmt.format(mean)}{interval}</span>')
+    first = entries[0][1] or {}
+    sort = "" if first.get("mean") is None else repr(first["mean"])
+    kind = ' class="pairs"' if len(entries) > 1 else ""
+    return f'<td data-sort="{sort}"{kind}>{"".join(texts)}</td>'
+
+
+def _channels(template: str, metrics: dict[str, Any]) -> list[tuple[str, dict[str, Any] | None]]:
+    """``(axis, metric)`` of each channel a column's template stands for in a group."""
+    names = channel_names(template, metrics)
+    axis = {
+        template.format(f=ax.force, w=ax.rate, p=ax.position): ax.position
+        for ax in AXIS_PAIRS.values()
+    }
+    return [(axis.get(n, ""), metrics.get(n)) for n in names]
 
 
 def _status(statuses: dict[str, int]) -> str:
@@ -344,26 +408,28 @@ def _headers(doc: dict[str, Any]) -> list[str]:
 def table_html(doc: dict[str, Any]) -> str:
     """``<tbody>`` rows of the ranked table, in the order of
     :func:`~mcabench.shown_runs.cost_intervals`; each metric cell holds the mean, its
-    interval beneath when there are several seeds, and its value for sorting."""
+    interval beneath when there are several seeds, and its value for sorting. Rows without
+    J (unsupported, failed) come last and have no rank."""
     groups = {(g["scenario"], row_label(g["algorithm"], g["preview"])): g for g in doc["summary"]}
     ranks: dict[str, int] = {}
     lines = []
     for c in cost_intervals(doc):
         g = groups[(c.scenario, c.label)]
-        ranks[c.scenario] = ranks.get(c.scenario, 0) + 1
+        rank = ""
+        if c.mean is not None:
+            ranks[c.scenario] = ranks.get(c.scenario, 0) + 1
+            rank = str(ranks[c.scenario])
         status = _status(g["statuses"])
         e = html.escape
         cells = [
-            f'<td class="name">{e(g["scenario"])}</td><td data-sort="{ranks[c.scenario]}">'
-            f"{ranks[c.scenario]}</td>",
+            f'<td class="name">{e(g["scenario"])}</td><td data-sort="{rank}">{rank or "-"}</td>',
             f'<td class="name">{e(g["algorithm"])}</td><td class="name">{e(g["preview"])}</td>',
             f'<td data-sort="{len(g["seeds"])}">{len(g["seeds"])}</td>'
-            f'<td class="name">{e(status)}</td>',
+            f'<td class="name status">{e(status)}</td>',
         ]
         for template, _, fmt in TABLE_COLUMNS:
-            names = channel_names(template, g["metrics"])
-            cells.append(_metric_cell([g["metrics"].get(n) or {} for n in names], fmt))
-        kind = "violated" if "violated" in status else ("failed" if status == "failed" else "ok")
+            cells.append(_metric_cell(_channels(template, g["metrics"] or {}), fmt))
+        kind = "violated" if "violated" in status else (status if c.mean is None else "ok")
         lines.append(
             f'<tr class="{kind}" data-algorithm="{e(g["algorithm"])}" '
             f'data-scenario="{e(g["scenario"])}">{"".join(cells)}</tr>'
@@ -392,9 +458,26 @@ def _header(doc: dict[str, Any]) -> str:
             else "."
         ),
         f"Settings: dt {s.get('dt')} s, vestibular model <code>{e(str(s.get('vestibular')))}"
-        f"</code>, workspace |y| ≤ {ws.get('y_max')} m, |φ| ≤ {ws.get('phi_max', 0):.4f} rad.",
+        f"</code>, workspace {e(workspace_phrase(ws))}.",
     ]
     return "\n".join(f'<p class="meta">{line}</p>' for line in lines)
+
+
+def workspace_phrase(ws: dict[str, Any]) -> str:
+    """results.json's ``settings.workspace`` in one phrase, angles in degrees as the plots
+    draw them (``|y| (and |x|) ≤ 1.2 m, |φ| (and |θ|) ≤ 90°``)."""
+    default = Workspace()
+    if ws.get("kind") == "disc":
+        parts = [f"√(x² + y²) ≤ {ws.get('radius')} m"]
+    else:
+        parts = [f"|y| (and |x|) ≤ {ws.get('y_max', default.y_max)} m"]
+    parts.append(f"|φ| (and |θ|) ≤ {math.degrees(ws.get('phi_max', default.phi_max)):.4g}°")
+    for key, what, unit in (("v_max", "|v|", "m/s"), ("a_max", "|a|", "m/s²")):
+        if ws.get(key) is not None:
+            parts.append(f"{what} ≤ {ws[key]} {unit}")
+    if ws.get("omega_max") is not None:
+        parts.append(f"tilt rate ≤ {math.degrees(ws['omega_max']):.4g} deg/s")
+    return ", ".join(parts)
 
 
 @lru_cache(maxsize=1)
@@ -438,6 +521,7 @@ def write_report(board_dir: str | Path) -> Path:
             f'<section id="scenario-{e(s.key)}"><h2>{e(s.title)}</h2>'
             f'<p class="hint">{e(s.seed_text)} shown.{note} Click a legend entry to hide or '
             "show that row in every panel; drag to zoom, double-click to zoom out.</p>"
+            f"{_legend_html(plot_id, legend_entries(s))}"
             f'<div class="plot" id="{e(plot_id)}"></div></section>'
         )
     failed = [

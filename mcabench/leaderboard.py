@@ -1,4 +1,5 @@
-"""The leaderboard as people read it: ranked groups, the text table, leaderboard.md.
+"""The leaderboard as people read it: ranked groups, the text table, its notes,
+leaderboard.md and all-metrics.md.
 
 Formatting only: the numbers come from :mod:`mcabench.summary`, the files are written by
 :mod:`mcabench.board`. Tables are laid out by ``tabulate``.
@@ -6,6 +7,7 @@ Formatting only: the numbers come from :mod:`mcabench.summary`, the files are wr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -15,6 +17,7 @@ from mcabench.axes import AXIS_PAIRS
 from mcabench.held_out import public_name
 from mcabench.machine import CpuTimes, contention_note, git_sha, machine_info
 from mcabench.runner import RunConfig, RunResult
+from mcabench.shown_runs import row_label
 from mcabench.summary import GroupSummary, summarise
 from mcabench.types import Workspace
 from mcabench.version import __version__
@@ -104,6 +107,42 @@ def _table_body(rows: Sequence[RunResult]) -> tuple[list[str], list[list[str]]]:
     return headers, body
 
 
+def seeds_text(seeds: Sequence[int]) -> str:
+    """``"seed 3"``, ``"seeds 0-4"`` (a run of consecutive seeds) or ``"seeds 0, 2, 5"``.
+
+    Examples
+    --------
+    >>> seeds_text([4, 0, 1, 2, 3]), seeds_text([0, 2, 5]), seeds_text([3])
+    ('seeds 0-4', 'seeds 0, 2, 5', 'seed 3')
+    """
+    ordered = sorted(set(seeds))
+    if len(ordered) == 1:
+        return f"seed {ordered[0]}"
+    if len(ordered) > 2 and ordered[-1] - ordered[0] == len(ordered) - 1:
+        return f"seeds {ordered[0]}-{ordered[-1]}"
+    return "seeds " + ", ".join(map(str, ordered))
+
+
+def notes(rows: Sequence[RunResult]) -> list[str]:
+    """One line per row (algorithm with its preview mode, scenario) and reason that is not
+    ``ok``, its seeds gathered: ``mpc (hold) on brake-random (seeds 0-4): ...``, with the
+    log files of the rows that have one; in the order the rows first appear."""
+    grouped: dict[tuple[str, str, str], list[RunResult]] = {}
+    for r in rows:
+        if r.error:
+            label = row_label(r.algorithm, r.preview)
+            grouped.setdefault((label, r.scenario, _one_line(r.error)), []).append(r)
+    lines = []
+    for (label, scenario, error), same in grouped.items():
+        logs = [r.log for r in same if r.log]
+        where = (f" [log: {logs[0]}]" if len(logs) == 1 else
+                 f" [logs: {', '.join(logs)}]" if logs else "")  # fmt: skip
+        lines.append(
+            f"{label} on {scenario} ({seeds_text([r.seed for r in same])}): {error}{where}"
+        )
+    return lines
+
+
 def held_out_gaps(rows: Sequence[RunResult], markdown: bool = False) -> str:
     """Each algorithm's J on a public scenario beside its J on that scenario's held-out draws
     (``ID@held-out``, :mod:`mcabench.held_out`): the means over seeds, the gap (held-out
@@ -170,7 +209,8 @@ def _held_out_section(rows: Sequence[RunResult]) -> list[str]:
 
 def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     """The leaderboard as a text (or Markdown) table: one line per algorithm, scenario and
-    preview; over several seeds each value is the mean, and J has its 95% interval."""
+    preview; over several seeds each value is the mean, and J has its 95% interval. The
+    text table ends with the :func:`notes` of rows that are not ``ok``."""
     headers, body = _table_body(rows)
     if markdown:
         return tabulate(
@@ -183,21 +223,21 @@ def format_table(rows: Sequence[RunResult], markdown: bool = False) -> str:
     gaps = held_out_gaps(rows)
     if gaps:
         text += "\n\npublic and held-out scenarios (docs/security.md):\n" + gaps
-    errors = [
-        f"  {r.algorithm} on {r.scenario} (seed {r.seed}): {_one_line(r.error)}"
-        + (f" [log: {r.log}]" if r.log else "")
-        for r in rows
-        if r.error
-    ]
-    if errors:
-        text += "\n\nnotes:\n" + "\n".join(errors)
+    lines = notes(rows)
+    if lines:
+        text += "\n\nnotes:\n" + "\n".join(f"  {line}" for line in lines)
     return text
+
+
+ALL_METRICS_NAME = "all-metrics.md"
+"""The file beside leaderboard.md that holds every metric of every row."""
 
 
 def leaderboard_markdown(
     rows: Sequence[RunResult], config: RunConfig, host_since: CpuTimes | None = None
 ) -> str:
-    """leaderboard.md: the ranked table, every metric, the settings and the machine."""
+    """leaderboard.md: the settings and the machine, the ranked table and its notes; every
+    metric is in :func:`all_metrics_markdown`'s file, linked."""
     info = machine_info(host_since)
     steal = info.get("steal_share")
     contended = contention_note(info)
@@ -225,12 +265,28 @@ def leaderboard_markdown(
         format_table(rows, markdown=True),
         "",
         *_held_out_section(rows),
-        "## All metrics",
+        f"Every metric of every row, with its interval: [{ALL_METRICS_NAME}]({ALL_METRICS_NAME}).",
+        "",
+    ]
+    lines = notes(rows)
+    if lines:
+        parts += ["## Notes", "", *(f"- {md_cell(line)}" for line in lines), ""]
+    return "\n".join(parts) + "\n"
+
+
+def all_metrics_markdown(rows: Sequence[RunResult]) -> str:
+    """all-metrics.md: per (algorithm, scenario, preview), in the order of the ranked table,
+    its status, why a seed is not ``ok``, and every metric's mean, 95% interval and seeds."""
+    parts = [
+        "# mcabench: all metrics",
+        "",
+        "Every metric of every row of the board in [leaderboard.md](leaderboard.md), ranked "
+        "as there; docs/metrics.md defines them.",
         "",
     ]
     for g in rank(summarise(rows)):
         seeds = ", ".join(map(str, g.seeds))
-        parts += [f"### {g.algorithm} · {g.scenario} · preview {g.preview} · seeds {seeds}", ""]
+        parts += [f"## {g.algorithm} · {g.scenario} · preview {g.preview} · seeds {seeds}", ""]
         parts += [f"status: {g.status}", ""]
         for r in rows:
             if (r.algorithm, r.scenario, r.preview) == (g.algorithm, g.scenario, g.preview):
@@ -251,11 +307,12 @@ def leaderboard_markdown(
 
 
 def workspace_text(workspace: Workspace | PlatformWorkspace) -> str:
-    """The board's workspace in one phrase (per-axis limits, or the disc's radius)."""
+    """The board's workspace in one phrase (per-axis limits, or the disc's radius), angles
+    in degrees as the figures draw them."""
     if isinstance(workspace, TranslationDisc):
         limits = workspace.limits
-        return (
-            f"sqrt(x^2 + y^2) <= {workspace.radius} m, |phi|, |theta| <= {limits.phi_max:.4f} rad"
-        )
+        tilt = math.degrees(limits.phi_max)
+        return f"sqrt(x^2 + y^2) <= {workspace.radius} m, |phi|, |theta| <= {tilt:.4g} deg"
     limits = workspace if isinstance(workspace, Workspace) else workspace.for_pair("lateral")
-    return f"|y| (and |x|) <= {limits.y_max} m, |phi| (and |theta|) <= {limits.phi_max:.4f} rad"
+    tilt = math.degrees(limits.phi_max)
+    return f"|y| (and |x|) <= {limits.y_max} m, |phi| (and |theta|) <= {tilt:.4g} deg"

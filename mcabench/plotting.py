@@ -3,8 +3,10 @@
 Per scenario (:mod:`mcabench.shown_runs` picks the runs): the sensed signals of every row
 against the vehicle's, the sensed errors with the perception thresholds, and the platform
 motion with the workspace limits; the title names the seed shown. ``comparison.png`` shows
-J with its 95% interval for every row of every scenario. Legends sit outside the axes, and a
-row whose motion is identical to an earlier one is drawn dashed and says so in the legend.
+J with its 95% interval for every row of every scenario. One legend per figure sits right of
+its panels, centred on them; no two rows share both colour and dash
+(:func:`~mcabench.shown_runs.line_styles`), and a row whose motion is identical to an earlier
+one is drawn dashed and says so in the legend.
 Works from a board folder alone, so ``mcabench plot DIR`` can redraw an old board.
 """
 
@@ -23,7 +25,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter
+from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
 from numpy.typing import NDArray
 
 from mcabench.axes import AXIS_PAIRS
@@ -36,6 +38,8 @@ from mcabench.shown_runs import (
     ScenarioRuns,
     ShownRun,
     cost_intervals,
+    line_styles,
+    log_ticks,
     scenario_runs,
     workspace_of,
 )
@@ -51,10 +55,15 @@ def _label(run: ShownRun) -> str:
     )
 
 
-def _style(i: int, run: ShownRun) -> dict[str, Any]:
-    # A twin drawn solid would hide the line under it: dashes let both colours show.
-    ls: Any = "-" if run.identical_to is None else (0, (4, 3))
-    return {"color": f"C{i % 10}", "ls": ls, "lw": 1.0, "label": _label(run)}
+def _styles(shown: ScenarioRuns) -> list[dict[str, Any]]:
+    """Line properties of every row of ``shown``: its colour, its dashes (a twin drawn solid
+    would hide the line under it: dashes let both colours show) and its legend label."""
+    styles = line_styles([r.identical_to is not None for r in shown.runs])
+    return [
+        {"color": st.colour, "ls": (0, st.dashes) if st.dashes else "-", "lw": 1.0,
+         "label": _label(run)}
+        for run, st in zip(shown.runs, styles, strict=True)
+    ]  # fmt: skip
 
 
 WIDTH_IN = 11.0
@@ -79,13 +88,14 @@ def _figure(n_panels: int, height: float) -> tuple[Figure, list[Axes]]:
 
 
 def _legend(fig: Figure, ax: Axes) -> None:
-    """One legend for the figure, right of the axes, from the artists of ``ax``; the axes
-    give up the width it takes."""
+    """One legend for the figure from the artists of ``ax``, right of the panels and centred
+    on them, so that it reads beside every panel; the axes give up the width it takes."""
     handles, labels = ax.get_legend_handles_labels()
     height = fig.get_figheight()
-    top = 1 - MARGIN_IN["top"] / height
-    legend = fig.legend(handles, labels, loc="upper right", fontsize=8, frameon=False,
-                        bbox_to_anchor=(1 - MARGIN_IN["right"] / WIDTH_IN, top))  # fmt: skip
+    top, bottom = 1 - MARGIN_IN["top"] / height, MARGIN_IN["bottom"] / height
+    anchor = (1 - MARGIN_IN["right"] / WIDTH_IN, (top + bottom) / 2)
+    legend = fig.legend(handles, labels, loc="center right", fontsize=8, frameon=False,
+                        bbox_to_anchor=anchor)  # fmt: skip
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # Agg has one
     width_in = legend.get_window_extent(renderer).width / fig.dpi
     fig.subplots_adjust(right=1 - (width_in + 2 * MARGIN_IN["right"]) / WIDTH_IN)
@@ -102,10 +112,10 @@ def sensed_figure(shown: ScenarioRuns) -> Figure:
     t = shown.runs[0].trajectory.t
     axes[0].plot(t, ref.f_v, "k", lw=2, label="vehicle (sensed)")
     axes[1].plot(t, np.rad2deg(ref.omega_v), "k", lw=2, label="vehicle (sensed)")
-    for i, run in enumerate(shown.runs):
+    for run, style in zip(shown.runs, _styles(shown), strict=True):
         tr, s = run.trajectory, run.sensed
-        axes[0].plot(tr.t, s.f_m, **_style(i, run))
-        axes[1].plot(tr.t, np.rad2deg(s.omega_m), **_style(i, run))
+        axes[0].plot(tr.t, s.f_m, **style)
+        axes[1].plot(tr.t, np.rad2deg(s.omega_m), **style)
     axes[0].set_ylabel(f"sensed {shown.labels['f']} [m/s²]")
     axes[1].set_ylabel(f"sensed {shown.labels['w']} [deg/s]")
     axes[1].set_xlabel("t [s]")
@@ -117,10 +127,10 @@ def sensed_figure(shown: ScenarioRuns) -> Figure:
 def errors_figure(shown: ScenarioRuns) -> Figure:
     """Sensed errors (simulator - vehicle) of every row, with the perception thresholds."""
     fig, axes = _figure(2, 6)
-    for i, run in enumerate(shown.runs):
+    for run, style in zip(shown.runs, _styles(shown), strict=True):
         tr, s = run.trajectory, run.sensed
-        axes[0].plot(tr.t, s.f_error, **_style(i, run))
-        axes[1].plot(tr.t, np.rad2deg(s.omega_error), **_style(i, run))
+        axes[0].plot(tr.t, s.f_error, **style)
+        axes[1].plot(tr.t, np.rad2deg(s.omega_error), **style)
     rate_thr = math.degrees(AXIS_PAIRS[shown.pair].rate_threshold)
     for ax, thr in ((axes[0], SF_THRESHOLD), (axes[1], rate_thr)):
         ax.axhline(thr, color="grey", ls="--", lw=1, label="perception threshold")
@@ -164,10 +174,11 @@ def motion_figure(shown: ScenarioRuns, workspace: Workspace) -> Figure:
         (f"{lab['rate']} [deg/s]", lambda p: np.rad2deg(p.omega), _deg(workspace.omega_max),
          "deg/s"),
     )  # fmt: skip
+    styles = _styles(shown)
     for ax, (name, signal, limit, unit) in zip(axes, panels, strict=True):
         data = [signal(run.trajectory.platform) for run in shown.runs]
-        for i, (run, d) in enumerate(zip(shown.runs, data, strict=True)):
-            ax.plot(run.trajectory.t, d, **_style(i, run))
+        for run, d, style in zip(shown.runs, data, styles, strict=True):
+            ax.plot(run.trajectory.t, d, **style)
         _limit(ax, data, limit, unit)
         ax.set_ylabel(name)
     axes[-1].set_xlabel("t [s]")
@@ -219,8 +230,9 @@ def comparison_figure(costs: Sequence[CostInterval]) -> Figure:
         ax.set_ylim(len(mine) - 0.5, -0.5)  # best (lowest J) at the top
         means = [c.mean for c in mine if c.mean is not None]
         if means and min(means) > 0:
-            ax.set_xscale("log")
-            ax.xaxis.set_minor_formatter(NullFormatter())  # labelled minor ticks collide
+            lows = [c.ci95[0] if c.n > 1 and c.ci95 else c.mean for c in mine if c.mean]
+            highs = [c.ci95[1] if c.n > 1 and c.ci95 else c.mean for c in mine if c.mean]
+            _log_axis(ax, min(lows), max(highs))
         seeds = max((c.n for c in mine), default=0)
         ax.set_title(f"{scenario} ({seeds} seed{'s' if seeds != 1 else ''})", fontsize=10)
         ax.set_xlabel("J (lower is better)")
@@ -231,6 +243,18 @@ def comparison_figure(costs: Sequence[CostInterval]) -> Figure:
         fontsize=10,
     )
     return fig
+
+
+def _log_axis(ax: Axes, lo: float, hi: float) -> None:
+    """A log x axis from ``lo`` to ``hi`` labelled at :func:`log_ticks` (matplotlib labels
+    only the powers of ten: one label, or none, on a panel spanning less than a decade)."""
+    ticks = log_ticks(lo / 1.1, hi * 1.1)  # a margin: no point on the axis's end
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(lambda v, _: f"{v:.3g}")
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlim(ticks[0], ticks[-1])
 
 
 def _text_width_in(fig: Figure, texts: Sequence[str], fontsize: float) -> float:

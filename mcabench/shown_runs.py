@@ -9,6 +9,7 @@ identically, so that a figure can say so instead of drawing one line over the ot
 
 from __future__ import annotations
 
+import math
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,10 +27,60 @@ from mcabench.trajectory import Trajectory
 from mcabench.types import Workspace
 from mcabench.vestibular import VestibularModel
 
-OFF_SCALE = 5.0
+OFF_SCALE = 2.0
 """A workspace limit more than this many times the largest |value| of its panel is left off
-the scale (the axis would flatten the data: 90 deg of roll against a few degrees used) and
-named in the panel instead; closer limits are drawn in view."""
+the scale (the axis would flatten the data: 90 deg of pitch against the 20 deg used) and
+named in the panel instead; closer limits are drawn in view. One rule for every panel, so
+the data fill at least about half of any panel's height."""
+
+PALETTE = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+)  # fmt: skip
+"""The rows' colours: matplotlib's tab10 (``C0``..``C9``), the same in the PNGs and the
+report."""
+
+DASHES: tuple[tuple[float, ...], ...] = (
+    (), (4.0, 3.0), (1.0, 2.0), (6.0, 2.0, 1.0, 2.0), (9.0, 3.0), (6.0, 2.0, 1.0, 2.0, 1.0, 2.0),
+)  # fmt: skip
+"""Dash patterns as on/off lengths in line widths (``()``: solid): solid, dashed, dotted,
+dash-dot, long dashes, dash-dot-dot; :func:`line_styles` goes on past them."""
+
+
+@dataclass(frozen=True)
+class LineStyle:
+    """How one row is drawn: its colour (``#rrggbb``) and dash pattern (on/off lengths in
+    line widths; empty: solid)."""
+
+    colour: str
+    dashes: tuple[float, ...]
+
+
+def _dashes(index: int) -> tuple[float, ...]:
+    if index < len(DASHES):
+        return DASHES[index]
+    return (float(index), 1.5)  # past the named patterns: longer and longer dashes
+
+
+def line_styles(twins: Sequence[bool]) -> list[LineStyle]:
+    """A distinct (colour, dashes) for each row of a figure, however many there are.
+
+    Row ``k`` takes colour ``k % 10`` of :data:`PALETTE`, and dash pattern ``2 * (k // 10)``
+    or, when it is marked identical to an earlier row (``twins[k]``), the next one: the
+    first ten rows are solid and their twins dashed, so that the line under a twin shows
+    through its gaps; the next ten are dotted, and so on.
+
+    Examples
+    --------
+    >>> [(s.colour, s.dashes) for s in line_styles([False, True])]
+    [('#1f77b4', ()), ('#ff7f0e', (4.0, 3.0))]
+    >>> line_styles([False] * 11)[10].dashes
+    (1.0, 2.0)
+    """
+    return [
+        LineStyle(PALETTE[k % len(PALETTE)], _dashes(2 * (k // len(PALETTE)) + int(twin)))
+        for k, twin in enumerate(twins)
+    ]
 
 
 @dataclass(frozen=True)
@@ -207,8 +258,9 @@ def scenario_runs(
 
 
 def cost_intervals(doc: dict[str, Any]) -> list[CostInterval]:
-    """J per group from results.json's summary, by scenario then mean J (groups without J
-    last)."""
+    """J per group from results.json's summary, ranked as the text table ranks them: by
+    scenario, then mean J, groups with a violated row after those without, groups without
+    J (unsupported, failed) last."""
     out = []
     for g in doc.get("summary", []):
         j = g.get("metrics", {}).get("tuning_cost") or {}
@@ -229,4 +281,31 @@ def cost_intervals(doc: dict[str, Any]) -> list[CostInterval]:
                 status=status,
             )
         )
-    return sorted(out, key=lambda c: (c.scenario, c.mean is None, c.mean or 0.0, c.label))
+
+    def key(c: CostInterval) -> tuple[str, int, float, str]:
+        tier = 2 if c.mean is None else int("violated" in c.status)
+        return (c.scenario, tier, c.mean or 0.0, c.label)
+
+    return sorted(out, key=key)
+
+
+def log_ticks(lo: float, hi: float) -> list[float]:
+    """Ticks at 1, 2 and 5 of each decade that span ``lo``..``hi`` (> 0): every one inside,
+    and the nearest outside on each side, so that an axis over less than a decade still
+    has at least two labelled ticks.
+
+    Examples
+    --------
+    >>> log_ticks(0.23, 0.37)
+    [0.2, 0.5]
+    >>> log_ticks(0.015, 0.6)
+    [0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0]
+    """
+    steps = [
+        float(f"{m * 10.0**k:.12g}")
+        for k in range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+        for m in (1, 2, 5)
+    ]
+    below = max(t for t in steps if t <= lo)
+    above = min(t for t in steps if t >= hi)
+    return [t for t in steps if below <= t <= above]

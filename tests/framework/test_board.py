@@ -131,12 +131,13 @@ def _cells(md: str) -> list[list[int]]:
 
 def test_leaderboard_md_tables_parse_with_every_cell(board_dir: Path) -> None:
     md = (board_dir / "leaderboard.md").read_text()
-    tables = _cells(md)
-    assert len(tables) >= 3  # the ranked table and one metrics table per group
     # header + 2 rows, each with every column: 5 of identity, the metrics, p99
-    assert tables[0] == [5 + len(TABLE_COLUMNS) + 1] * 3
+    assert _cells(md) == [[5 + len(TABLE_COLUMNS) + 1] * 3]
     assert "max \\|y\\| m" in md  # the pipe of the header is escaped, not a column break
-    for table in tables[1:]:
+    assert "[all-metrics.md](all-metrics.md)" in md
+    tables = _cells((board_dir / "all-metrics.md").read_text())
+    assert len(tables) == 2  # one metrics table per group
+    for table in tables:
         assert set(table) == {4}
 
 

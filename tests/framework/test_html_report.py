@@ -17,10 +17,22 @@ import numpy as np
 import pytest
 
 from mcabench import run_board
-from mcabench.html_report import BUCKETS_RANGE, minmax_decimate, write_report
+from mcabench.html_report import (
+    BUCKETS_RANGE,
+    legend_entries,
+    minmax_decimate,
+    scenario_figure,
+    table_html,
+    workspace_phrase,
+    write_report,
+)
+from mcabench.metrics import SensedSignals
+from mcabench.platform import PlatformTrajectory
 from mcabench.results import read_results, trajectory_path
 from mcabench.runner import RunResult
+from mcabench.shown_runs import PALETTE, ScenarioRuns, ShownRun, mark_identical
 from mcabench.trajectory import Trajectory
+from mcabench.types import Workspace
 
 ALGORITHMS = ["no-motion", "classical-washout"]
 
@@ -92,7 +104,13 @@ def test_scenario_figure_traces_are_the_trajectories(board: Path, page: str) -> 
     traces = fig["data"]
     # the vehicle in the two sensed panels, every row in all nine
     assert len(traces) == 2 + len(ALGORITHMS) * 9
-    assert [t["name"] for t in traces if t["showlegend"]] == ["vehicle", *ALGORITHMS]
+    # one legend for all panels: the page's, above the figure (plotly's own is off)
+    assert fig["layout"]["showlegend"] is False
+    legend = re.search(r'<div class="row-legend" id="legend-plot-lane-change-random" '
+                       r'data-plot="plot-lane-change-random">(.*?)</div>', page)  # fmt: skip
+    assert legend
+    assert re.findall(r'data-group="([^"]+)"', legend.group(1)) == ["vehicle", *ALGORITHMS]
+    assert {t["legendgroup"] for t in traces} == {"vehicle", *ALGORITHMS}
     run = next(r for r in doc["runs"] if r["algorithm"] == "classical-washout" and r["seed"] == 0)
     tr = Trajectory.load(trajectory_path(board, RunResult.from_json(run)))
     (sway,) = [t for t in traces if t["legendgroup"] == "classical-washout" and t["yaxis"] == "y5"]
@@ -175,9 +193,9 @@ def test_header_names_the_machine_and_the_version(board: Path, page: str) -> Non
 
 
 def test_a_combined_row_shows_both_pairs_as_the_text_table_does(repo_root: Path) -> None:
-    """The committed reference board has `lane-change-braking` (both pairs): its cells read
-    longitudinal / lateral, sorted by the longitudinal value, and the position header names
-    both axes."""
+    """The committed reference board has `lane-change-braking` (both pairs): its cells give
+    the longitudinal then the lateral value, each on its line led by its axis, sorted by
+    the longitudinal value, and the position header names both axes."""
     from mcabench.html_report import TABLE_COLUMNS, _headers, table_html
 
     doc = read_results(repo_root / "results")
@@ -196,6 +214,77 @@ def test_a_combined_row_shows_both_pairs_as_the_text_table_does(repo_root: Path)
         if "sensed_f_x_rmse" not in m:  # a lateral-only row that was unsupported there
             continue
         fx, fy = m["sensed_f_x_rmse"]["mean"], m["sensed_f_y_rmse"]["mean"]
-        assert row[column] == f"{fx:.3f} / {fy:.3f}"
+        assert row[column] == f"x{fx:.3f}y{fy:.3f}"  # a line per axis, led by the axis
     assert "max |x|, |y| m" in _headers(doc)
-    assert '<td data-sort="' + repr(fx) + '">' in table_html(doc)
+    assert '<td data-sort="' + repr(fx) + '" class="pairs">' in table_html(doc)
+
+
+def _shown(n_rows: int, twins: set[int] = frozenset()) -> ScenarioRuns:  # type: ignore[assignment]
+    """``n_rows`` rows of made-up motion (row ``k`` of ``twins`` moves as row 0)."""
+    t = np.arange(400) * 0.012
+    runs = []
+    for k in range(n_rows):
+        y = np.sin(t * (1 if k in twins else 1 + 0.1 * k))
+        p = PlatformTrajectory(y=0.5 * y, v=y, a=y, phi=0.05 * y, omega=0.1 * y)
+        tr = Trajectory.single(0.012, y, 0.1 * y, p, np.zeros(len(t), int))
+        runs.append(ShownRun(f"row-{k}", tr, SensedSignals(y, 0.1 * y, 0.9 * y, 0.08 * y)))
+    return ScenarioRuns("made-up", 0, (0,), tuple(mark_identical(runs)))
+
+
+@pytest.mark.parametrize("n_rows", [3, 11, 23])
+def test_every_trace_of_a_panel_has_its_own_colour_and_dash(n_rows: int) -> None:
+    shown = _shown(n_rows, twins={2, 13})
+    fig = scenario_figure(shown, Workspace(), buckets=50)
+    panels: dict[str, list[tuple[str, str]]] = {}
+    style: dict[str, tuple[str, str]] = {}
+    for trace in fig["data"]:
+        pair = (trace["line"]["color"], trace["line"]["dash"])
+        panels.setdefault(trace["yaxis"], []).append(pair)
+        # a row looks the same in every panel
+        assert style.setdefault(trace["legendgroup"], pair) == pair
+    assert len(panels) == 9
+    for pairs in panels.values():
+        assert len(set(pairs)) == len(pairs)
+    assert len(set(style.values())) == n_rows + 1  # the rows and the vehicle
+    # the first ten rows are the palette's colours, solid; a twin is dashed
+    assert [style[f"row-{k}"] for k in (0, 1)] == [(PALETTE[0], "solid"), (PALETTE[1], "solid")]
+    twin = next(e for e in legend_entries(shown) if e["group"] == "row-2")
+    assert twin["name"] == "row-2 (identical to row-0)" and twin["dash"] != "solid"
+    if n_rows > 10:  # the eleventh row: the first colour again, another dash
+        assert style["row-10"][0] == PALETTE[0] and style["row-10"][1] not in (
+            "solid",
+            twin["dash"],
+        )
+    # the page's legend draws each row as its traces are drawn
+    entries = {e["group"]: (e["colour"], e["dash"]) for e in legend_entries(shown)}
+    assert entries == style
+
+
+def test_unsupported_rows_are_not_ranked_and_show_dashes(repo_root: Path) -> None:
+    """The committed reference board has lateral-only rows on longitudinal scenarios."""
+    doc = read_results(repo_root / "results")
+    parser = _Table()
+    parser.feed(f'<table id="board"><tr>{table_html(doc)}</tr></table>')
+    rows = [r for r in parser.rows if r]
+    unsupported = [r for r in rows if r[5] == "unsupported"]
+    assert unsupported and len(rows) == len(doc["summary"])
+    for r in unsupported:
+        assert r[1] == "-" and r[6:] == ["-"] * (len(r) - 6), r
+    for scenario in {r[0] for r in rows}:
+        mine = [r for r in rows if r[0] == scenario]
+        ranked = [r for r in mine if r[5] != "unsupported"]
+        assert [r[1] for r in ranked] == [str(k) for k in range(1, len(ranked) + 1)]
+        assert mine[: len(ranked)] == ranked  # unsupported rows last
+    # a metric a moving row has but cannot define (no-motion's correlation) stays null
+    (no_motion,) = [r for r in rows if r[0] == "iso3888-1-dlc" and r[2] == "no-motion"]
+    assert no_motion[9] == "null"
+
+
+def test_the_header_gives_the_workspace_in_degrees(page: str) -> None:
+    assert "workspace |y| (and |x|) ≤ 1.2 m, |φ| (and |θ|) ≤ 90°." in page
+    assert "rad." not in page.split("<h2>")[0]
+    disc = {"kind": "disc", "radius": 1.0, "phi_max": 0.5, "omega_max": 0.2}
+    assert (
+        workspace_phrase(disc)
+        == "√(x² + y²) ≤ 1.0 m, |φ| (and |θ|) ≤ 28.65°, tilt rate ≤ 11.46 deg/s"
+    )

@@ -13,6 +13,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from mcabench import run_board
+from mcabench.metrics import SensedSignals
 from mcabench.platform import PlatformTrajectory
 from mcabench.plotting import (
     LIMIT_STYLE,
@@ -24,9 +25,11 @@ from mcabench.plotting import (
 )
 from mcabench.results import read_results
 from mcabench.shown_runs import (
+    PALETTE,
     ScenarioRuns,
     ShownRun,
     cost_intervals,
+    log_ticks,
     mark_identical,
     scenario_runs,
     workspace_of,
@@ -139,6 +142,16 @@ def test_motion_figure_draws_the_workspace_limits(shown: dict[str, ScenarioRuns]
     # no bound on v or omega in this workspace: no line
     assert _limit_lines(v_ax) == [] and _limit_lines(omega_ax) == []
     plt.close(fig)
+    # one rule for every panel: a tilt limit three times the largest tilt (an emergency
+    # stop's 20 deg of pitch against 90) is off scale as well, the data fill the panel
+    phi_peak = max(float(np.max(np.abs(r.trajectory.platform.phi))) for r in dlc.runs)
+    fig = motion_figure(dlc, Workspace(y_max=1.2, phi_max=3 * phi_peak))
+    phi_ax = fig.axes[3]
+    assert phi_ax.get_ylim()[1] == pytest.approx(1.1 * math.degrees(phi_peak))
+    assert [t.get_text() for t in phi_ax.texts] == [
+        f"workspace limit ±{math.degrees(3 * phi_peak):.4g} deg: off scale"
+    ]
+    plt.close(fig)
 
 
 def test_titles_name_the_seed_shown(shown: dict[str, ScenarioRuns]) -> None:
@@ -220,6 +233,67 @@ def test_comparison_figure_shows_j_and_its_interval_per_row(board: Path) -> None
             else:  # one seed: a hollow point, no bar
                 assert point.get_markerfacecolor() == "none"
                 assert not [c for c in ax.containers if c.lines[0] is point]  # type: ignore[attr-defined]
+    plt.close(fig)
+
+
+def test_log_axes_of_the_comparison_have_labelled_ticks(board: Path) -> None:
+    """A panel's J within one decade still reads: at least two labelled ticks in view."""
+    fig = comparison_figure(cost_intervals(read_results(board)))
+    fig.canvas.draw()
+    for ax in fig.axes:
+        assert ax.get_xscale() == "log"
+        lo, hi = ax.get_xlim()
+        labels = [
+            (t.get_position()[0], t.get_text())
+            for t in ax.get_xticklabels()
+            if t.get_text() and lo <= t.get_position()[0] <= hi
+        ]
+        assert len(labels) >= 2, ax.get_title()
+        assert all(float(text) == pytest.approx(x) for x, text in labels)  # plain numbers
+        xs = [float(np.asarray(line.get_xdata(), float)[0]) for line in ax.get_lines()]
+        assert all(lo < x < hi for x in xs)  # every point in view
+    plt.close(fig)
+    assert log_ticks(0.23, 0.37) == [0.2, 0.5]
+    assert log_ticks(0.015, 0.6) == [0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0]
+
+
+def _made_up(n_rows: int, twins: frozenset[int] = frozenset()) -> ScenarioRuns:
+    t = np.arange(300) * 0.012
+    runs = []
+    for k in range(n_rows):
+        y = np.sin(t * (1 if k in twins else 1 + 0.1 * k))
+        p = PlatformTrajectory(y=0.5 * y, v=y, a=y, phi=0.05 * y, omega=0.1 * y)
+        tr = Trajectory.single(0.012, y, 0.1 * y, p, np.zeros(len(t), int))
+        runs.append(ShownRun(f"row-{k}", tr, SensedSignals(y, 0.1 * y, 0.9 * y, 0.08 * y)))
+    return ScenarioRuns("made-up", 0, (0,), tuple(mark_identical(runs)))
+
+
+def test_no_two_rows_share_colour_and_dash(board: Path) -> None:
+    """23 rows (three of them twins of row 0): the PNGs draw each in its own colour and
+    dash, the same in every panel, the first ten solid in matplotlib's C0..C9."""
+    shown = _made_up(23, frozenset({2, 13, 15}))
+    fig = motion_figure(shown, Workspace())
+    looks: dict[str, tuple[str, tuple[float, ...]]] = {}
+    for ax in fig.axes:
+        lines = [line for line in ax.get_lines() if line.get_label().startswith("row-")]
+        assert len(lines) == 23
+        for line in lines:
+            dashes = tuple(line._unscaled_dash_pattern[1] or ())  # type: ignore[attr-defined]
+            look = (str(line.get_color()), dashes)
+            assert looks.setdefault(line.get_label(), look) == look
+    assert len(set(looks.values())) == 23
+    assert [looks[f"row-{k}"] for k in (0, 1)] == [(PALETTE[0], ()), (PALETTE[1], ())]
+    assert looks["row-2 (identical to row-0)"][1] != ()
+    assert looks["row-10"][0] == PALETTE[0] and looks["row-10"][1] != ()
+    # the legend sits beside the middle of the panels, not beside the first one
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    (legend,) = fig.legends
+    box = legend.get_window_extent(renderer)
+    top, bottom = (
+        fig.axes[0].get_window_extent(renderer).y1,
+        fig.axes[-1].get_window_extent(renderer).y0,
+    )
+    assert (box.y0 + box.y1) / 2 == pytest.approx((top + bottom) / 2, abs=2.0)
     plt.close(fig)
 
 

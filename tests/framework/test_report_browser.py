@@ -2,7 +2,11 @@
 
 Opens the report of a small board from its file:// URL and checks what a person sees: one
 table row per board row, the filter and the sort, a legend click that hides a row in every
-panel and shows it again, no console error, and a screenshot that is not blank.
+panel and shows it again, no console error, and a screenshot that is not blank. The report of
+the default board's algorithms (eleven rows in one figure, rows of both pairs, lateral-only
+rows on longitudinal scenarios) is checked at 1400 px: every trace of a figure has its own
+colour and dash, the table fits the window, unsupported rows have no rank and show ``-``, and
+a figure's legend stays in view beside its last panel.
 
 Needs Chromium (Debian: ``apt-get install chromium``) and Playwright (the ``test`` extra);
 without them the test is skipped, except under CI (``CI`` set), where it fails: .ci/run
@@ -22,8 +26,10 @@ import numpy as np
 import pytest
 
 from mcabench import run_board
-from mcabench.html_report import PALETTE, write_report
+from mcabench.html_report import write_report
+from mcabench.registry import default_ids
 from mcabench.results import read_results
+from mcabench.shown_runs import PALETTE
 
 CHROMIUM_ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -118,8 +124,8 @@ def test_report_in_chromium(browser: Any, report: Path, tmp_path: Path) -> None:
 
     # a legend click hides the row in all nine panels; a second click shows it again
     assert _visibility(page, "classical-washout") == [True] * 9
-    entry = page.locator(f"#plot-{SCENARIO} .legend .traces", has_text="classical-washout")
-    entry.locator(".legendtoggle").click()
+    entry = page.locator(f"#legend-plot-{SCENARIO} button", has_text="classical-washout")
+    entry.click()
     page.wait_for_function(
         """id => document.getElementById(id).data
              .filter(t => t.legendgroup === 'classical-washout')
@@ -128,7 +134,8 @@ def test_report_in_chromium(browser: Any, report: Path, tmp_path: Path) -> None:
     )
     assert _visibility(page, "classical-washout") == ["legendonly"] * 9
     assert _visibility(page, "no-motion") == [True] * 9  # the other row untouched
-    entry.locator(".legendtoggle").click()
+    assert entry.get_attribute("aria-pressed") == "false"
+    entry.click()
     page.wait_for_function(
         """id => document.getElementById(id).data
              .filter(t => t.legendgroup === 'classical-washout').every(t => t.visible === true)""",
@@ -148,3 +155,109 @@ def test_report_in_chromium(browser: Any, report: Path, tmp_path: Path) -> None:
         rgb = np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)], dtype=float)
         close = np.all(np.abs(pixels - rgb) < 40, axis=-1).sum()
         assert close > 2000, colour
+
+
+WIDE = 1400
+"""Viewport width of the acceptance checks, px."""
+
+
+@pytest.fixture(scope="module")
+def wide_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default board's algorithms on the double lane change (eleven rows in its figures),
+    and a few on two seeds of random braking and on the braking lane change (rows of both
+    pairs), where the lateral-only ppo-sensed is unsupported."""
+    out = tmp_path_factory.mktemp("wide")
+    common = {"out": out, "executor": "serial", "plots": False, "report": False,
+              "handle_signals": False}  # fmt: skip
+    run_board(default_ids("algorithm"), [SCENARIO], seeds=1, **common)  # type: ignore[arg-type]
+    run_board(["no-motion", "optimised-washout-train", "ppo-sensed"],
+              ["brake-random", "lane-change-braking"], seeds=2, **common)  # type: ignore[arg-type]  # fmt: skip
+    return write_report(out)
+
+
+def test_wide_report_at_1400_px(browser: Any, wide_report: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    problems: list[str] = []
+    page = browser.new_page(viewport={"width": WIDE, "height": 1000})
+    page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: problems.append(str(e)))
+    page.goto(wide_report.as_uri())
+    page.wait_for_selector("body[data-plots-ready=true]", timeout=60_000)
+
+    # every trace of a figure: its own (colour, dash) in its panel; a row the same everywhere
+    styles = page.evaluate(
+        """() => Array.from(document.querySelectorAll(".plot[id^=plot-]")).map(div => ({
+             id: div.id,
+             traces: div.data.map(t => [t.yaxis, t.legendgroup, t.line.color, t.line.dash])}))"""
+    )
+    assert len(styles) == 4  # dlc, brake-random, lane-change-braking's two pairs
+    biggest = 0
+    for fig in styles:
+        panels: dict[str, list[tuple[str, str]]] = {}
+        look: dict[str, tuple[str, str]] = {}
+        for axis, group, colour, dash in fig["traces"]:
+            panels.setdefault(axis, []).append((colour, dash))
+            assert look.setdefault(group, (colour, dash)) == (colour, dash), (fig["id"], group)
+        assert len(panels) == 9
+        for axis, pairs in panels.items():
+            assert len(set(pairs)) == len(pairs), (fig["id"], axis, pairs)
+        assert len(set(look.values())) == len(look)
+        biggest = max(biggest, len(look) - 1)
+        # the legend draws each row in its traces' colour
+        legend = page.evaluate(
+            """id => Array.from(document.querySelectorAll(`#legend-${id} button`)).map(b =>
+                 [b.dataset.group, b.querySelector("line").getAttribute("stroke")])""",
+            fig["id"],
+        )
+        assert {g: c for g, c in legend} == {g: c for g, (c, _) in look.items()}
+    assert biggest == 11  # more rows than the palette has colours
+
+    # the table fits the window: nothing cut, no horizontal scrolling
+    fit = page.evaluate(
+        """() => { const wrap = document.querySelector(".table-wrap");
+             const cells = Array.from(document.querySelectorAll("#board th, #board td"));
+             return { scroll: wrap.scrollWidth, client: wrap.clientWidth,
+                      page: document.documentElement.scrollWidth,
+                      right: Math.max(...cells.map(c => c.getBoundingClientRect().right)) }; }"""
+    )
+    assert fit["scroll"] <= fit["client"] and fit["page"] <= WIDE and fit["right"] <= WIDE, fit
+    assert page.locator("#board th", has_text="p99").first.bounding_box()["x"] < WIDE
+
+    # unsupported rows: no rank, '-' in every metric cell, after the ranked rows
+    doc = read_results(wide_report.parent)
+    cells = page.evaluate(
+        """() => Array.from(document.querySelectorAll("#board tbody tr")).map(tr =>
+             Array.from(tr.cells).map(td => td.innerText.trim()))"""
+    )
+    unsupported = [c for c in cells if c[5] == "unsupported"]
+    groups = [g for g in doc["summary"] if set(g["statuses"]) == {"unsupported"}]
+    assert len(unsupported) == len(groups) == 2  # ppo-sensed on the two braking scenarios
+    for row in unsupported:
+        assert row[1] == "-" and set(row[6:]) == {"-"}, row
+    assert not any("null" in c for row in unsupported for c in row)
+    for scenario in {c[0] for c in cells}:
+        ranks = [c[1] for c in cells if c[0] == scenario]
+        ranked = [r for r in ranks if r != "-"]
+        assert ranked == [str(k) for k in range(1, len(ranked) + 1)]
+        assert ranks == ranked + ["-"] * (len(ranks) - len(ranked))
+
+    # one legend serves every panel: beside the last panel it is still in view
+    plot = f"plot-{SCENARIO}"
+    page.evaluate(
+        "id => { const r = document.getElementById(id).getBoundingClientRect();"
+        " window.scrollBy(0, r.bottom - 700); }",
+        plot,
+    )
+    box = page.locator(f"#legend-{plot}").bounding_box()
+    assert box is not None and 0 <= box["y"] and box["y"] + box["height"] <= 1000
+    bottom = page.evaluate("id => document.getElementById(id).getBoundingClientRect().bottom", plot)
+    assert box["y"] + box["height"] < bottom - 250 and bottom <= 1000  # the last panel beneath
+    page.evaluate("() => window.scrollTo(0, 0)")
+
+    shot = tmp_path / "wide.png"
+    page.screenshot(path=str(shot), full_page=True)
+    page.close()
+    assert problems == []
+    pixels = np.asarray(Image.open(io.BytesIO(shot.read_bytes())).convert("RGB"), dtype=float)
+    assert pixels.shape[1] == WIDE and pixels.std() > 20.0  # as wide as the window, not blank

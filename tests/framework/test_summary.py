@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mcabench.leaderboard import format_table
+from mcabench.leaderboard import format_table, notes
 from mcabench.runner import RunResult
 from mcabench.summary import _bootstrap_ci, bootstrap_ci, summarise
 
@@ -79,3 +79,27 @@ def test_steal_share_between_two_readings() -> None:
     assert share is None or 0.0 <= share <= 1.0
     assert "steal_share" not in machine_info()  # only when a board's start is given
     assert machine_info(before)["cpu"]  # the CPU's model name is recorded
+
+
+def test_notes_tell_rows_apart_and_gather_their_seeds() -> None:
+    """One note per row and reason: the hold and oracle rows of one algorithm are two notes,
+    not one line printed twice per seed, and the seeds of a note are gathered."""
+    why = "brake-random carries the longitudinal pair, which ppo-preview does not cue"
+    rows = [
+        RunResult("ppo-preview", "1", "brake-random", "h", seed, preview, "unsupported",
+                  error=why)  # type: ignore[arg-type]
+        for seed in range(5)
+        for preview in ("hold", "oracle")
+    ] + [
+        RunResult("mpc", "1", "brake-random", "h", 2, "hold", "failed", error="step 7: nan",
+                  log="logs/mpc-2.log"),  # type: ignore[arg-type]
+        _row("a", 0, 1.0, 0.5),
+    ]  # fmt: skip
+    assert notes(rows) == [
+        f"ppo-preview (hold) on brake-random (seeds 0-4): {why}",
+        f"ppo-preview (oracle) on brake-random (seeds 0-4): {why}",
+        "mpc (hold) on brake-random (seed 2): step 7: nan [log: logs/mpc-2.log]",
+    ]
+    printed = format_table(rows).split("notes:\n")[1].splitlines()
+    assert printed == [f"  {line}" for line in notes(rows)]
+    assert len(set(printed)) == len(printed) == 3

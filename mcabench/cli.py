@@ -274,9 +274,9 @@ def cmd_list(args: argparse.Namespace) -> int:
         for name, text in found:
             print(f"  {name:<{width}}  {text}")
     print(
-        "\ndefault: on the default board (`mcabench run` with no --algorithms, --scenarios); "
-        "named: runs when named.\nlateral: the sway and roll pair; longitudinal: surge and "
-        "pitch. Variants set an algorithm's parameters: ID[name=value,...] (docs/plugins.md)."
+        "\ndefault: on the default board (mcabench run without --algorithms or --scenarios);"
+        "\nnamed: runs when named. lateral: the sway and roll pair; longitudinal: surge and "
+        "pitch.\nA variant sets an algorithm's parameters: ID[name=value,...] (docs/plugins.md)."
     )
     return EXIT_OK
 

@@ -142,3 +142,116 @@ def test_run_help_states_the_bounds() -> None:
     text = _help("run")
     for bound in ("at most 1000", "0.001 to 0.1", "1 to 256", "1 to 86400", "64 to 1048576"):
         assert bound in text, bound
+
+
+@pytest.fixture(scope="module")
+def listing() -> str:
+    out = subprocess.run([*MCABENCH, "list"], capture_output=True, text=True, check=True)
+    return out.stdout
+
+
+def _entry(listing: str, name: str) -> tuple[str, str]:
+    """The line of ``name`` in ``mcabench list`` and its description (the wrapped lines)."""
+    lines = listing.splitlines()
+    i = next(i for i, line in enumerate(lines) if line.startswith(f"  {name} "))
+    text = []
+    for line in lines[i + 1 :]:
+        if not line.startswith("      "):
+            break
+        text.append(line.strip())
+    return lines[i], " ".join(text)
+
+
+def test_list_marks_the_default_board_the_pairs_and_the_offline_steps(listing: str) -> None:
+    from mcabench import registry
+
+    for entry in [*registry.algorithm_entries().values(), *registry.scenario_entries().values()]:
+        head, _ = _entry(listing, entry.id)
+        board = head.split()[1]
+        assert board == ("default" if entry.default else "named"), head
+    assert "lateral, longitudinal" in _entry(listing, "classical-washout")[0]
+    ppo_paper = _entry(listing, "ppo-paper")[0]
+    assert "lateral" in ppo_paper and "longitudinal" not in ppo_paper
+    assert "offers: mcabench tune" in _entry(listing, "optimised-washout")[0]
+    assert "offers: mcabench train" in _entry(listing, "ppo")[0]
+    assert "offers" not in _entry(listing, "mpc")[0]
+
+
+def test_list_descriptions_are_whole_sentences_without_class_names(listing: str) -> None:
+    from mcabench import registry
+    from mcabench.cli import LIST_WIDTH
+
+    for name in [*registry.algorithm_entries(), *registry.scenario_entries()]:
+        _, text = _entry(listing, name)
+        assert text.endswith("."), (name, text)
+    assert _entry(listing, "ppo-paper")[1] == (
+        "As ppo, with the policy of the paper's MDP as printed: the reproduction, kept beside "
+        "what mcabench improves; no guard, as the paper's agent."
+    )
+    for cls in map(registry.algorithm_class, registry.algorithm_entries()):
+        if not cls.__name__.isupper():  # "MPC" is also the family's name
+            assert cls.__name__ not in listing, cls.__name__
+    for line in listing.splitlines():
+        if line.startswith("      "):
+            assert len(line) <= LIST_WIDTH, line
+
+
+def test_list_names_the_reproductions(listing: str) -> None:
+    from mcabench.reproduce import known_reproductions
+
+    assert "reproductions (mcabench reproduce NAME):" in listing
+    for name in known_reproductions():
+        head, _ = _entry(listing, name)
+        assert " against " in head and "claims" in head, head
+
+
+def test_help_says_what_the_default_board_is_and_what_exists(capsys: Any) -> None:
+    from mcabench.registry import default_ids
+    from mcabench.reproduce import known_reproductions
+
+    run_help = _help("run")
+    assert f"default: the default board's {len(default_ids('algorithm'))} algorithms" in run_help
+    assert f"default: the default board's {len(default_ids('scenario'))} scenarios" in run_help
+    assert "all built-ins" not in run_help
+    assert "ID[name=value,...]" in run_help and "--variants F.toml" in run_help
+    reproduce_help = _help("reproduce")
+    for name in known_reproductions():
+        assert name in reproduce_help
+
+
+@pytest.mark.parametrize(
+    ("step", "offers", "not_offered"),
+    [
+        ("tune", ["optimised-washout", "optimised-washout-train"], ["ppo", "classical-washout"]),
+        ("train", ["ppo", "ppo-paper"], ["optimised-washout", "mpc"]),
+    ],
+)
+def test_offline_help_lists_the_algorithms_that_declare_the_step(
+    step: str, offers: list[str], not_offered: list[str], capsys: Any
+) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main([step, "--help"])
+    assert stop.value.code == 0
+    text = capsys.readouterr().out
+    listed = text.split(f"algorithms with a {step} step:\n", 1)[1].split("\n\n", 1)[0]
+    names = [line.split()[0] for line in listed.splitlines()]
+    assert all(a in names for a in offers) and not any(a in names for a in not_offered), names
+
+
+def test_reproduce_prints_how_many_claims_hold(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: Any
+) -> None:
+    import mcabench.reproduce as reproduce
+
+    def fake(name: str, out: Path) -> Path:
+        out.mkdir(parents=True)
+        claims = [{"holds": h} for h in (True, True, True, False, False, None)]
+        (out / "reproduction.json").write_text(json.dumps({"name": name, "claims": claims}))
+        (out / "reproduction.md").write_text("# report\n")
+        return out / "reproduction.md"
+
+    monkeypatch.setattr(reproduce, "run_reproduction", fake)
+    assert main(["reproduce", "scheidel2024", "--out", str(tmp_path / "r")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "scheidel2024: 3 of 6 claims hold here (1 could not be checked)"
+    assert str(tmp_path / "r" / "reproduction.md") in lines[1]

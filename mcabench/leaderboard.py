@@ -126,14 +126,16 @@ def seeds_text(seeds: Sequence[int]) -> str:
 def notes(rows: Sequence[RunResult]) -> list[str]:
     """One line per row (algorithm with its preview mode, scenario) and reason that is not
     ``ok``, its seeds gathered: ``mpc (hold) on brake-random (seeds 0-4): ...``, with the
-    log files of the rows that have one; in the order the rows first appear."""
+    log files of the rows that have one; by scenario, then row."""
     grouped: dict[tuple[str, str, str], list[RunResult]] = {}
     for r in rows:
         if r.error:
             label = row_label(r.algorithm, r.preview)
             grouped.setdefault((label, r.scenario, _one_line(r.error)), []).append(r)
     lines = []
-    for (label, scenario, error), same in grouped.items():
+    for (label, scenario, error), same in sorted(
+        grouped.items(), key=lambda kv: (kv[0][1], kv[0][0])
+    ):
         logs = [r.log for r in same if r.log]
         where = (f" [log: {logs[0]}]" if len(logs) == 1 else
                  f" [logs: {', '.join(logs)}]" if logs else "")  # fmt: skip

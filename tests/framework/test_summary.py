@@ -96,9 +96,9 @@ def test_notes_tell_rows_apart_and_gather_their_seeds() -> None:
         _row("a", 0, 1.0, 0.5),
     ]  # fmt: skip
     assert notes(rows) == [
+        "mpc (hold) on brake-random (seed 2): step 7: nan [log: logs/mpc-2.log]",
         f"ppo-preview (hold) on brake-random (seeds 0-4): {why}",
         f"ppo-preview (oracle) on brake-random (seeds 0-4): {why}",
-        "mpc (hold) on brake-random (seed 2): step 7: nan [log: logs/mpc-2.log]",
     ]
     printed = format_table(rows).split("notes:\n")[1].splitlines()
     assert printed == [f"  {line}" for line in notes(rows)]

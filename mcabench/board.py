@@ -614,7 +614,7 @@ def run_board(
         final = known
         if secret is not None:
             final = held_out_record(secret, sorted({str(t.scenario) for t in tasks if t.secret}))
-        reused = f", {len(cached)} of them reused" if cached else ""
+        reused = f", {len(cached)} of them reused," if cached else ""
         phase(f"running {_count(len(tasks), 'row')}{reused} on {_count(workers, 'worker')}")
         board = Board(rows=[], out=out, kept=len(kept), notes=notes,
                       sandbox_missing=sandbox_missing)  # fmt: skip

@@ -39,7 +39,8 @@ def test_the_plugin_guide_says_what_a_plugin_author_needs() -> None:
     from mcabench.types import PlatformState
 
     text = " ".join((ROOT / "docs" / "plugins.md").read_text(encoding="utf-8").split())
-    assert "first line of the class docstring" in text  # the `mcabench list` description
+    assert "first sentence of the class docstring" in text  # the `mcabench list` description
+    assert "[variant.soft]" in text and "ID[name=value,...]" in text  # variants
     assert "install the package again" in text  # changed entry points
     assert "offline_commands" in text
     for field in dataclasses.fields(PlatformState):

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 
 def first_python_block(page: Path) -> str:
     """The first fenced ``python`` block of a Markdown page, verbatim."""
@@ -40,3 +42,62 @@ def test_the_first_python_api_example_runs_as_a_plain_script(
     assert (board / "leaderboard.md").stat().st_size > 0
     assert (board / "report.html").stat().st_size > 0
     assert (board / "plots" / "comparison.png").exists()
+
+
+def test_a_board_says_what_it_is_doing_at_each_phase(tmp_path: Path) -> None:
+    import mcabench
+
+    phases: list[str] = []
+    out = tmp_path / "board"
+    board = mcabench.run_board(
+        ["no-motion"], ["iso3888-1-dlc"], out=out, jobs=1, on_phase=phases.append
+    )
+    assert phases == [
+        "declaring 1 algorithm, each in a process of its own",
+        "running 1 row on 1 worker",
+        "summarising 1 row (95% bootstrap intervals)",
+        "drawing the figures of 1 scenario on 1 worker",
+        "writing report.html",
+    ]
+    # the host's record of the same board: contention beside the steal share
+    machine = json.loads((out / "results.json").read_text())["machine"]
+    if sys.platform.startswith("linux"):
+        assert machine["contention"] == board.contention
+        assert board.contention is not None and board.contention["workers"] == 1
+    phases.clear()
+    again = mcabench.run_board(
+        ["no-motion"], ["iso3888-1-dlc"], out=out, jobs=1, plots=False, report=False,
+        on_phase=phases.append,
+    )  # fmt: skip
+    assert again.reused == 1 and again.contention_note is None  # nothing ran: no latency
+    assert phases == [
+        "declaring 1 algorithm, each in a process of its own",
+        "checking the folder's 1 finished row for reuse",
+        "running 1 row, 1 of them reused, on 1 worker",
+        "summarising 1 row (95% bootstrap intervals)",
+    ]
+
+
+def test_row_lines_give_the_time_left_at_the_pace_since_the_first_row(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mcabench import cli
+    from mcabench.runner import RunResult
+
+    clock = iter([100.0, 102.0, 104.0, 110.0])  # rows finish at these times, s
+    monkeypatch.setattr(cli.time, "monotonic", lambda: next(clock))
+    lines = cli._RowLines()
+    row = RunResult(
+        algorithm="mpc", algorithm_version="1", scenario="iso3888-1-dlc", scenario_hash="",
+        seed=0, preview="oracle", status="ok", metrics={"tuning_cost": 0.25},
+    )  # fmt: skip
+    lines(1, 12, row, reused=True)  # reused: no time, no pace
+    for done in (2, 3, 4, 5):
+        lines(done, 12, row, reused=False)
+    got = capsys.readouterr().err.splitlines()
+    assert got[0] == "[1/12] mpc on iso3888-1-dlc seed 0 preview oracle: ok, J 0.2500 (reused)"
+    assert got[1].endswith("ok, J 0.2500") and got[2].endswith("ok, J 0.2500")
+    # 3 rows ran, 4 s after the first: 2 s a row, 8 rows left
+    assert got[3].endswith("ok, J 0.2500 (about 16 s left)")
+    # 4 rows, 10 s after the first: 3.33 s a row, 7 left
+    assert got[4].endswith("(about 23 s left)")

@@ -13,6 +13,10 @@ about 2 MB of text; the page unpacks it with the browser's ``DecompressionStream
 file stays under 5 MB. The traces are decimated for display (:func:`minmax_decimate`: each
 bucket keeps its lowest and highest sample, so peaks and limit crossings stay exact); the
 full signals stay in ``trajectories/``.
+
+The module is over 500 lines because the page is one piece: its figures, their legends and
+its table are tied together by the template's element ids and the rows' styles, and a change
+to one is checked against the others (tests/framework/test_report_browser.py).
 """
 
 from __future__ import annotations

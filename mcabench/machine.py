@@ -122,19 +122,33 @@ def runnable_tasks() -> int | None:
     return None
 
 
-def _running_in_tree(root: psutil.Process) -> int:
-    """Processes of ``root`` and its descendants that are running or runnable now."""
+def running_threads(pid: int) -> int:
+    """Threads of process ``pid`` that are running or runnable now (state ``R`` in
+    ``/proc/PID/task/TID/stat``); 0 when it is gone or there is no /proc."""
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0
     count = 0
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat", "rb") as f:
+                stat = f.read()
+        except OSError:  # it ended between the listing and the look
+            continue
+        # the state follows the command name, which is in parentheses and may hold any byte
+        end = stat.rfind(b")")
+        count += stat[end + 2 : end + 3] == b"R"
+    return count
+
+
+def _running_in_tree(root: psutil.Process) -> int:
+    """Threads of ``root`` and its descendants that are running or runnable now."""
     try:
         tree = [root, *root.children(recursive=True)]
     except psutil.Error:
         return 0
-    for proc in tree:
-        try:
-            count += proc.status() == psutil.STATUS_RUNNING
-        except psutil.Error:  # it ended between the listing and the look
-            continue
-    return count
+    return sum(running_threads(proc.pid) for proc in tree)
 
 
 def load_1min() -> float | None:
@@ -148,8 +162,9 @@ def load_1min() -> float | None:
 class LoadWatch:
     """Counts, in a thread of its own, the tasks of other processes that want a core while
     a board runs: every :data:`LOAD_SAMPLE_S`, the machine's runnable tasks
-    (:func:`runnable_tasks`) less those of this process's tree (the board's workers and
-    their algorithms' processes) and less the counting thread itself.
+    (:func:`runnable_tasks`) and the runnable threads of this process's tree (the board's
+    workers, their algorithms' processes, the counting thread itself); the difference is
+    the others'.
 
     ``workers`` is how many rows the board runs at a time (each keeps one core busy).
     :meth:`add_row` hands it each row that ran, for the no-motion floor.
@@ -159,7 +174,7 @@ class LoadWatch:
         self.workers = max(1, workers)
         self.cores = cores or os.cpu_count() or 1
         self.samples: list[tuple[int, int]] = []
-        """``(runnable tasks of the machine, of this process tree)`` per look."""
+        """``(runnable tasks of the machine, threads of this process tree)`` per look."""
         self.floor: list[tuple[float, float]] = []
         """``(wall p99, CPU p99)`` of each no-motion row that ran, us."""
         self.load_start = load_1min()
@@ -221,8 +236,8 @@ def contention(
     Parameters
     ----------
     samples : sequence of (int, int)
-        Per look: the machine's runnable tasks (the counting thread among them) and those
-        of the board's own processes (:class:`LoadWatch`).
+        Per look: the machine's runnable tasks and those of the board's own processes,
+        the counting thread among both (:class:`LoadWatch`).
     cores, workers : int
         The machine's cores and the rows the board ran at a time.
     load_start, load_end : float or None
@@ -242,16 +257,16 @@ def contention(
 
     Examples
     --------
-    >>> quiet = [(3, 2)] * 9 + [(4, 2)]  # another task wanted a core one look in ten
+    >>> quiet = [(3, 3)] * 9 + [(4, 3)]  # another task wanted a core one look in ten
     >>> contention(quiet, cores=2, workers=2)["contended"]
     False
-    >>> busy = contention([(5, 2), (4, 2), (5, 2)], cores=2, workers=2)
+    >>> busy = contention([(5, 3), (4, 3), (5, 3)], cores=2, workers=2)
     >>> busy["others_runnable"], busy["contended"]
     (1.67, True)
     """
     free = max(0, cores - workers)
-    # the counting thread is one of the machine's runnable tasks, not another process
-    others = [max(0, total - 1 - own) for total, own in samples]
+    # two reads a moment apart: a difference below 0 is a task that just went to sleep
+    others = [max(0, total - own) for total, own in samples]
     mean = statistics.fmean(others) if others else None
     excess = statistics.fmean(max(0, n - free) for n in others) if others else None
     ratio = statistics.median(wall / cpu for wall, cpu in floor) if floor else None

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
+import time
 
 import pytest
 
@@ -27,8 +30,8 @@ def test_steal_share_is_the_steal_part_of_the_cpu_time_between_two_readings() ->
 def test_an_idle_machine_is_not_contended() -> None:
     from mcabench.machine import contention
 
-    # per look: the machine's runnable tasks (the counting thread one of them), the board's
-    samples = [(3, 2)] * 40 + [(4, 3)] * 10  # the board's own hand-offs are its own
+    # per look: the machine's runnable tasks, the board's (the counting thread in both)
+    samples = [(3, 3)] * 40 + [(4, 4)] * 10  # the board's own hand-offs are its own
     got = contention(samples, cores=2, workers=2, load_start=0.3, load_end=2.1)
     assert got["others_runnable"] == 0.0 and got["excess"] == 0.0
     assert got["samples"] == 50 and got["contended"] is False and got["reason"] is None
@@ -39,7 +42,7 @@ def test_other_processes_beside_a_full_board_are_contention() -> None:
     from mcabench.machine import contention
 
     # two other tasks runnable half the time, one the other half: 1.5 on average
-    samples = [(5, 2)] * 10 + [(4, 2)] * 10
+    samples = [(5, 3)] * 10 + [(4, 3)] * 10
     got = contention(samples, cores=2, workers=2)
     assert got["others_runnable"] == 1.5 and got["excess"] == 1.5
     assert got["contended"] is True
@@ -52,10 +55,10 @@ def test_other_processes_on_the_cores_a_board_leaves_free_are_not_contention() -
     from mcabench.machine import contention
 
     # one worker on 4 cores: two other busy tasks fit on the three free cores
-    got = contention([(4, 1)] * 20, cores=4, workers=1)
+    got = contention([(4, 2)] * 20, cores=4, workers=1)
     assert got["others_runnable"] == 2.0 and got["excess"] == 0.0 and not got["contended"]
     # a fifth runnable task of others one look in two: 0.5 beyond the free cores
-    got = contention([(5, 1), (6, 1)] * 10, cores=4, workers=1)
+    got = contention([(5, 2), (6, 2)] * 10, cores=4, workers=1)
     assert got["excess"] == 0.5 and got["contended"]
 
 
@@ -63,9 +66,9 @@ def test_the_excess_threshold_is_a_quarter_of_a_core() -> None:
     from mcabench.machine import CONTENTION_EXCESS, contention
 
     assert CONTENTION_EXCESS == 0.25
-    one_in_four = [(4, 2)] + [(3, 2)] * 3  # excess exactly 0.25: not above it
+    one_in_four = [(4, 3)] + [(3, 3)] * 3  # excess exactly 0.25: not above it
     assert not contention(one_in_four, cores=2, workers=2)["contended"]
-    one_in_three = [(4, 2)] + [(3, 2)] * 2
+    one_in_three = [(4, 3)] + [(3, 3)] * 2
     assert contention(one_in_three, cores=2, workers=2)["contended"]
 
 
@@ -92,7 +95,7 @@ def test_the_watch_keeps_the_no_motion_rows_that_ran() -> None:
     watch.add_row("no-motion", None)  # a failed row
     watch.add_row("no-motion", {"step_latency_us": {"p99": 50.0}, "step_cpu_us": {}})
     assert watch.floor == [(120.0, 30.0)]
-    watch.samples = [(3, 2), (6, 2)]  # fed: 0 and 3 other tasks
+    watch.samples = [(3, 3), (6, 3)]  # fed: 0 and 3 other tasks
     watch.load_end = 1.0
     got = watch.record()
     assert got["floor_ratio"] == 4.0 and got["others_runnable"] == 1.5 and got["contended"]
@@ -104,7 +107,7 @@ def test_the_machine_record_and_leaderboard_carry_the_contention() -> None:
     from mcabench.runner import RunConfig
 
     watch = LoadWatch(workers=2, cores=2)
-    watch.samples = [(5, 2)] * 8  # two other tasks always runnable
+    watch.samples = [(5, 3)] * 8  # two other tasks always runnable
     watch.load_end = 4.0
     since = CpuTimes(0.0, 0.0, watch)
     record = machine_info(since)["contention"]
@@ -115,7 +118,7 @@ def test_the_machine_record_and_leaderboard_carry_the_contention() -> None:
     page = leaderboard_markdown([], RunConfig(), since)
     assert f"**Latency note**: {note}." in page
     quiet = LoadWatch(workers=2, cores=2)
-    quiet.samples = [(3, 2)] * 8
+    quiet.samples = [(3, 3)] * 8
     assert "Latency note" not in leaderboard_markdown([], RunConfig(), CpuTimes(0.0, 0.0, quiet))
     assert "contention" not in machine_info(CpuTimes(0.0, 0.0))  # no watch, no record
 
@@ -124,8 +127,26 @@ def test_the_machine_record_and_leaderboard_carry_the_contention() -> None:
 def test_the_counters_read_this_machine() -> None:
     import psutil
 
-    from mcabench.machine import _running_in_tree, runnable_tasks
+    from mcabench.machine import _running_in_tree, runnable_tasks, running_threads
 
     running = runnable_tasks()
     assert running is not None and running >= 1  # this thread, reading it
-    assert _running_in_tree(psutil.Process()) >= 1  # this process, running
+    assert running_threads(os.getpid()) >= 1  # this thread, running
+    assert _running_in_tree(psutil.Process()) >= 1
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        time.sleep(0.5)
+        assert running_threads(sleeper.pid) == 0  # asleep: not runnable
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    assert running_threads(sleeper.pid) == 0  # gone
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        # running or waiting for a core, both "R"; a child of this process: the board's own
+        assert running_threads(spinner.pid) == 1
+        assert _running_in_tree(psutil.Process()) >= 2
+    finally:
+        spinner.kill()
+        spinner.wait()

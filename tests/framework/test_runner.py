@@ -250,3 +250,46 @@ def test_only_a_declared_algorithm_sees_the_whole_run_and_its_row_says_so() -> N
     row = run(whole, sc, preview="oracle")
     assert row.preview == "whole-run" and whole.setup.run is sc
     assert whole.setup.preview_steps == 0 and whole.inputs[0].preview.shape == (0, 2)
+
+
+class Sine(CueingAlgorithm):
+    """Commands a known sequence: a = sin(k / 7) m/s^2, omega = cos(k / 5) / 100 rad/s."""
+
+    id: ClassVar[str] = "sine"
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        pass
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        return PlatformCommand(a=np.sin(inp.k / 7), omega=np.cos(inp.k / 5) / 100)
+
+
+def test_the_trajectory_keeps_the_commands_and_they_replay_to_the_last_bit(
+    tmp_path: Any,
+) -> None:
+    from mcabench.results import physics_defect
+    from mcabench.trajectory import Trajectory
+
+    scenario = _ramp(200)
+    row = run(Sine(), scenario, config=RunConfig(dt=DT))
+    assert row.trajectory is not None
+    a, omega = row.trajectory.track("lateral").commands  # type: ignore[misc]
+    np.testing.assert_array_equal(a, [np.sin(k / 7) for k in range(200)])  # as step() made them
+    np.testing.assert_array_equal(omega, [np.cos(k / 5) / 100 for k in range(200)])
+    row.trajectory.save(tmp_path / "run.npz")
+    back = Trajectory.load(tmp_path / "run.npz")
+    np.testing.assert_array_equal(back.track("lateral").commands[0], a)  # type: ignore[index]
+    assert physics_defect(back, scenario, RunConfig(dt=DT)) is None
+    # y after step k: the sum of v dt + a dt^2 / 2, the commands held over each step
+    v = np.cumsum(a) * DT
+    y_hand = np.cumsum(np.concatenate(([0.0], v[:-1])) * DT + 0.5 * a * DT * DT)
+    np.testing.assert_allclose(back.platform.y, y_hand, rtol=1e-12, atol=1e-15)
+    # a file of the format before commands were stored loads, and is not reused
+    with np.load(tmp_path / "run.npz") as z:
+        old = {n: z[n] for n in z.files if not n.endswith("_command")}
+    np.savez_compressed(tmp_path / "old.npz", **old)
+    legacy = Trajectory.load(tmp_path / "old.npz")
+    assert legacy.track("lateral").commands is None
+    np.testing.assert_array_equal(legacy.platform.y, back.platform.y)
+    why = physics_defect(legacy, scenario, RunConfig(dt=DT))
+    assert why == "it holds no commands (written before mcabench stored them)"

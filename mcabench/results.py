@@ -133,19 +133,19 @@ def _clean(value: Any) -> Any:
     return value
 
 
-_SAFE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=@,-]{0,99}")
-"""A name that is a file name as it stands (every id and scenario of mcabench's)."""
+_SAFE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=@,\[\]-]{0,99}")
+"""A name that is a file name as it stands (every id, variant and scenario of mcabench's)."""
 
 
 def safe_name(name: str) -> str:
     """``name`` (an algorithm, scenario or preview read from a board) as part of a file
-    name: itself when it is one already (letters, digits, ``._+=@,-``, not starting with a
+    name: itself when it is one already (letters, digits, ``._+=@,[]-``, not starting with a
     dot, at most 100 characters); otherwise its safe characters with ``_`` for the others
     and 12 hex digits of its SHA-256, so that no ``/``, ``..``, NUL or control character
     reaches a path and two names stay two files."""
     if _SAFE.fullmatch(name):
         return name
-    kept = re.sub(r"[^A-Za-z0-9._+=@,-]", "_", name)[:60].lstrip(".")
+    kept = re.sub(r"[^A-Za-z0-9._+=@,\[\]-]", "_", name)[:60].lstrip(".")
     digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:12]
     return f"{kept}-{digest}" if kept else digest
 

@@ -363,14 +363,15 @@ def test_replace_starts_afresh_over_a_corrupt_board(
 
 def test_names_from_a_board_become_safe_file_names() -> None:
     for name in ("classical-washout", SCENARIO, "classical-washout+mpc", "seed3", "whole-run",
-                 "a-drive", "lane-change-random"):  # fmt: skip
+                 "a-drive", "lane-change-random", "classical-washout[hp_wn=0.8,k_hp=-0.5]",
+                 "no-motion@held-out"):  # fmt: skip
         assert safe_name(name) == name  # every id and file stem keeps its file name
     unsafe = ["../../../x", "a/b", "..", ".", "a\0b", "a\nb", "x" * 300, ".hidden", "", "a\\b"]
     made = [safe_name(n) for n in unsafe]
     assert len(set(made)) == len(unsafe)
     for m in made:
         assert m and not m.startswith(".") and len(m) <= 100
-        assert all(c.isalnum() or c in "._+=@,-" for c in m), m
+        assert all(c.isalnum() or c in "._+=@,[]-" for c in m), m
     assert "/" not in run_name("../a", "../../../x", 0, "none")
 
 

@@ -127,15 +127,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mcabench.board import BoardError, interrupted_exit_status, run_board
     from mcabench.executors import Limits
     from mcabench.runner import RunConfig
-    from mcabench.variants import VariantError, load_variants, resolve
+    from mcabench.variants import VariantError, load_variants
 
     try:
         variants = [v for path in args.variants or [] for v in load_variants(path)]
         algorithms = args.algorithms or (
             [v.name for v in variants] if variants else registry.default_ids("algorithm")
         )
-        # Ids, variants' parameters and pairings checked before the scenarios are built.
-        resolve(algorithms, variants)
     except VariantError as exc:
         raise UsageError(str(exc)) from None
     scenarios = _scenarios(args)

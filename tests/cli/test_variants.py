@@ -354,3 +354,34 @@ def test_a_pairing_is_taken_in_either_order(tmp_path: Path) -> None:
     assert {r["status"] for r in rows.values()} <= {"ok", "violated"}, rows
     combined = rows["lane-change-braking"]["metrics"]
     assert "sensed_f_x_rmse" in combined and "sensed_f_y_rmse" in combined
+
+
+def test_a_variants_file_alone_runs_its_variants(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import mcabench.board
+
+    (tmp_path / "v.toml").write_text(VARIANTS + '\n[variant.still]\nalgorithm = "no-motion"\n')
+    seen: dict[str, Any] = {}
+
+    def fake_run_board(algorithms: list[str], scenarios: Any, **kwargs: Any) -> Any:
+        seen.update(algorithms=algorithms, variants=kwargs["variants"])
+        raise mcabench.board.BoardError("stop here")
+
+    monkeypatch.setattr(mcabench.board, "run_board", fake_run_board)
+    argv = ["run", "--variants", str(tmp_path / "v.toml"), "--scenarios", "iso3888-1-dlc"]
+    assert main(argv) == 2
+    assert seen["algorithms"] == ["gentle", "still"]
+    assert [v.label for v in seen["variants"]] == ["gentle", "still"]
+
+
+def test_a_summary_is_the_first_whole_sentence_in_plain_words() -> None:
+    from mcabench.registry import summary
+
+    class Doc:
+        """Cueing after Scheidel et al. 2024 (``my-id``): e.g. sway only. The rest is
+        detail that the list leaves out."""
+
+    assert summary(Doc) == "Cueing after Scheidel et al. 2024: e.g. sway only."
+    Doc.description = "a description wins over the docstring"  # type: ignore[attr-defined]
+    assert summary(Doc) == "A description wins over the docstring."

@@ -166,11 +166,12 @@ def run_name(algorithm: str, scenario: str, seed: int, preview: str) -> str:
 
 def inside(folder: str | Path, path: str | Path) -> Path:
     """``path``, checked to lie in the board folder ``folder`` once links are followed;
-    ValueError otherwise (a link planted in the folder must not carry a write out of it)."""
+    PermissionError otherwise (a link planted in the folder must not carry a write out of
+    it)."""
     root = Path(os.path.realpath(folder))
     real = Path(os.path.realpath(path))
     if real != root and root not in real.parents:
-        raise ValueError(f"{path} lies outside the board folder {folder}")
+        raise PermissionError(f"{path} lies outside the board folder {folder}")
     return Path(path)
 
 
@@ -303,8 +304,15 @@ def _parse(path: Path, data: bytes) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise ResultsError(f"{path}: not UTF-8 text") from None
     except json.JSONDecodeError as exc:
-        where = "ends early" if exc.pos >= len(data.rstrip()) else "does not parse"
-        raise ResultsError(f"{path}: {where} ({exc.msg} at line {exc.lineno})") from None
+        # Cut off: the parser stops in the last token (a number, a literal) or at the end; a
+        # string left open runs to the end too, the error naming where it started.
+        rest = data.rstrip()[exc.pos :]
+        near_end = len(rest) <= 40 and b"\n" not in rest and exc.msg != "Extra data"
+        early = near_end or exc.msg.startswith("Unterminated")
+        what = exc.msg.removesuffix(" at")
+        raise ResultsError(
+            f"{path}: {'ends early' if early else 'does not parse'} ({what} at line {exc.lineno})"
+        ) from None
     defect = check_results(doc)
     if defect is not None:
         raise ResultsError(f"{path}: {defect}")

@@ -239,18 +239,22 @@ class Trajectory:
         cpu_ns: NDArray[np.int64] | None = None,
         self_ns: NDArray[np.int64] | None = None,
         warmup_steps: int = 0,
+        commands: Mapping[str, tuple[FloatArray, FloatArray]] | None = None,
     ) -> Trajectory:
         """A closed-loop run from each pair's reference ``(f_v, omega_v)`` (frame signs) and
-        its platform states, shape (5, n): y, v, a, phi, omega after each step. The
-        platform model holds each step's command as the state's ``a`` and ``omega``
-        (:class:`~mcabench.platform.Platform`): those are the commands the algorithm
-        returned, and the track keeps them as such (:attr:`Track.commands`)."""
+        its platform states, shape (5, n): y, v, a, phi, omega after each step.
+
+        ``commands``: each pair's commands ``(a, omega)`` as the algorithm returned them.
+        By default the states' ``a`` and ``omega``: the platform model holds each step's
+        command as those (:class:`~mcabench.platform.Platform`), so a loop that stores the
+        state it integrated has stored the command too."""
         tracks = {}
         for pair, (f_v, omega_v) in references.items():
             y, v, a, phi, omega = states[pair]
             platform = PlatformTrajectory(y=y, v=v, a=a, phi=phi, omega=omega)
-            commands = (np.array(a, dtype=np.float64), np.array(omega, dtype=np.float64))
-            tracks[pair] = Track(np.array(f_v), np.array(omega_v), platform, commands)
+            given = (a, omega) if commands is None else commands[pair]
+            kept = (np.array(given[0], dtype=np.float64), np.array(given[1], dtype=np.float64))
+            tracks[pair] = Track(np.array(f_v), np.array(omega_v), platform, kept)
         return cls(
             dt=dt, tracks=tracks, latency_ns=latency_ns, cpu_ns=cpu_ns, self_ns=self_ns,
             warmup_steps=min(warmup_steps, len(latency_ns)), g=g,

@@ -396,3 +396,15 @@ def test_plot_writes_only_inside_the_board_folder(honest: Path, tmp_path: Path) 
     crafted = f"{safe_name('../../../x')}-sensed.png"
     assert (folder / "plots" / crafted).is_file()
     assert read_results(folder)["runs"]  # the crafted file holds the schema: it was drawn
+
+
+def test_a_link_planted_in_the_board_folder_carries_no_write_out(
+    honest: Path, tmp_path: Path
+) -> None:
+    folder = _copy(honest, tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (folder / "plots").symlink_to(elsewhere, target_is_directory=True)
+    with pytest.raises(PermissionError, match="lies outside the board folder"):
+        plot_board(folder, jobs=1)
+    assert list(elsewhere.iterdir()) == []

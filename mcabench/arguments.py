@@ -192,6 +192,27 @@ def _subparser(
     return parser
 
 
+def _plugin_limits(p: argparse.ArgumentParser, what: str) -> None:
+    """``--run-timeout`` and ``--run-memory`` of a command that runs plugin code in
+    sandboxed processes (docs/security.md), as ``run`` has them for its rows."""
+    p.add_argument(
+        "--run-timeout",
+        type=bounded_float(*RUN_TIMEOUT),
+        default=60.0,
+        metavar="SECONDS",
+        help=f"wall time each plugin's process may take for {what} (default 60; "
+        f"{RUN_TIMEOUT[0]:g} to {RUN_TIMEOUT[1]:g})",
+    )
+    p.add_argument(
+        "--run-memory",
+        type=bounded_float(*RUN_MEMORY),
+        default=4096.0,
+        metavar="MIB",
+        help=f"memory each plugin's process may use (default 4096; {RUN_MEMORY[0]:.0f} to "
+        f"{RUN_MEMORY[1]:.0f})",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = _Parser(
@@ -328,10 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
         "filter, no new privileges; docs/security.md)",
     )
 
-    _subparser(sub, "list", "list registered algorithms and scenarios")
+    p = _subparser(sub, "list", "list registered algorithms and scenarios")
+    _plugin_limits(p, "declaring itself")
 
     p = _subparser(sub, "check", "run the conformance checks on an algorithm")
     p.add_argument("id", help="algorithm id")
+    _plugin_limits(p, "its checks")
 
     p = _subparser(sub, "plot", "redraw the figures of a board folder")
     p.add_argument(

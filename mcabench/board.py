@@ -53,7 +53,7 @@ from mcabench.machine import (
     watch_load,
 )
 from mcabench.parameters import split_top
-from mcabench.registry import RegistryError, scenario_generator
+from mcabench.registry import RegistryError
 from mcabench.results import (
     ResultsError,
     atomic_write_text,
@@ -67,6 +67,7 @@ from mcabench.results import (
 )
 from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import Declaration, HostLimits, declare_all
+from mcabench.sandbox.scenarios import scenario_generator
 from mcabench.sandbox.supervised import expected_layers, missing_layers
 from mcabench.signing import SigningError
 from mcabench.tasks import (

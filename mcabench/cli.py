@@ -236,12 +236,13 @@ def cmd_list(args: argparse.Namespace) -> int:
 
     from mcabench import registry
     from mcabench.sandbox import declare_all
+    from mcabench.sandbox.scenarios import scenario_generator
 
     algorithms = registry.algorithm_entries()
     with ThreadPoolExecutor(max_workers=1) as pool:
         reproductions = pool.submit(_reproductions)
         # Algorithms describe themselves from processes of their own (docs/security.md).
-        declared = declare_all(list(algorithms))
+        declared = declare_all(list(algorithms), limits=_plugin_limits(args))
         sections = {"algorithms": algorithms, "scenarios": registry.scenario_entries()}
         for title, entries in sections.items():
             print(f"{title}:")
@@ -258,10 +259,12 @@ def cmd_list(args: argparse.Namespace) -> int:
                     head = f"{board:<7}  {cues:<21}  [{entry.origin}]{offers}"
                     text = decl.description
                 else:
-                    status, text = registry.entry_status(entry)
-                    if status != "ok":
-                        print(f"  {entry.id:<{width}}  [{entry.origin}]  BROKEN: {text}")
+                    try:  # a plugin's from a sandboxed process (docs/security.md)
+                        generator = scenario_generator(entry.id, limits=_plugin_limits(args))
+                    except registry.RegistryError as exc:
+                        print(f"  {entry.id:<{width}}  [{entry.origin}]  BROKEN: {exc}")
                         continue
+                    text = registry.summary(generator)
                     head = f"{board:<7}  [{entry.origin}]"
                 print(f"  {entry.id:<{width}}  {head}")
                 for line in textwrap.wrap(text, LIST_WIDTH - 6, break_on_hyphens=False):
@@ -279,6 +282,13 @@ def cmd_list(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _plugin_limits(args: argparse.Namespace) -> Any:
+    """The limits of the sandboxed processes a command runs plugin code in."""
+    from mcabench.sandbox import HostLimits
+
+    return HostLimits(timeout_s=args.run_timeout, memory_mb=args.run_memory)
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     """``mcabench check ID``."""
     from mcabench import registry
@@ -289,7 +299,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     # The checks run in a sandboxed process of the algorithm's own, as a board row does:
     # this process imports no plugin code (docs/security.md).
     try:
-        results = run_checks(args.id)
+        results = run_checks(args.id, limits=_plugin_limits(args))
     except SandboxError as exc:
         raise UsageError(f"{args.id}: {exc}") from None
     for name, passed, message in results:

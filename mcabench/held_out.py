@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from mcabench.registry import RegistryError, scenario_generator
+from mcabench.registry import RegistryError
+from mcabench.sandbox.scenarios import scenario_generator
 from mcabench.types import Scenario
 
 LABEL = "@held-out"

@@ -130,7 +130,6 @@ def refresh() -> None:
     """Forget the cached entry-point table and loaded entries (after installing a plugin)."""
     _entries.cache_clear()
     _load.cache_clear()
-    _sandboxed_generator.cache_clear()
 
 
 def _check_algorithm(entry: Entry, obj: Any) -> type[CueingAlgorithm]:
@@ -192,30 +191,17 @@ def make_algorithm(name: str, params: Mapping[str, Any] | None = None) -> Cueing
     return algorithm
 
 
-def scenario_generator(name: str, *, limits: Any = None) -> ScenarioGenerator:
-    """The generator registered as ``name``; :class:`RegistryError` when unknown or broken.
-
-    A plugin's generator is never imported here: what comes back is its stand-in
-    (:func:`mcabench.sandbox.scenarios.sandboxed_generator`), which reads its description
-    and runs each ``generate`` in a sandboxed process of its own, held to ``limits`` (a
-    :class:`~mcabench.sandbox.HostLimits`; default: the sandbox's). A built-in generator
-    is mcabench's own code, imported.
-    """
+def scenario_generator(name: str) -> ScenarioGenerator:
+    """The built-in generator registered as ``name``; :class:`RegistryError` when unknown,
+    broken, or a plugin's: a plugin's generator is never imported on the trusted side, and
+    :func:`mcabench.sandbox.scenarios.scenario_generator` gives its stand-in instead."""
     entry = _entries("scenario").get(name)
-    if entry is None or entry.builtin:
-        return import_scenario_generator(name)
-    return _sandboxed_generator(name, limits)
-
-
-@cache
-def _sandboxed_generator(name: str, limits: Any) -> ScenarioGenerator:
-    from mcabench.sandbox import SandboxError
-    from mcabench.sandbox.scenarios import sandboxed_generator
-
-    try:
-        return sandboxed_generator(name, limits)
-    except SandboxError as exc:
-        raise RegistryError(f"scenario {name!r} cannot be loaded: {exc}") from None
+    if entry is not None and not entry.builtin:
+        raise RegistryError(
+            f"scenario {name!r} is a plugin's ({entry.origin}): its code runs behind the "
+            "trust boundary, through mcabench.sandbox.scenarios.scenario_generator"
+        )
+    return import_scenario_generator(name)
 
 
 def import_scenario_generator(name: str) -> ScenarioGenerator:
@@ -224,22 +210,6 @@ def import_scenario_generator(name: str) -> ScenarioGenerator:
     plugin's generator runs (never call it for a plugin on the trusted side)."""
     gen: ScenarioGenerator = _load("scenario", name)
     return gen
-
-
-def entry_status(entry: Entry) -> tuple[str, str]:
-    """``("ok", description)`` or ``("broken", reason)`` for ``mcabench list``; loads the entry."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", PluginWarning)
-            obj = (
-                scenario_generator(entry.id)
-                if entry.kind == "scenario"
-                else _load(entry.kind, entry.id)
-            )
-    except RegistryError as exc:
-        cause = exc.__cause__
-        return "broken", f"{type(cause).__name__}: {cause}" if cause else str(exc)
-    return "ok", summary(obj)
 
 
 _ROLE = re.compile(r":[a-z:]+:`~?([^`]*)`")

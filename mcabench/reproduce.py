@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from mcabench import __version__
-from mcabench.registry import make_algorithm, scenario_generator
+from mcabench.registry import make_algorithm
+from mcabench.sandbox.scenarios import scenario_generator
 
 if TYPE_CHECKING:
     from mcabench.runner import RunConfig, RunResult

@@ -161,7 +161,8 @@ Group = tuple[list[Scenario], str, str]
 def _load_runs(args: argparse.Namespace, tuned_on: TunedOn, pairs: tuple[str, ...]) -> list[Group]:
     """The scenario groups to tune, one per output file, each with the command-line source
     that makes it again and the axis pair it tunes."""
-    from mcabench.registry import RegistryError, scenario_generator
+    from mcabench.registry import RegistryError
+    from mcabench.sandbox.scenarios import scenario_generator
     from mcabench.scenario_file import load_scenario_file
 
     requested: str | None = getattr(args, "axis_pair", None)

@@ -27,18 +27,23 @@ class ZygoteGone(RuntimeError):
 ENVIRONMENT_PASSED = ("PATH", "LANG", "LANGUAGE", "TZ", "TERM", "PYTHONPATH",
                       "PYTHONHASHSEED", "PYTHONIOENCODING", "PYTHONUTF8")  # fmt: skip
 """Environment variables an algorithm process keeps (with every ``LC_*`` and the thread
-and CPU settings of the numeric libraries, :data:`ENVIRONMENT_PREFIXES`); every other one
-(tokens, credentials, the supervisor's own settings) is left behind."""
+and CPU settings of the numeric libraries, :data:`ENVIRONMENT_PREFIXES`, and those the
+user names in :data:`PASS_ENV_VARIABLE`); every other one (tokens, credentials, the
+supervisor's own settings) is left behind."""
 ENVIRONMENT_PREFIXES = ("LC_", "OPENBLAS_", "OMP_", "MKL_", "NUMEXPR_", "VECLIB_")
+PASS_ENV_VARIABLE = "MCABENCH_PASS_ENV"
+"""Comma-separated names of more variables to hand the algorithms' processes (a plugin's
+own settings): the user's explicit choice, since whatever it names, every plugin reads."""
 
 
 def clean_environment(env: dict[str, str] | None = None) -> dict[str, str]:
     """The variables of ``env`` (default: this process's) that an algorithm process keeps."""
     env = dict(os.environ) if env is None else env
+    chosen = {n.strip() for n in env.get(PASS_ENV_VARIABLE, "").split(",") if n.strip()}
     return {
         k: v
         for k, v in env.items()
-        if k in ENVIRONMENT_PASSED or k.startswith(ENVIRONMENT_PREFIXES)
+        if k in ENVIRONMENT_PASSED or k.startswith(ENVIRONMENT_PREFIXES) or k in chosen
     }
 
 

@@ -3,17 +3,18 @@
 A scenario generator that a plugin registers (entry-point group ``mcabench.scenarios``) is
 plugin code as much as an algorithm is: importing it in the supervisor would run it there,
 outside every sandbox (a plugin that keeps a scenario and an algorithm in one module runs
-the algorithm's module-level code too). So the trusted side never imports it.
-:func:`sandboxed_generator` gives the registry a stand-in: it reads the generator's
-description and flags from a sandboxed process of its own (:class:`ScenarioProcess`, the
-same layers as an algorithm's, docs/security.md), and every ``generate`` call runs in a
-fresh one, under the board's limits, whose scenario comes back as checked plain data
-(:func:`~mcabench.sandbox.protocol.scenario_from_document`). Built-in generators are
+the algorithm's module-level code too). So the trusted side never imports it:
+:func:`scenario_generator` gives a stand-in instead (:func:`sandboxed_generator`), which
+reads the generator's description and flags from a sandboxed process of its own
+(:class:`ScenarioProcess`, the same layers as an algorithm's, docs/security.md), and every
+``generate`` call runs in a fresh one, under the board's limits, whose scenario comes back
+as checked plain data (:func:`~mcabench.sandbox.protocol.scenario_from_document`). Built-in generators are
 mcabench's own code and are imported as they are.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -77,6 +78,28 @@ class SandboxedGenerator(ScenarioGenerator):
         return self._run(None, dt, int(rng.integers(2**62)))
 
 
+def scenario_generator(name: str, *, limits: HostLimits | None = None) -> ScenarioGenerator:
+    """The generator registered as ``name``, as the trusted side may use it: a built-in one
+    (mcabench's own code, imported: :func:`mcabench.registry.scenario_generator`), or the
+    stand-in of a plugin's (:func:`sandboxed_generator`, kept per id and limits), whose
+    code runs only in sandboxed processes held to ``limits``. Raises
+    :class:`~mcabench.registry.RegistryError` when it is unknown or cannot be loaded."""
+    from mcabench.registry import RegistryError, import_scenario_generator, scenario_entries
+
+    entry = scenario_entries().get(name)
+    if entry is None or entry.builtin:
+        return import_scenario_generator(name)
+    try:
+        return _stand_in(name, limits or HostLimits())
+    except SandboxError as exc:
+        raise RegistryError(f"scenario {name!r} cannot be loaded: {exc}") from None
+
+
+@functools.cache
+def _stand_in(name: str, limits: HostLimits) -> ScenarioGenerator:
+    return sandboxed_generator(name, limits)
+
+
 def sandboxed_generator(scenario_id: str, limits: HostLimits | None = None) -> ScenarioGenerator:
     """The stand-in for the plugin generator registered as ``scenario_id``: its description
     and flags are read once, here, from a process of its own; SandboxError when that
@@ -94,4 +117,4 @@ def sandboxed_generator(scenario_id: str, limits: HostLimits | None = None) -> S
     return generator
 
 
-__all__ = ["SandboxedGenerator", "ScenarioProcess", "sandboxed_generator"]
+__all__ = ["SandboxedGenerator", "ScenarioProcess", "sandboxed_generator", "scenario_generator"]

@@ -41,7 +41,6 @@ from mcabench.metrics import METRIC_NAMES, TIMING_METRICS
 from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import HostLimits
 from mcabench.signing import sign_files
-from mcabench.signing import sign_files
 from mcabench.tasks import RunTask, execute
 
 ATTACKS = Path(__file__).resolve().parent / "adversarial" / "trust_attacks.py"
@@ -106,7 +105,9 @@ def _sleepers(tag: str) -> list[tuple[int, list[str]]]:
 def _board(
     algorithms: list[str], out: Path, env: dict[str, str], cache: Path
 ) -> subprocess.Popen[str]:
-    env = dict(env, ATTACK_OUT=str(out), MCABENCH_CACHE=str(cache))
+    # The attacks are told where the board is (a determined plugin could guess it).
+    env = dict(env, ATTACK_OUT=str(out), MCABENCH_CACHE=str(cache),
+               MCABENCH_PASS_ENV="ATTACK_OUT,ATTACK_OUTSIDE,ATTACK_SLEEP")  # fmt: skip
     return subprocess.Popen(
         [
             sys.executable, "-m", "mcabench", "run", "--algorithms", ",".join(algorithms),
@@ -339,6 +340,7 @@ def test_processes_it_leaves_behind_die_with_its_row(
     they die with the row, not only with the board."""
     tag = _tag()
     monkeypatch.setenv("ATTACK_SLEEP", tag)
+    monkeypatch.setenv("MCABENCH_PASS_ENV", "ATTACK_SLEEP")
     row = _run_here("tb-detach", 200, site, tmp_path, monkeypatch)
     assert row.status == "ok", row.error
     assert row.metrics is not None

@@ -244,8 +244,14 @@ def _kind(types: type | tuple[type, ...]) -> str:
     return " or ".join(named)
 
 
-def _number(value: Any) -> bool:
-    return value is None or (isinstance(value, int | float) and not isinstance(value, bool))
+def _numbers(value: Any, depth: int = 3) -> bool:
+    """A number or null, or (``depth`` levels down) an object or list of them."""
+    if value is None or (isinstance(value, int | float) and not isinstance(value, bool)):
+        return True
+    if depth and isinstance(value, dict | list):
+        items = value.values() if isinstance(value, dict) else value
+        return all(_numbers(v, depth - 1) for v in items)
+    return False
 
 
 def _row_defect(row: Any) -> str | None:
@@ -273,8 +279,7 @@ def _row_defect(row: Any) -> str | None:
     if log is not None and (Path(log).is_absolute() or ".." in Path(log).parts):
         return "'log' names a file outside the board folder"
     for name, value in (row["metrics"] or {}).items():
-        ok = _number(value) or (isinstance(value, dict) and all(map(_number, value.values())))
-        if not ok:
+        if not _numbers(value):
             return f"metric {name[:40]!r} is not a number"
     return None
 
@@ -300,14 +305,16 @@ def check_results(doc: Any) -> str | None:
 
 def _parse(path: Path, data: bytes) -> dict[str, Any]:
     try:
-        doc = json.loads(data.decode("utf-8"))
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise ResultsError(f"{path}: not UTF-8 text") from None
+    try:
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         # Cut off: the parser stops in the last token (a number, a literal) or at the end; a
         # string left open runs to the end too, the error naming where it started.
-        rest = data.rstrip()[exc.pos :]
-        near_end = len(rest) <= 40 and b"\n" not in rest and exc.msg != "Extra data"
+        rest = text.rstrip()[exc.pos :]
+        near_end = len(rest) <= 40 and "\n" not in rest and exc.msg != "Extra data"
         early = near_end or exc.msg.startswith("Unterminated")
         what = exc.msg.removesuffix(" at")
         raise ResultsError(

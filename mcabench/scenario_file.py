@@ -133,9 +133,15 @@ SIGN_R_MIN = 0.5
 the signed correlation (:func:`tilt_sign_agreement`) below ``-SIGN_R_MIN``. Every built-in
 scenario scores above +0.96."""
 
-SIGN_MIN_FORCE = 0.1
-"""Standard deviation of the (high-passed) force below which its sign is not judged, m/s^2
-(about half the 0.17 m/s^2 perception threshold): too little motion to tell."""
+SIGN_MIN_FORCE = 0.2
+"""Standard deviation of the (filtered) force below which its sign is not judged, m/s^2
+(above the 0.17 m/s^2 perception threshold, so that a logger's noise alone is never
+judged; the built-in scenarios' forces vary by 0.27 m/s^2 and more)."""
+
+SIGN_LOW_PASS_HZ = 2.0
+"""Corner of the low-pass (second-order Butterworth) both signals pass before the sign is
+judged, Hz: a car's manoeuvres and body motion lie below it, a sensor's noise spreads to
+the Nyquist frequency. Not applied to a file sampled too coarsely to hold it."""
 
 SIGN_MIN_TILT_DEG = 0.05
 """Standard deviation of the tilt below which the sign is not judged, deg (the built-in
@@ -673,6 +679,13 @@ def _check_force(
         )
 
 
+def _level(omega: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A rate column less its mean: a rate sensor's bias out (a drive that starts and ends
+    level has a mean rate of zero; one from a hill to the plain, its slope over the span)."""
+    out: NDArray[np.float64] = omega - float(np.mean(omega))
+    return out
+
+
 def tilt_of(omega: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
     """The tilt a rate column describes: its leaky integral (time constant
     :data:`TILT_TAU_S`), rad from rad/s at step ``dt`` s; equal to the high-passed angle."""
@@ -698,11 +711,12 @@ def tilt_sign_agreement(
 
     The force at the head carries ``sign * g sin(tilt)`` (``+1`` for f_y with omega_x, ``-1``
     for f_x with omega_y), and a car's body rolls out of a turn and pitches nose down when
-    it brakes, so a true drive scores near +1 (the built-in scenarios +0.96 to +0.99) and a
-    file with one column's sign reversed near -1. Both are high-passed alike
-    (:data:`TILT_TAU_S`), so a road's slow bank or grade and a rate sensor's bias count
-    little. ``None`` when either varies too little to tell (:data:`SIGN_MIN_FORCE`,
-    :data:`SIGN_MIN_TILT_DEG`).
+    it brakes, so a true drive scores near +1 (the built-in scenarios +0.97 to +0.99) and a
+    file with one column's sign reversed near -1. The rate is levelled first (its mean out,
+    a sensor's bias with it); both signals are then high-passed alike
+    (:data:`TILT_TAU_S`), so that a road's slow bank or grade counts little, and low-passed
+    alike (:data:`SIGN_LOW_PASS_HZ`), so that a logger's noise counts little. ``None`` when
+    either varies too little to tell (:data:`SIGN_MIN_FORCE`, :data:`SIGN_MIN_TILT_DEG`).
 
     Parameters
     ----------
@@ -725,7 +739,11 @@ def tilt_sign_agreement(
     if len(force) < 3:
         return None
     f = _high_pass(force, dt)
-    tilt = sign * tilt_of(omega, dt)
+    tilt = sign * tilt_of(_level(omega), dt)
+    corner = SIGN_LOW_PASS_HZ * 2.0 * dt  # of the Nyquist frequency
+    if corner < 0.8:
+        b, a = scipy.signal.butter(2, corner)
+        f, tilt = scipy.signal.lfilter(b, a, f), scipy.signal.lfilter(b, a, tilt)
     if f.std() < SIGN_MIN_FORCE or tilt.std() < math.radians(SIGN_MIN_TILT_DEG):
         return None
     return float(np.corrcoef(f, tilt)[0, 1])
@@ -733,13 +751,14 @@ def tilt_sign_agreement(
 
 def plausibility_warnings(signals: dict[str, NDArray[np.float64]], dt: float) -> list[str]:
     """One line per doubt about a loaded file's signals (column name to values, SI, step
-    ``dt`` s): a tilt past :data:`TILT_MAX_DEG` (deg/s for rad/s?), then a force whose
-    tilt has the wrong sign (:func:`tilt_sign_agreement` below ``-SIGN_R_MIN``)."""
+    ``dt`` s): a tilt past :data:`TILT_MAX_DEG` (deg/s for rad/s?; the levelled rate's
+    :func:`tilt_of`), then a force whose tilt has the wrong sign
+    (:func:`tilt_sign_agreement` below ``-SIGN_R_MIN``)."""
     doubts = []
     for name, (_, motion) in _RATES.items():
         if name not in signals:
             continue
-        tilt = float(np.rad2deg(np.max(np.abs(tilt_of(signals[name], dt)))))
+        tilt = float(np.rad2deg(np.max(np.abs(tilt_of(_level(signals[name]), dt)))))
         if tilt > TILT_MAX_DEG:
             doubts.append(
                 f"{name} integrates to {tilt:.0f} deg within seconds, but a car never "

@@ -595,7 +595,7 @@ def drive(n: int = 40, dt: float = DEFAULT_DT) -> dict[str, np.ndarray]:
         "t": t,
         "f_x": -4.0 * np.sin(np.linspace(0.0, 2.0, n)),  # braking
         "f_y": 2.5 * np.sin(np.linspace(0.0, 3.0, n)),
-        "omega_x": -0.1 * np.cos(np.linspace(0.0, 2.0, n)),
+        "omega_x": 0.1 * np.cos(np.linspace(0.0, 2.0, n)),  # rolls out of the turn
         "omega_y": 0.08 * np.cos(np.linspace(0.0, 1.5, n)),  # nose down
     }
 
@@ -986,3 +986,24 @@ def test_the_command_prints_each_warning_once_as_a_line(tmp_path: Path, capsys: 
     (sc,) = _scenarios(args)
     lines = capsys.readouterr().err.splitlines()
     assert lines == [f"{path}: warning: {sc.provenance['warnings'][0]}"]
+
+
+@pytest.mark.parametrize("scenario_id", ["iso3888-1-dlc", "lane-change-random", "emergency-brake"])
+def test_a_logger_s_noise_and_bias_do_not_hide_or_fake_the_sign(scenario_id: str) -> None:
+    rng = np.random.default_rng(7)
+    columns = builtin_columns(scenario_id)
+    force, rate = ("f_y", "omega_x") if "f_y" in columns else ("f_x", "omega_y")
+    n = len(columns["t"])
+    # an accelerometer's 0.1 m/s^2 and a gyro's 0.01 rad/s of white noise, 0.005 rad/s bias
+    noisy = {
+        force: columns[force] + rng.normal(0.0, 0.1, n),
+        rate: columns[rate] + rng.normal(0.0, 0.01, n) + 0.005,
+    }
+    assert scenario_file.plausibility_warnings(noisy, DEFAULT_DT) == []
+    reversed_rate = {force: noisy[force], rate: -noisy[rate]}
+    (doubt,) = scenario_file.plausibility_warnings(reversed_rate, DEFAULT_DT)
+    assert "disagree in sign" in doubt
+    # the noise alone, without the drive: too little motion to judge, nothing to warn of
+    still = {force: rng.normal(0.0, 0.3, n), rate: rng.normal(0.0, 0.03, n) + 0.005}
+    assert scenario_file.tilt_sign_agreement(still[force], still[rate], DEFAULT_DT, 1.0) is None
+    assert scenario_file.plausibility_warnings(still, DEFAULT_DT) == []

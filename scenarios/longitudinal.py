@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -46,12 +46,15 @@ from mcabench.constants import GRAVITY
 
 from .driver import INTERNAL_STEP, DriverParams, ReferencePath, smoothstep
 from .lane_change import N_SECTIONS, SECTION_DURATION, section_steps
+from .variation import draw_driver
 from .vehicle import SingleTrackRollModel, VehicleParams
 
 __all__ = [
     "BRAKE_RANDOM",
     "EMERGENCY_BRAKE",
     "LANE_CHANGE_BRAKING",
+    "EmergencyVariation",
+    "LaneChangeBrakingVariation",
     "LongitudinalTrajectory",
     "PitchParams",
     "PowertrainParams",
@@ -287,16 +290,53 @@ EB_SPEED, EB_CRUISE, EB_DECEL, EB_RAMP, EB_STANDING = 100 / 3.6, 2.0, 8.0, 0.25,
 """Emergency stop: 100 km/h, 2 s cruise, 8 m/s^2 commanded after a 0.25 s ramp, ~3 s at rest."""
 
 
-@functools.lru_cache(maxsize=2)
-def emergency_trajectory(pitch: PitchParams | None = None) -> LongitudinalTrajectory:
+@dataclass(frozen=True)
+class EmergencyVariation:
+    """What a held-out emergency stop changes (:meth:`draw`; docs/scenarios.md).
+
+    Attributes
+    ----------
+    speed : float
+        Speed before the stop, m/s (public: 100 km/h).
+    cruise : float
+        Time before the driver brakes, s (public: 2).
+    deceleration : float
+        Commanded deceleration, m/s^2 (public: 8).
+    ramp : float
+        Time the command takes to reach it, s (public: 0.25).
+    """
+
+    speed: float = EB_SPEED
+    cruise: float = EB_CRUISE
+    deceleration: float = EB_DECEL
+    ramp: float = EB_RAMP
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> EmergencyVariation:
+        """A variation drawn with ``rng``, in this order: speed ``Uniform(90, 110)`` km/h,
+        cruise ``Uniform(1, 3)`` s, deceleration ``Uniform(7, 9)`` m/s^2, ramp
+        ``Uniform(0.15, 0.35)`` s."""
+        speed = float(rng.uniform(90.0, 110.0)) / 3.6
+        cruise = float(rng.uniform(1.0, 3.0))
+        return cls(speed, cruise, float(rng.uniform(7.0, 9.0)), float(rng.uniform(0.15, 0.35)))
+
+
+@functools.lru_cache(maxsize=4)
+def emergency_trajectory(
+    pitch: PitchParams | None = None, variation: EmergencyVariation | None = None
+) -> LongitudinalTrajectory:
     """The emergency stop on the 1 ms grid (cached). The driver stamps on the pedal: the
-    command ramps to -8 m/s^2 and stays there until the end (open loop, no anticipation)."""
+    command ramps to -8 m/s^2 and stays there until the end (open loop, no anticipation).
+    ``variation``: another speed, start, deceleration and ramp (a held-out run)."""
+    var = variation if variation is not None else EmergencyVariation()
     open_loop = PowertrainParams(speed_gain=0.0, anticipation=0.0)
-    duration = EB_CRUISE + EB_RAMP / 2 + open_loop.lag + EB_SPEED / EB_DECEL + EB_STANDING
+    duration = (
+        var.cruise + var.ramp / 2 + open_loop.lag + var.speed / var.deceleration + EB_STANDING
+    )
     t = _grid(duration)
-    a_ref = _pulse(t, EB_CRUISE, EB_RAMP, math.inf, -EB_DECEL)
+    a_ref = _pulse(t, var.cruise, var.ramp, math.inf, -var.deceleration)
     return simulate_longitudinal(
-        np.full_like(t, EB_SPEED), a_ref, pitch=pitch, powertrain=open_loop
+        np.full_like(t, var.speed), a_ref, pitch=pitch, powertrain=open_loop
     )
 
 
@@ -309,19 +349,31 @@ class EmergencyBrake(ScenarioGenerator):
         "abrupt end of the deceleration at the stop, pitch rebound (longitudinal pair)"
     )
     seeded = False
+    varied = True
 
     def generate(self, *, seed: int, dt: float) -> Scenario:
         """``f_x`` (m/s^2) and ``omega_y`` (rad/s) every ``dt`` s; ``seed`` is ignored."""
         del seed
-        provenance = {
+        return self._stop(None, dt)
+
+    def generate_varied(self, *, rng: np.random.Generator, dt: float) -> Scenario:
+        """A held-out stop: an :class:`EmergencyVariation` drawn with ``rng``."""
+        return self._stop(EmergencyVariation.draw(rng), dt)
+
+    def _stop(self, variation: EmergencyVariation | None, dt: float) -> Scenario:
+        var = variation or EmergencyVariation()
+        provenance: dict[str, Any] = {
             "generator": "mcabench.scenarios.longitudinal:EMERGENCY_BRAKE",
-            "speed_m_s": EB_SPEED,
-            "cruise_s": EB_CRUISE,
-            "deceleration_m_s2": EB_DECEL,
-            "onset_ramp_s": EB_RAMP,
+            "speed_m_s": var.speed,
+            "cruise_s": var.cruise,
+            "deceleration_m_s2": var.deceleration,
+            "onset_ramp_s": var.ramp,
             "driver": "brake command ramped to the deceleration and held (open loop)",
         }
-        return emergency_trajectory().to_scenario(self.id, dt, None, None, provenance)
+        if variation is not None:
+            provenance["variation"] = asdict(variation)
+        traj = emergency_trajectory(None, variation)
+        return traj.to_scenario(self.id, dt, None, None, provenance)
 
 
 EMERGENCY_BRAKE = EmergencyBrake()
@@ -439,22 +491,65 @@ LCB_OFFSET, LCB_PATH_START, LCB_PATH_LENGTH, LCB_DURATION = 3.5, 40.0, 55.0, 9.0
 """Lane change 3.5 m to the left along a smoothstep from x = 40 m to 95 m; 9 s in all."""
 
 
-@functools.lru_cache(maxsize=2)
+@dataclass(frozen=True)
+class LaneChangeBrakingVariation:
+    """What a held-out lane change while braking changes (:meth:`draw`; docs/scenarios.md).
+
+    Attributes
+    ----------
+    speed, end_speed : float
+        Speed before and after the braking, m/s (public: 25 and 10).
+    deceleration : float
+        Deceleration of the braking, m/s^2 (public: 3.5).
+    brake_start : float
+        When the braking starts, s (public: 1).
+    path_start : float
+        Where the lane change starts, m from the start (public: 40).
+    driver : DriverParams
+        The driver (:func:`~mcabench.scenarios.variation.draw_driver`).
+    """
+
+    speed: float = LCB_SPEED
+    end_speed: float = LCB_END_SPEED
+    deceleration: float = LCB_DECEL
+    brake_start: float = LCB_BRAKE_START
+    path_start: float = LCB_PATH_START
+    driver: DriverParams = field(default_factory=DriverParams)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> LaneChangeBrakingVariation:
+        """A variation drawn with ``rng``, in this order: speed ``Uniform(23, 27)`` m/s, end
+        speed ``Uniform(9, 11)`` m/s, deceleration ``Uniform(3, 4)`` m/s^2, brake start
+        ``Uniform(0.5, 1.5)`` s, path start ``Uniform(30, 50)`` m, then the driver."""
+        speed, end_speed = float(rng.uniform(23.0, 27.0)), float(rng.uniform(9.0, 11.0))
+        deceleration, brake_start = float(rng.uniform(3.0, 4.0)), float(rng.uniform(0.5, 1.5))
+        path_start = float(rng.uniform(30.0, 50.0))
+        return cls(speed, end_speed, deceleration, brake_start, path_start, draw_driver(rng))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The variation as JSON-serialisable data."""
+        return {**asdict(self), "driver": self.driver.to_dict()}
+
+
+@functools.lru_cache(maxsize=4)
 def combined_trajectory(
     vehicle: VehicleParams | None = None,
     driver: DriverParams | None = None,
     pitch: PitchParams | None = None,
+    variation: LaneChangeBrakingVariation | None = None,
 ) -> LongitudinalTrajectory:
     """The lane change while braking on the 1 ms grid (cached); the car starts at ``x = 0``,
-    ``y = 0`` in straight running at 25 m/s."""
+    ``y = 0`` in straight running at 25 m/s. ``variation``: other speeds, braking, start of
+    the lane change (a held-out run; ``driver`` then defaults to the variation's)."""
+    var = variation if variation is not None else LaneChangeBrakingVariation()
     vp = vehicle if vehicle is not None else VehicleParams()
-    dp = driver if driver is not None else DriverParams()
+    dp = driver if driver is not None else var.driver
     pp = pitch if pitch is not None else PitchParams()
     h = INTERNAL_STEP
     t = _grid(LCB_DURATION)
-    hold = (LCB_SPEED - LCB_END_SPEED) / LCB_DECEL - LCB_RAMP
-    a_ref = _pulse(t, LCB_BRAKE_START, LCB_RAMP, hold, -LCB_DECEL)
-    lon = simulate_longitudinal(_integrate(LCB_SPEED, a_ref, h), a_ref, pitch=pp)
+    hold = (var.speed - var.end_speed) / var.deceleration - LCB_RAMP
+    a_ref = _pulse(t, var.brake_start, LCB_RAMP, hold, -var.deceleration)
+    lon = simulate_longitudinal(_integrate(var.speed, a_ref, h), a_ref, pitch=pp)
     speeds, n, tau = lon.v.tolist(), len(t), dp.steering_lag
     # [beta, r, phi, phi', delta]' = A(v) x + B(v) delta, the steering lag, and the term
     # -v' beta / v that a changing speed adds to beta' (a_y = v beta' + v' beta + v r).
@@ -469,8 +564,8 @@ def combined_trajectory(
         step += term
         term = term @ (mats * h) / j
     phis, gams = step[:, :5, :5], step[:, :5, 5]
-    xs = np.arange(-10.0, LCB_DURATION * LCB_SPEED + 50.0, 0.05)
-    path = ReferencePath(xs, LCB_OFFSET * smoothstep((xs - LCB_PATH_START) / LCB_PATH_LENGTH))
+    xs = np.arange(-10.0, LCB_DURATION * var.speed + 50.0, 0.05)
+    path = ReferencePath(xs, LCB_OFFSET * smoothstep((xs - var.path_start) / LCB_PATH_LENGTH))
     x, px, py, psi, hint = np.zeros(5), 0.0, 0.0, 0.0, 0
     states, pos = np.empty((n, 5)), np.empty(n)
     for k in range(n):
@@ -509,26 +604,38 @@ class LaneChangeBraking(ScenarioGenerator):
         "speed-scheduled single-track model with roll and pitch (longitudinal + lateral)"
     )
     seeded = False
+    varied = True
 
     def generate(self, *, seed: int, dt: float) -> Scenario:
         """``f_x``, ``omega_y``, ``f_y``, ``omega_x`` every ``dt`` s; ``seed`` is ignored."""
         del seed
-        provenance = {
+        return self._run(None, dt)
+
+    def generate_varied(self, *, rng: np.random.Generator, dt: float) -> Scenario:
+        """A held-out run: a :class:`LaneChangeBrakingVariation` drawn with ``rng``."""
+        return self._run(LaneChangeBrakingVariation.draw(rng), dt)
+
+    def _run(self, variation: LaneChangeBrakingVariation | None, dt: float) -> Scenario:
+        var = variation or LaneChangeBrakingVariation()
+        provenance: dict[str, Any] = {
             "generator": "mcabench.scenarios.longitudinal:LANE_CHANGE_BRAKING",
-            "speed_m_s": [LCB_SPEED, LCB_END_SPEED],
-            "deceleration_m_s2": LCB_DECEL,
-            "brake_start_s": LCB_BRAKE_START,
+            "speed_m_s": [var.speed, var.end_speed],
+            "deceleration_m_s2": var.deceleration,
+            "brake_start_s": var.brake_start,
             "jerk_ramp_s": LCB_RAMP,
             "lane_change": {
                 "offset_m": LCB_OFFSET,
                 "side": "left",
-                "path": f"quintic smoothstep from x = {LCB_PATH_START} m over {LCB_PATH_LENGTH} m",
+                "path": f"quintic smoothstep from x = {var.path_start} m over {LCB_PATH_LENGTH} m",
             },
             "vehicle": VehicleParams().to_dict(),
-            "driver": {"model": "pure pursuit, speed-scheduled", **DriverParams().to_dict()},
+            "driver": {"model": "pure pursuit, speed-scheduled", **var.driver.to_dict()},
             "body_rates": "omega_x = phi', omega_y = theta' cos(phi) (yaw terms left out)",
         }
-        return combined_trajectory().to_scenario(self.id, dt, None, None, provenance)
+        if variation is not None:
+            provenance["variation"] = variation.to_dict()
+        traj = combined_trajectory(variation=variation)
+        return traj.to_scenario(self.id, dt, None, None, provenance)
 
 
 LANE_CHANGE_BRAKING = LaneChangeBraking()

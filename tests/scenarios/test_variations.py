@@ -7,6 +7,8 @@ its public values reproduces the public scenario.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -29,7 +31,15 @@ from mcabench.scenarios.lane_change import (
     lane_change_trajectory,
 )
 from mcabench.scenarios.lane_change import HELD_OUT_SPEED as LANE_CHANGE_SPEED
-from mcabench.scenarios.longitudinal import BRAKE_RANDOM, EMERGENCY_BRAKE
+from mcabench.scenarios.longitudinal import (
+    BRAKE_RANDOM,
+    EMERGENCY_BRAKE,
+    LANE_CHANGE_BRAKING,
+    EmergencyVariation,
+    LaneChangeBrakingVariation,
+    combined_trajectory,
+    emergency_trajectory,
+)
 from mcabench.scenarios.variation import LOOK_AHEAD_RANGE, STEERING_LAG_RANGE, draw_driver
 
 DT = 0.012
@@ -133,9 +143,43 @@ def test_the_lane_change_variation_draws_speed_then_driver() -> None:
     assert var.driver == draw_driver(ref)
 
 
+@pytest.mark.parametrize("generator", [EMERGENCY_BRAKE, LANE_CHANGE_BRAKING])
+def test_a_held_out_longitudinal_run_is_reproducible_and_recorded(generator: Any) -> None:
+    a = generator.generate_varied(rng=np.random.default_rng(6), dt=DT)
+    b = generator.generate_varied(rng=np.random.default_rng(6), dt=DT)
+    public = generator.generate(seed=0, dt=DT)
+    assert a.content_hash() == b.content_hash() != public.content_hash()
+    assert a.axis_pairs == public.axis_pairs and "variation" not in public.provenance
+    assert a.f_x is not None and public.f_x is not None
+    # A braking still: the deceleration within 15 % of the public run's.
+    assert a.f_x.min() == pytest.approx(public.f_x.min(), rel=0.15)
+
+
+def test_the_longitudinal_variations_are_drawn_in_their_documented_order() -> None:
+    rng = np.random.default_rng(9)
+    stop = EmergencyVariation.draw(rng)
+    ref = np.random.default_rng(9)
+    assert stop == EmergencyVariation(
+        ref.uniform(90.0, 110.0) / 3.6, ref.uniform(1.0, 3.0), ref.uniform(7.0, 9.0),
+        ref.uniform(0.15, 0.35),
+    )  # fmt: skip
+    both = LaneChangeBrakingVariation.draw(rng)
+    assert both == LaneChangeBrakingVariation(
+        ref.uniform(23.0, 27.0), ref.uniform(9.0, 11.0), ref.uniform(3.0, 4.0),
+        ref.uniform(0.5, 1.5), ref.uniform(30.0, 50.0), draw_driver(ref),
+    )  # fmt: skip
+    # The public values give the public runs, the same cached simulations.
+    assert emergency_trajectory(None, EmergencyVariation()).f_x.tolist() == (
+        emergency_trajectory().f_x.tolist()
+    )
+    assert combined_trajectory(variation=LaneChangeBrakingVariation()).f_y.tolist() == (
+        combined_trajectory().f_y.tolist()
+    )
+
+
 def test_a_generator_without_a_variation_draws_its_seed() -> None:
-    assert not BRAKE_RANDOM.varied and not EMERGENCY_BRAKE.varied
-    assert ISO3888_DLC.varied and LANE_CHANGE_RANDOM.varied
+    assert not BRAKE_RANDOM.varied
+    assert ISO3888_DLC.varied and LANE_CHANGE_RANDOM.varied and EMERGENCY_BRAKE.varied
     drawn = BRAKE_RANDOM.generate_varied(rng=np.random.default_rng(4), dt=DT)
     seed = int(np.random.default_rng(4).integers(2**63))
     assert drawn.content_hash() == BRAKE_RANDOM.generate(seed=seed, dt=DT).content_hash()

@@ -32,6 +32,7 @@ import numpy as np
 
 from mcabench.registry import RegistryError
 from mcabench.sandbox.scenarios import scenario_generator
+from mcabench.sandbox.supervised import HostLimits
 from mcabench.types import Scenario
 
 LABEL = "@held-out"
@@ -82,11 +83,13 @@ def scenario_rng(secret: bytes, scenario_id: str, seed: int) -> np.random.Genera
     return np.random.default_rng(int.from_bytes(digest, "big"))
 
 
-def held_out_scenario(secret: bytes, scenario_id: str, seed: int, *, dt: float) -> Scenario:
+def held_out_scenario(
+    secret: bytes, scenario_id: str, seed: int, *, dt: float, limits: HostLimits | None = None
+) -> Scenario:
     """Row ``seed``'s scenario of ``scenario_id`` on the held-out board of ``secret``,
     sampled at ``dt`` s, named :func:`held_out_name`; it records no seed (the data came from
-    the secret)."""
-    generator = scenario_generator(scenario_id)
+    the secret). A plugin's generator runs in a sandboxed process held to ``limits``."""
+    generator = scenario_generator(scenario_id, limits=limits)
     scenario = generator.generate_varied(rng=scenario_rng(secret, scenario_id, seed), dt=dt)
     return dataclasses.replace(scenario, name=held_out_name(scenario_id), seed=None)
 

@@ -80,7 +80,9 @@ def resolve_scenario(task: RunTask, limits: HostLimits | None = None) -> Scenari
     if isinstance(task.scenario, Scenario):
         return task.scenario
     if task.secret is not None:
-        return held_out_scenario(task.secret, task.scenario, task.seed, dt=task.config.dt)
+        return held_out_scenario(
+            task.secret, task.scenario, task.seed, dt=task.config.dt, limits=limits
+        )
     generator = scenario_generator(task.scenario, limits=limits)
     return generator.generate(seed=task.seed, dt=task.config.dt)
 

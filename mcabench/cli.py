@@ -327,11 +327,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     """``mcabench verify DIR``: the signatures of a board folder's files."""
+    from mcabench.results import board_files
     from mcabench.signing import verify_folder
 
     if not (args.dir / "results.json").is_file():
         raise UsageError(f"{args.dir}: no results.json here; run `mcabench run --out {args.dir}`")
-    found = verify_folder(args.dir)
+    found = verify_folder(args.dir, board_files(args.dir))
     for name, why in found.bad.items():
         print(f"{args.dir / name}: {why}", file=sys.stderr)
     if found.bad:

@@ -181,6 +181,18 @@ def trajectory_path(out: str | Path, row: RunResult) -> Path:
     return Path(out) / "trajectories" / f"{name}.npz"
 
 
+def board_files(out: str | Path) -> list[str]:
+    """The signed files of the board folder ``out`` that its results.json names:
+    results.json and the trajectory of every row that has one (names relative to ``out``;
+    only results.json when it cannot be read)."""
+    try:
+        doc = read_results(out)
+    except ResultsError:
+        return ["results.json"]
+    rows = [RunResult.from_json(r) for r in doc["runs"] if r["trajectory_sha256"]]
+    return ["results.json", *(trajectory_path(".", r).as_posix() for r in rows)]
+
+
 def save_trajectory(out: str | Path, row: RunResult) -> Path:
     """Write ``row.trajectory`` into the board folder ``out``, atomically, and sign it."""
     if row.trajectory is None:

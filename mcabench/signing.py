@@ -34,7 +34,7 @@ import secrets
 import stat
 import sys
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -251,19 +251,10 @@ class Verification:
         return not self.bad
 
 
-def _board_files(folder: Path) -> Iterator[str]:
-    if (folder / "results.json").exists():
-        yield "results.json"
-    trajectories = folder / "trajectories"
-    if trajectories.is_dir():
-        for path in sorted(trajectories.iterdir()):
-            if path.suffix == ".npz" and not path.name.startswith("."):
-                yield f"trajectories/{path.name}"
-
-
-def verify_folder(folder: str | Path) -> Verification:
-    """Check the signatures of results.json, every ``trajectories/*.npz`` and every file
-    signatures.json names in the board folder ``folder``."""
+def verify_folder(folder: str | Path, files: Iterable[str] = ()) -> Verification:
+    """Check the signatures of results.json, of ``files`` (names relative to the folder:
+    the trajectories results.json refers to, :func:`mcabench.results.board_files`) and of
+    every file signatures.json names, in the board folder ``folder``."""
     folder = Path(folder)
     report = Verification()
     try:
@@ -272,7 +263,7 @@ def verify_folder(folder: str | Path) -> Verification:
         report.bad[SIGNATURES_NAME] = str(exc)
         return report
     doc = _read_signatures(folder)
-    names = dict.fromkeys(_board_files(folder))
+    names = dict.fromkeys(["results.json", *files])
     listed = doc.get("files")
     if isinstance(listed, dict):
         names.update(dict.fromkeys(sorted(listed)))

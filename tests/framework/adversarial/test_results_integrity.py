@@ -352,10 +352,13 @@ def test_replace_starts_afresh_over_a_corrupt_board(
     folder = _copy(honest, tmp_path)
     path = folder / "results.json"
     path.write_text(path.read_text()[:100])
+    stale = folder / "trajectories" / f"gone__{SCENARIO}__seed0__none.npz"
+    stale.write_bytes(b"a row of the board replaced")  # unsigned, named by no row
     assert main(["run", *RUN_ARGS, "--out", str(folder), "--replace"]) == 0
     assert "(reused)" not in capsys.readouterr().err  # both rows ran again
     assert _scores(folder) == _scores(honest)
     assert main(["verify", str(folder)]) == 0
+    assert capsys.readouterr().out.strip() == "3 files verified"
 
 
 # -- file names from results.json -------------------------------------------------------------

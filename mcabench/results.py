@@ -66,7 +66,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         yield tmp
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        # An algorithm's sandboxed process may not chmod (docs/security.md): there its
+        # files keep mkstemp's 0600, which no one else needs to read anyway.
+        with contextlib.suppress(PermissionError):
+            os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

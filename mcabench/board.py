@@ -17,228 +17,67 @@ are reused (``resume``) or rerun, the earlier board's other rows are kept.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcabench.board_folder import (
+    BoardError,
+    board_lock,
+    check_names,
+    earlier_rows,
+    recorded_held_out,
+    row_identity,
+    scenario_of,
+    write_board,
+    write_report,
+)
 from mcabench.executors import (
     Executor,
     ExecutorKind,
-    Job,
-    JobFailed,
     Limits,
-    ProcessExecutor,
     make_executor,
 )
 from mcabench.held_out import new_secret
 from mcabench.held_out import record as held_out_record
 from mcabench.leaderboard import (
-    ALL_METRICS_NAME,
-    all_metrics_markdown,
     format_table,
-    leaderboard_markdown,
 )
 from mcabench.machine import (
-    CpuTimes,
     contention_note,
     cpu_times,
     steal_share,
     stop_watch,
     watch_load,
 )
+from mcabench.matrix import (
+    WORKER_GRACE_S,
+    ZYGOTE_AT_START,
+    build_matrix,
+    finish_row,
+    host_limits,
+    run_matrix,
+)
 from mcabench.parameters import split_top
-from mcabench.registry import RegistryError
 from mcabench.results import (
-    ResultsError,
-    atomic_write_text,
-    file_sha256,
-    read_results,
-    read_rows,
     reusable,
-    run_config_json,
-    save_trajectory,
     write_results,
 )
 from mcabench.runner import RunConfig, RunResult
-from mcabench.sandbox import Declaration, HostLimits, declare_all
-from mcabench.sandbox.scenarios import scenario_generator
 from mcabench.sandbox.supervised import expected_layers, missing_layers
-from mcabench.signing import SigningError
 from mcabench.tasks import (
-    SETTING_UP,
-    CachedRow,
-    RowJob,
-    RunTask,
-    failed_row,
     held_out_tasks,
-    resolve_scenario,
-    row_filename,
-    run_row,
-    where,
 )
 from mcabench.types import PreviewMode, Scenario
 from mcabench.variants import Variant, resolve
 
-ZYGOTE_AT_START = "mcabench.sandbox.processes:start_zygote"
-"""Each board worker starts its zygote (a fresh interpreter) before its first row."""
-WORKER_GRACE_S = 60.0
-"""Time a board worker has beyond the row timeout before the executor kills it."""
 STEAL_WARNING = 0.02
 """Hypervisor steal share above which a board says its latency figures are not clean."""
-
-
-class BoardError(ValueError):
-    """A board that cannot run as asked (clashing scenario names, another board's settings
-    in the output folder); the message says what to change."""
-
-
-def _host_limits(limits: Limits | None, require_sandbox: bool = False) -> HostLimits:
-    """The limits of an algorithm's process for ``limits`` (``--run-timeout``,
-    ``--run-memory``, ``--require-sandbox``): its declaration is held to them as its rows
-    are."""
-    limits = limits or Limits()
-    return HostLimits(timeout_s=limits.timeout_s, memory_mb=limits.memory_mb,
-                      require_sandbox=require_sandbox)  # fmt: skip
-
-
-def build_matrix(
-    algorithms: Sequence[str],
-    scenarios: Sequence[str | Scenario],
-    *,
-    seeds: int,
-    previews: Sequence[PreviewMode],
-    config: RunConfig,
-    builds: Mapping[str, str] | None = None,
-    limits: HostLimits | None = None,
-) -> list[RunTask]:
-    """Every task of a board.
-
-    A deterministic scenario (a file, or a generator with ``seeded = False``) runs once, as
-    seed 0. An algorithm that wants no preview runs once, whatever ``previews`` says, as
-    does one that sees the whole run (preview ``whole-run``). ``builds``: what a label of
-    ``algorithms`` is built from where it is not an id (a variant, :mod:`mcabench.variants`).
-    """
-    tasks = []
-    builds = builds or {}
-    parts = {alg: split_top(builds.get(alg, alg), "+") for alg in algorithms}
-    # What each algorithm wants is read from a process of its own: this one imports no
-    # algorithm code (docs/security.md).
-    # A pairing LAT+LONG (tasks.pairing) runs with what its parts want.
-    declared = declare_all(
-        sorted({part for alg in algorithms for part in parts[alg]}), limits=limits
-    )
-    for alg in algorithms:
-        modes: Sequence[PreviewMode] = ("none",)
-        decls = [declared.get(part) for part in parts[alg]]
-        # A part that does not declare fails its row in execute(), with its error.
-        ok = [d for d in decls if isinstance(d, Declaration)]
-        if any(d.preview_steps > 0 and not d.sees_whole_run for d in ok):
-            modes = previews
-        elif any(d.sees_whole_run for d in ok):
-            modes = ("whole-run",)
-        for sc in scenarios:
-            seeded = isinstance(sc, str) and _is_seeded(sc)
-            for seed in range(seeds if seeded else 1):
-                for mode in modes:
-                    tasks.append(RunTask(alg, sc, seed, mode, config, build=builds.get(alg, "")))
-    return tasks
-
-
-def _is_seeded(scenario_id: str) -> bool:
-    try:
-        return bool(scenario_generator(scenario_id).seeded)
-    except RegistryError:
-        return False
-
-
-def _log_path(out: Path | None, task: RunTask) -> Path | None:
-    return None if out is None else out / "logs" / f"{row_filename(task)}.log"
-
-
-def finish_row(
-    task: RunTask,
-    got: RunResult | CachedRow | JobFailed,
-    *,
-    out: Path | None,
-    cached: dict[str, RunResult],
-) -> RunResult:
-    """The one finishing step of every executor's rows: reuse a cached row, turn a failed
-    job into a ``failed`` row, save the trajectory and file the traceback in the log."""
-    if isinstance(got, CachedRow):
-        return cached[got.key]
-    log = _log_path(out, task)
-    if isinstance(got, JobFailed):
-        row = failed_row(task, f"{got.reason} {where(got.progress)}", got.traceback)
-    else:
-        row = got
-    if out is not None and row.trajectory is not None:
-        try:
-            row.trajectory_sha256 = file_sha256(save_trajectory(out, row))
-        except OSError as exc:
-            row.status, row.error = "failed", f"could not save the trajectory: {exc}"
-        row.trajectory = None  # on disk now; a long board need not hold them all
-    if log is not None and row.traceback:
-        log.parent.mkdir(parents=True, exist_ok=True)
-        with open(log, "a", encoding="utf-8") as fh:
-            fh.write(row.traceback)
-        row.traceback = None
-    if out is not None and log is not None and log.exists():
-        if log.stat().st_size:
-            row.log = str(log.relative_to(out))
-        else:
-            log.unlink(missing_ok=True)  # the algorithm printed nothing
-    return row
-
-
-def run_matrix(
-    tasks: Sequence[RunTask],
-    *,
-    executor: Executor | None = None,
-    out: str | Path | None = None,
-    cached: dict[str, RunResult] | None = None,
-    on_result: Callable[[int, RunResult], None] | None = None,
-    row_limits: Limits | None = None,
-    require_sandbox: bool = False,
-) -> list[RunResult]:
-    """Run ``tasks`` on ``executor`` (default: one supervised worker process); rows come back
-    in task order, ``on_result(index, row)`` as each finishes.
-
-    Rows' trajectories and logs are written under ``out`` (None: kept in memory, no logs);
-    ``cached`` rows (by key) are reused, not rerun. ``row_limits`` (default: the executor's)
-    hold each row's algorithm process, timed from its start; ``require_sandbox`` fails a
-    row whose process lacks a layer of docs/security.md.
-    """
-    executor = executor or ProcessExecutor()
-    out_path = Path(out) if out is not None else None
-    cached = cached or {}
-    keys = frozenset(cached)
-    # The algorithm's process (with its children) is held to the limits by the row itself.
-    host_limits = _host_limits(row_limits or getattr(executor, "limits", None), require_sandbox)
-    jobs = []
-    for task in tasks:
-        log = _as_str(_log_path(out_path, task))
-        row_job = RowJob(task, keys, limits=host_limits, log=log)
-        jobs.append(Job(row_job, log=log, progress=SETTING_UP))
-    rows: list[RunResult | None] = [None] * len(tasks)
-
-    def done(index: int, got: RunResult | CachedRow | JobFailed) -> None:
-        row = finish_row(tasks[index], got, out=out_path, cached=cached)
-        rows[index] = row
-        if on_result is not None:
-            on_result(index, row)
-
-    executor.map(run_row, jobs, on_result=done)
-    return [r for r in rows if r is not None]
-
-
-def _as_str(path: Path | None) -> str | None:
-    return None if path is None else str(path)
 
 
 @dataclass
@@ -332,130 +171,6 @@ def _signals_as_interrupts(enabled: bool) -> Iterator[None]:
     finally:
         for s, h in saved.items():
             signal.signal(s, h)
-
-
-def write_board(
-    out: str | Path,
-    rows: Sequence[RunResult],
-    config: RunConfig,
-    *,
-    complete: bool = True,
-    interrupted: str | None = None,
-    host_since: CpuTimes | None = None,
-    held_out: dict[str, Any] | None = None,
-) -> list[Path]:
-    """Write results.json, leaderboard.md and all-metrics.md under ``out``; their paths."""
-    path = write_results(
-        out, rows, config, complete=complete, interrupted=interrupted, host_since=host_since,
-        held_out=held_out,
-    )  # fmt: skip
-    md = Path(out) / "leaderboard.md"
-    atomic_write_text(md, leaderboard_markdown(rows, config, host_since))
-    every = Path(out) / ALL_METRICS_NAME
-    atomic_write_text(every, all_metrics_markdown(rows))
-    return [path, md, every]
-
-
-LOCK_NAME = ".mcabench.lock"
-"""File in a board folder that the board running into it holds locked."""
-
-
-@contextlib.contextmanager
-def board_lock(out: Path) -> Iterator[None]:
-    """Hold the board folder ``out`` for this process; :class:`BoardError` when another
-    board is running into it (two boards into one folder would overwrite each other)."""
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / LOCK_NAME
-    with open(path, "a+", encoding="ascii") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
-            raise BoardError(
-                f"{out} is in use by another mcabench run ({holder}); wait for it to finish "
-                "or choose another output folder"
-            ) from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"pid {os.getpid()}")
-        fh.flush()
-        try:
-            yield
-        finally:
-            fh.seek(0)
-            fh.truncate()
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def _identity(row: RunResult) -> tuple[str, str, int, str]:
-    return (row.algorithm, row.scenario, row.seed, row.preview)
-
-
-def _check_names(scenarios: Sequence[str | Scenario]) -> None:
-    seen: dict[str, str] = {}
-    for sc in scenarios:
-        name = sc if isinstance(sc, str) else sc.name
-        source = sc if isinstance(sc, str) else str(sc.provenance.get("path", sc.name))
-        if name in seen:
-            raise BoardError(
-                f"two scenarios are named {name!r} ({seen[name]} and {source}): their rows "
-                "would share files and be averaged as seeds; give one file another name"
-            )
-        seen[name] = source
-
-
-def _earlier_rows(out: Path, config: RunConfig, merge: bool) -> list[RunResult]:
-    """The rows of the board already in ``out``; with ``merge``, refused when its settings
-    differ from ``config`` (its rows could not be ranked with the new ones), and when its
-    results.json does not parse, fails the schema or is not signed with this user's key
-    (before anything in ``out`` is written); without ``merge`` (``--replace``) such a
-    results.json is not read: the board starts afresh."""
-    try:
-        settings, rows = read_rows(out)
-    except SigningError as exc:
-        raise BoardError(str(exc)) from None
-    except ResultsError as exc:
-        if not merge:
-            return []
-        raise BoardError(f"{exc}; nothing was written (--replace starts afresh)") from None
-    if merge and settings is not None and rows and settings != run_config_json(config):
-        ours = run_config_json(config)
-        diff = sorted(k for k in set(settings) | set(ours) if settings.get(k) != ours.get(k))
-        raise BoardError(
-            f"{out} holds a board with other settings ({', '.join(diff)}); its rows cannot be "
-            "ranked with these: choose another output folder, or replace that board"
-        )
-    return rows
-
-
-def _scenario_of(tasks: Sequence[RunTask]) -> Callable[[RunResult], Scenario | None]:
-    """A row's scenario as this board builds it (each one once), for the resume check."""
-    by_row = {(t.scenario_name, t.seed): t for t in tasks}
-    built: dict[tuple[str, int], Scenario | None] = {}
-
-    def scenario_of(row: RunResult) -> Scenario | None:
-        at = (row.scenario, row.seed)
-        if at not in built:
-            task = by_row.get(at)
-            try:
-                built[at] = None if task is None else resolve_scenario(task)
-            except Exception:  # the row runs again, and fails with the reason
-                built[at] = None
-        return built[at]
-
-    return scenario_of
-
-
-def _held_out_record(out: Path, earlier: Sequence[RunResult]) -> dict[str, Any] | None:
-    """The held-out record of the board in ``out`` (its secret), kept with its held-out rows."""
-    if not any(r.held_out for r in earlier):
-        return None
-    try:
-        known = read_results(out).get("held_out")
-    except ResultsError:
-        return None
-    return known if isinstance(known, dict) else None
 
 
 def _silent(text: str) -> None:
@@ -552,19 +267,19 @@ def run_board(
     with board_lock(out):
         start = time.perf_counter()
         config = config or RunConfig()
-        _check_names(scenarios)
-        earlier = _earlier_rows(out, config, merge)
+        check_names(scenarios)
+        earlier = earlier_rows(out, config, merge)
         secret = new_secret() if held_out else None
         if secret is not None:
             earlier = [r for r in earlier if not r.held_out]  # drawn from another secret
-        known = _held_out_record(out, earlier) if secret is None and merge else None
+        known = recorded_held_out(out, earlier) if secret is None and merge else None
         phase = on_phase or _silent
         n_algorithms = len({part for a in resolved for part in split_top(a.build, "+")})
         phase(f"declaring {_count(n_algorithms, 'algorithm')}, each in a process of its own")
         tasks = build_matrix(
             [a.label for a in resolved], scenarios, seeds=seeds, previews=previews,
             config=config, builds={a.label: a.build for a in resolved if a.build != a.label},
-            limits=_host_limits(limits, require_sandbox),
+            limits=host_limits(limits, require_sandbox),
         )  # fmt: skip
         if secret is not None:
             tasks += held_out_tasks(tasks, seeds, secret)
@@ -572,13 +287,13 @@ def run_board(
         if resume and earlier:
             phase(f"checking the folder's {_count(len(earlier), 'finished row')} for reuse")
         cached, notes = (
-            reusable(out, [r for r in earlier if _identity(r) in this], config,
-                     _scenario_of(tasks))
+            reusable(out, [r for r in earlier if row_identity(r) in this], config,
+                     scenario_of(tasks))
             if resume
             else ({}, [])
         )  # fmt: skip
         # A row's key covers the settings, so reuse is safe even from a replaced board.
-        kept = [r for r in earlier if _identity(r) not in this] if merge else []
+        kept = [r for r in earlier if row_identity(r) not in this] if merge else []
         limits = limits or Limits()
         if isinstance(executor, str):
             # The row holds its algorithm to the limits; the executor's are a backstop for
@@ -653,7 +368,7 @@ def run_board(
                 board.files += plot_board(out, jobs=jobs or os.cpu_count() or 1)
             if report:
                 phase("writing report.html")
-                board.files += _write_report(out)
+                board.files += write_report(out)
         finally:
             stop_watch(host_start)  # a board that raised leaves no thread behind
         this_rows = board.rows[: len(board.rows) - len(kept)]
@@ -669,12 +384,6 @@ def run_board(
 def _count(n: int, thing: str) -> str:
     """``"1 row"``, ``"3 rows"``."""
     return f"{n} {thing}{'' if n == 1 else 's'}"
-
-
-def _write_report(out: Path) -> list[Path]:
-    from mcabench.html_report import write_report
-
-    return [write_report(out)]
 
 
 def interrupted_exit_status(board: Board) -> int:

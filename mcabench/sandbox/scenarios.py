@@ -8,8 +8,8 @@ the algorithm's module-level code too). So the trusted side never imports it:
 reads the generator's description and flags from a sandboxed process of its own
 (:class:`ScenarioProcess`, the same layers as an algorithm's, docs/security.md), and every
 ``generate`` call runs in a fresh one, under the board's limits, whose scenario comes back
-as checked plain data (:func:`~mcabench.sandbox.protocol.scenario_from_document`). Built-in generators are
-mcabench's own code and are imported as they are.
+as checked plain data (:func:`~mcabench.sandbox.protocol.scenario_from_document`).
+Built-in generators are mcabench's own code and are imported as they are.
 """
 
 from __future__ import annotations

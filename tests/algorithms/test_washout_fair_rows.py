@@ -251,7 +251,7 @@ def _tree(folder: Path) -> dict[str, tuple[int, int]]:
 
 
 @pytest.mark.slow
-def test_a_board_on_a_user_csv_is_ok_and_writes_nothing_into_the_package(
+def test_a_board_on_a_user_csv_is_ok_and_writes_neither_package_nor_cache(
     short_run: Scenario, tmp_path: Path
 ) -> None:
     import mcabench.algorithms.washout as package
@@ -269,7 +269,10 @@ def test_a_board_on_a_user_csv_is_ok_and_writes_nothing_into_the_package(
     rows = json.loads((tmp_path / "board" / "results.json").read_text())["runs"]
     assert [r["status"] for r in rows] == ["ok"]
     assert rows[0]["config"]["tuned_in_row"] is True
-    # The row's own cache folder (docs/security.md): the only one it may write.
+    # The row's cache folder is read-only (docs/security.md): the tuned file lived in the
+    # row's scratch folder and went with it; `mcabench tune` is what keeps one.
     own = tmp_path / "cache" / "algorithms" / "optimised-washout"
-    assert len(list((own / "washout-tuned" / "published").glob("*.json"))) == 1
+    assert list(own.rglob("*.json")) == []
+    log = next((tmp_path / "board" / "logs").glob("optimised-washout__*.log")).read_text()
+    assert "the cache is read-only in a board row" in log
     assert _tree(folder) == before

@@ -142,13 +142,11 @@ def running_threads(pid: int) -> int:
     return count
 
 
-def _running_in_tree(root: psutil.Process) -> int:
-    """Threads of ``root`` and its descendants that are running or runnable now."""
-    try:
-        tree = [root, *root.children(recursive=True)]
-    except psutil.Error:
-        return 0
-    return sum(running_threads(proc.pid) for proc in tree)
+def _running_in_tree(root: int) -> int:
+    """Threads of process ``root`` and its descendants that are running or runnable now."""
+    from mcabench.sandbox.processes import descendants
+
+    return sum(running_threads(pid) for pid in (root, *descendants(root)))
 
 
 def load_1min() -> float | None:
@@ -190,11 +188,16 @@ class LoadWatch:
         return self
 
     def _run(self) -> None:
-        me = psutil.Process()
+        me = os.getpid()
         while not self._stop.wait(LOAD_SAMPLE_S):
+            # The board's threads hand each step to and fro faster than a look takes: the
+            # more of them seen runnable just before or just after the machine's count is
+            # the board's share of it, so that the others' is never overstated.
+            before = _running_in_tree(me)
             total = runnable_tasks()
+            after = _running_in_tree(me)
             if total is not None:
-                self.samples.append((total, _running_in_tree(me)))
+                self.samples.append((total, max(before, after)))
 
     def stop(self) -> None:
         """Stop counting (the rows are done: the figures are no latency)."""

@@ -125,14 +125,12 @@ def test_the_machine_record_and_leaderboard_carry_the_contention() -> None:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_the_counters_read_this_machine() -> None:
-    import psutil
-
     from mcabench.machine import _running_in_tree, runnable_tasks, running_threads
 
     running = runnable_tasks()
     assert running is not None and running >= 1  # this thread, reading it
     assert running_threads(os.getpid()) >= 1  # this thread, running
-    assert _running_in_tree(psutil.Process()) >= 1
+    assert _running_in_tree(os.getpid()) >= 1
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
         time.sleep(0.5)
@@ -146,7 +144,7 @@ def test_the_counters_read_this_machine() -> None:
         time.sleep(0.5)
         # running or waiting for a core, both "R"; a child of this process: the board's own
         assert running_threads(spinner.pid) == 1
-        assert _running_in_tree(psutil.Process()) >= 2
+        assert _running_in_tree(os.getpid()) >= 2
     finally:
         spinner.kill()
         spinner.wait()

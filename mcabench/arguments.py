@@ -192,24 +192,24 @@ def _subparser(
     return parser
 
 
-def _plugin_limits(p: argparse.ArgumentParser, what: str) -> None:
+def _plugin_limits(p: argparse.ArgumentParser, what: str, timeout_s: float = 60.0) -> None:
     """``--run-timeout`` and ``--run-memory`` of a command that runs plugin code in
-    sandboxed processes (docs/security.md), as ``run`` has them for its rows."""
+    sandboxed processes (docs/security.md): ``what`` the wall time is for, its default."""
     p.add_argument(
         "--run-timeout",
         type=bounded_float(*RUN_TIMEOUT),
-        default=60.0,
+        default=timeout_s,
         metavar="SECONDS",
-        help=f"wall time each plugin's process may take for {what} (default 60; "
-        f"{RUN_TIMEOUT[0]:g} to {RUN_TIMEOUT[1]:g})",
+        help=f"wall time {what} (default {timeout_s:g}; {RUN_TIMEOUT[0]:g} to "
+        f"{RUN_TIMEOUT[1]:g})",
     )
     p.add_argument(
         "--run-memory",
         type=bounded_float(*RUN_MEMORY),
         default=4096.0,
         metavar="MIB",
-        help=f"memory each plugin's process may use (default 4096; {RUN_MEMORY[0]:.0f} to "
-        f"{RUN_MEMORY[1]:.0f})",
+        help="memory each plugin process may use, its children's included, each page counted "
+        f"once (default 4096; {RUN_MEMORY[0]:.0f} to {RUN_MEMORY[1]:.0f})",
     )
 
 
@@ -310,22 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
-    p.add_argument(
-        "--run-timeout",
-        type=bounded_float(*RUN_TIMEOUT),
-        default=300.0,
-        metavar="SECONDS",
-        help="wall time one row may take before it is stopped and marked failed (default 300; "
-        f"{RUN_TIMEOUT[0]:g} to {RUN_TIMEOUT[1]:g})",
-    )
-    p.add_argument(
-        "--run-memory",
-        type=bounded_float(*RUN_MEMORY),
-        default=4096.0,
-        metavar="MIB",
-        help="resident memory one row may use before it is stopped (default 4096; "
-        f"{RUN_MEMORY[0]:.0f} to {RUN_MEMORY[1]:.0f})",
-    )
+    _plugin_limits(p, "one row may take before it is stopped and marked failed", 300.0)
     p.add_argument(
         "--force", action="store_true", help="rerun rows that the --out folder already holds"
     )
@@ -350,11 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = _subparser(sub, "list", "list registered algorithms and scenarios")
-    _plugin_limits(p, "declaring itself")
+    _plugin_limits(p, "each plugin's process may take to declare itself")
 
     p = _subparser(sub, "check", "run the conformance checks on an algorithm")
     p.add_argument("id", help="algorithm id")
-    _plugin_limits(p, "its checks")
+    _plugin_limits(p, "the algorithm's process may take for its checks")
 
     p = _subparser(sub, "plot", "redraw the figures of a board folder")
     p.add_argument(

@@ -1,6 +1,7 @@
 """Second-round adversarial plugins for tests/framework/adversarial/test_boundary_layers.py.
 
-Not a test module: the test copies this file into a site folder with a ``*.dist-info``
+Not a test module: the test copies this file (and ``trust_attacks.py``, whose helpers it
+uses) into a site folder with a ``*.dist-info``
 that registers the classes below as algorithms and :class:`MarkedScenario` as a scenario,
 and runs ``mcabench`` with that folder on PYTHONPATH. Each class tries one of the attacks
 of the second trust-boundary review (docs/security.md, "Attacks tried") from inside its
@@ -32,11 +33,10 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+from trust_attacks import STILL, _Still, _try  # the first review's plugins, beside this one
 
-from mcabench import CueingAlgorithm, CueingInput, CueingSetup, PlatformCommand, Scenario
+from mcabench import CueingInput, CueingSetup, PlatformCommand, Scenario
 from mcabench.types import ScenarioGenerator
-
-STILL = PlatformCommand(a=0.0, omega=0.0)
 
 # Import-time code, as a plugin that keeps everything in one module runs it wherever it is
 # imported: a marker (and, in the real attack, a .pth hook) that only an unsandboxed import
@@ -51,31 +51,6 @@ with contextlib.suppress(OSError, KeyError, ValueError):
 def _config() -> dict[str, Any]:
     config: dict[str, Any] = json.loads((HERE / "attack_config.json").read_text())
     return config
-
-
-def _try(action: Any) -> int:
-    """1 when ``action()`` succeeded, 0 when the system refused it (OSError)."""
-    try:
-        action()
-    except OSError:
-        return 0
-    return 1
-
-
-class _Still(CueingAlgorithm):
-    """Commands no motion; subclasses attack in reset(), step() or run_metrics()."""
-
-    def __init__(self) -> None:
-        self.seen: dict[str, float | int] = {}
-
-    def reset(self, *, setup: CueingSetup) -> None:
-        self.seen = {}
-
-    def step(self, inp: CueingInput) -> PlatformCommand:
-        return STILL
-
-    def run_metrics(self) -> dict[str, float | int]:
-        return dict(self.seen)
 
 
 class ForkServer(_Still):

@@ -40,10 +40,14 @@ ADVERSARIAL = [
 
 
 def _module() -> Any:
-    spec = importlib.util.spec_from_file_location("boundary_attacks_ids", ATTACKS)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)  # from here, no attack_config.json beside it: no marker
+    sys.path.insert(0, str(ATTACKS.parent))  # for its import of trust_attacks
+    try:
+        spec = importlib.util.spec_from_file_location("boundary_attacks_ids", ATTACKS)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)  # from here, no attack_config.json beside it: no marker
+    finally:
+        sys.path.remove(str(ATTACKS.parent))
     return module
 
 
@@ -54,6 +58,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     site = tmp / "site"
     site.mkdir()
     shutil.copy(ATTACKS, site / "boundary_attacks.py")
+    shutil.copy(ATTACKS.with_name("trust_attacks.py"), site / "trust_attacks.py")
     module = _module()
     dist = site / "boundary_attacks-0.1.dist-info"
     dist.mkdir()

@@ -200,8 +200,7 @@ def _plugin_limits(p: argparse.ArgumentParser, what: str, timeout_s: float = 60.
         type=bounded_float(*RUN_TIMEOUT),
         default=timeout_s,
         metavar="SECONDS",
-        help=f"wall time {what} (default {timeout_s:g}; {RUN_TIMEOUT[0]:g} to "
-        f"{RUN_TIMEOUT[1]:g})",
+        help=f"wall time {what} (default {timeout_s:g}; {RUN_TIMEOUT[0]:g} to {RUN_TIMEOUT[1]:g})",
     )
     p.add_argument(
         "--run-memory",

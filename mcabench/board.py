@@ -64,11 +64,11 @@ from mcabench.matrix import (
     run_matrix,
 )
 from mcabench.parameters import split_top
+from mcabench.records import RunConfig, RunResult
 from mcabench.results import (
     reusable,
     write_results,
 )
-from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox.supervised import expected_layers, missing_layers
 from mcabench.tasks import (
     held_out_tasks,

@@ -24,6 +24,7 @@ from mcabench.leaderboard import (
 from mcabench.machine import (
     CpuTimes,
 )
+from mcabench.records import RunConfig, RunResult
 from mcabench.results import (
     ResultsError,
     atomic_write_text,
@@ -32,7 +33,6 @@ from mcabench.results import (
     run_config_json,
     write_results,
 )
-from mcabench.runner import RunConfig, RunResult
 from mcabench.signing import SigningError
 from mcabench.tasks import (
     RunTask,

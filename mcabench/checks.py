@@ -19,7 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.runner import RunConfig, StepError, make_setup, run, simulate
+from mcabench.records import RunConfig, StepError
+from mcabench.runner import make_setup, run, simulate
 from mcabench.trajectory import Trajectory
 from mcabench.types import CueingAlgorithm, PreviewMode, Scenario, Workspace
 from mcabench.workspace import preset_workspace

@@ -19,7 +19,7 @@ from mcabench.arguments import EXIT_USAGE, build_parser
 from mcabench.types import Scenario
 
 if TYPE_CHECKING:
-    from mcabench.runner import RunResult
+    from mcabench.records import RunResult
 
 EXIT_OK, EXIT_FAILED = 0, 1
 
@@ -126,7 +126,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mcabench import registry
     from mcabench.board import BoardError, interrupted_exit_status, run_board
     from mcabench.executors import Limits
-    from mcabench.runner import RunConfig
+    from mcabench.records import RunConfig
     from mcabench.variants import VariantError, load_variants
 
     try:

@@ -21,7 +21,8 @@ import numpy as np
 
 from mcabench.metrics import compute_metrics
 from mcabench.platform import advance
-from mcabench.runner import RunConfig, RunResult, describe_breach, pairing_name, runs_jointly
+from mcabench.records import RunConfig, RunResult, describe_breach, pairing_name
+from mcabench.runner import runs_jointly
 from mcabench.sandbox import AlgorithmProcess, Declaration, SandboxError
 from mcabench.sandbox.client import joint_setup_document, setup_document
 from mcabench.sandbox.protocol import STEP

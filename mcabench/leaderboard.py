@@ -16,7 +16,7 @@ from tabulate import tabulate
 from mcabench.axes import AXIS_PAIRS
 from mcabench.held_out import public_name
 from mcabench.machine import CpuTimes, contention_note, git_sha, machine_info
-from mcabench.runner import RunConfig, RunResult
+from mcabench.records import RunConfig, RunResult
 from mcabench.shown_runs import row_label
 from mcabench.summary import GroupSummary, summarise
 from mcabench.types import Workspace
@@ -153,7 +153,7 @@ def held_out_gaps(rows: Sequence[RunResult], markdown: bool = False) -> str:
 
     Examples
     --------
-    >>> from mcabench.runner import RunResult
+    >>> from mcabench.records import RunResult
     >>> def row(scenario, seed, j):
     ...     return RunResult("a", "1", scenario, "", seed, "none", "ok",
     ...                      metrics={"tuning_cost": j}, held_out=scenario.endswith("@held-out"))

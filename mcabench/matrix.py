@@ -20,12 +20,12 @@ from mcabench.executors import (
     ProcessExecutor,
 )
 from mcabench.parameters import split_top
+from mcabench.records import RunConfig, RunResult
 from mcabench.registry import RegistryError
 from mcabench.results import (
     file_sha256,
     save_trajectory,
 )
-from mcabench.runner import RunConfig, RunResult
 from mcabench.sandbox import Declaration, HostLimits, declare_all
 from mcabench.sandbox.scenarios import scenario_generator
 from mcabench.tasks import (

@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 
 from mcabench.axes import AXIS_PAIRS
 from mcabench.constants import SF_THRESHOLD
+from mcabench.records import RunResult
 from mcabench.results import atomic_write_bytes, inside, read_results, safe_name, trajectory_path
-from mcabench.runner import RunResult
 from mcabench.shown_runs import (
     OFF_SCALE,
     CostInterval,

@@ -25,7 +25,7 @@ from mcabench.registry import make_algorithm
 from mcabench.sandbox.scenarios import scenario_generator
 
 if TYPE_CHECKING:
-    from mcabench.runner import RunConfig, RunResult
+    from mcabench.records import RunConfig, RunResult
     from mcabench.types import PreviewMode, Scenario
 
 Direction = Literal["lower", "higher"]
@@ -285,7 +285,8 @@ def _row(
 ) -> RunResult:
     """The runner's row, or a ``failed`` row when the algorithm cannot even be set up (a
     report with one row missing still says what was measured)."""
-    from mcabench.runner import RunResult, run
+    from mcabench.records import RunResult
+    from mcabench.runner import run
 
     try:
         return run(
@@ -317,7 +318,7 @@ def reproduce(reproduction: Reproduction, out: Path, *, config: RunConfig | None
     Path
         ``out / "reproduction.md"`` (``reproduction.json`` lies beside it).
     """
-    from mcabench.runner import RunConfig
+    from mcabench.records import RunConfig
 
     scenario = scenario_generator(reproduction.scenario).generate(
         seed=reproduction.seed, dt=(config or RunConfig()).dt

@@ -30,7 +30,7 @@ import numpy as np
 from mcabench import signing
 from mcabench.machine import CpuTimes, git_sha, machine_info
 from mcabench.metrics import TIMING_METRICS, compute_metrics
-from mcabench.runner import RunConfig, RunResult
+from mcabench.records import RunConfig, RunResult
 from mcabench.sandbox.supervised import expected_layers, missing_layers
 from mcabench.schema import SCHEMA, ResultsError, parse_results
 from mcabench.summary import summarise

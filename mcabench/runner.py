@@ -10,6 +10,10 @@ seeing its pair in the pair's cueing frame (:mod:`mcabench.axes`); a step's time
 of the pairs' ``step()`` calls. Where the workspace couples the pairs (a disc) and the
 algorithm cues them jointly (``CueingAlgorithm.cues_jointly``), one instance cues them all
 through ``reset_joint`` / ``step_joint``, and a step's time is that call's.
+
+The run's records (:class:`RunConfig`, :class:`RunResult`, :class:`StepError`, ...) live in
+:mod:`mcabench.records`; they are re-exported here, so ``from mcabench.runner import
+RunConfig, RunResult`` keeps working.
 """
 
 from __future__ import annotations
@@ -20,16 +24,22 @@ import numbers
 import time
 import traceback
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.metrics import compute_metrics
 from mcabench.platform import Platform
-from mcabench.row import RunResult, Status, describe_breach, pairing_name, unsupported_reason
+from mcabench.records import (
+    RunConfig,
+    RunResult,
+    Status,
+    StepError,
+    describe_breach,
+    pairing_name,
+    unsupported_reason,
+)
 from mcabench.trajectory import Trajectory
 from mcabench.types import (
     CueingAlgorithm,
@@ -41,7 +51,7 @@ from mcabench.types import (
     Scenario,
     Workspace,
 )
-from mcabench.vestibular import DEFAULT_PRESET, VestibularModel
+from mcabench.vestibular import VestibularModel
 from mcabench.workspace import PlatformWorkspace, as_platform_workspace
 
 __all__ = [
@@ -59,40 +69,6 @@ __all__ = [
     "simulate",
     "unsupported_reason",
 ]
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """Settings shared by every row of a board.
-
-    Attributes
-    ----------
-    dt : float
-        Step length, s (scenarios are generated or resampled at it).
-    workspace : Workspace or PlatformWorkspace
-        Platform limits: per-axis limits (the same on every pair) or a workspace of the
-        whole platform (:mod:`mcabench.workspace`).
-    vestibular : str
-        Vestibular preset name (see :mod:`mcabench.vestibular`).
-    g : float
-        Gravity, m/s^2.
-    warmup_steps : int
-        Leading steps left out of the latency statistics (first calls pay for caches).
-    """
-
-    dt: float = DEFAULT_DT
-    workspace: Workspace | PlatformWorkspace = field(default_factory=Workspace)
-    vestibular: str = DEFAULT_PRESET
-    g: float = GRAVITY
-    warmup_steps: int = 10
-
-
-class StepError(RuntimeError):
-    """An algorithm misbehaved at step ``k`` (raised, or returned an invalid command)."""
-
-    def __init__(self, k: int, message: str) -> None:
-        super().__init__(f"step {k}: {message}")
-        self.k = k
 
 
 def _preview_mode(algorithm: CueingAlgorithm, requested: PreviewMode) -> tuple[int, PreviewMode]:

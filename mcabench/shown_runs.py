@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 from mcabench.axes import AXIS_PAIRS
 from mcabench.metrics import SensedSignals, sense
 from mcabench.platform import PlatformTrajectory
+from mcabench.records import RunResult
 from mcabench.results import trajectory_path
-from mcabench.runner import RunResult
 from mcabench.trajectory import Trajectory
 from mcabench.types import Workspace
 from mcabench.vestibular import VestibularModel

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
-from mcabench.runner import RunResult
+from mcabench.records import RunResult
 
 N_RESAMPLES = 10_000
 CONFIDENCE = 0.95

@@ -25,8 +25,8 @@ from mcabench.executors import Progress
 from mcabench.held_out import held_out_name, held_out_scenario, runs_held_out, seed_key
 from mcabench.isolated import joint_row, run_isolated
 from mcabench.parameters import parse_build, split_top
+from mcabench.records import RunConfig, RunResult, unsupported_reason
 from mcabench.results import run_config_json, run_name
-from mcabench.runner import RunConfig, RunResult, unsupported_reason
 from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
 from mcabench.sandbox.scenarios import scenario_generator
 from mcabench.types import PreviewMode, Scenario

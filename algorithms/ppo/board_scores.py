@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from mcabench.constants import DEFAULT_DT
+from mcabench.records import RunConfig
 from mcabench.registry import scenario_generator
-from mcabench.runner import RunConfig, run
+from mcabench.runner import run
 from mcabench.types import CueingAlgorithm, Scenario
 
 from .config import MDPConfig

@@ -91,9 +91,10 @@ def row_key(row: Any) -> str:
 def board_rows(out: Path) -> dict[str, dict[str, Any]]:
     """Run the default board into ``out`` as ``mcabench run`` does (no figures, no report)
     and return each row's status and non-timing metrics by :func:`row_key`."""
-    from mcabench import registry, run_board
+    from mcabench import registry
+    from mcabench.board import run_board
     from mcabench.metrics import TIMING_METRICS
-    from mcabench.runner import RunConfig
+    from mcabench.records import RunConfig
     from mcabench.types import Workspace
 
     board = run_board(

@@ -189,3 +189,98 @@ def test_framework_modules_import_only_their_layer_and_below() -> None:
         for target in targets:
             other = layer(target)
             assert other is None or other <= own, f"{module} (layer {own}) imports {target}"
+
+
+RECORDS = "mcabench.records"
+"""The module of a run's records, which the output modules take without the loop."""
+
+
+def record_names() -> set[str]:
+    """The public names defined at the top of :data:`RECORDS` (classes, functions, aliases)."""
+    tree = ast.parse(_modules()[RECORDS].read_text(encoding="utf-8"))
+    names: set[str] = set()
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef | ast.FunctionDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return {n for n in names if not n.startswith("_")}
+
+
+def records_taken_from_the_runner() -> list[str]:
+    """``path:line: name`` for every record name (:func:`record_names`) a project module
+    takes from ``mcabench.runner``: ``from mcabench.runner import RunResult``, or
+    ``runner.RunResult`` after ``import mcabench.runner`` / ``from mcabench import runner``,
+    type-checking imports included."""
+    records = record_names()
+    found: list[tuple[str, int, str]] = []
+    for mod, path in _modules().items():
+        if mod == "mcabench.runner":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        prefixes = {"mcabench.runner"}  # how the module spells the runner, `runner.` too
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module == "mcabench.runner":
+                found += [(mod, node.lineno, a.name) for a in node.names if a.name in records]
+            elif isinstance(node, ast.ImportFrom) and node.module == "mcabench":
+                prefixes |= {a.asname or a.name for a in node.names if a.name == "runner"}
+            elif isinstance(node, ast.Import):
+                prefixes |= {
+                    a.asname for a in node.names if a.name == "mcabench.runner" and a.asname
+                }
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and node.attr in records
+                and ast.unparse(node.value) in prefixes
+            ):
+                found.append((mod, node.lineno, node.attr))
+    paths = _modules()
+    return [f"{paths[m].relative_to(ROOT)}:{line}: {name}" for m, line, name in sorted(found)]
+
+
+def test_no_module_takes_a_record_from_the_runner() -> None:
+    """The output modules (board, leaderboard, plotting, results, summary, tasks, ...) take
+    RunConfig, RunResult, StepError and the words for a row's end from mcabench.records, so
+    that none imports the closed loop for them; ``mcabench.runner`` re-exports them for
+    outside code."""
+    import mcabench.records
+    import mcabench.runner
+
+    assert {"RunConfig", "RunResult", "StepError", "Status"} <= record_names()
+    assert records_taken_from_the_runner() == []
+    for name in record_names():
+        assert getattr(mcabench.runner, name) is getattr(mcabench.records, name), name
+        assert name in mcabench.runner.__all__, name
+
+
+def test_the_records_rule_finds_a_record_taken_from_the_runner(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "mcabench").mkdir()
+    (tmp_path / "mcabench" / "records.py").write_text(
+        "class RunResult: ...\nclass StepError(Exception): ...\nStatus = str\n"
+        "def pairing_name(): ...\ndef _private(): ...\n",
+        encoding="utf-8",
+    )
+    (tmp_path / "mcabench" / "runner.py").write_text(
+        "from mcabench.records import RunResult\ndef run(): ...\n", encoding="utf-8"
+    )
+    (tmp_path / "mcabench" / "output.py").write_text(
+        "from mcabench.runner import RunResult, run\n"
+        "import mcabench.runner\n"
+        "from mcabench import runner as loop\n"
+        "def f(e: mcabench.runner.StepError) -> None:\n"
+        "    mcabench.runner.run(); loop.pairing_name(); loop.run()\n",
+        encoding="utf-8",
+    )
+    monkeypatch.setitem(globals(), "ROOT", tmp_path)
+    monkeypatch.setitem(globals(), "PACKAGES", {"mcabench": "mcabench"})
+    assert record_names() == {"RunResult", "StepError", "Status", "pairing_name"}
+    assert records_taken_from_the_runner() == [
+        "mcabench/output.py:1: RunResult",
+        "mcabench/output.py:4: StepError",
+        "mcabench/output.py:5: pairing_name",
+    ]

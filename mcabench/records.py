@@ -1,7 +1,11 @@
-"""One row of a board: what ran, how it ended, its metrics; and the words for how it ended.
+"""A run's records: its settings, one row of a board and how it ended, in words.
 
-Shared by the in-process runner (:mod:`mcabench.runner`) and the board's isolated rows
-(:mod:`mcabench.isolated`); results.json stores :meth:`RunResult.to_json`.
+What the output modules (the board, leaderboard, plots, results, report) take from a run,
+without the closed loop itself: :class:`RunConfig` (a board's settings), :class:`RunResult`
+(one row; results.json stores :meth:`RunResult.to_json`), :class:`StepError` (an algorithm
+that misbehaved at a step) and the words for a row's algorithm and end. Written by the
+in-process runner (:mod:`mcabench.runner`, which re-exports them) and the board's isolated
+rows (:mod:`mcabench.isolated`).
 """
 
 from __future__ import annotations
@@ -12,9 +16,56 @@ from typing import Any, Literal
 
 import numpy as np
 
+from mcabench.constants import DEFAULT_DT, GRAVITY
 from mcabench.trajectory import Trajectory
 from mcabench.types import PreviewMode, Workspace
+from mcabench.vestibular import DEFAULT_PRESET
 from mcabench.workspace import PlatformWorkspace, as_platform_workspace
+
+__all__ = [
+    "RunConfig",
+    "RunResult",
+    "Status",
+    "StepError",
+    "describe_breach",
+    "pairing_name",
+    "unsupported_reason",
+]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Settings shared by every row of a board.
+
+    Attributes
+    ----------
+    dt : float
+        Step length, s (scenarios are generated or resampled at it).
+    workspace : Workspace or PlatformWorkspace
+        Platform limits: per-axis limits (the same on every pair) or a workspace of the
+        whole platform (:mod:`mcabench.workspace`).
+    vestibular : str
+        Vestibular preset name (see :mod:`mcabench.vestibular`).
+    g : float
+        Gravity, m/s^2.
+    warmup_steps : int
+        Leading steps left out of the latency statistics (first calls pay for caches).
+    """
+
+    dt: float = DEFAULT_DT
+    workspace: Workspace | PlatformWorkspace = field(default_factory=Workspace)
+    vestibular: str = DEFAULT_PRESET
+    g: float = GRAVITY
+    warmup_steps: int = 10
+
+
+class StepError(RuntimeError):
+    """An algorithm misbehaved at step ``k`` (raised, or returned an invalid command)."""
+
+    def __init__(self, k: int, message: str) -> None:
+        super().__init__(f"step {k}: {message}")
+        self.k = k
+
 
 Status = Literal["ok", "violated", "failed", "unsupported"]
 """How a row ended. ``unsupported``: the scenario has an axis pair the algorithm does not

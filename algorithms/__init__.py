@@ -1,7 +1,14 @@
 """Built-in motion cueing algorithms, installed as ``mcabench.algorithms``.
 
-Each family lives in its own subpackage. ``BUILTIN_ALGORITHMS`` maps an algorithm id to the
-``module:attribute`` of its class; the registry imports a class only when it is used.
+Each family lives in its own subpackage. Three tables tell the framework what the families
+offer, each name -> ``"module:attribute"``; the registry (:mod:`mcabench.registry`) reads
+them and imports an entry only when it is used:
+
+- ``BUILTIN_ALGORITHMS``: an algorithm id -> its class;
+- ``BUILTIN_REPRODUCTIONS``: a reproduction's name -> its
+  :class:`~mcabench.reproduce.Reproduction` (``mcabench reproduce NAME``);
+- ``BUILTIN_METRICS``: a metric a family owns -> its function ``fn(trajectory, vestibular,
+  workspace)``, computed on every row beside mcabench's own (:mod:`mcabench.metrics`).
 """
 
 from __future__ import annotations
@@ -26,3 +33,14 @@ NOT_ON_DEFAULT_BOARD: frozenset[str] = frozenset(
 )
 """Registered ids a default board leaves out (variants kept for comparison); name them with
 ``--algorithms``."""
+
+BUILTIN_REPRODUCTIONS: dict[str, str] = {
+    "scheidel2024": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024",
+    "scheidel2024-paper": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024_PAPER",
+}
+"""Published comparisons re-run by ``mcabench reproduce NAME``."""
+
+BUILTIN_METRICS: dict[str, str] = {
+    "paper_reward": "mcabench.algorithms.ppo.paper_reward:paper_reward_metric",
+}
+"""Metrics an algorithm family owns, scored on every row (docs/metrics.md)."""

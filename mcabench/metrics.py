@@ -46,25 +46,29 @@ step_cpu_us                    the same for the algorithm thread's CPU time in s
 deadline_misses                timed steps whose step() took longer than dt
 step_self_reported_us          the same percentiles as the algorithm's process timed them
                                itself: secondary, the algorithm could report anything
-paper_reward                   the seed MDP's reward (Scheidel et al. 2024) summed over the run
-                               and the pairs, from the raw signals (:func:`paper_reward`)
 tilt_rate_over_limit_fraction  share of steps where a pair's tilt rate beyond the vehicle's,
                                |omega - omega_v|, is above its threshold (3 deg/s roll, 3.6
                                deg/s pitch)
 =============================  ==========================================================
+
+Then the metrics that algorithm families own (the seed paper's reward), which their package
+registers: :func:`register_metric`, and :func:`registered_metric_names` for the names.
 """
 
 from __future__ import annotations
 
-import math
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mcabench.axes import AXIS_PAIRS, AxisPair
-from mcabench.constants import ROLL_RATE_THRESHOLD, SF_THRESHOLD
+from mcabench.constants import SF_THRESHOLD
+from mcabench.registry import ALGORITHM_GROUP, builtin_table, import_target
 from mcabench.trajectory import Trajectory
 from mcabench.types import Workspace
 from mcabench.vestibular import VestibularModel
@@ -99,22 +103,96 @@ RUN_METRIC_NAMES: tuple[str, ...] = (
     "step_latency_us",
     "step_cpu_us",
     "deadline_misses",
-    "paper_reward",
     "tilt_rate_over_limit_fraction",
     "step_self_reported_us",
 )
-"""The metrics of a run as a whole (over all its axis pairs)."""
+"""mcabench's metrics of a run as a whole (over all its axis pairs)."""
+
+MetricFunction = Callable[[Trajectory, VestibularModel, PlatformWorkspace], float | int | None]
+"""A registered metric: ``fn(trajectory, vestibular, workspace)`` -> a number (or ``None``
+where it is undefined), computed on the trusted side from the whole run."""
+
+METRIC_NAME = re.compile(r"[a-z][a-z0-9_]{0,63}")
+"""What a registered metric's name looks like."""
+
+BUILTIN_METRICS_TABLE = "BUILTIN_METRICS"
+"""The table of the built-in algorithm package that lists the metrics its families own."""
+
+_REGISTERED: dict[str, MetricFunction] = {}
+"""Metrics registered in this process by :func:`register_metric`, in order."""
+
+
+@cache
+def _builtin_metrics() -> dict[str, str]:
+    return builtin_table(ALGORITHM_GROUP, BUILTIN_METRICS_TABLE)
+
+
+def registered_metric_names() -> tuple[str, ...]:
+    """The names of the metrics algorithm families own, in table order: the built-in
+    package's (read from its table, nothing imported), then those registered in this
+    process with :func:`register_metric`."""
+    return (*_builtin_metrics(), *(n for n in _REGISTERED if n not in _builtin_metrics()))
+
+
+def register_metric(name: str, fn: MetricFunction) -> None:
+    """Score every run of this process with ``fn`` too, as metric ``name`` (after mcabench's
+    own; :func:`compute_metrics`). A built-in algorithm package lists its metrics in its
+    ``BUILTIN_METRICS`` table instead, which every process reads (board workers, the resume
+    check); a registration here lasts as long as the process.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not lower-case snake case, is one of mcabench's metrics, or is
+        already registered with another function.
+
+    Examples
+    --------
+    >>> register_metric("steps", lambda traj, vestibular, workspace: traj.n_steps)
+    >>> "steps" in registered_metric_names()
+    True
+    >>> unregister_metric("steps")
+    """
+    if not METRIC_NAME.fullmatch(name):
+        raise ValueError(
+            f"metric name {name!r} must be lower-case snake case, as {METRIC_NAME.pattern}"
+        )
+    if name in _framework_names():
+        raise ValueError(f"metric {name!r} is one of mcabench's own")
+    if name in _builtin_metrics() or _REGISTERED.get(name, fn) is not fn:
+        raise ValueError(f"metric {name!r} is already registered")
+    _REGISTERED[name] = fn
+
+
+def unregister_metric(name: str) -> None:
+    """Forget a metric :func:`register_metric` registered (a built-in one stays)."""
+    _REGISTERED.pop(name, None)
+
+
+@cache
+def _registered_function(name: str) -> MetricFunction:
+    target = _builtin_metrics()[name]
+    fn: MetricFunction = import_target(target)
+    if not callable(fn):
+        raise TypeError(f"metric {name!r}: {target} is not a function")
+    return fn
+
+
+def _framework_names() -> frozenset[str]:
+    return frozenset(n for p in AXIS_PAIRS for n in pair_metric_names(p)) | set(RUN_METRIC_NAMES)
 
 
 def metric_names(pairs: tuple[str, ...] | list[str] = ("lateral",)) -> tuple[str, ...]:
     """Every metric of a run of these axis pairs: ``tuning_cost``, each pair's channels in
-    the canonical order, then the rest of :data:`RUN_METRIC_NAMES`."""
+    the canonical order, the rest of :data:`RUN_METRIC_NAMES`, then the registered ones
+    (:func:`registered_metric_names`)."""
     per_pair = tuple(n for p in AXIS_PAIRS if p in pairs for n in pair_metric_names(p))
-    return ("tuning_cost", *per_pair, *RUN_METRIC_NAMES[1:])
+    return ("tuning_cost", *per_pair, *RUN_METRIC_NAMES[1:], *registered_metric_names())
 
 
 METRIC_NAMES: tuple[str, ...] = metric_names(("lateral",))
-"""The metrics of a lateral run (:func:`metric_names` for any other)."""
+"""The metrics of a lateral run (:func:`metric_names` for any other), with the built-in
+registered ones (not those :func:`register_metric` adds later)."""
 
 TIMING_METRICS: tuple[str, ...] = (
     "step_latency_us",
@@ -128,88 +206,6 @@ same row, every other metric is the same to the last bit."""
 TILT_RATE_TOLERANCE = 1e-9
 """Relative slack of the tilt-rate test: a limiter that holds |omega - omega_v| at exactly
 3 deg/s must not count as over the limit by a rounding error."""
-
-
-@dataclass(frozen=True)
-class PaperReward:
-    """The seed paper's reward R_t (Scheidel et al., IEEE TVT 2024), as printed.
-
-    ``R_t = 1 - r_f - r_w - r_F - r_x - r_ws,x - r_ws,phi`` with ``r_f = w_f |f_m - f_v|``,
-    ``r_w = w_omega |w_m - w_v|`` only where that exceeds ``omega_tolerance``, ``r_F =
-    w_direction`` where the two forces disagree in direction (each force counts as zero
-    within ``direction_tolerance``), ``r_x = w_y |y|`` and ``w_ws`` each where ``|y| >=
-    y_max`` or ``|phi| >= phi_max``.
-
-    Attributes
-    ----------
-    w_f : float
-        Per m/s^2 of specific-force error (0.33).
-    w_omega : float
-        Per rad/s of roll-rate error beyond the tolerance (18.91).
-    omega_tolerance : float
-        Penalty-free roll-rate error, rad/s (the 3 deg/s threshold).
-    w_direction : float
-        Penalty of a disagreeing direction (0.67).
-    direction_tolerance : float
-        |f| below which a force counts as zero, m/s^2. The paper says "within a tolerance"
-        without a number; the 0.17 m/s^2 perception threshold is used, as in the false-cue
-        metric.
-    w_y : float
-        Per m of sway (0.1).
-    w_ws : float
-        Penalty of a step at the sway or roll limit (10,000 each).
-    y_max, phi_max : float
-        The seed platform's limits, m and rad (1.2, pi/2).
-    """
-
-    w_f: float = 0.33
-    w_omega: float = 18.91
-    omega_tolerance: float = ROLL_RATE_THRESHOLD
-    w_direction: float = 0.67
-    direction_tolerance: float = SF_THRESHOLD
-    w_y: float = 0.1
-    w_ws: float = 10_000.0
-    y_max: float = 1.2
-    phi_max: float = math.pi / 2
-
-    def per_step(
-        self,
-        f_m: FloatArray,
-        omega_m: FloatArray,
-        f_v: FloatArray,
-        omega_v: FloatArray,
-        y: FloatArray,
-        phi: FloatArray,
-    ) -> FloatArray:
-        """R_t of every step, shape (n,).
-
-        Parameters
-        ----------
-        f_m, omega_m : ndarray, shape (n,)
-            Simulator specific force of the step (m/s^2, ``a + g sin(phi)`` after it) and
-            roll rate (rad/s).
-        f_v, omega_v : ndarray, shape (n,)
-            Vehicle reference of the step, m/s^2 and rad/s.
-        y, phi : ndarray, shape (n,)
-            Sway (m) and roll (rad) after the step.
-        """
-        e_w = np.abs(omega_m - omega_v)
-        tol = self.direction_tolerance
-        dir_m = np.where(np.abs(f_m) > tol, np.sign(f_m), 0.0)
-        dir_v = np.where(np.abs(f_v) > tol, np.sign(f_v), 0.0)
-        r = (
-            self.w_f * np.abs(f_m - f_v)
-            + np.where(e_w > self.omega_tolerance, self.w_omega * e_w, 0.0)
-            + np.where(dir_m != dir_v, self.w_direction, 0.0)
-            + self.w_y * np.abs(y)
-            + np.where(np.abs(y) >= self.y_max, self.w_ws, 0.0)
-            + np.where(np.abs(phi) >= self.phi_max, self.w_ws, 0.0)
-        )
-        return np.asarray(1.0 - r, dtype=np.float64)
-
-
-PAPER_REWARD = PaperReward()
-"""The reward with the paper's weights."""
 
 
 @dataclass(frozen=True)
@@ -299,23 +295,6 @@ def excess_rms(error: FloatArray, threshold: float) -> float:
     return rms(np.maximum(np.abs(error) - threshold, 0.0))
 
 
-def paper_reward(traj: Trajectory, reward: PaperReward = PAPER_REWARD) -> float:
-    """The seed MDP's reward summed over the run, from the raw signals of ``traj``; on a run
-    of several pairs, summed over the pairs, each in its cueing frame.
-
-    Step ``k`` compares ``f_m[k] = a_k + g sin(phi_{k+1})`` and ``omega_k`` with the
-    reference ``f_v[k]``, ``omega_v[k]`` it was commanded for (the MDP's own timing). The
-    board does not stop a run at a limit as the MDP's episode does: every step at a limit
-    costs the penalty.
-    """
-    total = 0.0
-    for pair, track in traj.tracks.items():
-        f_m, omega_m = traj.head(pair)
-        p = track.platform
-        total += float(np.sum(reward.per_step(f_m, omega_m, track.f_v, track.omega_v, p.y, p.phi)))
-    return total
-
-
 def tilt_rate_over_limit(traj: Trajectory, limit: float | None = None) -> NDArray[np.bool_]:
     """True where a pair's tilt rate beyond the vehicle's, |omega - omega_v|, exceeds its
     limit (rad/s; ``None``: each pair's rate threshold, 3 deg/s roll, 3.6 deg/s pitch;
@@ -382,24 +361,28 @@ def compute_metrics(
         )
         per_pair.update(_pair_metrics(ax, traj, s))
     tracks = {p: t.platform for p, t in traj.tracks.items()}
+    platform_workspace = as_platform_workspace(workspace)
     out: dict[str, Any] = {
         "tuning_cost": cost,
         **per_pair,
         "false_cue_fraction": float(np.mean(false_cue)),
         "over_threshold_fraction": float(np.mean(over)),
-        "workspace_violations": int(
-            np.count_nonzero(as_platform_workspace(workspace).breach_mask(tracks))
-        ),
+        "workspace_violations": int(np.count_nonzero(platform_workspace.breach_mask(tracks))),
         "step_latency_us": latency,
         "step_cpu_us": _percentiles_us(
             None if traj.cpu_ns is None else traj.cpu_ns[traj.warmup_steps :]
         ),
         "deadline_misses": misses,
-        "paper_reward": paper_reward(traj),
         "tilt_rate_over_limit_fraction": float(np.mean(tilt_rate_over_limit(traj))),
         "step_self_reported_us": _percentiles_us(
             None if traj.self_ns is None else traj.self_ns[traj.warmup_steps :]
         ),
     }
+    for name in registered_metric_names():
+        fn = _REGISTERED.get(name) or _registered_function(name)
+        value = fn(traj, vestibular, platform_workspace)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise TypeError(f"metric {name!r} gave a {type(value).__name__}, not a number")
+        out[name] = value
     assert tuple(out) == metric_names(traj.axis_pairs)
     return out

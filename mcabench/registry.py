@@ -1,8 +1,12 @@
-"""Where algorithms and scenarios come from: built-ins and entry-point plugins.
+"""Where algorithms, scenarios and reproductions come from: built-ins and entry-point plugins.
 
-Built-ins are listed by the ``mcabench.algorithms`` and ``mcabench.scenarios`` packages
-(``BUILTIN_ALGORITHMS`` / ``BUILTIN_SCENARIOS``: id -> ``"module:attribute"``). Third-party
-packages add entries to the entry-point groups of the same names. Nothing is imported until
+Built-ins are listed by the packages named as the algorithm and scenario entry-point groups
+(:data:`ALGORITHM_GROUP`, :data:`SCENARIO_GROUP`): ``BUILTIN_ALGORITHMS``,
+``BUILTIN_REPRODUCTIONS`` and ``BUILTIN_METRICS`` in the first, ``BUILTIN_SCENARIOS`` in the
+second, each id -> ``"module:attribute"``. Third-party packages add algorithms, scenarios and
+reproductions to the entry-point groups (:data:`REPRODUCTION_GROUP` for the last). The
+framework names no algorithm and no scenario: those two constants are the only place it
+spells the packages' names (``tests/framework/test_structure.py``). Nothing is imported until
 an entry is used; the entry-point table is read once, on first use, never at import of
 mcabench. A plugin that fails to load is reported as broken (with a warning) and never takes
 the rest of the registry down with it.
@@ -23,9 +27,22 @@ from typing import Any, Literal
 from mcabench.types import CueingAlgorithm, ScenarioGenerator
 
 ALGORITHM_GROUP = "mcabench.algorithms"
+"""Entry-point group of algorithm plugins, and the package of the built-in algorithms (whose
+tables list the built-in algorithms, reproductions and metrics)."""
 SCENARIO_GROUP = "mcabench.scenarios"
+"""Entry-point group of scenario plugins, and the package of the built-in scenarios."""
+REPRODUCTION_GROUP = "mcabench.reproductions"
+"""Entry-point group of a plugin's reproductions: name -> ``"module:attribute"`` of a
+:class:`mcabench.reproduce.Reproduction`."""
 
-Kind = Literal["algorithm", "scenario"]
+Kind = Literal["algorithm", "scenario", "reproduction"]
+
+_SOURCES: dict[Kind, tuple[str, str, str]] = {
+    "algorithm": (ALGORITHM_GROUP, "BUILTIN_ALGORITHMS", ALGORITHM_GROUP),
+    "scenario": (SCENARIO_GROUP, "BUILTIN_SCENARIOS", SCENARIO_GROUP),
+    "reproduction": (ALGORITHM_GROUP, "BUILTIN_REPRODUCTIONS", REPRODUCTION_GROUP),
+}
+"""Per kind: the package whose table lists the built-ins, the table, the plugins' group."""
 
 
 class RegistryError(LookupError):
@@ -48,7 +65,7 @@ class Entry:
         ``"module:attribute"`` of the class (algorithms) or generator instance (scenarios).
     origin : str
         ``"built-in"`` or ``"plugin <distribution> <version>"``.
-    kind : {"algorithm", "scenario"}
+    kind : {"algorithm", "scenario", "reproduction"}
         What it registers.
     default : bool
         Whether the default board (``mcabench run`` with no ids) includes it: built-ins not
@@ -67,7 +84,9 @@ class Entry:
         return self.origin == "built-in"
 
 
-def _import_target(target: str) -> Any:
+def import_target(target: str) -> Any:
+    """The object ``"module:attribute"`` names, imported into this process (built-in code,
+    or a plugin's behind the trust boundary: never a plugin's on the trusted side)."""
     module_name, _, attr = target.partition(":")
     obj: Any = importlib.import_module(module_name)
     for part in attr.split(".") if attr else ():
@@ -84,18 +103,26 @@ def _plugin_entries(group: str, kind: Kind) -> dict[str, Entry]:
     return out
 
 
+def builtin_table(package: str, table: str) -> dict[str, str]:
+    """A built-in package's table (``BUILTIN_METRICS`` of :data:`ALGORITHM_GROUP`): id ->
+    ``"module:attribute"``, empty where the package has none. Imports only the package's
+    ``__init__``, which holds the tables."""
+    found: dict[str, str] = getattr(importlib.import_module(package), table, {})
+    return dict(found)
+
+
 @cache
 def _entries(kind: Kind) -> dict[str, Entry]:
-    package = importlib.import_module(
-        "mcabench.algorithms" if kind == "algorithm" else "mcabench.scenarios"
+    package, table, group = _SOURCES[kind]
+    builtin = builtin_table(package, table)
+    # A reproduction is on no board; the others are unless their package leaves them out.
+    extra: frozenset[str] = getattr(
+        importlib.import_module(package), "NOT_ON_DEFAULT_BOARD", frozenset()
     )
-    builtin: dict[str, str] = getattr(
-        package, "BUILTIN_ALGORITHMS" if kind == "algorithm" else "BUILTIN_SCENARIOS"
-    )
-    extra: frozenset[str] = getattr(package, "NOT_ON_DEFAULT_BOARD", frozenset())
-    group = ALGORITHM_GROUP if kind == "algorithm" else SCENARIO_GROUP
     entries = {
-        name: Entry(name, target, "built-in", kind, default=name not in extra)
+        name: Entry(
+            name, target, "built-in", kind, default=kind != "reproduction" and name not in extra
+        )
         for name, target in builtin.items()
     }
     for name, entry in _plugin_entries(group, kind).items():
@@ -124,6 +151,12 @@ def algorithm_entries() -> dict[str, Entry]:
 def scenario_entries() -> dict[str, Entry]:
     """All registered scenario generators by id (built-ins first, then plugins), unloaded."""
     return dict(_entries("scenario"))
+
+
+def reproduction_entries() -> dict[str, Entry]:
+    """All registered reproductions by name (built-ins first, then plugins), unloaded: their
+    names come from the tables and the entry-point metadata, without importing any."""
+    return dict(_entries("reproduction"))
 
 
 def refresh() -> None:
@@ -163,7 +196,7 @@ def _load(kind: Kind, name: str) -> Any:
         _check_algorithm if kind == "algorithm" else _check_scenario
     )
     try:
-        return check(entry, _import_target(entry.target))
+        return check(entry, import_target(entry.target))
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if not entry.builtin:
@@ -173,6 +206,23 @@ def _load(kind: Kind, name: str) -> Any:
                 stacklevel=3,
             )
         raise RegistryError(f"{kind} {name!r} cannot be loaded: {reason}") from exc
+
+
+def import_entry(entry: Entry) -> Any:
+    """The object ``entry.target`` names, imported into this process (a reproduction's
+    specification: the caller checks its type). A plugin's that fails to import warns
+    (:class:`PluginWarning`); either way :class:`RegistryError` says why."""
+    try:
+        return import_target(entry.target)
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        if not entry.builtin:
+            warnings.warn(
+                f"{entry.kind} plugin {entry.id!r} ({entry.origin}) is broken: {reason}",
+                PluginWarning,
+                stacklevel=2,
+            )
+        raise RegistryError(f"{entry.kind} {entry.id!r} cannot be loaded: {reason}") from exc
 
 
 def algorithm_class(name: str) -> type[CueingAlgorithm]:

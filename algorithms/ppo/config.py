@@ -1,7 +1,8 @@
 """Settings of the seed paper's MDP (Scheidel et al., IEEE TVT 2024).
 
 One frozen dataclass, :class:`MDPConfig`, holds everything that defines the environment:
-the reward weights (the paper's as defaults), the action scales and the observation
+the reward weights (the paper's as defaults, from :data:`~.paper_reward.PAPER_REWARD`, the
+reward the board scores every row on), the action scales and the observation
 normalisation (which the paper does not give: mcabench's choice, documented in
 research/ppo/README.md). The same object is saved with a trained policy so that the board
 builds exactly the observation and action the policy was trained on.
@@ -16,6 +17,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mcabench.algorithms.ppo.paper_reward import PAPER_REWARD
 from mcabench.config import config_from_dict
 from mcabench.constants import DEFAULT_DT, GRAVITY, ROLL_RATE_THRESHOLD, SF_THRESHOLD
 from mcabench.metrics import W_F, W_OMEGA
@@ -156,16 +158,16 @@ class MDPConfig:
         the section options (amplitudes, returns) then do not apply.
     """
 
-    w_f: float = 0.33
-    w_omega: float = 18.91
-    omega_tolerance: float = ROLL_RATE_THRESHOLD
-    w_direction: float = 0.67
-    direction_tolerance: float = SF_THRESHOLD
-    w_y: float = 0.1
-    w_ws_y: float = 10_000.0
-    w_ws_phi: float = 10_000.0
-    y_max: float = 1.2
-    phi_max: float = math.pi / 2
+    w_f: float = PAPER_REWARD.w_f
+    w_omega: float = PAPER_REWARD.w_omega
+    omega_tolerance: float = PAPER_REWARD.omega_tolerance
+    w_direction: float = PAPER_REWARD.w_direction
+    direction_tolerance: float = PAPER_REWARD.direction_tolerance
+    w_y: float = PAPER_REWARD.w_y
+    w_ws_y: float = PAPER_REWARD.w_ws
+    w_ws_phi: float = PAPER_REWARD.w_ws
+    y_max: float = PAPER_REWARD.y_max
+    phi_max: float = PAPER_REWARD.phi_max
     da_max: float = 0.1
     domega_max: float = 0.005
     obs_scale: tuple[float, ...] = (1.2, 1.0, 2.0, 2.0, 0.2, 0.1, 2.0, 0.1)

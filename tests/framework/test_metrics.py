@@ -159,7 +159,8 @@ def test_excess_rmse_counts_only_the_error_beyond_the_threshold() -> None:
 
 
 def test_paper_reward_of_a_hand_computed_three_step_run() -> None:
-    from mcabench.metrics import compute_metrics, paper_reward
+    from mcabench.algorithms.ppo.paper_reward import paper_reward
+    from mcabench.metrics import compute_metrics
     from mcabench.platform import PlatformTrajectory
 
     # phi = 0 throughout, so f_m = a; the arrays are set directly, not integrated.
@@ -188,8 +189,8 @@ def test_paper_reward_equals_the_ppo_mdp_reward_on_the_same_run() -> None:
     # step by step on a washout's DLC run, summed.
     from mcabench.algorithms.ppo.config import MDPConfig
     from mcabench.algorithms.ppo.mdp import reward_terms
+    from mcabench.algorithms.ppo.paper_reward import paper_reward
     from mcabench.algorithms.washout import ClassicalWashout
-    from mcabench.metrics import paper_reward
     from mcabench.registry import scenario_generator
 
     sc = scenario_generator("iso3888-1-dlc").generate(seed=0, dt=DT)
@@ -239,3 +240,74 @@ def test_tilt_rate_over_limit_counts_roll_beyond_the_vehicles() -> None:
     p = PlatformTrajectory(y=zeros, v=zeros, a=zeros, phi=zeros, omega=omega)
     tr = Trajectory.single(DT, zeros.copy(), omega_v, p, np.zeros(6, np.int64))
     np.testing.assert_array_equal(tilt_rate_over_limit(tr), [False, False, True, True, True, False])
+
+
+def test_the_paper_reward_is_a_metric_its_package_registers() -> None:
+    """``paper_reward`` is no metric of mcabench's own: the PPO package lists it in
+    ``BUILTIN_METRICS``, and the MDP's defaults are the same weights, not a copy."""
+    import dataclasses
+
+    from mcabench.algorithms import BUILTIN_METRICS
+    from mcabench.algorithms.ppo.config import MDPConfig
+    from mcabench.algorithms.ppo.paper_reward import PAPER_REWARD
+    from mcabench.metrics import RUN_METRIC_NAMES, metric_names, registered_metric_names
+
+    assert "paper_reward" not in RUN_METRIC_NAMES
+    assert registered_metric_names() == tuple(BUILTIN_METRICS) == ("paper_reward",)
+    assert metric_names(("lateral",))[-1] == "paper_reward" == METRIC_NAMES[-1]
+    mdp = MDPConfig()
+    for f in dataclasses.fields(PAPER_REWARD):
+        ours = "w_ws_y" if f.name == "w_ws" else f.name
+        assert getattr(mdp, ours) == getattr(PAPER_REWARD, f.name), f.name
+    assert mdp.w_ws_phi == PAPER_REWARD.w_ws
+
+
+def test_a_registered_metric_is_scored_listed_and_guarded() -> None:
+    from mcabench.metrics import (
+        compute_metrics,
+        metric_names,
+        register_metric,
+        registered_metric_names,
+        unregister_metric,
+    )
+
+    def peak_sway_cm(traj: Trajectory, vestibular: VestibularModel, workspace: object) -> float:
+        return 100.0 * float(np.max(np.abs(traj.platform.y)))
+
+    sc = _scenario(300)
+    register_metric("peak_sway_cm", peak_sway_cm)
+    try:
+        assert registered_metric_names() == ("paper_reward", "peak_sway_cm")
+        assert metric_names(("lateral",))[-2:] == ("paper_reward", "peak_sway_cm")
+        row = run(NoMotion(), sc)
+        assert row.metrics is not None
+        assert list(row.metrics)[-1] == "peak_sway_cm" and row.metrics["peak_sway_cm"] == 0.0
+        register_metric("peak_sway_cm", peak_sway_cm)  # the same function again: no change
+        with pytest.raises(ValueError, match="already registered"):
+            register_metric("peak_sway_cm", lambda t, v, w: 0.0)
+        with pytest.raises(ValueError, match="already registered"):
+            register_metric("paper_reward", peak_sway_cm)
+        with pytest.raises(ValueError, match="one of mcabench's own"):
+            register_metric("tuning_cost", peak_sway_cm)
+        with pytest.raises(ValueError, match="one of mcabench's own"):
+            register_metric("sensed_f_x_rmse", peak_sway_cm)  # another pair's name
+        with pytest.raises(ValueError, match="snake case"):
+            register_metric("Peak Sway", peak_sway_cm)
+    finally:
+        unregister_metric("peak_sway_cm")
+    assert "peak_sway_cm" not in registered_metric_names()
+    tr = run(NoMotion(), sc).trajectory
+    assert tr is not None
+    register_metric("bad_metric", lambda t, v, w: "high")  # type: ignore[arg-type, return-value]
+    try:
+        with pytest.raises(TypeError, match="'bad_metric' gave a str, not a number"):
+            compute_metrics(tr, VestibularModel("telban2005", DT), Workspace())
+    finally:
+        unregister_metric("bad_metric")
+
+
+def test_an_algorithm_cannot_report_a_registered_metric_as_its_counter() -> None:
+    from mcabench.isolated import check_counters
+
+    with pytest.raises(ValueError, match="paper_reward"):
+        check_counters("forger", {"paper_reward": 0.0})

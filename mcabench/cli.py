@@ -212,11 +212,17 @@ LIST_WIDTH = 96
 
 
 def _reproductions() -> list[tuple[str, str]]:
-    """``(name, what it compares)`` of every reproduction (built-in specifications)."""
-    from mcabench.reproduce import known_reproductions, load
+    """``(name, what it compares)`` of every reproduction: a built-in's from its
+    specification, a plugin's from its entry point only (its module is imported when it
+    runs, docs/plugins.md)."""
+    from mcabench.registry import reproduction_entries
+    from mcabench.reproduce import load
 
     out = []
-    for name in known_reproductions():
+    for name, entry in sorted(reproduction_entries().items()):
+        if not entry.builtin:
+            out.append((name, f"[{entry.origin}]  imported when it runs"))
+            continue
         try:
             r = load(name)
         except Exception as exc:
@@ -362,10 +368,11 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``mcabench reproduce NAME``."""
-    from mcabench.reproduce import REPRODUCTIONS, run_reproduction, verdict
+    from mcabench.reproduce import known_reproductions, run_reproduction, verdict
 
-    if args.name not in REPRODUCTIONS:
-        _require_known("reproduction", [args.name], list(REPRODUCTIONS))
+    known = known_reproductions()
+    if args.name not in known:
+        _require_known("reproduction", [args.name], known)
     out = args.out or Path(f"repro-{args.name}")
     report = run_reproduction(args.name, out)
     print(verdict(report))

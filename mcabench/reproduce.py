@@ -4,14 +4,14 @@ A :class:`Reproduction` names two algorithms by id (the paper's subject and the 
 was compared against), a scenario id and the paper's claims; :func:`reproduce` runs both
 rows with the shared runner and writes ``reproduction.md`` and ``reproduction.json``: for
 each claim the paper's two values, ours, both ratios (subject over baseline) and whether
-the claim's ordering holds here. Specifications live with their algorithms and are found
-by import string in :data:`REPRODUCTIONS`, as the algorithm registry finds classes: the
-framework knows algorithms only by id.
+the claim's ordering holds here. Specifications live with their algorithms: the registry
+lists them (``BUILTIN_REPRODUCTIONS`` of the built-in algorithm package, and a plugin's in the
+``mcabench.reproductions`` entry-point group, :func:`mcabench.registry.reproduction_entries`)
+and :func:`load` imports one when it runs; the framework knows algorithms only by id.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import traceback
@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from mcabench import __version__
-from mcabench.registry import make_algorithm
+from mcabench.registry import import_entry, make_algorithm, reproduction_entries
 from mcabench.sandbox.scenarios import scenario_generator
 
 if TYPE_CHECKING:
@@ -30,23 +30,12 @@ if TYPE_CHECKING:
 
 Direction = Literal["lower", "higher"]
 
-REPRODUCTIONS: dict[str, str] = {
-    "scheidel2024": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024",
-    "scheidel2024-paper": "mcabench.algorithms.ppo.reproduction:SCHEIDEL2024_PAPER",
-}
-"""Known reproductions: name -> ``"module:attribute"`` of its :class:`Reproduction`."""
-
 CONTEXT_METRICS: tuple[str, ...] = (
     "tuning_cost",
-    "sensed_f_y_gain",
-    "sensed_f_y_excess_rmse",
-    "sensed_omega_x_excess_rmse_deg_s",
-    "paper_reward",
-    "omega_x_cue_perceptible",
     "tilt_rate_over_limit_fraction",
     "workspace_violations",
 )
-"""Metrics reported beside the claims for both rows, to read them by."""
+"""Metrics reported beside the claims for both rows where a reproduction names none."""
 
 
 @dataclass(frozen=True)
@@ -104,7 +93,7 @@ class Reproduction:
     Attributes
     ----------
     name : str
-        Key in :data:`REPRODUCTIONS`.
+        The name it is registered as (``mcabench reproduce NAME``).
     title : str
         Citation of the paper.
     subject, baseline : str
@@ -119,6 +108,9 @@ class Reproduction:
         Preview mode for algorithms that ask for one.
     notes : tuple of str
         What differs from the paper's set-up, stated in the report.
+    context : tuple of str
+        Metrics reported beside the claims for both rows, to read them by (default
+        :data:`CONTEXT_METRICS`).
     """
 
     name: str
@@ -130,6 +122,7 @@ class Reproduction:
     seed: int = 0
     preview: PreviewMode = "oracle"
     notes: tuple[str, ...] = field(default_factory=tuple)
+    context: tuple[str, ...] = CONTEXT_METRICS
 
 
 @dataclass(frozen=True)
@@ -194,22 +187,28 @@ def evaluate(
 
 
 def load(name: str) -> Reproduction:
-    """The :class:`Reproduction` registered as ``name``.
+    """The :class:`Reproduction` registered as ``name``, imported into this process (a
+    plugin's module too: docs/plugins.md).
 
     Raises
     ------
     KeyError
-        If ``name`` is not in :data:`REPRODUCTIONS` (the message lists the known ones).
+        If ``name`` is not registered (the message lists the known ones).
+    mcabench.registry.RegistryError
+        If its module cannot be imported.
+    TypeError
+        If what it names is not a :class:`Reproduction`.
     """
-    try:
-        target = REPRODUCTIONS[name]
-    except KeyError:
-        known = ", ".join(sorted(REPRODUCTIONS))
-        raise KeyError(f"unknown reproduction {name!r}; known: {known}") from None
-    module, _, attribute = target.partition(":")
-    spec = getattr(importlib.import_module(module), attribute)
+    entries = reproduction_entries()
+    if name not in entries:
+        known = ", ".join(sorted(entries))
+        raise KeyError(f"unknown reproduction {name!r}; known: {known}")
+    entry = entries[name]
+    spec = import_entry(entry)
     if not isinstance(spec, Reproduction):
-        raise TypeError(f"{target} is a {type(spec).__name__}, not a Reproduction")
+        raise TypeError(f"{entry.target} is a {type(spec).__name__}, not a Reproduction")
+    if spec.name != name:
+        raise TypeError(f"{entry.target} is named {spec.name!r}, but is registered as {name!r}")
     return spec
 
 
@@ -259,7 +258,7 @@ def report_markdown(
         f"| metric | `{r.subject}` | `{r.baseline}` |",
         "|---|---|---|",
     ]
-    for name in CONTEXT_METRICS:
+    for name in r.context:
         lines.append(
             f"| `{name}` | {_fmt(_number(subj.metrics, name))} | "
             f"{_fmt(_number(base.metrics, name))} |"
@@ -355,8 +354,9 @@ def run_reproduction(name: str, out: Path) -> Path:
 
 
 def known_reproductions() -> list[str]:
-    """Names :func:`run_reproduction` accepts."""
-    return sorted(REPRODUCTIONS)
+    """Names :func:`run_reproduction` accepts, read from the registry without importing any
+    specification."""
+    return sorted(reproduction_entries())
 
 
 def verdict(report: Path) -> str:

@@ -92,6 +92,16 @@ SCHEIDEL2024 = Reproduction(
         "whose sensed simulator force is perceptible (> 0.17 m/s^2) and points against "
         "the sensed vehicle force (docs/metrics.md).",
     ),
+    context=(
+        "tuning_cost",
+        "sensed_f_y_gain",
+        "sensed_f_y_excess_rmse",
+        "sensed_omega_x_excess_rmse_deg_s",
+        "paper_reward",
+        "omega_x_cue_perceptible",
+        "tilt_rate_over_limit_fraction",
+        "workspace_violations",
+    ),
 )
 """``ppo`` against ``optimised-washout`` on ``iso3888-1-dlc``, seed 0."""
 

@@ -170,9 +170,15 @@ def readable_roots(request: dict[str, Any]) -> list[str]:
     for entry in sys.path:
         if entry and os.path.isdir(entry):
             roots.add(entry)
-    from mcabench.registry import RegistryError, algorithm_entries, scenario_entries
+    from mcabench.registry import (
+        ALGORITHM_GROUP,
+        SCENARIO_GROUP,
+        RegistryError,
+        algorithm_entries,
+        scenario_entries,
+    )
 
-    modules = ["mcabench", "mcabench.algorithms", "mcabench.scenarios"]
+    modules = ["mcabench", ALGORITHM_GROUP, SCENARIO_GROUP]  # the built-in packages
     entries = scenario_entries if request["role"] == "scenario" else algorithm_entries
     try:
         target = entries()[request["target"]].target

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from mcabench.reproduce import (
-    REPRODUCTIONS,
+    CONTEXT_METRICS,
     Claim,
     Reproduction,
     evaluate,
@@ -66,7 +66,12 @@ def test_evaluate_gives_ratios_and_verdicts_per_claim() -> None:
 
 
 def test_known_reproductions_resolve_to_specs() -> None:
-    assert known_reproductions() == sorted(REPRODUCTIONS) and "scheidel2024" in REPRODUCTIONS
+    from mcabench.algorithms import BUILTIN_REPRODUCTIONS
+    from mcabench.registry import reproduction_entries
+
+    entries = reproduction_entries()
+    assert known_reproductions() == sorted(entries) == sorted(BUILTIN_REPRODUCTIONS)
+    assert all(e.builtin and e.kind == "reproduction" and not e.default for e in entries.values())
     spec = load("scheidel2024")
     assert (spec.subject, spec.baseline, spec.scenario) == (
         "ppo",
@@ -131,7 +136,67 @@ def test_a_report_states_each_claim_with_numbers(tmp_path: Path) -> None:
     assert doc["claims"][1]["ours_subject"] == 0.0
     # no motion has no false cue; holds unless the washout has none either.
     assert doc["claims"][2]["ours_subject"] == 0.0
-    assert "omega_x_cue_perceptible" in md.read_text()
+    text = md.read_text()
+    assert "omega_x_cue_perceptible" in text
+    # A specification that names no context metrics gets mcabench's own, none of a family's.
+    assert spec.context == CONTEXT_METRICS
+    assert all(f"| `{name}` |" in text for name in CONTEXT_METRICS)
+    assert "paper_reward" not in text
+
+
+def test_a_plugins_reproduction_is_listed_unimported_and_loaded_to_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from importlib.metadata import EntryPoint
+
+    from mcabench import registry
+    from mcabench.cli import _reproductions
+
+    (tmp_path / "their_repro.py").write_text(
+        "import pathlib\n"
+        "pathlib.Path(__file__).with_suffix('.imported').touch()\n"
+        "from mcabench.reproduce import Claim, Reproduction\n"
+        "THEIRS = Reproduction(name='theirs', title='t', subject='no-motion',\n"
+        "    baseline='classical-washout', scenario='iso3888-1-dlc',\n"
+        "    claims=(Claim('max_abs_y', 'sways less', 'lower'),))\n"
+        "MISNAMED = THEIRS.__class__(**{**THEIRS.__dict__, 'name': 'other'})\n"
+        "NOT_A_SPEC = 3\n",
+        encoding="utf-8",
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins = [
+        EntryPoint("theirs", "their_repro:THEIRS", registry.REPRODUCTION_GROUP),
+        EntryPoint("misnamed", "their_repro:MISNAMED", registry.REPRODUCTION_GROUP),
+        EntryPoint("odd", "their_repro:NOT_A_SPEC", registry.REPRODUCTION_GROUP),
+        EntryPoint("scheidel2024", "their_repro:THEIRS", registry.REPRODUCTION_GROUP),
+    ]
+    real = registry.entry_points
+    monkeypatch.setattr(
+        registry,
+        "entry_points",
+        lambda group: plugins if group == registry.REPRODUCTION_GROUP else real(group=group),
+    )
+    registry.refresh()
+    try:
+        with pytest.warns(registry.PluginWarning, match="'scheidel2024', which is built in"):
+            entries = registry.reproduction_entries()
+        assert known_reproductions() == sorted(
+            ["misnamed", "odd", "scheidel2024", "scheidel2024-paper", "theirs"]
+        )
+        assert entries["scheidel2024"].builtin and not entries["theirs"].builtin
+        listed = dict(_reproductions())
+        assert listed["theirs"] == "[plugin]  imported when it runs"
+        assert listed["scheidel2024"].startswith("ppo against optimised-washout")
+        assert not (tmp_path / "their_repro.imported").exists()  # listing imports nothing
+        assert load("theirs").subject == "no-motion"
+        assert (tmp_path / "their_repro.imported").exists()
+        with pytest.raises(TypeError, match="is named 'other', but is registered as 'misnamed'"):
+            load("misnamed")
+        with pytest.raises(TypeError, match="is a int, not a Reproduction"):
+            load("odd")
+    finally:
+        monkeypatch.undo()
+        registry.refresh()
 
 
 @pytest.mark.slow

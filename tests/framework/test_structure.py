@@ -191,6 +191,87 @@ def test_framework_modules_import_only_their_layer_and_below() -> None:
             assert other is None or other <= own, f"{module} (layer {own}) imports {target}"
 
 
+BUILTIN_PACKAGE_NAMES = ("mcabench.algorithms", "mcabench.scenarios")
+"""What the framework's code never spells: the built-in packages and anything in them."""
+ENTRY_POINT_GROUPS = {
+    ("mcabench.registry", "ALGORITHM_GROUP"),
+    ("mcabench.registry", "SCENARIO_GROUP"),
+}
+"""The one place each name may stand: the registry's entry-point group constants (the
+plugins' groups carry the packages' names, and the registry reads the built-in tables from
+the packages of those names)."""
+
+
+def _docstrings(tree: ast.AST) -> set[ast.AST]:
+    found: set[ast.AST] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+        else:
+            continue
+        for i, stmt in enumerate(body):
+            # A module's, class's or function's docstring, and the string that documents an
+            # assignment right after it (``X = 1`` then ``"""What X is."""``).
+            if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
+                if i == 0 or isinstance(body[i - 1], ast.Assign | ast.AnnAssign):
+                    found.add(stmt.value)
+    return found
+
+
+def builtin_package_strings() -> list[str]:
+    """``path:line: 'string'`` for every string constant in mcabench/ that names a built-in
+    package (:data:`BUILTIN_PACKAGE_NAMES`), outside docstrings and
+    :data:`ENTRY_POINT_GROUPS`."""
+    found = []
+    for mod, path in _modules().items():
+        if not mod.startswith("mcabench.") or mod.startswith(BUILTIN_PACKAGE_NAMES):
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        allowed: set[ast.AST] = _docstrings(tree)
+        for node in tree.body:
+            if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant):
+                names = {t.id for t in node.targets if isinstance(t, ast.Name)}
+                if any((mod, n) in ENTRY_POINT_GROUPS for n in names):
+                    allowed.add(node.value)
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Constant)
+                and isinstance(node.value, str)
+                and node not in allowed
+                and any(name in node.value for name in BUILTIN_PACKAGE_NAMES)
+            ):
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value!r}")
+    return found
+
+
+def test_the_framework_names_no_algorithm_and_no_scenario_package() -> None:
+    """No string constant in mcabench/'s code (docstrings and comments are not code) contains
+    ``mcabench.algorithms`` or ``mcabench.scenarios``, save the values of
+    ``registry.ALGORITHM_GROUP`` and ``registry.SCENARIO_GROUP``: the framework reaches an
+    algorithm, a scenario, a reproduction or an algorithm-owned metric only through the
+    registry's tables and entry points, never by a module path of its own."""
+    assert builtin_package_strings() == []
+
+
+def test_the_package_name_rule_finds_a_module_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    source = tmp_path / "mcabench" / "sneaky.py"
+    source.parent.mkdir()
+    source.write_text(
+        '"""Docstrings may say mcabench.algorithms.ppo."""\n'
+        'GROUP = "mcabench.algorithms"\n'
+        'TARGET = f"mcabench.algorithms.ppo:{GROUP}"  # names an algorithm\n',
+        encoding="utf-8",
+    )
+    monkeypatch.setitem(globals(), "ROOT", tmp_path)
+    monkeypatch.setitem(globals(), "PACKAGES", {"mcabench": "mcabench"})
+    assert builtin_package_strings() == [
+        "mcabench/sneaky.py:2: 'mcabench.algorithms'",
+        "mcabench/sneaky.py:3: 'mcabench.algorithms.ppo:'",
+    ]
+
+
 RECORDS = "mcabench.records"
 """The module of a run's records, which the output modules take without the loop."""
 

@@ -221,7 +221,7 @@ def _reproductions() -> list[tuple[str, str]]:
     out = []
     for name, entry in sorted(reproduction_entries().items()):
         if not entry.builtin:
-            out.append((name, f"[{entry.origin}]  imported when it runs"))
+            out.append((name, f"[{entry.origin}]  read from a sandboxed process when it runs"))
             continue
         try:
             r = load(name)

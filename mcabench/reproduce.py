@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import json
 import math
-import traceback
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from mcabench import __version__
-from mcabench.registry import import_entry, make_algorithm, reproduction_entries
+from mcabench.registry import import_entry, reproduction_entries
 from mcabench.sandbox.scenarios import scenario_generator
 
 if TYPE_CHECKING:
@@ -187,15 +186,17 @@ def evaluate(
 
 
 def load(name: str) -> Reproduction:
-    """The :class:`Reproduction` registered as ``name``, imported into this process (a
-    plugin's module too: docs/plugins.md).
+    """The :class:`Reproduction` registered as ``name``: a built-in one imported (mcabench's
+    own code), a plugin's read as plain data from a sandboxed process of its own
+    (:func:`~mcabench.sandbox.reproductions.declared_reproduction`): its module never runs
+    in this process (docs/security.md).
 
     Raises
     ------
     KeyError
         If ``name`` is not registered (the message lists the known ones).
     mcabench.registry.RegistryError
-        If its module cannot be imported.
+        If its module cannot be imported, or its process cannot declare it.
     TypeError
         If what it names is not a :class:`Reproduction`.
     """
@@ -204,11 +205,38 @@ def load(name: str) -> Reproduction:
         known = ", ".join(sorted(entries))
         raise KeyError(f"unknown reproduction {name!r}; known: {known}")
     entry = entries[name]
-    spec = import_entry(entry)
+    if entry.builtin:
+        spec = import_entry(entry)
+    else:
+        from mcabench.sandbox.reproductions import declared_reproduction
+
+        spec = from_json(declared_reproduction(name))
     if not isinstance(spec, Reproduction):
         raise TypeError(f"{entry.target} is a {type(spec).__name__}, not a Reproduction")
     if spec.name != name:
         raise TypeError(f"{entry.target} is named {spec.name!r}, but is registered as {name!r}")
+    return spec
+
+
+def to_json(reproduction: Reproduction) -> dict[str, Any]:
+    """A :class:`Reproduction` as plain data (what its sandboxed process sends)."""
+    return asdict(reproduction)
+
+
+def from_json(doc: dict[str, Any]) -> Reproduction:
+    """The :class:`Reproduction` of :func:`to_json`; TypeError naming the defect."""
+    try:
+        claims = tuple(Claim(**c) for c in doc["claims"])
+        fields = {k: v for k, v in doc.items() if k != "claims"}
+        for key in ("notes", "context"):
+            if key in fields:
+                fields[key] = tuple(str(x) for x in fields[key])
+        spec = Reproduction(claims=claims, **fields)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise TypeError(f"not a reproduction: {type(exc).__name__}: {exc}") from None
+    for text in (spec.name, spec.title, spec.subject, spec.baseline, spec.scenario):
+        if not isinstance(text, str):
+            raise TypeError("a reproduction's names and title must be strings")
     return spec
 
 
@@ -282,31 +310,16 @@ def report_markdown(
 def _row(
     alg_id: str, scenario: Scenario, reproduction: Reproduction, config: RunConfig | None
 ) -> RunResult:
-    """The runner's row, or a ``failed`` row when the algorithm cannot even be set up (a
-    report with one row missing still says what was measured)."""
-    from mcabench.records import RunResult
-    from mcabench.runner import run
+    """The algorithm's row, run as a board row is: in a sandboxed process of its own, timed
+    and scored here (:func:`mcabench.tasks.execute`); a ``failed`` row says why it could
+    not run (a report with one row missing still says what was measured)."""
+    from mcabench.records import RunConfig, RunResult
+    from mcabench.tasks import RunTask, execute
 
-    try:
-        return run(
-            make_algorithm(alg_id),
-            scenario,
-            preview=reproduction.preview,
-            config=config,
-            seed=reproduction.seed,
-        )
-    except Exception as exc:  # the algorithm's fault, reported in its row
-        return RunResult(
-            algorithm=alg_id,
-            algorithm_version="",
-            scenario=scenario.name,
-            scenario_hash=scenario.content_hash(),
-            seed=reproduction.seed,
-            preview=reproduction.preview,
-            status="failed",
-            error=f"{type(exc).__name__}: {exc}".splitlines()[0],
-            traceback=traceback.format_exc(),
-        )
+    task = RunTask(alg_id, scenario, reproduction.seed, reproduction.preview, config or RunConfig())
+    row = execute(task)
+    assert isinstance(row, RunResult)  # nothing is cached: a row comes back
+    return row
 
 
 def reproduce(reproduction: Reproduction, out: Path, *, config: RunConfig | None = None) -> Path:

@@ -252,6 +252,8 @@ def serve(ctl_fd: int, log_fd: int, request: dict[str, Any]) -> None:
     try:
         if role == "scenario":
             _serve_scenario(sock, target, layers)
+        elif role == "reproduction":
+            _serve_reproduction(sock, target, layers)
         elif role == "check":
             _serve_checks(sock, target, layers, params)
         else:
@@ -305,6 +307,27 @@ def _serve_scenario(sock: socket.socket, scenario_id: str, layers: dict[str, Any
             _error(sock, f"generating it raised {type(exc).__name__}: {exc}")
             continue
         protocol.send_json(sock, b"V", answer)
+
+
+def _serve_reproduction(sock: socket.socket, name: str, layers: dict[str, Any]) -> None:
+    """A plugin's reproduction: its specification as plain data, in the declaration
+    (:mod:`mcabench.sandbox.reproductions` on the trusted side)."""
+    import dataclasses
+
+    from mcabench.registry import RegistryError, import_entry, reproduction_entries
+
+    try:
+        spec = import_entry(reproduction_entries()[name])
+        if not dataclasses.is_dataclass(spec) or isinstance(spec, type):
+            raise TypeError(f"{name} is a {type(spec).__name__}, not a Reproduction")
+        # The trusted side checks every field (mcabench.reproduce.from_json).
+        doc = {"id": name, "reproduction": _plain(dataclasses.asdict(spec), name),
+               "sandbox": layers}  # fmt: skip
+    except (KeyError, RegistryError, TypeError) as exc:
+        _error(sock, str(exc))
+        return
+    protocol.send_json(sock, b"D", doc)
+    protocol.FrameReader(sock).read()  # until the trusted side closes the channel
 
 
 def _serve_checks(

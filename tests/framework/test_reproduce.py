@@ -144,17 +144,19 @@ def test_a_report_states_each_claim_with_numbers(tmp_path: Path) -> None:
     assert "paper_reward" not in text
 
 
-def test_a_plugins_reproduction_is_listed_unimported_and_loaded_to_run(
+def test_a_plugins_reproduction_is_listed_and_loaded_without_being_imported(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from importlib.metadata import EntryPoint
-
+    """A plugin's reproduction is plugin code: listing it reads metadata only, and loading
+    it reads its specification from a sandboxed process (docs/security.md), whose import
+    cannot leave the marker a supervisor's import would."""
     from mcabench import registry
     from mcabench.cli import _reproductions
 
     (tmp_path / "their_repro.py").write_text(
-        "import pathlib\n"
-        "pathlib.Path(__file__).with_suffix('.imported').touch()\n"
+        "import contextlib, pathlib\n"
+        "with contextlib.suppress(OSError):\n"
+        "    pathlib.Path(__file__).with_suffix('.imported').touch()\n"
         "from mcabench.reproduce import Claim, Reproduction\n"
         "THEIRS = Reproduction(name='theirs', title='t', subject='no-motion',\n"
         "    baseline='classical-washout', scenario='iso3888-1-dlc',\n"
@@ -163,19 +165,15 @@ def test_a_plugins_reproduction_is_listed_unimported_and_loaded_to_run(
         "NOT_A_SPEC = 3\n",
         encoding="utf-8",
     )
-    monkeypatch.syspath_prepend(str(tmp_path))
-    plugins = [
-        EntryPoint("theirs", "their_repro:THEIRS", registry.REPRODUCTION_GROUP),
-        EntryPoint("misnamed", "their_repro:MISNAMED", registry.REPRODUCTION_GROUP),
-        EntryPoint("odd", "their_repro:NOT_A_SPEC", registry.REPRODUCTION_GROUP),
-        EntryPoint("scheidel2024", "their_repro:THEIRS", registry.REPRODUCTION_GROUP),
-    ]
-    real = registry.entry_points
-    monkeypatch.setattr(
-        registry,
-        "entry_points",
-        lambda group: plugins if group == registry.REPRODUCTION_GROUP else real(group=group),
+    dist = tmp_path / "their_repro-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: their-repro\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(
+        f"[{registry.REPRODUCTION_GROUP}]\ntheirs = their_repro:THEIRS\n"
+        "misnamed = their_repro:MISNAMED\nodd = their_repro:NOT_A_SPEC\n"
+        "scheidel2024 = their_repro:THEIRS\n"
     )
+    monkeypatch.syspath_prepend(str(tmp_path))
     registry.refresh()
     try:
         with pytest.warns(registry.PluginWarning, match="'scheidel2024', which is built in"):
@@ -185,14 +183,17 @@ def test_a_plugins_reproduction_is_listed_unimported_and_loaded_to_run(
         )
         assert entries["scheidel2024"].builtin and not entries["theirs"].builtin
         listed = dict(_reproductions())
-        assert listed["theirs"] == "[plugin]  imported when it runs"
+        assert (
+            listed["theirs"]
+            == "[plugin their-repro 0.1]  read from a sandboxed process when it runs"
+        )
         assert listed["scheidel2024"].startswith("ppo against optimised-washout")
-        assert not (tmp_path / "their_repro.imported").exists()  # listing imports nothing
-        assert load("theirs").subject == "no-motion"
-        assert (tmp_path / "their_repro.imported").exists()
+        spec = load("theirs")
+        assert (spec.subject, spec.claims[0].metric) == ("no-motion", "max_abs_y")
+        assert not (tmp_path / "their_repro.imported").exists()  # never imported here
         with pytest.raises(TypeError, match="is named 'other', but is registered as 'misnamed'"):
             load("misnamed")
-        with pytest.raises(TypeError, match="is a int, not a Reproduction"):
+        with pytest.raises(registry.RegistryError, match="is a int, not a Reproduction"):
             load("odd")
     finally:
         monkeypatch.undo()

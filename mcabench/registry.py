@@ -198,14 +198,7 @@ def _load(kind: Kind, name: str) -> Any:
     try:
         return check(entry, import_target(entry.target))
     except Exception as exc:
-        reason = f"{type(exc).__name__}: {exc}"
-        if not entry.builtin:
-            warnings.warn(
-                f"{kind} plugin {name!r} ({entry.origin}) is broken: {reason}",
-                PluginWarning,
-                stacklevel=3,
-            )
-        raise RegistryError(f"{kind} {name!r} cannot be loaded: {reason}") from exc
+        raise _broken(entry, exc) from exc
 
 
 def import_entry(entry: Entry) -> Any:
@@ -215,14 +208,20 @@ def import_entry(entry: Entry) -> Any:
     try:
         return import_target(entry.target)
     except Exception as exc:
-        reason = f"{type(exc).__name__}: {exc}"
-        if not entry.builtin:
-            warnings.warn(
-                f"{entry.kind} plugin {entry.id!r} ({entry.origin}) is broken: {reason}",
-                PluginWarning,
-                stacklevel=2,
-            )
-        raise RegistryError(f"{entry.kind} {entry.id!r} cannot be loaded: {reason}") from exc
+        raise _broken(entry, exc) from exc
+
+
+def _broken(entry: Entry, exc: Exception) -> RegistryError:
+    """The error of an entry that cannot be loaded; a plugin's warns as well
+    (:class:`PluginWarning`), so that a board that goes on without it still says why."""
+    reason = f"{type(exc).__name__}: {exc}"
+    if not entry.builtin:
+        warnings.warn(
+            f"{entry.kind} plugin {entry.id!r} ({entry.origin}) is broken: {reason}",
+            PluginWarning,
+            stacklevel=4,
+        )
+    return RegistryError(f"{entry.kind} {entry.id!r} cannot be loaded: {reason}")
 
 
 def algorithm_class(name: str) -> type[CueingAlgorithm]:

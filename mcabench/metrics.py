@@ -83,7 +83,13 @@ W_OMEGA = 20.0
 
 
 def pair_metric_names(pair: str) -> tuple[str, ...]:
-    """The per-channel metric names of one axis pair, in table order."""
+    """The per-channel metric names of one axis pair, in table order.
+
+    Examples
+    --------
+    >>> pair_metric_names("lateral")[:3]
+    ('sensed_f_y_rmse', 'sensed_omega_x_rmse_deg_s', 'sensed_f_y_pearson')
+    """
     ax = AXIS_PAIRS[pair]
     f, w, pos, ang = ax.force, ax.rate, ax.position, ax.angle
     return (
@@ -130,7 +136,13 @@ def _builtin_metrics() -> dict[str, str]:
 def registered_metric_names() -> tuple[str, ...]:
     """The names of the metrics algorithm families own, in table order: the built-in
     package's (read from its table, nothing imported), then those registered in this
-    process with :func:`register_metric`."""
+    process with :func:`register_metric`.
+
+    Examples
+    --------
+    >>> registered_metric_names()[:1]
+    ('paper_reward',)
+    """
     return (*_builtin_metrics(), *(n for n in _REGISTERED if n not in _builtin_metrics()))
 
 
@@ -165,7 +177,15 @@ def register_metric(name: str, fn: MetricFunction) -> None:
 
 
 def unregister_metric(name: str) -> None:
-    """Forget a metric :func:`register_metric` registered (a built-in one stays)."""
+    """Forget a metric :func:`register_metric` registered (a built-in one stays).
+
+    Examples
+    --------
+    >>> register_metric("peak_f", lambda traj, vestibular, workspace: float(abs(traj.f_m).max()))
+    >>> unregister_metric("peak_f")
+    >>> "peak_f" in registered_metric_names()
+    False
+    """
     _REGISTERED.pop(name, None)
 
 
@@ -185,7 +205,14 @@ def _framework_names() -> frozenset[str]:
 def metric_names(pairs: tuple[str, ...] | list[str] = ("lateral",)) -> tuple[str, ...]:
     """Every metric of a run of these axis pairs: ``tuning_cost``, each pair's channels in
     the canonical order, the rest of :data:`RUN_METRIC_NAMES`, then the registered ones
-    (:func:`registered_metric_names`)."""
+    (:func:`registered_metric_names`).
+
+    Examples
+    --------
+    >>> names = metric_names(("lateral",))
+    >>> names[:2]
+    ('tuning_cost', 'sensed_f_y_rmse')
+    """
     per_pair = tuple(n for p in AXIS_PAIRS if p in pairs for n in pair_metric_names(p))
     return ("tuning_cost", *per_pair, *RUN_METRIC_NAMES[1:], *registered_metric_names())
 
@@ -210,7 +237,14 @@ TILT_RATE_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class SensedSignals:
-    """Vestibular outputs of a run, shape (n,): vehicle (``_v``) and simulator (``_m``)."""
+    """Vestibular outputs of a run, shape (n,): vehicle (``_v``) and simulator (``_m``).
+
+    Examples
+    --------
+    >>> s = SensedSignals(np.ones(3), np.zeros(3), f_m=np.full(3, 0.5), omega_m=np.zeros(3))
+    >>> s.f_error, s.omega_error
+    (array([-0.5, -0.5, -0.5]), array([0., 0., 0.]))
+    """
 
     f_v: FloatArray
     omega_v: FloatArray
@@ -230,7 +264,17 @@ class SensedSignals:
 
 def sense(traj: Trajectory, vestibular: VestibularModel, pair: str | None = None) -> SensedSignals:
     """Pass reference and simulator motion of one pair of ``traj`` (``pair``: the run's only
-    pair by default) through the same vestibular model (its preset for that pair)."""
+    pair by default) through the same vestibular model (its preset for that pair).
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> track = integrate(np.full(500, 0.5), np.zeros(500), 0.012)
+    >>> traj = Trajectory.single(0.012, np.ones(500), np.zeros(500), track, np.zeros(500, "i8"))
+    >>> sensed = sense(traj, VestibularModel("telban2005", 0.012))
+    >>> sensed.f_v.shape, round(float(sensed.f_v[-1]), 4), round(float(sensed.f_m[-1]), 4)
+    ((500,), 0.521, 0.2605)
+    """
     if abs(vestibular.dt - traj.dt) > 1e-12:
         raise ValueError(
             f"vestibular model is discretised at dt={vestibular.dt}, run has {traj.dt}"
@@ -248,7 +292,13 @@ def sense(traj: Trajectory, vestibular: VestibularModel, pair: str | None = None
 
 
 def rms(x: FloatArray) -> float:
-    """Root mean square."""
+    """Root mean square.
+
+    Examples
+    --------
+    >>> round(rms(np.array([3.0, -4.0])), 4)
+    3.5355
+    """
     return float(np.sqrt(np.mean(np.square(x))))
 
 
@@ -262,7 +312,16 @@ def _spread(x: FloatArray) -> tuple[FloatArray, float]:
 
 
 def pearson(x: FloatArray, y: FloatArray) -> float | None:
-    """Pearson correlation, or ``None`` when either signal is constant (r is undefined)."""
+    """Pearson correlation, or ``None`` when either signal is constant (r is undefined).
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 1.0, 50)
+    >>> round(pearson(t, 2.0 * t + 1.0), 4)
+    1.0
+    >>> pearson(t, np.ones(50)) is None
+    True
+    """
     xc, sx = _spread(x)
     yc, sy = _spread(y)
     if sx == 0.0 or sy == 0.0:
@@ -277,28 +336,56 @@ def _gain(x: FloatArray, reference: FloatArray) -> float | None:
 
 
 def tuning_cost(sensed: SensedSignals) -> float:
-    """The seed paper's cost J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s)."""
+    """The seed paper's cost J = 1.0 * MSE(sensed f) + 20.0 * MSE(sensed omega, rad/s).
+
+    Examples
+    --------
+    >>> s = SensedSignals(np.ones(4), np.zeros(4), f_m=np.zeros(4), omega_m=np.full(4, 0.1))
+    >>> round(tuning_cost(s), 4)
+    1.2
+    """
     return W_F * float(np.mean(sensed.f_error**2)) + W_OMEGA * float(np.mean(sensed.omega_error**2))
 
 
 def false_cue_mask(
     f_m: FloatArray, f_v: FloatArray, threshold: float = SF_THRESHOLD
 ) -> NDArray[np.bool_]:
-    """True where the simulator cue is perceptible and not in the vehicle cue's direction."""
+    """True where the simulator cue is perceptible and not in the vehicle cue's direction.
+
+    Examples
+    --------
+    >>> false_cue_mask(np.array([0.5, -0.5, 0.1]), np.array([1.0, 1.0, -1.0]))
+    array([False,  True, False])
+    """
     dir_m = np.where(np.abs(f_m) > threshold, np.sign(f_m), 0.0)
     dir_v = np.where(np.abs(f_v) > threshold, np.sign(f_v), 0.0)
     return (dir_m != 0.0) & (dir_m != dir_v)
 
 
 def excess_rms(error: FloatArray, threshold: float) -> float:
-    """RMS of the part of ``|error|`` beyond ``threshold``: ``rms(max(|e| - thr, 0))``."""
+    """RMS of the part of ``|error|`` beyond ``threshold``: ``rms(max(|e| - thr, 0))``.
+
+    Examples
+    --------
+    >>> round(excess_rms(np.array([0.5, -0.5, 0.1]), threshold=0.3), 4)
+    0.1633
+    """
     return rms(np.maximum(np.abs(error) - threshold, 0.0))
 
 
 def tilt_rate_over_limit(traj: Trajectory, limit: float | None = None) -> NDArray[np.bool_]:
     """True where a pair's tilt rate beyond the vehicle's, |omega - omega_v|, exceeds its
     limit (rad/s; ``None``: each pair's rate threshold, 3 deg/s roll, 3.6 deg/s pitch;
-    relative slack :data:`TILT_RATE_TOLERANCE`)."""
+    relative slack :data:`TILT_RATE_TOLERANCE`).
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> track = integrate(np.zeros(4), np.array([0.0, 0.01, 0.2, 0.0]), 0.012)
+    >>> traj = Trajectory.single(0.012, np.zeros(4), np.zeros(4), track, np.zeros(4, "i8"))
+    >>> tilt_rate_over_limit(traj)
+    array([False, False,  True, False])
+    """
     mask = np.zeros(traj.n_steps, dtype=bool)
     for pair, track in traj.tracks.items():
         bound = AXIS_PAIRS[pair].rate_threshold if limit is None else limit
@@ -319,7 +406,18 @@ def _percentiles_us(ns: NDArray[np.int64] | None) -> dict[str, float | None]:
 
 
 def latency_stats(traj: Trajectory) -> tuple[dict[str, float | None], int]:
-    """``({"p50", "p99", "max"} in us, deadline misses)`` of wall time over the timed steps."""
+    """``({"p50", "p99", "max"} in us, deadline misses)`` of wall time over the timed steps.
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> track = integrate(np.zeros(4), np.zeros(4), 0.012)
+    >>> latency = np.array([20_000, 30_000, 40_000, 50_000], np.int64)
+    >>> traj = Trajectory.single(0.012, np.zeros(4), np.zeros(4), track, latency)
+    >>> stats, misses = latency_stats(traj)
+    >>> {k: round(v, 1) for k, v in stats.items()}, misses
+    ({'p50': 35.0, 'p99': 49.7, 'max': 50.0}, 0)
+    """
     timed = traj.latency_ns[traj.warmup_steps :]
     return _percentiles_us(timed), int(np.count_nonzero(timed > traj.dt * 1e9))
 
@@ -345,7 +443,19 @@ def _pair_metrics(ax: AxisPair, traj: Trajectory, s: SensedSignals) -> dict[str,
 def compute_metrics(
     traj: Trajectory, vestibular: VestibularModel, workspace: Workspace | PlatformWorkspace
 ) -> dict[str, Any]:
-    """Every metric of :func:`metric_names` for the run's pairs (JSON-serialisable values)."""
+    """Every metric of :func:`metric_names` for the run's pairs (JSON-serialisable values).
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> track = integrate(np.full(500, 0.5), np.zeros(500), 0.012)
+    >>> traj = Trajectory.single(0.012, np.ones(500), np.zeros(500), track, np.zeros(500, "i8"))
+    >>> m = compute_metrics(traj, VestibularModel("telban2005", 0.012), Workspace(y_max=1.2))
+    >>> set(metric_names(("lateral",))) <= set(m)
+    True
+    >>> round(m["tuning_cost"], 4)
+    0.1013
+    """
     latency, misses = latency_stats(traj)
     cost = 0.0
     false_cue = np.zeros(traj.n_steps, dtype=bool)

@@ -34,7 +34,17 @@ TYPE_WORDS = {"float": "a number", "int": "an integer", "bool": "true or false",
 
 class ParameterError(ValueError):
     """A variant names a parameter its algorithm does not have, or a value of the wrong type;
-    the message is one line naming the algorithm, the parameter and the known ones."""
+    the message is one line naming the algorithm, the parameter and the known ones.
+
+    Examples
+    --------
+    >>> schema = [{"name": "gain", "type": "float", "optional": False, "choices": None,
+    ...            "default": 0.5}]
+    >>> check_params("my-mca", {"gain": "fast"}, schema)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+        ...
+    mcabench.parameters.ParameterError: my-mca parameter gain takes a number (float), got 'fast' ...
+    """
 
 
 def _plain_type(hint: Any) -> tuple[str, bool, list[str] | None] | None:
@@ -211,7 +221,15 @@ def check_params(
 
 def build(cls: type, params: Mapping[str, Any]) -> Any:
     """An instance of algorithm class ``cls`` with ``params`` (checked with
-    :func:`check_params`) set on its default settings; ``cls()`` when there are none."""
+    :func:`check_params`) set on its default settings; ``cls()`` when there are none.
+
+    Examples
+    --------
+    >>> from mcabench.algorithms.washout import ClassicalWashout
+    >>> washout = build(ClassicalWashout, {"hp_wn": "2.0"})
+    >>> next(p["default"] for p in parameter_schema(washout) if p["name"] == "hp_wn")
+    2.0
+    """
     if not params:
         return cls()
     default = cls()
@@ -299,7 +317,16 @@ def _parse(text: str, *, unquote: bool) -> tuple[str, dict[str, str]]:
 
 def build_text(algorithm_id: str, params: Mapping[str, Value]) -> str:
     """``ID[name=json,...]``: what the board hands to the algorithm's process (checked,
-    typed values, in the parameters' order); ``ID`` when there are none."""
+    typed values, in the parameters' order); ``ID`` when there are none.
+
+    Examples
+    --------
+    >>> from mcabench.algorithms.washout import ClassicalWashout
+    >>> build_text("classical-washout", {"hp_wn": 2.0})
+    'classical-washout[hp_wn=2.0]'
+    >>> build_text("classical-washout", {})
+    'classical-washout'
+    """
     if not params:
         return algorithm_id
     items = ",".join(f"{k}={json.dumps(v)}" for k, v in params.items())
@@ -307,7 +334,15 @@ def build_text(algorithm_id: str, params: Mapping[str, Value]) -> str:
 
 
 def parse_build(text: str) -> tuple[str, dict[str, Value]]:
-    """``(id, params)`` of :func:`build_text`'s form (also a plain id)."""
+    """``(id, params)`` of :func:`build_text`'s form (also a plain id).
+
+    Examples
+    --------
+    >>> parse_build('classical-washout[hp_wn=2.0,name="a,b"]')
+    ('classical-washout', {'hp_wn': 2.0, 'name': 'a,b'})
+    >>> parse_build("classical-washout")
+    ('classical-washout', {})
+    """
     algorithm_id, raw = _parse(text, unquote=False)
     try:
         return algorithm_id, {key: json.loads(value) for key, value in raw.items()}

@@ -35,6 +35,12 @@ def advance(y: T, v: T, phi: T, a: T, omega: T, dt: float) -> tuple[T, T, T]:
     """One step of the integrator on floats or on numpy arrays (batched environments).
 
     Returns the new ``(y, v, phi)``; the new acceleration and roll rate are the command's.
+
+    Examples
+    --------
+    >>> y, v, phi = advance(0.0, 0.0, 0.0, 1.0, 0.1, 0.01)
+    >>> round(y, 6), round(v, 6), round(phi, 6)
+    (5e-05, 0.01, 0.001)
     """
     return y + v * dt + 0.5 * a * dt * dt, v + a * dt, phi + omega * dt
 
@@ -44,6 +50,12 @@ def discrete_model(dt: float) -> tuple[FloatArray, FloatArray]:
 
     State ``x = [y, v, phi]``, input ``u = [a, omega]``: ``x[k+1] = A x[k] + B u[k]``, the
     same arithmetic as :func:`advance`.
+
+    Examples
+    --------
+    >>> A, B = discrete_model(0.01)
+    >>> A.shape, B.shape
+    ((3, 3), (3, 2))
     """
     A = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     B = np.array([[0.5 * dt * dt, 0.0], [dt, 0.0], [0.0, dt]])
@@ -57,6 +69,13 @@ class Platform:
     ----------
     dt : float
         Step length, s.
+
+    Examples
+    --------
+    >>> platform = Platform(0.01)
+    >>> state = platform.apply(PlatformCommand(a=1.0, omega=0.1))
+    >>> round(state.y, 6), round(state.v, 6), round(state.phi, 6)
+    (5e-05, 0.01, 0.001)
     """
 
     def __init__(self, dt: float) -> None:
@@ -81,7 +100,14 @@ class Platform:
 class PlatformTrajectory:
     """Platform states of one axis pair after each step of a command sequence, arrays of
     shape (n,), in the pair's cueing frame: translation ``y`` (m), ``v``, ``a``; tilt
-    ``phi`` (rad) and tilt rate ``omega`` (rad/s)."""
+    ``phi`` (rad) and tilt rate ``omega`` (rad/s).
+
+    Examples
+    --------
+    >>> track = integrate(np.ones(100), np.zeros(100), 0.01)
+    >>> track.y.shape, round(float(track.y[-1]), 4), round(float(track.v[-1]), 4)
+    ((100,), 0.5, 1.0)
+    """
 
     y: FloatArray
     v: FloatArray
@@ -109,6 +135,12 @@ def integrate(
     PlatformTrajectory
         State after step k at index k (the same numbers as stepping :class:`Platform`,
         up to floating-point summation order).
+
+    Examples
+    --------
+    >>> track = integrate(np.ones(100), np.full(100, 0.01), 0.01)
+    >>> round(float(track.v[-1]), 4), round(float(track.phi[-1]), 4)
+    (1.0, 0.01)
     """
     a = np.asarray(a, dtype=np.float64)
     omega = np.asarray(omega, dtype=np.float64)
@@ -132,6 +164,13 @@ def head_signals(
         omega_x = phi'                    omega_y = theta' cos(phi)
 
     A run of one pair reduces to ``f = a + g sin(tilt)`` and ``omega = tilt rate``.
+
+    Examples
+    --------
+    >>> track = integrate(np.ones(10), np.zeros(10), 0.01)
+    >>> f, omega = head_signals({"lateral": track})["lateral"]
+    >>> f.shape, round(float(f[-1]), 4), round(float(omega[-1]), 4)
+    ((10,), 1.0, 0.0)
     """
     long, lat = tracks.get("longitudinal"), tracks.get("lateral")
     out: dict[str, tuple[FloatArray, FloatArray]] = {}

@@ -196,7 +196,22 @@ _BLANK = " \t"
 
 
 class ScenarioFileWarning(UserWarning):
-    """A scenario file that loads but looks wrong (a reversed sign, deg/s for rad/s)."""
+    """A scenario file that loads but looks wrong (a reversed sign, deg/s for rad/s).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile, warnings
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> path = pathlib.Path(tmp.name) / "degrees.csv"
+    >>> rows = [f"{0.012 * k:.3f},0.0,{0.6 if k < 200 else 0.0}" for k in range(1000)]
+    >>> _ = path.write_text("t,f_y,omega_x\\n" + "\\n".join(rows) + "\\n")
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     _ = load_scenario_file(path)
+    >>> caught[0].category.__name__, str(caught[0].message).split(": ", 1)[1][:40]
+    ('ScenarioFileWarning', 'omega_x integrates to 52 deg within seco')
+    >>> tmp.cleanup()
+    """
 
 
 class ScenarioFileError(ValueError):
@@ -215,6 +230,12 @@ class ScenarioFileError(ValueError):
         What is wrong.
     fix : str
         What to do about it.
+
+    Examples
+    --------
+    >>> err = ScenarioFileError("run.csv", "no column f_y", "name it t,f_y,omega_x", line=1)
+    >>> str(err)
+    'run.csv: line 1: no column f_y; name it t,f_y,omega_x'
     """
 
     def __init__(self, path: str, reason: str, fix: str, line: int | None = None) -> None:
@@ -275,6 +296,23 @@ def load_scenario_file(path: str | os.PathLike[str], *, dt: float = DEFAULT_DT) 
         that look like the wrong unit, or too short a span for ``dt``.
     ValueError
         ``dt`` is not a positive finite number.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> path = pathlib.Path(tmp.name) / "step.csv"
+    >>> rows = [f"{0.012 * k:.3f},{1.0 if k >= 10 else 0.0},0.0" for k in range(100)]
+    >>> _ = path.write_text("t,f_y,omega_x\\n" + "\\n".join(rows) + "\\n")
+    >>> run = load_scenario_file(path)
+    >>> run.name, run.axis_pairs, run.n_steps, round(float(run.f_v[-1]), 4)
+    ('step', ('lateral',), 100, 1.0)
+    >>> _ = path.write_text("t,f_y\\n0,1\\n")
+    >>> load_scenario_file(path)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+        ...
+    mcabench.scenario_file.ScenarioFileError: ...step.csv: line 1: the header lacks column ...
+    >>> tmp.cleanup()
     """
     try:
         step = float(dt)
@@ -345,6 +383,21 @@ def load_scenario_files(
     ``b/drive.csv``) are named after as many parent folders as tell them apart
     (``a-drive``, ``b-drive``), so that their rows neither share files nor are averaged
     as seeds of one scenario.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     paths = []
+    ...     for sub in ("a", "b"):
+    ...         (pathlib.Path(folder) / sub).mkdir()
+    ...         path = pathlib.Path(folder) / sub / "run.csv"
+    ...         rows = [f"{0.012 * k:.3f},0.5,0.0" for k in range(50)]
+    ...         _ = path.write_text("t,f_y,omega_x\\n" + "\\n".join(rows) + "\\n")
+    ...         paths.append(path)
+    ...     runs = load_scenario_files(paths)
+    >>> [run.name for run in runs]
+    ['a-run', 'b-run']
     """
     loaded = [load_scenario_file(p, dt=dt) for p in paths]
     resolved = [Path(os.fspath(p)).resolve() for p in paths]
@@ -688,7 +741,14 @@ def _level(omega: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def tilt_of(omega: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
     """The tilt a rate column describes: its leaky integral (time constant
-    :data:`TILT_TAU_S`), rad from rad/s at step ``dt`` s; equal to the high-passed angle."""
+    :data:`TILT_TAU_S`), rad from rad/s at step ``dt`` s; equal to the high-passed angle.
+
+    Examples
+    --------
+    >>> tilt = tilt_of(np.full(1000, 0.01), 0.012)
+    >>> tilt.shape, round(float(tilt[0]), 6), round(float(tilt[-1]), 4)
+    ((1000,), 0.00012, 0.0455)
+    """
     pole = math.exp(-dt / TILT_TAU_S)
     tilt: NDArray[np.float64] = scipy.signal.lfilter([dt], [1.0, -pole], omega)
     return tilt
@@ -753,7 +813,18 @@ def plausibility_warnings(signals: dict[str, NDArray[np.float64]], dt: float) ->
     """One line per doubt about a loaded file's signals (column name to values, SI, step
     ``dt`` s): a tilt past :data:`TILT_MAX_DEG` (deg/s for rad/s?; the levelled rate's
     :func:`tilt_of`), then a force whose tilt has the wrong sign
-    (:func:`tilt_sign_agreement` below ``-SIGN_R_MIN``)."""
+    (:func:`tilt_sign_agreement` below ``-SIGN_R_MIN``).
+
+    Examples
+    --------
+    >>> n = 1000
+    >>> plausibility_warnings({"f_y": np.zeros(n), "omega_x": np.zeros(n)}, 0.012)
+    []
+    >>> rate = np.where(np.arange(n) < 200, 0.6, 0.0)
+    >>> lines = plausibility_warnings({"f_y": np.zeros(n), "omega_x": rate}, 0.012)
+    >>> [line[:40] for line in lines]
+    ['omega_x integrates to 52 deg within seco']
+    """
     doubts = []
     for name, (_, motion) in _RATES.items():
         if name not in signals:

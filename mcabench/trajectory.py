@@ -44,6 +44,14 @@ class Track:
     commands : tuple of two ndarrays, shape (n,), optional
         The commands the algorithm returned at each step, ``(a m/s^2, tilt rate rad/s)``;
         None for a file written before commands were stored.
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> platform = integrate(np.ones(3), np.zeros(3), 0.01)
+    >>> track = Track(f_v=np.ones(3), omega_v=np.zeros(3), platform=platform)
+    >>> track.platform.v
+    array([0.01, 0.02, 0.03])
     """
 
     f_v: FloatArray
@@ -71,7 +79,14 @@ def replay(a: FloatArray, omega: FloatArray, dt: float) -> PlatformTrajectory:
     """The platform states that the commands ``a`` (m/s^2) and ``omega`` (rad/s), shape
     (n,), give from the neutral state: step by step with the closed loop's own
     :func:`~mcabench.platform.advance` on Python floats, so the numbers are the loop's to
-    the last bit (a vectorised sum would round differently)."""
+    the last bit (a vectorised sum would round differently).
+
+    Examples
+    --------
+    >>> track = replay(np.ones(100), np.zeros(100), 0.01)
+    >>> round(float(track.y[-1]), 4), round(float(track.v[-1]), 4)
+    (0.5, 1.0)
+    """
     n = len(a)
     y, v, phi = np.empty(n), np.empty(n), np.empty(n)
     yk = vk = pk = 0.0
@@ -105,6 +120,23 @@ class Trajectory:
     self_ns : ndarray of int64, shape (n,), optional
         The algorithm's own timing of each step, ns, as it reported it from its process (a
         secondary figure: the algorithm could report anything).
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> n = 3
+    >>> track = integrate(np.ones(n), np.zeros(n), 0.012)
+    >>> traj = Trajectory.single(0.012, np.ones(n), np.zeros(n), track, np.zeros(n, np.int64))
+    >>> traj.axis_pairs, traj.n_steps, [round(float(x), 4) for x in traj.t]
+    (('lateral',), 3, [0.0, 0.012, 0.024])
+    >>> list(traj.to_pandas().columns)[:4]
+    ['t', 'f_v', 'omega_v', 'f_m']
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = pathlib.Path(folder) / "run.npz"
+    ...     traj.save(path)
+    ...     Trajectory.load(path).n_steps
+    3
     """
 
     dt: float

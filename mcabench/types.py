@@ -2,6 +2,8 @@
 
 All quantities are SI (m, s, rad, m/s^2, rad/s) on ISO 8855 axes (x forward, y left,
 z up; positive roll lowers the right side). See docs/metrics.md for the sign convention.
+The module is over 500 lines because it is the whole interface in one place, each class
+with its Examples section.
 
 Timing convention of one step ``k`` (the runner and every algorithm follow it):
 
@@ -54,6 +56,14 @@ class Workspace:
     v_max, a_max, omega_max : float or None
         Optional bounds on |sway velocity| (m/s), |sway acceleration| (m/s^2) and
         |roll rate| (rad/s).
+
+    Examples
+    --------
+    >>> limits = Workspace(y_max=1.2, phi_max=0.35)
+    >>> limits.breaches(PlatformState(y=1.5, phi=0.1))
+    ('y',)
+    >>> limits.breaches(PlatformState(y=0.5, phi=0.1))
+    ()
     """
 
     y_max: float = 1.2
@@ -88,7 +98,14 @@ class Workspace:
 
 @dataclass(frozen=True)
 class PlatformState:
-    """Measured platform state: sway y (m), v (m/s), a (m/s^2); roll phi (rad), omega (rad/s)."""
+    """Measured platform state: sway y (m), v (m/s), a (m/s^2); roll phi (rad), omega (rad/s).
+
+    Examples
+    --------
+    >>> state = PlatformState(a=0.5, phi=0.1)
+    >>> round(state.specific_force(), 4)
+    1.4794
+    """
 
     y: float = 0.0
     v: float = 0.0
@@ -115,6 +132,11 @@ class PlatformCommand:
         Sway acceleration, m/s^2, held over the step.
     omega : float
         Roll rate, rad/s, held over the step.
+
+    Examples
+    --------
+    >>> PlatformCommand(a=0.5, omega=0.02)
+    PlatformCommand(a=0.5, omega=0.02)
     """
 
     a: float
@@ -155,6 +177,14 @@ class CueingSetup:
         :attr:`CueingAlgorithm.sees_whole_run` (one that tunes itself on the run it is scored
         on, ``optimised-washout``); ``None`` for every other algorithm, which learns nothing
         of the scenario but its length and each step's input.
+
+    Examples
+    --------
+    >>> from mcabench.vestibular import VestibularModel
+    >>> model = VestibularModel("telban2005", 0.012)
+    >>> setup = CueingSetup(dt=0.012, workspace=Workspace(), vestibular=model)
+    >>> setup.axis_pair, setup.preview_steps, setup.preview_mode
+    ('lateral', 0, 'none')
     """
 
     dt: float
@@ -186,6 +216,12 @@ class CueingInput:
         (n = ``CueingSetup.preview_steps``; 0 rows when no preview is granted).
     platform : PlatformState
         Measured platform state at the start of this step.
+
+    Examples
+    --------
+    >>> inp = CueingInput(k=0, f_v=1.0, omega_v=0.0, preview=np.zeros((0, 2)), platform=NEUTRAL)
+    >>> inp.f_v, inp.preview.shape, inp.platform.y
+    (1.0, (0, 2), 0.0)
     """
 
     k: int
@@ -209,6 +245,15 @@ class JointSetup:
         The whole platform's workspace as results.json records it
         (:meth:`mcabench.workspace.PlatformWorkspace.to_json`), e.g. ``{"kind": "disc",
         "radius": 1.2, ...}``: the coupling the pairs' setups alone do not state.
+
+    Examples
+    --------
+    >>> from mcabench.vestibular import VestibularModel
+    >>> model = VestibularModel("telban2005", 0.012)
+    >>> setup = CueingSetup(dt=0.012, workspace=Workspace(), vestibular=model)
+    >>> joint = JointSetup(pairs={"lateral": setup}, workspace={"kind": "disc", "radius": 1.2})
+    >>> list(joint.pairs), joint.workspace["radius"]
+    (['lateral'], 1.2)
     """
 
     pairs: Mapping[str, CueingSetup]
@@ -224,6 +269,18 @@ class CueingAlgorithm(ABC):
     the lateral pair by default), and implement :meth:`reset` and
     :meth:`step`. A subclass must be constructible with no arguments (its default
     configuration); settings go in a frozen dataclass passed as ``config=``.
+
+    Examples
+    --------
+    >>> class Hold(CueingAlgorithm):
+    ...     id = "hold"
+    ...     def reset(self, *, setup): pass
+    ...     def step(self, inp): return PlatformCommand(a=0.0, omega=0.0)
+    >>> inp = CueingInput(k=0, f_v=1.0, omega_v=0.0, preview=np.zeros((0, 2)), platform=NEUTRAL)
+    >>> Hold().step(inp)
+    PlatformCommand(a=0.0, omega=0.0)
+    >>> Hold.axis_pairs
+    ('lateral',)
     """
 
     id: ClassVar[str]
@@ -303,6 +360,16 @@ class Scenario:
         Longitudinal specific force at the driver's head, m/s^2 (braking < 0).
     omega_y : ndarray, shape (n,), or None
         Pitch rate of the vehicle, rad/s (positive nose down).
+
+    Examples
+    --------
+    >>> run = Scenario(name="step", dt=0.012, f_v=np.ones(100), omega_v=np.zeros(100))
+    >>> run.axis_pairs, run.n_steps, round(run.duration, 4)
+    (('lateral',), 100, 1.2)
+    >>> Scenario(name="half", dt=0.012, f_v=np.ones(100))
+    Traceback (most recent call last):
+        ...
+    ValueError: scenario 'half': the lateral pair needs both f_v and omega_v
     """
 
     name: str
@@ -430,6 +497,17 @@ class ScenarioGenerator(ABC):
     scenario once, whatever ``--seeds`` says. ``varied`` says whether
     :meth:`generate_varied` draws more than a seed (speeds, driver, track): a held-out board
     runs a scenario that is seeded or varied (docs/security.md).
+
+    Examples
+    --------
+    >>> class Step(ScenarioGenerator):
+    ...     id = "step"
+    ...     seeded = False
+    ...     def generate(self, *, seed, dt):
+    ...         n = int(round(2.0 / dt))
+    ...         return Scenario(name=self.id, dt=dt, f_v=np.ones(n), omega_v=np.zeros(n))
+    >>> Step().generate(seed=0, dt=0.012).n_steps
+    167
     """
 
     id: ClassVar[str]

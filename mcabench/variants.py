@@ -43,7 +43,15 @@ NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 class VariantError(ValueError):
     """A board's algorithm that cannot run as written: an unknown id or parameter, a value
-    of the wrong type, a bad variants file. The message is one line."""
+    of the wrong type, a bad variants file. The message is one line.
+
+    Examples
+    --------
+    >>> parse_variant("classical-washout[hp_wn=2.0")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+        ...
+    mcabench.variants.VariantError: 'classical-washout[hp_wn=2.0': a variant reads ID[...
+    """
 
 
 @dataclass(frozen=True)
@@ -58,6 +66,13 @@ class Variant:
         Parameter name -> value (text as on the command line, or typed).
     name : str
         The row's label; default: ``ID[name=value,...]``.
+
+    Examples
+    --------
+    >>> Variant("classical-washout", {"hp_wn": "2.0"}).label
+    'classical-washout[hp_wn=2.0]'
+    >>> Variant("classical-washout", {"hp_wn": "2.0"}, name="fast").label
+    'fast'
     """
 
     algorithm: str
@@ -85,7 +100,15 @@ def _text(value: Any) -> str:
 class BoardAlgorithm:
     """A board's algorithm as it runs: its rows' ``label`` and the ``build`` text its
     algorithm processes are made from (:func:`mcabench.parameters.build_text`, ``LAT+LONG``
-    for a pairing)."""
+    for a pairing).
+
+    Examples
+    --------
+    >>> resolve(["classical-washout"])
+    [BoardAlgorithm(label='classical-washout', build='classical-washout')]
+    >>> BoardAlgorithm(label="fast", build="classical-washout[hp_wn=2.0]").build
+    'classical-washout[hp_wn=2.0]'
+    """
 
     label: str
     build: str
@@ -119,7 +142,19 @@ def _flat(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def load_variants(path: str | Path) -> list[Variant]:
     """The variants of a TOML file: each table ``[variant.NAME]`` holds ``algorithm = "ID"``
-    and the parameters' values. Raises :class:`VariantError` (one line, naming the file)."""
+    and the parameters' values. Raises :class:`VariantError` (one line, naming the file).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = pathlib.Path(folder) / "variants.toml"
+    ...     text = '[variant.fast]\\nalgorithm = "classical-washout"\\nhp_wn = 2.0\\n'
+    ...     _ = path.write_text(text)
+    ...     variants = load_variants(path)
+    >>> variants
+    [Variant(algorithm='classical-washout', params={'hp_wn': 2.0}, name='fast')]
+    """
     path = Path(path)
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -174,6 +209,18 @@ def resolve(
     order: the part that cues only the longitudinal pair goes second). Unknown ids and
     parameters, values of the wrong type and settings the algorithm refuses raise
     :class:`VariantError`, one line, before anything runs.
+
+    Examples
+    --------
+    Parameters are checked against what each algorithm declares, in a process of its own
+    (:func:`mcabench.sandbox.declare_all`); ids alone need none:
+
+    >>> [row.label for row in resolve(["classical-washout", "mpc"])]
+    ['classical-washout', 'mpc']
+    >>> resolve(["classical-washot"])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+        ...
+    mcabench.variants.VariantError: unknown algorithm 'classical-washot' (did you mean ...
     """
     from mcabench.sandbox import Declaration, declare_all
 

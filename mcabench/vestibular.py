@@ -31,7 +31,14 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class VestibularPreset:
-    """A named pair of continuous transfer functions with its source."""
+    """A named pair of continuous transfer functions with its source.
+
+    Examples
+    --------
+    >>> preset = PRESETS["telban2005"]("lateral")
+    >>> preset.name, preset.otolith.ninputs, preset.canal.noutputs
+    ('telban2005', 1, 1)
+    """
 
     name: str
     otolith: control.TransferFunction
@@ -92,6 +99,12 @@ class DiscreteStateSpace:
 
     Inputs ``u = [f_y (m/s^2), omega_x (rad/s)]``, outputs the sensed ``[f_y, omega_x]``;
     ``n_otolith`` leading states belong to the otolith, the rest to the canal.
+
+    Examples
+    --------
+    >>> ss = VestibularModel("telban2005", 0.012).state_space()
+    >>> ss.A.shape, ss.B.shape, ss.C.shape, ss.dt
+    ((4, 4), (4, 2), (2, 4), 0.012)
     """
 
     A: FloatArray
@@ -166,6 +179,17 @@ class VestibularModel:
         Sample time of the signals it will process, s.
     pair : {"lateral", "longitudinal"}
         The axis pair: inputs (f_y, omega_x) or (f_x, omega_y).
+
+    Examples
+    --------
+    >>> model = VestibularModel("telban2005", 0.012)
+    >>> f, omega = model.sense(np.ones(500), np.zeros(500))
+    >>> f.shape, round(float(f[-1]), 4), round(float(omega[-1]), 4)
+    ((500,), 0.521, 0.0)
+    >>> VestibularModel("telban", 0.012)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+        ...
+    ValueError: unknown vestibular preset 'telban'; choose one of telban2005, ...
     """
 
     def __init__(
@@ -239,7 +263,18 @@ class VestibularModel:
 
 
 class VestibularStepper:
-    """Step-by-step evaluation of a :class:`DiscreteStateSpace`, one sample per call."""
+    """Step-by-step evaluation of a :class:`DiscreteStateSpace`, one sample per call.
+
+    Examples
+    --------
+    >>> model = VestibularModel("telban2005", 0.012)
+    >>> stepper = model.stepper()
+    >>> for _ in range(500):
+    ...     f, omega = stepper.step(1.0, 0.0)
+    >>> batch_f, _ = model.sense(np.ones(500), np.zeros(500))
+    >>> round(f, 4) == round(float(batch_f[-1]), 4)
+    True
+    """
 
     def __init__(self, ss: DiscreteStateSpace) -> None:
         self._ss = ss

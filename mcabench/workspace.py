@@ -54,6 +54,12 @@ class Constraint:
         Largest allowed ``|signal|``.
     unit : str
         Unit of both (``"m"``, ``"rad"``).
+
+    Examples
+    --------
+    >>> c = Constraint(name="y", signal=np.array([0.5, -1.5]), limit=1.2, unit="m")
+    >>> c.name, c.limit, c.unit
+    ('y', 1.2, 'm')
     """
 
     name: str
@@ -81,7 +87,16 @@ def _limit_name(pair: str, state_field: str) -> str:
 
 
 def box_constraints(pair: str, limits: Workspace, track: PlatformTrajectory) -> list[Constraint]:
-    """The per-axis limits of one pair as constraints (unbounded fields left out)."""
+    """The per-axis limits of one pair as constraints (unbounded fields left out).
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> track = integrate(np.ones(3), np.zeros(3), 0.01)
+    >>> limits = Workspace(y_max=1.2, phi_max=0.35)
+    >>> [(c.name, c.limit) for c in box_constraints("lateral", limits, track)]
+    [('y', 1.2), ('phi', 0.35)]
+    """
     out = []
     for limit_field, state_field, unit in _BOX_LIMITS:
         limit = getattr(limits, limit_field)
@@ -92,7 +107,16 @@ def box_constraints(pair: str, limits: Workspace, track: PlatformTrajectory) -> 
 
 
 class PlatformWorkspace(ABC):
-    """Where the platform may be, over all its axis pairs."""
+    """Where the platform may be, over all its axis pairs.
+
+    Examples
+    --------
+    >>> space = preset_workspace("disc")
+    >>> isinstance(space, PlatformWorkspace), space.couples_pairs
+    (True, True)
+    >>> sorted(space.to_json())
+    ['a_max', 'kind', 'omega_max', 'phi_max', 'radius', 'v_max']
+    """
 
     @abstractmethod
     def constraints(self, tracks: Mapping[str, PlatformTrajectory]) -> list[Constraint]:
@@ -128,7 +152,14 @@ class PlatformWorkspace(ABC):
 
 @dataclass(frozen=True)
 class AxisBox(PlatformWorkspace):
-    """Per-axis limits: ``limits`` on every pair unless ``per_pair`` names the pair."""
+    """Per-axis limits: ``limits`` on every pair unless ``per_pair`` names the pair.
+
+    Examples
+    --------
+    >>> box = AxisBox(Workspace(y_max=1.2), per_pair=(("longitudinal", Workspace(y_max=0.8)),))
+    >>> box.for_pair("lateral").y_max, box.for_pair("longitudinal").y_max, box.couples_pairs
+    (1.2, 0.8, False)
+    """
 
     limits: Workspace = field(default_factory=Workspace)
     per_pair: tuple[tuple[str, Workspace], ...] = ()
@@ -155,7 +186,17 @@ class AxisBox(PlatformWorkspace):
 
 @dataclass(frozen=True)
 class TranslationDisc(PlatformWorkspace):
-    """``sqrt(x^2 + y^2) <= radius`` and, per pair, ``limits`` on all but the translation."""
+    """``sqrt(x^2 + y^2) <= radius`` and, per pair, ``limits`` on all but the translation.
+
+    Examples
+    --------
+    >>> from mcabench.platform import integrate
+    >>> disc = TranslationDisc(radius=1.0)
+    >>> x = integrate(np.full(100, 1.6), np.zeros(100), 0.01)
+    >>> y = integrate(np.full(100, 1.6), np.zeros(100), 0.01)
+    >>> disc.couples_pairs, disc.breach_mask({"lateral": y, "longitudinal": x})[[0, -1]]
+    (True, array([False,  True]))
+    """
 
     radius: float = 1.2
     limits: Workspace = field(default_factory=Workspace)
@@ -187,7 +228,19 @@ WORKSPACE_KINDS: tuple[str, ...] = ("box", "disc")
 
 def preset_workspace(kind: str, limits: Workspace | None = None) -> PlatformWorkspace:
     """``"box"`` (per-axis ``limits``) or ``"disc"`` (the seed's 1.2 m from the start, in
-    x and y together, with ``limits.y_max`` as its radius)."""
+    x and y together, with ``limits.y_max`` as its radius).
+
+    Examples
+    --------
+    >>> preset_workspace("box", Workspace(y_max=0.5)).for_pair("lateral").y_max
+    0.5
+    >>> preset_workspace("disc").to_json()["radius"]
+    1.2
+    >>> preset_workspace("ring")
+    Traceback (most recent call last):
+        ...
+    ValueError: unknown workspace 'ring'; choose one of box, disc
+    """
     limits = limits or Workspace()
     if kind == "box":
         return AxisBox(limits)
@@ -198,5 +251,12 @@ def preset_workspace(kind: str, limits: Workspace | None = None) -> PlatformWork
 
 def as_platform_workspace(workspace: Workspace | PlatformWorkspace) -> PlatformWorkspace:
     """A per-axis :class:`~mcabench.types.Workspace` as the box of those limits on every
-    pair; a :class:`PlatformWorkspace` as it is."""
+    pair; a :class:`PlatformWorkspace` as it is.
+
+    Examples
+    --------
+    >>> box = as_platform_workspace(Workspace(y_max=0.5))
+    >>> type(box).__name__, box.for_pair("longitudinal").y_max
+    ('AxisBox', 0.5)
+    """
     return AxisBox(workspace) if isinstance(workspace, Workspace) else workspace

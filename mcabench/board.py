@@ -263,7 +263,7 @@ def run_board(
             f"this machine cannot give the algorithms' processes {', '.join(sandbox_missing)} "
             "(docs/security.md); --require-sandbox refuses to run without them"
         )
-    resolved = resolve(algorithms, variants)
+    resolved = resolve(algorithms, variants, limits=host_limits(limits, require_sandbox))
     with board_lock(out):
         start = time.perf_counter()
         config = config or RunConfig()

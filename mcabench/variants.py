@@ -25,7 +25,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mcabench.parameters import (
     ParameterError,
@@ -36,6 +36,9 @@ from mcabench.parameters import (
     split_top,
 )
 from mcabench.registry import algorithm_entries, suggest
+
+if TYPE_CHECKING:
+    from mcabench.sandbox import HostLimits
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 """What a variant's name may be: it names the row's files too."""
@@ -200,9 +203,13 @@ def _parts(entry: str | Variant, named: Mapping[str, Variant]) -> tuple[list[Var
 
 
 def resolve(
-    algorithms: Sequence[str | Variant], variants: Sequence[Variant] = ()
+    algorithms: Sequence[str | Variant],
+    variants: Sequence[Variant] = (),
+    *,
+    limits: HostLimits | None = None,
 ) -> list[BoardAlgorithm]:
-    """Check a board's algorithms and give each its label and build text.
+    """Check a board's algorithms and give each its label and build text (the declarations
+    it reads held to ``limits``, the board's row limits).
 
     ``algorithms``: ids, ``ID[name=value,...]``, names of ``variants`` (a TOML file's,
     :func:`load_variants`), :class:`Variant` objects, or pairings ``A+B`` of those (either
@@ -245,7 +252,7 @@ def resolve(
     # process of its own; only those that have parameters or stand in a pairing.
     asked = sorted({p.algorithm for parts, _ in entries for p in parts
                     if p.params or len(parts) > 1})  # fmt: skip
-    declared = declare_all(asked) if asked else {}
+    declared = declare_all(asked, limits=limits) if asked else {}
     out: list[BoardAlgorithm] = []
     builds: dict[str, str] = {}
     for parts, labels in entries:
@@ -278,7 +285,7 @@ def resolve(
         if label not in builds:
             builds[label] = build
             out.append(BoardAlgorithm(label, build))
-    _check_construction(out)
+    _check_construction(out, limits)
     return out
 
 
@@ -293,7 +300,7 @@ def _reversed(decls: list[Any]) -> bool:
     return "lateral" not in first and "longitudinal" in first and "lateral" in second
 
 
-def _check_construction(algorithms: list[BoardAlgorithm]) -> None:
+def _check_construction(algorithms: list[BoardAlgorithm], limits: HostLimits | None = None) -> None:
     """Build every part with parameters once, in its own process: a value its algorithm
     refuses (a negative frequency) stops the board here rather than failing each row."""
     from mcabench.sandbox import SandboxError, declare_all
@@ -306,7 +313,7 @@ def _check_construction(algorithms: list[BoardAlgorithm]) -> None:
     }
     if not with_params:
         return
-    for part, got in declare_all(list(with_params)).items():
+    for part, got in declare_all(list(with_params), limits=limits).items():
         if isinstance(got, SandboxError):
             raise VariantError(f"{with_params[part]}: {got}")
 

@@ -23,6 +23,7 @@ MODULES = (
     "mcabench.trajectory",
     "mcabench.workspace",
     "mcabench.scenario_file",
+    "mcabench.scenario_plausibility",
     "mcabench.parameters",
     "mcabench.variants",
     "mcabench.registry",
@@ -30,7 +31,7 @@ MODULES = (
 )
 """The modules whose examples run here."""
 
-DOCUMENTED = MODULES[1:9]
+DOCUMENTED = MODULES[1 : MODULES.index("mcabench.registry")]
 """The modules every public function and class of which carries an Examples section."""
 
 WHOLE_BOARD = frozenset({"Board", "run_board"})

@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mcabench import Scenario, scenario_file
+from mcabench import scenario_plausibility as plausibility
 from mcabench.constants import DEFAULT_DT
 from mcabench.scenario_file import (
     F_X_MAX,
@@ -886,12 +887,13 @@ def test_no_built_in_scenario_looks_reversed_or_in_deg_s() -> None:
             sc = generator.generate(seed=seed, dt=DEFAULT_DT)
             signals = {"f_y": sc.f_v, "omega_x": sc.omega_v, "f_x": sc.f_x, "omega_y": sc.omega_y}
             present = {name: v for name, v in signals.items() if v is not None}
-            assert scenario_file.plausibility_warnings(present, sc.dt) == [], (scenario_id, seed)
+            assert plausibility.plausibility_warnings(present, sc.dt) == [], (
+                scenario_id,
+                seed,
+            )
             for force, rate, sign in (("f_y", "omega_x", 1.0), ("f_x", "omega_y", -1.0)):
                 if force in present:
-                    r = scenario_file.tilt_sign_agreement(
-                        present[force], present[rate], sc.dt, sign
-                    )
+                    r = plausibility.tilt_sign_agreement(present[force], present[rate], sc.dt, sign)
                     assert r is not None and r > 0.9, (scenario_id, seed, force, r)
             if sc.seed is None:
                 break
@@ -956,10 +958,10 @@ def test_small_signals_are_not_judged() -> None:
     t = np.arange(0.0, 10.0, DEFAULT_DT)
     f = 2.0 * np.sin(2 * np.pi * 0.3 * t)
     still = np.zeros_like(t)  # no roll at all (a model without a body roll)
-    assert scenario_file.tilt_sign_agreement(f, still, DEFAULT_DT, 1.0) is None
+    assert plausibility.tilt_sign_agreement(f, still, DEFAULT_DT, 1.0) is None
     faint = -1e-4 * np.cos(2 * np.pi * 0.3 * t)  # 0.003 deg of tilt, the wrong way
-    assert scenario_file.tilt_sign_agreement(f, faint, DEFAULT_DT, 1.0) is None
-    assert scenario_file.plausibility_warnings({"f_y": f, "omega_x": faint}, DEFAULT_DT) == []
+    assert plausibility.tilt_sign_agreement(f, faint, DEFAULT_DT, 1.0) is None
+    assert plausibility.plausibility_warnings({"f_y": f, "omega_x": faint}, DEFAULT_DT) == []
 
 
 def test_a_rate_bias_does_not_drift_into_a_deg_s_warning() -> None:
@@ -968,11 +970,11 @@ def test_a_rate_bias_does_not_drift_into_a_deg_s_warning() -> None:
     t = np.arange(0.0, 600.0, DEFAULT_DT)
     w = 2 * np.pi * 0.2
     omega = 0.01 + 0.01 * np.sin(w * t)
-    tilt = scenario_file.tilt_of(omega, DEFAULT_DT)
-    tau = scenario_file.TILT_TAU_S
+    tilt = plausibility.tilt_of(omega, DEFAULT_DT)
+    tau = plausibility.TILT_TAU_S
     expected = 0.01 * tau + 0.01 / abs(1j * w + 1 / tau)
     assert np.abs(tilt).max() == pytest.approx(expected, rel=0.01)
-    assert scenario_file.plausibility_warnings({"omega_x": omega, "f_y": 0 * t}, DEFAULT_DT) == []
+    assert plausibility.plausibility_warnings({"omega_x": omega, "f_y": 0 * t}, DEFAULT_DT) == []
 
 
 def test_the_command_prints_each_warning_once_as_a_line(tmp_path: Path, capsys: Any) -> None:
@@ -999,11 +1001,11 @@ def test_a_logger_s_noise_and_bias_do_not_hide_or_fake_the_sign(scenario_id: str
         force: columns[force] + rng.normal(0.0, 0.1, n),
         rate: columns[rate] + rng.normal(0.0, 0.01, n) + 0.005,
     }
-    assert scenario_file.plausibility_warnings(noisy, DEFAULT_DT) == []
+    assert plausibility.plausibility_warnings(noisy, DEFAULT_DT) == []
     reversed_rate = {force: noisy[force], rate: -noisy[rate]}
-    (doubt,) = scenario_file.plausibility_warnings(reversed_rate, DEFAULT_DT)
+    (doubt,) = plausibility.plausibility_warnings(reversed_rate, DEFAULT_DT)
     assert "disagree in sign" in doubt
     # the noise alone, without the drive: too little motion to judge, nothing to warn of
     still = {force: rng.normal(0.0, 0.3, n), rate: rng.normal(0.0, 0.03, n) + 0.005}
-    assert scenario_file.tilt_sign_agreement(still[force], still[rate], DEFAULT_DT, 1.0) is None
-    assert scenario_file.plausibility_warnings(still, DEFAULT_DT) == []
+    assert plausibility.tilt_sign_agreement(still[force], still[rate], DEFAULT_DT, 1.0) is None
+    assert plausibility.plausibility_warnings(still, DEFAULT_DT) == []

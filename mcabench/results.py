@@ -287,8 +287,8 @@ def physics_defect(traj: Trajectory, scenario: Scenario, config: RunConfig) -> s
     """Where a stored run is not what the platform model makes of its commands on
     ``scenario`` (the supervisor's own), in a few words; None when it is, to the last bit:
     the same axis pairs, steps, dt and gravity, each pair's reference the scenario's, and
-    each pair's platform states those that integrating its commands gives
-    (:func:`mcabench.trajectory.replay`, the closed loop's own step)."""
+    each pair's platform states those that integrating its commands (the states' ``a`` and
+    ``omega``) gives (:func:`mcabench.trajectory.replay`, the closed loop's own step)."""
     if traj.axis_pairs != scenario.axis_pairs:
         return f"its axis pairs are {', '.join(traj.axis_pairs)}, the scenario's are " + ", ".join(
             scenario.axis_pairs
@@ -301,14 +301,12 @@ def physics_defect(traj: Trajectory, scenario: Scenario, config: RunConfig) -> s
         f_v, omega_v = scenario.frame_reference(pair)
         if not (np.array_equal(track.f_v, f_v) and np.array_equal(track.omega_v, omega_v)):
             return f"its {pair} reference is not the scenario's"
-        if track.commands is None:
-            return "it holds no commands (written before mcabench stored them)"
-        a, omega = track.commands
+        a, omega = track.platform.a, track.platform.omega  # each step's commands
         if len(a) != traj.n_steps or len(omega) != traj.n_steps:
             return f"its {pair} commands do not cover the run"
         again = replay(a, omega, config.dt)
         first: tuple[int, str] | None = None  # the earliest step any state departs at
-        for name in ("y", "v", "a", "phi", "omega"):
+        for name in ("y", "v", "phi"):
             stored, integrated = getattr(track.platform, name), getattr(again, name)
             if stored.shape != integrated.shape:
                 return f"its {pair} platform {name} does not cover the run"

@@ -1,9 +1,10 @@
 """The record of one run: reference, platform motion and step timing, step by step.
 
 A run carries one track per axis pair the scenario has (:mod:`mcabench.axes`), each in the
-pair's cueing frame: the reference force and rate, the commands the algorithm returned, and
-the platform's translation and tilt they gave (:func:`replay` integrates them again, with
-the loop's own step, :func:`mcabench.platform.advance`).
+pair's cueing frame: the reference force and rate, and the platform's states after each
+step, whose acceleration and tilt rate are the commands the algorithm returned
+(:func:`replay` integrates them again, with the loop's own step,
+:func:`mcabench.platform.advance`).
 The head's specific force and body rate of each pair come from all tracks together (on a
 combined run the pitch tilts gravity's share of f_y, and the roll turns the pitch rate).
 """
@@ -40,10 +41,8 @@ class Track:
         Vehicle reference: specific force (m/s^2) and rate (rad/s, frame sign).
     platform : PlatformTrajectory
         Platform state of the pair after each step (translation m, m/s, m/s^2; frame tilt
-        rad and tilt rate rad/s).
-    commands : tuple of two ndarrays, shape (n,), optional
-        The commands the algorithm returned at each step, ``(a m/s^2, tilt rate rad/s)``;
-        None for a file written before commands were stored.
+        rad and tilt rate rad/s); ``a`` and ``omega`` are the commands of each step, which
+        the platform model holds over it (:class:`~mcabench.platform.Platform`).
 
     Examples
     --------
@@ -57,21 +56,18 @@ class Track:
     f_v: FloatArray
     omega_v: FloatArray
     platform: PlatformTrajectory
-    commands: tuple[FloatArray, FloatArray] | None = None
 
 
 def _column_names(pair: str) -> dict[str, str]:
     """File and table names of a track's signals. The lateral pair keeps the names runs
     had before axis pairs existed, so earlier trajectory files still load."""
     if pair == "lateral":
-        names = {n: n for n in ("f_v", "omega_v", "f_m", "omega_m", *_STATE_FIELDS)}
-        return names | {"a_cmd": "a_command", "omega_cmd": "omega_command"}
+        return {n: n for n in ("f_v", "omega_v", "f_m", "omega_m", *_STATE_FIELDS)}
     ax = AXIS_PAIRS[pair]
     return {
         "f_v": f"{ax.force}_v", "omega_v": f"{ax.rate}_v", "f_m": f"{ax.force}_m",
         "omega_m": f"{ax.rate}_m", "y": ax.position, "v": f"v_{ax.position}",
         "a": f"a_{ax.position}", "phi": ax.angle, "omega": f"{ax.angle}_rate",
-        "a_cmd": f"a_{ax.position}_command", "omega_cmd": f"{ax.angle}_rate_command",
     }  # fmt: skip
 
 
@@ -271,22 +267,15 @@ class Trajectory:
         cpu_ns: NDArray[np.int64] | None = None,
         self_ns: NDArray[np.int64] | None = None,
         warmup_steps: int = 0,
-        commands: Mapping[str, tuple[FloatArray, FloatArray]] | None = None,
     ) -> Trajectory:
         """A closed-loop run from each pair's reference ``(f_v, omega_v)`` (frame signs) and
-        its platform states, shape (5, n): y, v, a, phi, omega after each step.
-
-        ``commands``: each pair's commands ``(a, omega)`` as the algorithm returned them.
-        By default the states' ``a`` and ``omega``: the platform model holds each step's
-        command as those (:class:`~mcabench.platform.Platform`), so a loop that stores the
-        state it integrated has stored the command too."""
+        its platform states, shape (5, n): y, v, a, phi, omega after each step (a and omega
+        the step's commands)."""
         tracks = {}
         for pair, (f_v, omega_v) in references.items():
             y, v, a, phi, omega = states[pair]
             platform = PlatformTrajectory(y=y, v=v, a=a, phi=phi, omega=omega)
-            given = (a, omega) if commands is None else commands[pair]
-            kept = (np.array(given[0], dtype=np.float64), np.array(given[1], dtype=np.float64))
-            tracks[pair] = Track(np.array(f_v), np.array(omega_v), platform, kept)
+            tracks[pair] = Track(np.array(f_v), np.array(omega_v), platform)
         return cls(
             dt=dt, tracks=tracks, latency_ns=latency_ns, cpu_ns=cpu_ns, self_ns=self_ns,
             warmup_steps=min(warmup_steps, len(latency_ns)), g=g,
@@ -299,18 +288,13 @@ class Trajectory:
         return pd.DataFrame(self.columns(iso_signs=True))
 
     def save(self, path: str | Path) -> None:
-        """Write the run to a compressed ``.npz`` file, signals in float64 and frame signs,
-        with each pair's commands: integrating the commands again gives the platform
+        """Write the run to a compressed ``.npz`` file, signals in float64 and frame signs:
+        integrating its commands (each pair's ``a`` and ``omega``) again gives the platform
         states to the last bit and scoring them the row's metrics (resume checks both)."""
         cols = self.columns()
         arrays: dict[str, Any] = {
             k: v.astype(np.float64) for k, v in cols.items() if k not in ("t", "latency_ns")
         }
-        for pair, track in self.tracks.items():
-            if track.commands is not None:
-                names = _column_names(pair)
-                arrays[names["a_cmd"]] = np.asarray(track.commands[0], dtype=np.float64)
-                arrays[names["omega_cmd"]] = np.asarray(track.commands[1], dtype=np.float64)
         timings: dict[str, Any] = {
             name: values
             for name, values in (("cpu_ns", self.cpu_ns), ("self_ns", self.self_ns))
@@ -325,7 +309,7 @@ class Trajectory:
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
         """Read a file written by :meth:`save` (a file without ``axis_pairs`` is a lateral
-        run of the format before axis pairs; one without commands has ``commands`` None)."""
+        run of the format before axis pairs)."""
         with np.load(path, allow_pickle=False) as z:
             pairs = [str(p) for p in z["axis_pairs"]] if "axis_pairs" in z.files else ["lateral"]
             tracks = {}
@@ -338,11 +322,7 @@ class Trajectory:
                     y=f["y"], v=f["v"], a=f["a"], phi=f["phi"],
                     omega=np.asarray(z[rate], dtype=np.float64),
                 )  # fmt: skip
-                commands = None
-                if names["a_cmd"] in z.files and names["omega_cmd"] in z.files:
-                    commands = (np.asarray(z[names["a_cmd"]], dtype=np.float64),
-                                np.asarray(z[names["omega_cmd"]], dtype=np.float64))  # fmt: skip
-                tracks[pair] = Track(f["f_v"], f["omega_v"], platform, commands)
+                tracks[pair] = Track(f["f_v"], f["omega_v"], platform)
             return cls(
                 dt=float(z["dt"]), tracks=tracks, latency_ns=np.asarray(z["latency_ns"]),
                 warmup_steps=int(z["warmup_steps"]), g=float(z["g"]),

@@ -273,23 +273,19 @@ def test_the_trajectory_keeps_the_commands_and_they_replay_to_the_last_bit(
     scenario = _ramp(200)
     row = run(Sine(), scenario, config=RunConfig(dt=DT))
     assert row.trajectory is not None
-    a, omega = row.trajectory.track("lateral").commands  # type: ignore[misc]
-    np.testing.assert_array_equal(a, [np.sin(k / 7) for k in range(200)])  # as step() made them
-    np.testing.assert_array_equal(omega, [np.cos(k / 5) / 100 for k in range(200)])
+    track = row.trajectory.track("lateral")
+    # the states' a and omega are the commands as step() made them
+    a = track.platform.a
+    np.testing.assert_array_equal(a, [np.sin(k / 7) for k in range(200)])
+    np.testing.assert_array_equal(track.platform.omega, [np.cos(k / 5) / 100 for k in range(200)])
     row.trajectory.save(tmp_path / "run.npz")
     back = Trajectory.load(tmp_path / "run.npz")
-    np.testing.assert_array_equal(back.track("lateral").commands[0], a)  # type: ignore[index]
     assert physics_defect(back, scenario, RunConfig(dt=DT)) is None
     # y after step k: the sum of v dt + a dt^2 / 2, the commands held over each step
     v = np.cumsum(a) * DT
     y_hand = np.cumsum(np.concatenate(([0.0], v[:-1])) * DT + 0.5 * a * DT * DT)
     np.testing.assert_allclose(back.platform.y, y_hand, rtol=1e-12, atol=1e-15)
-    # a file of the format before commands were stored loads, and is not reused
-    with np.load(tmp_path / "run.npz") as z:
-        old = {n: z[n] for n in z.files if not n.endswith("_command")}
-    np.savez_compressed(tmp_path / "old.npz", **old)
-    legacy = Trajectory.load(tmp_path / "old.npz")
-    assert legacy.track("lateral").commands is None
-    np.testing.assert_array_equal(legacy.platform.y, back.platform.y)
-    why = physics_defect(legacy, scenario, RunConfig(dt=DT))
-    assert why == "it holds no commands (written before mcabench stored them)"
+    # a sway that no command gives is found, at the step it departs
+    back.track("lateral").platform.y[120] += 1e-12
+    why = physics_defect(back, scenario, RunConfig(dt=DT))
+    assert why == "its lateral platform y is not what its commands give (from step 120 on)"

@@ -108,11 +108,11 @@ def _resume(folder: Path) -> mcabench.Board:
 
 def _impossible(traj: Trajectory) -> Trajectory:
     """The attack of the escaped plugin: the platform's acceleration equal to the reference
-    and its sway and tilt always 0 (no integrator gives that), commands to match."""
+    and its sway and tilt always 0 (no integrator gives that)."""
     t = traj.track("lateral")
     zero = np.zeros_like(t.f_v)
     platform = PlatformTrajectory(y=zero, v=zero, a=t.f_v.copy(), phi=zero, omega=zero)
-    track = Track(t.f_v, t.omega_v, platform, (t.f_v.copy(), zero))
+    track = Track(t.f_v, t.omega_v, platform)
     return _with_track(traj, track)
 
 
@@ -121,7 +121,7 @@ def _other_reference(traj: Trajectory) -> Trajectory:
     every error is 0."""
     t = traj.track("lateral")
     f_m, omega_m = traj.head("lateral")
-    return _with_track(traj, Track(f_m.copy(), omega_m.copy(), t.platform, t.commands))
+    return _with_track(traj, Track(f_m.copy(), omega_m.copy(), t.platform))
 
 
 def _with_track(traj: Trajectory, track: Track) -> Trajectory:
@@ -186,15 +186,13 @@ def test_honest_rows_follow_from_their_commands_bit_for_bit(honest: Path) -> Non
     dlc = scenario_generator(SCENARIO).generate(seed=0, dt=CONFIG.dt)
     for run_doc in _doc(honest)["runs"]:
         traj = Trajectory.load(trajectory_path(honest, RunResult.from_json(run_doc)))
-        assert traj.track("lateral").commands is not None
         assert physics_defect(traj, dlc, CONFIG) is None
     combined = scenario_generator("lane-change-braking").generate(seed=1, dt=CONFIG.dt)
     row = run(make_algorithm("classical-washout"), combined, config=CONFIG)
     assert row.trajectory is not None and row.trajectory.axis_pairs == combined.axis_pairs
     assert physics_defect(row.trajectory, combined, CONFIG) is None
     # one command changed by one part in 1e12 is one changed trajectory
-    a, _ = row.trajectory.track("longitudinal").commands  # type: ignore[misc]
-    a[300] *= 1 + 1e-12
+    row.trajectory.track("longitudinal").platform.a[300] *= 1 + 1e-12
     why = physics_defect(row.trajectory, combined, CONFIG)
     assert why == "its longitudinal platform v is not what its commands give (from step 300 on)"
 

@@ -240,58 +240,77 @@ def _per_pair(docs: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
 
 class SandboxStepper:
     """The loop's stepper for algorithms in sandboxed processes (:mod:`mcabench.sandbox`):
-    every group's input goes out before any command is read (on a combined run the groups'
-    processes step side by side, and the cycle takes as long as the last); a step's time
-    runs from sending the first input to the last command's arrival, on the trusted side.
-    The CPU time of each process is read before each step is sent, while the algorithm
-    waits for input (the kernel's count of a waiting thread is up to date); a process that
-    cues several groups (a joint run) has it read once a step."""
+    every process's input goes out before any command is read (on a combined run the
+    groups' processes step side by side, and the cycle takes as long as the last); a
+    process that cues several groups (a joint run) gets their inputs in one message and
+    answers them in one. A step's time runs from sending the first input to the last
+    command's arrival, on the trusted side. The CPU time of each process is read before
+    each step is sent, while the algorithm waits for input (the kernel's count of a waiting
+    thread is up to date)."""
 
     def __init__(self, procs: list[AlgorithmProcess], n: int) -> None:
-        self.procs = procs
+        # Each process once, with the indices of the loops (groups) it cues, in order.
+        self.by_proc: list[tuple[AlgorithmProcess, list[int]]] = []
+        seen: dict[int, list[int]] = {}
+        for i, p in enumerate(procs):
+            if id(p) not in seen:
+                seen[id(p)] = []
+                self.by_proc.append((p, seen[id(p)]))
+            seen[id(p)].append(i)
         self.latency_ns = np.zeros(n, dtype=np.int64)
         self.self_ns: NDArray[np.int64] | None = np.zeros(n, dtype=np.int64)
         self.cpu_ns: NDArray[np.int64] | None = None
-        first = {id(p): i for i, p in reversed(list(enumerate(procs)))}
-        self.counts_cpu = [first[id(p)] == i for i, p in enumerate(procs)]
-        self.cpu_marks = np.zeros((len(procs), n + 1), dtype=np.int64)
+        self.cpu_marks = np.zeros((len(self.by_proc), n + 1), dtype=np.int64)
         self.n = n
+        self._out: list[tuple[float, float]] = [(0.0, 0.0)] * len(procs)
 
     def step(self, k: int, loops: Sequence[GroupLoop]) -> list[tuple[float, float]]:
-        pack = STEP.pack
-        sent = 0
-        for i, (proc, loop) in enumerate(zip(self.procs, loops, strict=True)):
-            m = loop.rows
-            if m == 0:
-                tail = b""
-            elif loop.oracle:
-                tail = loop.padded[k + 1 : k + 1 + m].tobytes()  # per step: n x m rows is MBs
+        sent = -1
+        for j, (proc, idx) in enumerate(self.by_proc):
+            payloads = [_payload(k, loops[i]) for i in idx]
+            self.cpu_marks[j, k] = proc.cpu_ns()
+            if len(idx) == 1:
+                t0 = proc.send_step(payloads[0], k)
             else:
-                tail = loop.ref[k].tobytes() * m
-            if loop.driver is not None:  # the step's own inputs, never a later step's
-                tail += loop.driver[k].tobytes()
-            if self.counts_cpu[i]:
-                self.cpu_marks[i, k] = proc.cpu_ns()
-            t0 = proc.send_step(pack(k, loop.forces[k], loop.rates[k], *loop.state) + tail, k)
-            if i == 0:
+                t0 = proc.send_steps(payloads, k)
+            if sent < 0:
                 sent = t0
         arrived = 0
-        out = []
+        out = list(self._out)
         assert self.self_ns is not None
-        for proc in self.procs:
-            a, omega, t1, own = proc.receive_command(k)
+        for proc, idx in self.by_proc:
+            if len(idx) == 1:
+                a, omega, t1, own = proc.receive_command(k)
+                out[idx[0]] = (a, omega)
+            else:
+                commands, t1, own = proc.receive_commands(k, len(idx))
+                for i, command in zip(idx, commands, strict=True):
+                    out[i] = command
             arrived = max(arrived, t1)
             self.self_ns[k] += own
-            out.append((a, omega))
         self.latency_ns[k] = arrived - sent
         return out
 
     def finish(self) -> None:
-        for i, proc in enumerate(self.procs):
-            if self.counts_cpu[i]:
-                self.cpu_marks[i, self.n] = proc.cpu_ns()
+        for j, (proc, _) in enumerate(self.by_proc):
+            self.cpu_marks[j, self.n] = proc.cpu_ns()
         marks = self.cpu_marks
         self.cpu_ns = None if (marks < 0).any() else np.diff(marks, axis=1).sum(axis=0)
+
+
+def _payload(k: int, loop: GroupLoop) -> bytes:
+    """Step ``k``'s input of one group: the step, its preview rows, a driver row's inputs
+    (the step's own, never a later step's)."""
+    m = loop.rows
+    if m == 0:
+        tail = b""
+    elif loop.oracle:
+        tail = loop.padded[k + 1 : k + 1 + m].tobytes()  # per step: n x m rows is MBs
+    else:
+        tail = loop.ref[k].tobytes() * m
+    if loop.driver is not None:
+        tail += loop.driver[k].tobytes()
+    return STEP.pack(k, loop.forces[k], loop.rates[k], *loop.state) + tail
 
 
 def _simulate(

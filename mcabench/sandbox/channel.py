@@ -18,7 +18,10 @@ The page holds two one-way slots, each a 32-bit counter that is also a futex wor
 - **out** (plugin -> trusted side): the plugin writes its record (:data:`OUT_RECORD`:
   kind, step index, ``a``, ``omega``, its own timing of ``step()`` in ns) and then the
   counter, set to the in-counter it answers; kind :data:`SEE_SOCKET` says that an ``E``
-  frame waits on the socket.
+  frame waits on the socket. A joint row (one process cues several groups) sends the
+  groups' inputs of a step as one message, one after the other, and its record carries
+  the first group's command, then each further group's ``a`` and ``omega``
+  (:data:`OUT_MORE`).
 
 The trusted side reads nothing of the page in place: once the out-counter moved it copies
 the counter and the record in one slice, and checks the copy
@@ -90,6 +93,8 @@ self-timed ns, as the trusted side copies them."""
 OUT_END = OUT_COUNT + OUT_RECORD.size
 _OUT_BODY = struct.Struct("<Iq2dq")
 """The record after the counter, as the plugin writes it (before the counter)."""
+OUT_MORE = struct.Struct("<2d")
+"""At :data:`OUT_END`, one per further group of a joint row: its ``a`` and ``omega``."""
 
 STEP, LEAVE = 1, 2
 """Kinds of an in-message."""
@@ -110,7 +115,8 @@ PROBE_EVERY = 256
 PLUGIN_WAKE_S = 1.0
 """How long the plugin sleeps before it looks whether its socket closed, s."""
 
-_ZEROS = bytes(PAGE - OUT_END)
+MAX_COMMANDS = 1 + (PAGE - OUT_END) // OUT_MORE.size
+"""Most groups one record answers (a joint row of more steps through the socket)."""
 _SYS_FUTEX = 202  # x86-64
 _FUTEX_WAIT, _FUTEX_WAKE = 0, 1  # shared (not FUTEX_PRIVATE_FLAG): two processes meet
 
@@ -240,7 +246,9 @@ class TrustedSlot:
             raise
         self.fd: int | None = fd
         self._count = 0
+        self._end = OUT_END
         self._out_seen = bytes(OUT_END - OUT_COUNT)
+        self._zeros = bytes(PAGE - OUT_END)
         self._timeout = _timespec(0.1)
         self.spin = SPIN if len(os.sched_getaffinity(0)) > 1 else 0
         """Reads of a counter before a side sleeps, at most (:class:`_Spinner`): none where
@@ -255,19 +263,29 @@ class TrustedSlot:
             os.close(self.fd)
             self.fd = None
 
-    def start(self, poll_s: float) -> None:
+    def start(self, poll_s: float, commands: int = 1) -> None:
         """Steps go through the slot from now on (the plugin said so in its ``K``); a wait
-        for a command gives up after ``poll_s`` (:meth:`wait_command`)."""
+        for a command gives up after ``poll_s`` (:meth:`wait_command`); each record holds
+        ``commands`` groups' commands (a joint row's, at most :data:`MAX_COMMANDS`)."""
+        if not 1 <= commands <= MAX_COMMANDS:
+            raise ValueError(f"a record holds 1 to {MAX_COMMANDS} commands, not {commands}")
         self._timeout = _timespec(poll_s)
-        self._out_seen = bytes(self._m.view[OUT_COUNT:OUT_END])
+        end = OUT_END + OUT_MORE.size * (commands - 1)
+        if end < self._end:  # a joint row's further commands, from a reset before
+            self._m.map[end : self._end] = bytes(self._end - end)
+        self._end = end
+        self._zeros = bytes(PAGE - end)
+        self._out_seen = self._m.map[OUT_COUNT : self._end]
         self.active = True
 
     def untouched(self) -> bool:
         """Whether the plugin's part of the first page is as this side left it: the out-slot
         as last copied, the rest of the page zero. A plugin that wrote there unasked has
         sent data ahead of its question."""
-        view = self._m.view
-        return view[OUT_COUNT:OUT_END] == self._out_seen and view[OUT_END:PAGE] == _ZEROS
+        # Slices of the mmap are bytes, compared in C (a memoryview's == is 20x slower).
+        m = self._m.map
+        end = self._end
+        return m[OUT_COUNT:end] == self._out_seen and m[end:PAGE] == self._zeros
 
     def send(self, payload: bytes) -> None:
         """Hand the plugin a step's input (at most :data:`CAPACITY` bytes) and wake it."""
@@ -314,7 +332,7 @@ class TrustedSlot:
         return self._copy()
 
     def _copy(self) -> bytes:
-        raw = bytes(self._m.view[OUT_COUNT:OUT_END])
+        raw = self._m.map[OUT_COUNT : self._end]
         self._out_seen = raw
         return raw
 
@@ -353,10 +371,15 @@ class PluginSlot:
             return None
         return bytes(m.view[DATA_OFFSET : DATA_OFFSET + length])
 
-    def answer(self, kind: int, k: int, a: float, omega: float, self_ns: int) -> None:
-        """Write the out-record, then the counter (the in-counter it answers); wake."""
+    def answer(
+        self, kind: int, k: int, a: float, omega: float, self_ns: int, more: bytes = b""
+    ) -> None:
+        """Write the out-record (``more``: a joint row's further commands, :data:`OUT_MORE`
+        each), then the counter (the in-counter it answers); wake."""
         m = self._m
         _OUT_BODY.pack_into(m.map, OUT_COUNT + 4, kind, k, a, omega, self_ns)
+        if more:
+            m.map[OUT_END : OUT_END + len(more)] = more
         # The counter last: the trusted side copies the record the moment the counter
         # moves (x86-64 keeps these stores in order).
         m.words[OUT_COUNT // 4] = self._seen
@@ -376,6 +399,7 @@ def _readable(fd: int) -> bool:
 __all__ = [
     "CAPACITY",
     "CHANNEL_VARIABLE",
+    "MAX_COMMANDS",
     "SHARED_MEMORY",
     "PluginSlot",
     "TrustedSlot",

@@ -151,6 +151,7 @@ class AlgorithmProcess(SandboxedProcess):
         entry = algorithm_entries().get(algorithm_id)
         # The step slot exists before the process: it is created here, never by the plugin.
         self._slot = channel.TrustedSlot() if channel.supported() else None
+        self._parts: list[int] = []  # a step's input per group, bytes (reset)
         try:
             super().__init__(
                 algorithm_id, limits=limits, log_fd=log_fd,
@@ -173,23 +174,30 @@ class AlgorithmProcess(SandboxedProcess):
 
     def reset(self, setup: dict[str, Any]) -> None:
         """Send the setup (:func:`setup_document`) and wait for ``reset()`` to finish. The
-        steps of a row that is not joint then go through the step slot where there is one
-        and its input fits (:mod:`mcabench.sandbox.channel`), the others through the socket."""
+        row's steps then go through the step slot where there is one and a step's input
+        fits (:mod:`mcabench.sandbox.channel`; a joint row's groups as one message), the
+        others through the socket."""
         slot = self._slot
         self._leave_slot(-1)
-        ask = (
-            slot is not None
-            and setup.get("joint") is not True
-            and channel.fits(protocol.STEP.size + 16 * int(setup.get("preview_steps", 0)))
-        )
+        joint = setup.get("joint") is True
+        # A step's input per group: its S payload, its preview rows, a driver row's inputs.
+        parts = [
+            protocol.STEP.size + 16 * int(doc.get("preview_steps", 0))
+            + 16 * (doc.get("preview_mode") == "driver")
+            for doc in (setup["pairs"].values() if joint else [setup])
+        ]  # fmt: skip
+        self._parts = parts
+        ask = slot is not None and channel.fits(sum(parts)) and len(parts) <= channel.MAX_COMMANDS
         if ask and slot is not None:
             setup = {**setup, "channel": channel.SHARED_MEMORY, "channel_spin": slot.spin}
+            if joint:
+                setup["channel_parts"] = parts
         protocol.send_json(self.sock, b"R", setup)
         kind, payload = self._recv(step=-1)
         if kind != b"K":
             raise SandboxError(f"answered reset with a {kind!r} frame", -1)
         if ask and slot is not None and payload == channel.SHARED_MEMORY.encode():
-            slot.start(POLL_S)
+            slot.start(POLL_S, len(parts))
 
     def _leave_slot(self, step: int) -> None:
         """Send the process back to the socket, after the out-slot's check between steps."""
@@ -257,6 +265,32 @@ class AlgorithmProcess(SandboxedProcess):
         protocol.send(self.sock, b"S", payload)
         return t0
 
+    def send_steps(self, payloads: list[bytes], k: int) -> int:
+        """:meth:`send_step` for a joint row: every group's input of step ``k``, in the
+        order of the setup's pairs; through the step slot as one message."""
+        slot = self._slot
+        if slot is not None and slot.active:
+            if [len(p) for p in payloads] != self._parts:
+                raise ValueError("the groups' inputs do not have the sizes of the setup")
+            return self.send_step(b"".join(payloads), k)
+        self._nothing_pending(k)
+        t0 = time.perf_counter_ns()
+        self.sock.sendall(b"".join(protocol.frame(b"S", p) for p in payloads))
+        return t0
+
+    def receive_commands(self, k: int, n: int) -> tuple[list[tuple[float, float]], int, int]:
+        """The ``n`` groups' commands of step ``k`` of a joint row (:meth:`send_steps`):
+        ``([(a, omega), ...], the time the last arrived (perf_counter_ns), self-timed ns)``."""
+        slot = self._slot
+        if slot is None or not slot.active:
+            commands, own = [], 0
+            for _ in range(n):
+                a, omega, t1, self_ns = self.receive_command(k)
+                commands.append((a, omega))
+                own += self_ns
+            return commands, t1, own
+        return self._slot_commands(slot, k, n)
+
     def receive_command(self, k: int) -> tuple[float, float, int, int]:
         """The command of step ``k``, sent with :meth:`send_step`: ``(a, omega, the time
         it arrived (perf_counter_ns), self-timed ns)``."""
@@ -291,8 +325,16 @@ class AlgorithmProcess(SandboxedProcess):
         return config, counters
 
     def _slot_command(self, slot: channel.TrustedSlot, k: int) -> tuple[float, float, int, int]:
-        """:meth:`receive_command` through the step slot: the out-record copied once, then
-        checked; the socket is looked at whenever no answer came for a poll interval."""
+        """:meth:`receive_command` through the step slot (:meth:`_slot_commands`)."""
+        commands, t1, own = self._slot_commands(slot, k, 1)
+        return commands[0][0], commands[0][1], t1, own
+
+    def _slot_commands(
+        self, slot: channel.TrustedSlot, k: int, n: int
+    ) -> tuple[list[tuple[float, float]], int, int]:
+        """The ``n`` commands of step ``k`` through the step slot: the out-record copied
+        once, then checked; the socket is looked at whenever no answer came for a poll
+        interval."""
         raw = slot.wait_command()
         while raw is None:
             self._slot_stalled(k)
@@ -300,13 +342,13 @@ class AlgorithmProcess(SandboxedProcess):
         t1 = time.perf_counter_ns()
         self._check_memory_now_and_then(k)
         try:
-            got = protocol.unpack_slot_command(raw, slot.count, k)
+            got = protocol.unpack_slot_commands(raw, slot.count, k, n)
         except protocol.ProtocolError as exc:
             raise SandboxError(f"step {k}: {exc}", k) from None
         if got is None:  # its error is on the socket
             kind, _ = self._recv(step=k)
             raise SandboxError(f"answered step {k} with a {kind!r} frame", k)
-        return got[0], got[1], t1, got[2]
+        return got[0], t1, got[1]
 
     def _slot_stalled(self, k: int) -> None:
         """No answer in the slot for a poll interval: what ``_recv`` checks when its socket

@@ -32,7 +32,7 @@ import numpy as np
 
 from mcabench.cache import CACHE_VARIABLE
 from mcabench.sandbox import protocol
-from mcabench.sandbox.channel import SHARED_MEMORY
+from mcabench.sandbox.channel import OUT_MORE, SHARED_MEMORY
 from mcabench.sandbox.landlock import restrict
 from mcabench.sandbox.privileges import UNPRIVILEGED_ID, drop_root
 from mcabench.sandbox.seccomp import install as install_seccomp
@@ -472,12 +472,40 @@ def _serve(
             return None
         return k, cmd.acceleration, cmd.tilt_rate, own
 
+    def joint_step(inputs: dict[str, Any], k: int) -> tuple[list[Any], int] | None:
+        """Step ``k`` of a joint row: the pairs' commands in the setup's order and the
+        call's own ns; None when it failed (its error sent)."""
+        commands, own = timed(algorithm.step_joint, inputs, k)
+        if commands is FAILED:
+            return None
+        problem = _bad_joint(commands, joint_names, PlatformCommand)
+        if problem:
+            _error(sock, f"step {k}: {problem}")
+            return None
+        return [commands[p] for p, _ in joint_pairs], own
+
+    def joint_slot_step(payload: bytes) -> tuple[int, float, float, int, bytes] | None:
+        """A joint row's step through the slot: the pairs' inputs one after the other
+        (``channel_parts`` bytes each), the first pair's command and the others' packed."""
+        inputs, start = {}, 0
+        for (pair, m_pair), size in zip(joint_pairs, joint_parts, strict=True):
+            inputs[pair] = inp = step_input(payload[start : start + size], m_pair)
+            start += size
+        got = joint_step(inputs, inp.k)
+        if got is None:
+            return None
+        first, *others = got[0]
+        more = b"".join(OUT_MORE.pack(c.acceleration, c.tilt_rate) for c in others)
+        return inp.k, first.acceleration, first.tilt_rate, got[1], more
+
     m = 0
     # A joint run (reset_joint): the pairs' S frames of a step come in this order, and
-    # step_joint answers them all once the last is in, one C frame per pair.
+    # step_joint answers them all once the last is in, one C frame per pair (or, through
+    # the slot, one message of all the pairs' inputs and one record of their commands).
     joint_pairs: list[tuple[str, int]] = []
     joint_inputs: dict[str, Any] = {}
     joint_names: list[str] = []
+    joint_parts: list[int] = []
     reader = protocol.FrameReader(sock)
     while True:
         kind, payload = reader.read()
@@ -487,17 +515,12 @@ def _serve(
             if len(joint_inputs) < len(joint_pairs):
                 continue
             inputs, joint_inputs = joint_inputs, {}
-            commands, own = timed(algorithm.step_joint, inputs, inp.k)
-            if commands is FAILED:
-                continue
-            problem = _bad_joint(commands, joint_names, PlatformCommand)
-            if problem:
-                _error(sock, f"step {inp.k}: {problem}")
+            got = joint_step(inputs, inp.k)
+            if got is None:
                 continue
             # The call's own time goes with the first pair's command.
-            frames = []
-            for p, _ in joint_pairs:
-                cmd = commands[p]
+            frames, own = [], got[1]
+            for cmd in got[0]:
                 packed = protocol.COMMAND.pack(cmd.acceleration, cmd.tilt_rate, own)
                 frames.append(protocol.frame(b"C", packed))
                 own = 0
@@ -526,10 +549,18 @@ def _serve(
                 which = "reset_joint()" if doc.get("joint") is True else "reset()"
                 _error(sock, f"{which} raised {type(exc).__name__}: {exc}")
                 continue
-            if slot is not None and not joint_pairs and doc.get("channel") == SHARED_MEMORY:
-                protocol.send(sock, b"K", SHARED_MEMORY.encode())
-                _serve_slot(slot, sock, one_step, int(doc.get("channel_spin") or 0))
-                continue
+            if slot is not None and doc.get("channel") == SHARED_MEMORY:
+                spin = int(doc.get("channel_spin") or 0)
+                if not joint_pairs:
+                    protocol.send(sock, b"K", SHARED_MEMORY.encode())
+                    _serve_slot(slot, sock, one_step, spin)
+                    continue
+                parts = doc.get("channel_parts")
+                if isinstance(parts, list) and len(parts) == len(joint_pairs):
+                    joint_parts = [int(n) for n in parts]
+                    protocol.send(sock, b"K", SHARED_MEMORY.encode())
+                    _serve_slot(slot, sock, joint_slot_step, spin)
+                    continue
             protocol.send(sock, b"K")
         elif kind == b"F":
             try:

@@ -151,11 +151,22 @@ def unpack_slot_command(raw: bytes, count: int, k: int) -> tuple[float, float, i
     answering message ``count``, step ``k``; None when it says an ``E`` frame waits on the
     socket; ProtocolError when it is malformed, answers another step or holds a number that
     is not finite (the same words as :func:`unpack_command`)."""
-    from mcabench.sandbox.channel import COMMAND, OUT_RECORD, SEE_SOCKET
+    got = unpack_slot_commands(raw, count, k, 1)
+    return None if got is None else (*got[0][0], got[1])
 
-    if len(raw) != OUT_RECORD.size:
-        raise ProtocolError(f"sent a command of {len(raw)} bytes ({OUT_RECORD.size} expected)")
-    got_count, kind, got_k, a, omega, self_ns = OUT_RECORD.unpack(raw)
+
+def unpack_slot_commands(
+    raw: bytes, count: int, k: int, n: int
+) -> tuple[list[tuple[float, float]], int] | None:
+    """The ``n`` groups' ``(a, omega)`` of a joint row's out-record and its self-timed ns
+    (the record, then ``n - 1`` :data:`~mcabench.sandbox.channel.OUT_MORE`); None and
+    ProtocolError as :func:`unpack_slot_command`."""
+    from mcabench.sandbox.channel import COMMAND, OUT_MORE, OUT_RECORD, SEE_SOCKET
+
+    size = OUT_RECORD.size + OUT_MORE.size * (n - 1)
+    if len(raw) != size:
+        raise ProtocolError(f"sent a command of {len(raw)} bytes ({size} expected)")
+    got_count, kind, got_k, a, omega, self_ns = OUT_RECORD.unpack_from(raw)
     if kind == SEE_SOCKET and got_count == count:
         return None
     if kind != COMMAND:
@@ -163,10 +174,13 @@ def unpack_slot_command(raw: bytes, count: int, k: int) -> tuple[float, float, i
     if got_count != count or got_k != k:
         raise ProtocolError(f"sent a command for step {got_k} (message {got_count}), not "
                             f"for step {k} (message {count})")  # fmt: skip
-    for name, value in (("acceleration", a), ("tilt_rate", omega)):
-        if not math.isfinite(value):
-            raise ProtocolError(f"command.{name} is {value}")
-    return a, omega, self_ns
+    commands = [(a, omega)]
+    commands += OUT_MORE.iter_unpack(raw[OUT_RECORD.size :]) if n > 1 else []
+    for a, omega in commands:
+        for name, value in (("acceleration", a), ("tilt_rate", omega)):
+            if not math.isfinite(value):
+                raise ProtocolError(f"command.{name} is {value}")
+    return commands, self_ns
 
 
 MAX_SCENARIO_SAMPLES = 2_000_000

@@ -242,3 +242,76 @@ def test_an_answer_for_another_step_fails_naming_both(
         rf"not for step {AT} \(message \d+\)",
         row.error or "",
     ), row.error
+
+
+# -- a joint row: every group's input in one message, every command in one record ---------
+
+
+def _joint_row(
+    alg: str, channel_name: str, site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+    preview: str = "oracle",
+) -> RunResult:  # fmt: skip
+    """One row of ``alg`` on a combined run of random references, on the disc (which
+    couples the pairs: a joint row), its steps through ``channel_name``."""
+    from mcabench.workspace import TranslationDisc
+
+    monkeypatch.setenv(channel.CHANNEL_VARIABLE, channel_name)
+    monkeypatch.setenv("MCABENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.syspath_prepend(str(site))
+    config = RunConfig(workspace=TranslationDisc())
+    rng = np.random.default_rng(5)
+    signals = {c: 0.3 * rng.standard_normal(60) for c in ("f_x", "f_y")}
+    signals |= {c: 0.01 * rng.standard_normal(60) for c in ("omega_x", "omega_y")}
+    scenario = Scenario(name="combined", dt=config.dt, signals=signals)
+    row = execute(RunTask(alg, scenario, 0, preview, config), limits=HostLimits(timeout_s=60))
+    assert isinstance(row, RunResult)
+    return row
+
+
+@pytest.mark.parametrize("preview", ["oracle", "hold"])
+def test_a_joint_row_is_the_same_on_both_channels(
+    preview: str, site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each group's command reaches its own group, to the bit, whichever channel."""
+    slot = _joint_row("ch-joint", channel.SHARED_MEMORY, site, tmp_path, monkeypatch, preview)
+    sock = _joint_row("ch-joint", "socket", site, tmp_path, monkeypatch, preview)
+    assert slot.status == sock.status == "ok", (slot.error, sock.error)
+    assert slot.metrics is not None and sock.metrics is not None
+    assert slot.metrics["slot"] == 1 and sock.metrics["slot"] == 0
+    assert slot.trajectory is not None and sock.trajectory is not None
+    tracks = slot.trajectory.tracks
+    assert set(tracks) == {"longitudinal", "lateral"}
+    for pair, track in tracks.items():
+        other = sock.trajectory.tracks[pair].platform
+        for name in ("position", "acceleration", "tilt_rate"):
+            assert np.array_equal(getattr(track.platform, name), getattr(other, name)), pair
+    # the two groups were given different commands (a swap would show)
+    lat, lon = tracks["lateral"].platform, tracks["longitudinal"].platform
+    assert not np.array_equal(lat.acceleration, lon.acceleration)
+
+
+def test_a_joint_row_fails_for_the_same_reason_on_both_channels(
+    site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rows = [_joint_row("ch-joint-nan", name, site, tmp_path, monkeypatch)
+            for name in (channel.SHARED_MEMORY, "socket")]  # fmt: skip
+    for row in rows:
+        assert row.status == "failed"
+        assert re.match(rf"^step {AT}: ", row.error or ""), row.error
+    assert rows[0].error == rows[1].error
+
+
+def test_a_record_of_several_commands_is_checked_after_it_is_copied() -> None:
+    """A joint row's record: each group's command in its order, and a NaN in any of them,
+    or a record of the wrong length, refused."""
+    rec, more = channel.OUT_RECORD, channel.OUT_MORE
+    raw = rec.pack(5, 1, 9, 1.0, 2.0, 3) + more.pack(-1.5, 0.25) + more.pack(4.0, -0.0)
+    assert protocol.unpack_slot_commands(raw, 5, 9, 3) == (
+        [(1.0, 2.0), (-1.5, 0.25), (4.0, -0.0)],
+        3,
+    )
+    with pytest.raises(protocol.ProtocolError, match="is nan"):
+        bad = rec.pack(5, 1, 9, 1.0, 2.0, 3) + more.pack(float("nan"), 0.0)
+        protocol.unpack_slot_commands(bad, 5, 9, 2)
+    with pytest.raises(protocol.ProtocolError, match=r"sent a command of 56 bytes \(72 expected\)"):
+        protocol.unpack_slot_commands(raw[:-16], 5, 9, 3)

@@ -152,7 +152,61 @@ class Raises(_Still):
         raise ValueError("no command today")
 
 
+class Joint(CueingAlgorithm):
+    """Cues both pairs jointly, each group's command a different function of its own input
+    and preview (so that a command given to the wrong group shows); at step AT, with
+    ``nan_second``, the second group's command is NaN."""
+
+    id: ClassVar[str] = "ch-joint"
+    preview_steps = 3
+    groups = ("longitudinal", "lateral")
+    cues_jointly: ClassVar[bool] = True
+    nan_second: ClassVar[bool] = False
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        raise AssertionError("a joint row resets with reset_joint")
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        raise AssertionError("a joint row steps with step_joint")
+
+    def reset_joint(self, *, setup: Any) -> None:
+        self.slot = 0
+        self.order = list(setup.pairs)
+
+    def step_joint(self, inputs: dict[str, CueingInput]) -> dict[str, PlatformCommand]:
+        k = next(iter(inputs.values())).k
+        if k == 0:
+            self.slot = int(_slot_in_use())
+        out = {}
+        for i, (pair, inp) in enumerate(inputs.items()):
+            a = 0.01 * (i + 1) * inp.force + 1e-3 * float(inp.preview[:, 0].sum())
+            if self.nan_second and k == AT and i == 1:
+                a = math.nan
+            out[pair] = PlatformCommand(a=a, omega=0.001 * (i + 1) * inp.platform.position)
+        return out
+
+    def run_metrics(self) -> dict[str, float | int]:
+        return {"slot": self.slot}
+
+
+class JointNaN(Joint):
+    """:class:`Joint` whose second group's command at step AT is NaN."""
+
+    id: ClassVar[str] = "ch-joint-nan"
+    nan_second: ClassVar[bool] = True
+
+
 ENTRY_POINTS = {
     cls.id: f"slot_attacks:{cls.__name__}"
-    for cls in (Honest, NaNAnswer, WrongStep, Scribbles, NeverAnswers, Dies, Raises)
+    for cls in (
+        Honest,
+        NaNAnswer,
+        WrongStep,
+        Scribbles,
+        NeverAnswers,
+        Dies,
+        Raises,
+        Joint,
+        JointNaN,
+    )
 }

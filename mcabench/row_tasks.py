@@ -30,7 +30,7 @@ from mcabench.results import run_config_json, run_name
 from mcabench.runner import cued_groups, missing_groups
 from mcabench.sandbox import AlgorithmProcess, Declaration, HostLimits, SandboxError
 from mcabench.sandbox.scenarios import scenario_generator
-from mcabench.sandboxed_row import joint_row, run_isolated
+from mcabench.sandboxed_row import run_isolated
 from mcabench.types import PreviewMode, Scenario
 
 SETTING_UP = -2
@@ -207,14 +207,13 @@ def _execute(
     procs: dict[str, AlgorithmProcess] = {}
     try:
         for pair, alg in ids.items():
-            first = next(iter(procs.values()), None)
             algorithm_id, params = parse_build(alg)
-            if (
-                first is not None
-                and (first.algorithm_id, first.params) == (algorithm_id, params)
-                and joint_row(first.declaration, scenario, task.config)
-            ):
-                procs[pair] = first  # one process cues every pair together
+            built = (algorithm_id, params)
+            same = next((p for p in procs.values() if (p.algorithm_id, p.params) == built), None)
+            if same is not None:
+                # One process cues every group of the same algorithm: jointly where it
+                # declares so and the workspace couples them, else a copy per group.
+                procs[pair] = same
                 continue
             try:
                 procs[pair] = AlgorithmProcess(

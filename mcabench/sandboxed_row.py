@@ -121,8 +121,11 @@ def run_isolated(
 ) -> RunResult:
     """Run and score one row with the algorithm of ``procs`` (declared, not yet reset): one
     process, or one per axis pair of a combined scenario (:mod:`mcabench.axes`). One process
-    on a combined scenario cues every pair jointly: its algorithm must declare
-    ``cues_jointly`` and the workspace must couple the pairs (:func:`joint_row`).
+    on a combined scenario cues every pair jointly where its algorithm declares
+    ``cues_jointly`` and the workspace couples the pairs (:func:`joint_row`); otherwise a
+    process given several pairs runs a copy of its algorithm for each, every copy reset and
+    stepped with its own group's input only, as a process per group would, and answering
+    all of them in one message a step.
 
     An algorithm that fails (raises, sends bad data, dies, hangs, grows past its memory)
     gives a ``failed`` row with the step and the reason; one that leaves the workspace
@@ -137,15 +140,16 @@ def run_isolated(
         if isinstance(procs, AlgorithmProcess)
         else {p: procs[p] for p in moving}
     )
-    joint = len(set(map(id, by_pair.values()))) < len(by_pair)
-    if joint and not (
-        len(set(map(id, by_pair.values()))) == 1
+    # Each process with the groups it cues, in order: one group, all of them jointly, or
+    # several as copies of an algorithm that does not cue them jointly.
+    cues: dict[int, tuple[AlgorithmProcess, list[str]]] = {}
+    for p in moving:
+        cues.setdefault(id(by_pair[p]), (by_pair[p], []))[1].append(p)
+    joint = (
+        len(cues) == 1
+        and len(moving) > 1
         and joint_row(next(iter(by_pair.values())).declaration, scenario, config)
-    ):
-        raise ValueError(
-            "each axis pair needs an algorithm process of its own, unless one algorithm "
-            "that cues the pairs jointly runs on a workspace that couples them"
-        )
+    )
     decls = {p: proc.declaration for p, proc in by_pair.items()}
     modes = {p: preview_mode(d, preview) for p, d in decls.items()}
     mode_set = set(modes.values())
@@ -188,18 +192,27 @@ def run_isolated(
             progress.value = -1
         # A built-in's files its reset reads, derived here first (mcabench.warm_up).
         held_out = seed_key is not None
-        if joint:
-            proc = loops[0][1]
-            doc = joint_setup_document({p: setup for p, _, setup, *_ in loops}, space.to_json())
-            warm_up(proc.algorithm_id, proc.params, doc, held_out=held_out)
-            proc.reset(doc)
-        else:
-            for _, proc, setup, _, _ in loops:
-                warm_up(proc.algorithm_id, proc.params, setup, held_out=held_out)
-                proc.reset(setup)
+        setups = {pair: setup for pair, _, setup, *_ in loops}
+        for proc, pairs in cues.values():
+            if joint:
+                doc = joint_setup_document(setups, space.to_json())
+                warm_up(proc.algorithm_id, proc.params, doc, held_out=held_out)
+                proc.reset(doc)
+                continue
+            for pair in pairs:
+                warm_up(proc.algorithm_id, proc.params, setups[pair], held_out=held_out)
+            if len(pairs) == 1:
+                proc.reset(setups[pairs[0]])
+            else:
+                mine = {pair: setups[pair] for pair in pairs}
+                proc.reset(joint_setup_document(mine, space.to_json(), copies=True))
         traj = _simulate(loops, scenario, config, progress, still)
-        for pair, proc, *_ in loops[:1] if joint else loops:
-            described[pair], counters[pair] = proc.finish()
+        for proc, pairs in cues.values():
+            if joint or len(pairs) == 1:
+                described[pairs[0]], counters[pairs[0]] = proc.finish()
+            else:
+                for pair, (d, c) in proc.finish_groups(pairs).items():
+                    described[pair], counters[pair] = d, c
     except SandboxError as exc:
         row.status, row.error, row.traceback = "failed", str(exc), exc.traceback
         return row

@@ -11,6 +11,10 @@ Containment: the process runs in its own session; at the end it is killed togeth
 every process it started (found through the zygote, which reaps orphans); the summed
 resident memory of all of them is held to a limit; its output reaches the row's log
 through a pipe, capped in size.
+
+The module is over 500 lines because :class:`AlgorithmProcess` is the whole trusted side
+of a row's channel (the setup, both ways of stepping, one group or several, their checks
+and the end), and apart each part would repeat the others' checks.
 """
 
 from __future__ import annotations
@@ -310,13 +314,28 @@ class AlgorithmProcess(SandboxedProcess):
 
     def finish(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """``(describe, run_metrics)`` after the run, as checked plain data."""
+        return self._finished(self._finish_document())
+
+    def finish_groups(self, pairs: list[str]) -> dict[str, tuple[dict[str, Any], dict[str, Any]]]:
+        """:meth:`finish` of a row of copies (:func:`joint_setup_document`): each group's
+        ``(describe, run_metrics)``, for the groups ``pairs``."""
+        groups = self._finish_document().get("groups")
+        if not isinstance(groups, dict) or sorted(groups) != sorted(pairs):
+            raise SandboxError(f"answered finish without the metrics of {', '.join(pairs)}", -3)
+        return {p: self._finished(groups[p]) for p in pairs}
+
+    def _finish_document(self) -> dict[str, Any]:
         self._leave_slot(-3)
         self._nothing_pending(-3)
         protocol.send(self.sock, b"F")
         kind, payload = self._recv(step=-3)
         if kind != b"M":
             raise SandboxError(f"answered finish with a {kind!r} frame", -3)
-        doc = protocol.load_json(payload, "its metrics")
+        return protocol.load_json(payload, "its metrics")
+
+    def _finished(self, doc: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+        if not isinstance(doc, dict):
+            raise SandboxError(f"{self.algorithm_id}: finish's metrics must be an object", -3)
         config, counters = doc.get("describe"), doc.get("run_metrics")
         if not isinstance(config, dict):
             raise SandboxError(f"{self.algorithm_id}.describe() must return a dict", -3)
@@ -467,12 +486,15 @@ def setup_document(
 
 
 def joint_setup_document(
-    pairs: dict[str, dict[str, Any]], workspace: dict[str, Any]
+    pairs: dict[str, dict[str, Any]], workspace: dict[str, Any], *, copies: bool = False
 ) -> dict[str, Any]:
-    """The ``R`` frame of a joint run: each pair's :func:`setup_document` (canonical order,
-    the order its ``S`` frames come in) and the whole workspace
-    (:class:`~mcabench.types.JointSetup`)."""
-    return {"joint": True, "pairs": pairs, "workspace": workspace}
+    """The ``R`` frame of a row of several groups in one process: each pair's
+    :func:`setup_document` (in the order its inputs come in) and the whole workspace
+    (:class:`~mcabench.types.JointSetup`). ``copies``: the algorithm does not cue them
+    jointly; its process runs a copy of it per group, each reset with its own setup, as
+    a process of its own per group would (:func:`mcabench.sandboxed_row.run_isolated`)."""
+    doc = {"joint": True, "pairs": pairs, "workspace": workspace}
+    return doc | {"copies": True} if copies else doc
 
 
 __all__ = [

@@ -454,12 +454,11 @@ def _serve(
             return FAILED, 0
         return out, clock() - t0
 
-    def one_step(payload: bytes) -> tuple[int, float, float, int] | None:
-        """Step ``k`` of a row that is not joint: ``(k, a, omega, own ns)``; None when it
-        failed (its error sent)."""
-        inp = step_input(payload, m)
+    def command_of(instance: Any, inp: Any) -> tuple[Any, int] | None:
+        """``instance.step(inp)``, checked, and its own ns; None when it failed (its error
+        sent)."""
         k = inp.k
-        cmd, own = timed(algorithm.step, inp, k)
+        cmd, own = timed(instance.step, inp, k)
         if cmd is FAILED:
             return None
         if not isinstance(cmd, PlatformCommand):
@@ -470,11 +469,30 @@ def _serve(
         if problem:
             _error(sock, f"step {k}: {problem}")
             return None
-        return k, cmd.acceleration, cmd.tilt_rate, own
+        return cmd, own
+
+    def one_step(payload: bytes) -> tuple[int, float, float, int] | None:
+        """Step ``k`` of a row of one group: ``(k, a, omega, own ns)``; None when it
+        failed (its error sent)."""
+        inp = step_input(payload, m)
+        got = command_of(algorithm, inp)
+        if got is None:
+            return None
+        return inp.k, got[0].acceleration, got[0].tilt_rate, got[1]
 
     def joint_step(inputs: dict[str, Any], k: int) -> tuple[list[Any], int] | None:
-        """Step ``k`` of a joint row: the pairs' commands in the setup's order and the
-        call's own ns; None when it failed (its error sent)."""
+        """Step ``k`` of a row of several groups: the pairs' commands in the setup's order
+        and the calls' own ns (one ``step_joint``, or each group's copy's ``step``); None
+        when it failed (its error sent)."""
+        if copies:
+            commands, own = [], 0
+            for pair, _ in joint_pairs:
+                got = command_of(copies[pair], inputs[pair])
+                if got is None:
+                    return None
+                commands.append(got[0])
+                own += got[1]
+            return commands, own
         commands, own = timed(algorithm.step_joint, inputs, k)
         if commands is FAILED:
             return None
@@ -506,6 +524,10 @@ def _serve(
     joint_inputs: dict[str, Any] = {}
     joint_names: list[str] = []
     joint_parts: list[int] = []
+    # A row of several groups for an algorithm that does not cue them jointly: a copy of
+    # it per group, each reset and stepped as in a process of its own (the first is the
+    # instance declared).
+    copies: dict[str, Any] = {}
     reader = protocol.FrameReader(sock)
     while True:
         kind, payload = reader.read()
@@ -532,13 +554,20 @@ def _serve(
         elif kind == b"R":
             # The trusted side's own frame: a whole run of six channels is over 1 MiB.
             doc = protocol.load_json(payload, "the setup", limit=protocol.MAX_FRAME)
-            joint_pairs, joint_inputs = [], {}
+            joint_pairs, joint_inputs, copies = [], {}, {}
+            joint = doc.get("joint") is True
             try:
-                if doc.get("joint") is True:
+                if joint:
                     from mcabench.types import JointSetup
 
                     setups = {p: setup_from_document(d) for p, d in doc["pairs"].items()}
-                    algorithm.reset_joint(setup=JointSetup(setups, doc["workspace"]))
+                    if doc.get("copies") is True:
+                        for i, (p, su) in enumerate(setups.items()):
+                            copy = algorithm if i == 0 else make_algorithm(algorithm_id, params)
+                            copies[p] = copy
+                            copy.reset(setup=su)
+                    else:
+                        algorithm.reset_joint(setup=JointSetup(setups, doc["workspace"]))
                     joint_pairs = [(p, su.preview_steps) for p, su in setups.items()]
                     joint_names = list(setups)
                 else:
@@ -546,7 +575,7 @@ def _serve(
                     m = setup.preview_steps
                     algorithm.reset(setup=setup)
             except Exception as exc:
-                which = "reset_joint()" if doc.get("joint") is True else "reset()"
+                which = "reset_joint()" if joint and doc.get("copies") is not True else "reset()"
                 _error(sock, f"{which} raised {type(exc).__name__}: {exc}")
                 continue
             if slot is not None and doc.get("channel") == SHARED_MEMORY:
@@ -564,11 +593,17 @@ def _serve(
             protocol.send(sock, b"K")
         elif kind == b"F":
             try:
-                counters = _plain(algorithm.run_metrics(), f"{algorithm.id}.run_metrics()")
-                config = _plain(algorithm.describe(), f"{algorithm.id}.describe()")
+                done = {
+                    p: {
+                        "run_metrics": _plain(a.run_metrics(), f"{a.id}.run_metrics()"),
+                        "describe": _plain(a.describe(), f"{a.id}.describe()"),
+                    }
+                    for p, a in (copies or {"": algorithm}).items()
+                }
             except Exception as exc:
                 _error(sock, f"{type(exc).__name__}: {exc}")
                 continue
-            protocol.send_json(sock, b"M", {"run_metrics": counters, "describe": config})
+            # A row of copies: each group's; otherwise the algorithm's own.
+            protocol.send_json(sock, b"M", {"groups": done} if copies else done[""])
         else:
             return

@@ -315,3 +315,32 @@ def test_a_record_of_several_commands_is_checked_after_it_is_copied() -> None:
         protocol.unpack_slot_commands(bad, 5, 9, 2)
     with pytest.raises(protocol.ProtocolError, match=r"sent a command of 56 bytes \(72 expected\)"):
         protocol.unpack_slot_commands(raw[:-16], 5, 9, 3)
+
+
+@pytest.mark.parametrize("channel_name", [channel.SHARED_MEMORY, "socket"])
+def test_an_algorithm_that_is_not_joint_runs_a_copy_per_group_in_one_process(
+    channel_name: str, site: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On the per-axis box (no coupling) both groups are cued by copies in the row's one
+    process, each with its own state: the run equals the in-process runner's, which builds
+    an instance per group, to the bit."""
+    from mcabench.runner import run
+
+    monkeypatch.setenv(channel.CHANNEL_VARIABLE, channel_name)
+    monkeypatch.setenv("MCABENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.syspath_prepend(str(site))
+    config = RunConfig()
+    rng = np.random.default_rng(8)
+    signals = {c: 0.3 * rng.standard_normal(50) for c in ("f_x", "f_y")}
+    signals |= {c: np.zeros(50) for c in ("omega_x", "omega_y")}
+    scenario = Scenario(name="combined", dt=config.dt, signals=signals)
+    row = execute(RunTask("ch-counts", scenario, 0, "none", config), limits=HostLimits())
+    assert isinstance(row, RunResult) and row.status == "ok", row.error
+    assert set(row.config) == {"longitudinal", "lateral"}
+    assert row.config["lateral"]["pid"] == row.config["longitudinal"]["pid"]
+    here = run(_attacks().Counts(), scenario, preview="none", config=config)
+    assert row.trajectory is not None and here.trajectory is not None
+    for pair, track in here.trajectory.tracks.items():
+        board = row.trajectory.tracks[pair].platform
+        assert np.array_equal(board.acceleration, track.platform.acceleration), pair
+        assert np.array_equal(board.position, track.platform.position), pair

@@ -196,6 +196,25 @@ class JointNaN(Joint):
     nan_second: ClassVar[bool] = True
 
 
+class Counts(CueingAlgorithm):
+    """Not joint: each group's command counts that group's own steps, so copies that shared
+    one instance (or one counter) would show; ``describe()`` names its process."""
+
+    id: ClassVar[str] = "ch-counts"
+    groups = ("longitudinal", "lateral")
+
+    def reset(self, *, setup: CueingSetup) -> None:
+        self.n = 0
+        self.sign = 1.0 if setup.group == "lateral" else -1.0
+
+    def step(self, inp: CueingInput) -> PlatformCommand:
+        self.n += 1
+        return PlatformCommand(a=self.sign * 1e-4 * self.n + 0.01 * inp.force, omega=0.0)
+
+    def describe(self) -> dict[str, Any]:
+        return {"pid": os.getpid()}
+
+
 ENTRY_POINTS = {
     cls.id: f"slot_attacks:{cls.__name__}"
     for cls in (
@@ -208,5 +227,6 @@ ENTRY_POINTS = {
         Raises,
         Joint,
         JointNaN,
+        Counts,
     )
 }

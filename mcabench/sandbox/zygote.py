@@ -2,8 +2,10 @@
 
 The trusted side starts it once (``python -m mcabench.sandbox.zygote FD``) with one end of
 a socket pair, before it holds any scenario. It imports the heavy libraries every algorithm
-process needs (numpy, scipy, python-control, the interface), so that a fork costs
-milliseconds instead of seconds, and never runs algorithm code itself. It is a child
+process needs (numpy, scipy, python-control, the interface) and mcabench's own modules with
+those of its built-in algorithms (never a plugin's), so that a fork costs milliseconds
+instead of seconds and a row's process imports only what its own algorithm adds; it never
+runs an algorithm itself. It is a child
 subreaper: a process the algorithm starts and orphans (``setsid`` and double fork
 included) is re-parented to it, where the trusted side finds and kills it.
 
@@ -34,6 +36,7 @@ PRELOAD = (
     "mcabench.vestibular",
     "mcabench.registry",
     "mcabench.sandbox.host",
+    "mcabench.runner",
     "casadi",
     "osqp",
 )
@@ -58,6 +61,7 @@ def main(fd: int) -> None:
             importlib.import_module(name)
         except ImportError:
             pass
+    _import_builtin_algorithms()
     _warm_vestibular()
     set_subreaper()
     sock = socket.socket(fileno=fd)
@@ -101,6 +105,19 @@ def main(fd: int) -> None:
         for f in fds:
             os.close(f)
         sock.send(json.dumps({"pid": pid}).encode())
+
+
+def _import_builtin_algorithms() -> None:
+    """Import the modules of the built-in algorithms (the built-in package's table, never an
+    entry point): 50-150 ms less for each row's process of a built-in. One that fails to
+    import is left to the row, which reports it."""
+    from mcabench.registry import ALGORITHM_GROUP, builtin_table
+
+    for target in builtin_table(ALGORITHM_GROUP, "BUILTIN_ALGORITHMS").values():
+        try:
+            importlib.import_module(target.split(":")[0])
+        except Exception:  # the row's own import says what went wrong
+            pass
 
 
 def _warm_vestibular() -> None:

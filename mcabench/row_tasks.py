@@ -12,6 +12,7 @@ again (resume), once its trajectory has been scored again (:func:`~mcabench.resu
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import os
@@ -287,6 +288,10 @@ class RowJob:
 def run_row(job: RowJob, progress: Progress) -> RunResult | CachedRow:
     """Job function of a board row (see :mod:`mcabench.executors`); never raises."""
     progress.value = SETTING_UP
+    # What the worker holds by now (its imports, earlier rows' caches) is kept out of the
+    # collector's full passes, which otherwise walk it all, about 0.1 s, every other row.
+    gc.collect()
+    gc.freeze()
     return execute(job.task, progress=progress, cached=job.cached, limits=job.limits, log=job.log)
 
 

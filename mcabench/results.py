@@ -214,12 +214,15 @@ def write_results(
     """Write results.json (atomically) with ``rows``; ``complete`` False for a partial board.
     ``host_since``: :func:`cpu_times` when the board started (for ``machine.steal_share``);
     ``summary`` False for the writes after each row (the bootstrap intervals take seconds on
-    a whole board: they are computed once, when it ends or is interrupted)."""
+    a whole board: they are computed once, when it ends or is interrupted). Those writes are
+    compact JSON: the indented form, for people, goes through Python's own encoder, and
+    rewriting a board's every row after each row in it took seconds of the board's CPU."""
     doc = results_document(rows, config, host_since, summary=summary, held_out=held_out)
     doc["complete"] = complete
     doc["interrupted"] = interrupted
     path = Path(out) / "results.json"
-    data = (json.dumps(_clean(doc), indent=2) + "\n").encode("utf-8")
+    layout: dict[str, Any] = {"indent": 2} if summary else {"separators": (",", ":")}
+    data = (json.dumps(_clean(doc), **layout) + "\n").encode("utf-8")
     atomic_write_bytes(path, data)
     signing.sign_file(out, path, data)
     return path

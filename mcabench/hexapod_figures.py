@@ -27,7 +27,8 @@ Examples
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mcabench.channels import GROUPS, unregister_group
 from mcabench.figure_runs import ScenarioRuns, row_label
 from mcabench.hexapod import (
     HexapodGeometry,
@@ -45,7 +47,7 @@ from mcabench.hexapod import (
     parse_geometry,
     rotation_matrix,
 )
-from mcabench.hexapod_workspace import pose_from_tracks
+from mcabench.hexapod_workspace import pose_from_tracks, register_six_dof_groups
 from mcabench.records import RunResult
 from mcabench.results import trajectory_path
 from mcabench.trajectory import Trajectory
@@ -121,6 +123,25 @@ class RunLegs:
     stroke: FloatArray
     speed: FloatArray
     identical_to: str | None = None
+
+
+@contextmanager
+def board_groups(doc: Mapping[str, Any]) -> Iterator[bool]:
+    """Heave and yaw registered while a hexapod board's folder is drawn again (its runs
+    carry their channels, registered when the board ran), in this process and, through the
+    environment, in the workers it starts; unregistered after where they were not before.
+    Yields whether ``doc`` (a results.json) is a hexapod board's."""
+    if geometry_of(doc) is None:
+        yield False
+        return
+    before = set(GROUPS)
+    register_six_dof_groups()
+    try:
+        yield True
+    finally:
+        for name in ("heave", "yaw"):
+            if name not in before:
+                unregister_group(name)
 
 
 def run_legs(

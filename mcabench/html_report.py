@@ -58,6 +58,7 @@ from mcabench.hexapod_figures import (
     LEG_COLOURS,
     SCENES_MAX,
     HexapodScenario,
+    board_groups,
     frames_for,
     hexapod_scenarios,
     pose_figure,
@@ -657,6 +658,11 @@ def write_report(board_dir: str | Path) -> Path:
     path."""
     folder = Path(board_dir)
     doc = read_results(folder)
+    with board_groups(doc):
+        return _write_report(folder, doc)
+
+
+def _write_report(folder: Path, doc: dict[str, Any]) -> Path:
     shown = scenario_runs(doc, folder)
     workspace = workspace_of(doc)
     buckets = _buckets(shown)

@@ -46,7 +46,7 @@ from mcabench.figure_runs import (
 from mcabench.hexapod_figures import (
     LEG_COLOURS,
     HexapodScenario,
-    geometry_of,
+    board_groups,
     hexapod_scenarios,
     row_name,
 )
@@ -351,8 +351,13 @@ def plot_board(folder: str | Path, *, jobs: int = 1) -> list[Path]:
     """
     folder = Path(folder)
     doc = read_results(folder)
+    with board_groups(doc) as hexapod:
+        return _plot_board(folder, doc, jobs, hexapod)
+
+
+def _plot_board(folder: Path, doc: dict[str, Any], jobs: int, hexapod: bool) -> list[Path]:
     scenarios = sorted({run["scenario"] for run in doc["runs"]})
-    kinds = [*FIGURES, *(HEXAPOD_FIGURES if geometry_of(doc) is not None else ())]
+    kinds = [*FIGURES, *(HEXAPOD_FIGURES if hexapod else ())]
     parts = [(name, kind) for name in scenarios for kind in kinds]
     if jobs <= 1 or len(parts) <= 1:
         drawn = [_draw(doc, folder, name, kind) for name, kind in [("", "comparison"), *parts]]

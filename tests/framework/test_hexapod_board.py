@@ -96,6 +96,33 @@ def test_results_record_the_hexapod(board: tuple[Path, dict[str, Any], str]) -> 
     assert list((out / "plots").glob("*-motion.png"))
 
 
+def test_plot_and_report_draw_a_hexapod_board_folder_again(
+    board: tuple[Path, dict[str, Any], str], tmp_path: Path
+) -> None:
+    """`mcabench plot` and `report` in a fresh process, whose registry has no heave or
+    yaw, draw the same figures and report as the board did (they register the groups
+    from the board's results.json)."""
+    import shutil
+
+    out, _, _ = board
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    shutil.rmtree(again / "plots")
+    (again / "report.html").unlink()
+    env = dict(os.environ, MCABENCH_CACHE=str(tmp_path / "cache"))
+    env.pop(channels.REGISTRY_ENV, None)
+    for command in ("plot", "report"):
+        done = subprocess.run(
+            [sys.executable, "-m", "mcabench", command, str(again)], env=env,
+            capture_output=True, text=True, timeout=600, check=False,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stdout + done.stderr
+    drawn = sorted(p.name for p in (again / "plots").glob("*.png"))
+    assert drawn == sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert "iso3888-1-dlc-legs.png" in drawn and "iso3888-1-dlc-heave-motion.png" in drawn
+    assert (again / "report.html").stat().st_size > 0
+
+
 def test_the_same_board_again_reuses_its_rows(
     board: tuple[Path, dict[str, Any], str], tmp_path: Path
 ) -> None:

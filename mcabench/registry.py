@@ -37,8 +37,10 @@ REPRODUCTION_GROUP = "mcabench.reproductions"
 
 Kind = Literal["algorithm", "scenario", "reproduction"]
 
+ALGORITHMS_TABLE = "BUILTIN_ALGORITHMS"
+"""The built-in package's table of algorithms: id -> ``"module:Class"``."""
 _SOURCES: dict[Kind, tuple[str, str, str]] = {
-    "algorithm": (ALGORITHM_GROUP, "BUILTIN_ALGORITHMS", ALGORITHM_GROUP),
+    "algorithm": (ALGORITHM_GROUP, ALGORITHMS_TABLE, ALGORITHM_GROUP),
     "scenario": (SCENARIO_GROUP, "BUILTIN_SCENARIOS", SCENARIO_GROUP),
     "reproduction": (ALGORITHM_GROUP, "BUILTIN_REPRODUCTIONS", REPRODUCTION_GROUP),
 }

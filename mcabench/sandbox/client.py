@@ -184,18 +184,14 @@ class AlgorithmProcess(SandboxedProcess):
         slot = self._slot
         self._leave_slot(-1)
         joint = setup.get("joint") is True
-        # A step's input per group: its S payload, its preview rows, a driver row's inputs.
         parts = [
-            protocol.STEP.size + 16 * int(doc.get("preview_steps", 0))
-            + 16 * (doc.get("preview_mode") == "driver")
+            protocol.step_input_size(int(doc.get("preview_steps", 0)), str(doc.get("preview_mode")))
             for doc in (setup["pairs"].values() if joint else [setup])
-        ]  # fmt: skip
+        ]
         self._parts = parts
         ask = slot is not None and channel.fits(sum(parts)) and len(parts) <= channel.MAX_COMMANDS
         if ask and slot is not None:
             setup = {**setup, "channel": channel.SHARED_MEMORY, "channel_spin": slot.spin}
-            if joint:
-                setup["channel_parts"] = parts
         protocol.send_json(self.sock, b"R", setup)
         kind, payload = self._recv(step=-1)
         if kind != b"K":

@@ -504,7 +504,8 @@ def _serve(
 
     def joint_slot_step(payload: bytes) -> tuple[int, float, float, int, bytes] | None:
         """A joint row's step through the slot: the pairs' inputs one after the other
-        (``channel_parts`` bytes each), the first pair's command and the others' packed."""
+        (:func:`~mcabench.sandbox.protocol.step_input_size` bytes each), the first pair's
+        command and the others' packed."""
         inputs, start = {}, 0
         for (pair, m_pair), size in zip(joint_pairs, joint_parts, strict=True):
             inputs[pair] = inp = step_input(payload[start : start + size], m_pair)
@@ -584,12 +585,11 @@ def _serve(
                     protocol.send(sock, b"K", SHARED_MEMORY.encode())
                     _serve_slot(slot, sock, one_step, spin)
                     continue
-                parts = doc.get("channel_parts")
-                if isinstance(parts, list) and len(parts) == len(joint_pairs):
-                    joint_parts = [int(n) for n in parts]
-                    protocol.send(sock, b"K", SHARED_MEMORY.encode())
-                    _serve_slot(slot, sock, joint_slot_step, spin)
-                    continue
+                joint_parts = [protocol.step_input_size(su.preview_steps, su.preview_mode)
+                               for su in setups.values()]  # fmt: skip
+                protocol.send(sock, b"K", SHARED_MEMORY.encode())
+                _serve_slot(slot, sock, joint_slot_step, spin)
+                continue
             protocol.send(sock, b"K")
         elif kind == b"F":
             try:

@@ -129,6 +129,12 @@ def load_json(payload: bytes, what: str, *, limit: int = MAX_JSON) -> dict[str, 
     return doc
 
 
+def step_input_size(preview_steps: int, preview_mode: str) -> int:
+    """Bytes of one group's ``S`` payload: the step, its preview rows (16 bytes each) and,
+    on a row of preview ``driver``, the step's ``[steer, pedal]``."""
+    return STEP.size + 16 * preview_steps + 16 * (preview_mode == "driver")
+
+
 def pack_step(k: int, f_v: float, omega_v: float, state: tuple[float, ...], preview: Any) -> bytes:
     """The payload of an ``S`` frame (``preview``: a float64 array of shape (n, 2))."""
     return STEP.pack(k, f_v, omega_v, *state) + preview.tobytes()

@@ -111,9 +111,9 @@ def _import_builtin_algorithms() -> None:
     """Import the modules of the built-in algorithms (the built-in package's table, never an
     entry point): 50-150 ms less for each row's process of a built-in. One that fails to
     import is left to the row, which reports it."""
-    from mcabench.registry import ALGORITHM_GROUP, builtin_table
+    from mcabench.registry import ALGORITHM_GROUP, ALGORITHMS_TABLE, builtin_table
 
-    for target in builtin_table(ALGORITHM_GROUP, "BUILTIN_ALGORITHMS").values():
+    for target in builtin_table(ALGORITHM_GROUP, ALGORITHMS_TABLE).values():
         try:
             importlib.import_module(target.split(":")[0])
         except Exception:  # the row's own import says what went wrong
